@@ -1,0 +1,339 @@
+//! Scenario files (`configs/*.toml`): the serde types and their validation.
+//!
+//! Every number of the paper's experiment (and of `../shared/paper/NOTES.md`, which reads the
+//! OCR-damaged parts) is a field here. Unknown keys and invalid values are rejected with a
+//! [`ConfigError`] that names the file, the field and the offending value.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// One experiment: plant, reference, controller and how a run is judged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Seed of every random draw (plant noise, initial weights); `--seed` overrides it.
+    pub seed: u64,
+    pub timing: Timing,
+    pub reference: ReferenceConfig,
+    pub plant: PlantConfig,
+    pub controller: ControllerConfig,
+    pub evaluation: EvaluationConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    /// Sampling interval T in seconds (the paper: 10 ms).
+    pub period_s: f64,
+    /// Length of the experiment in seconds (the paper: 25 s).
+    pub duration_s: f64,
+}
+
+/// The figure-of-eight of eq (37): `x_r = ax cos(wx t)`, `y_r = ay sin(wy t)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceConfig {
+    pub amplitude_x_m: f64,
+    pub omega_x_rad_s: f64,
+    pub amplitude_y_m: f64,
+    pub omega_y_rad_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// Process noise ε ~ N(0, R) with `R = noise_variance · I3` (the paper: 1e-5), eq (7).
+    pub noise_variance: f64,
+    /// Abrupt model changes, in time order (the paper: T -> 1.5 T at 12.5 s).
+    #[serde(default)]
+    pub model_changes: Vec<ModelChange>,
+}
+
+/// From `at_s` on, the robot moves `period_scale` times as far per tick as commanded
+/// ("replacing T by 1.5T in (7)"). Takes effect at the tick nearest to `at_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelChange {
+    pub at_s: f64,
+    pub period_scale: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// MLPs + EKF + certainty-equivalence law (the paper's controller).
+    Adaptive,
+    /// The same law with the true nominal functions (Corradini et al. 2003).
+    Nominal,
+}
+
+impl ControllerKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ControllerKind::Adaptive => "adaptive",
+            ControllerKind::Nominal => "nominal",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    pub kind: ControllerKind,
+    /// Closed-loop eigenvalues λ1, λ2, λ3 of eq (36), each strictly inside the unit circle.
+    pub poles: [f64; 3],
+    pub network: NetworkConfig,
+    pub ekf: EkfConfig,
+    pub t_hat_guard: THatGuard,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// L_f, sigmoids of NN_f (the paper: 18).
+    pub hidden_f: usize,
+    /// L_G, sigmoids of NN_G (the paper: 1).
+    pub hidden_g: usize,
+    /// Initial weights ~ N(0, sigma²) (not given in the paper; NOTES.md: 0.01).
+    pub initial_weight_sigma: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EkfConfig {
+    /// `P0 = p0 · I_a` (the paper: 5).
+    pub p0: f64,
+    /// The filter's measurement noise `R = measurement_noise_variance · I3` in eq (31).
+    pub measurement_noise_variance: f64,
+}
+
+/// Clamp of the estimated input gains `T̂_v = −ĝ11`, `T̂_w = −ĝ32` to `[min_factor·T, max_factor·T]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct THatGuard {
+    pub min_factor: f64,
+    pub max_factor: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationConfig {
+    /// Errors are judged from this time on (the learning transient is excluded).
+    pub bounded_after_s: f64,
+    /// A run is bounded when |e1|, |e2| stay below this after `bounded_after_s`.
+    pub bounded_limit_m: f64,
+    /// A run has diverged (and stops) when |e1| or |e2| exceeds this.
+    pub divergence_limit_m: f64,
+}
+
+/// A scenario file could not be used. Names the file, the field and the value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    pub file: PathBuf,
+    /// Dotted path of the field, e.g. `controller.poles[0]`; empty when the file itself is at fault.
+    pub field: String,
+    /// The offending value as written, when there is one.
+    pub value: Option<String>,
+    pub reason: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if !self.field.is_empty() {
+            write!(f, ": field `{}`", self.field)?;
+        }
+        if let Some(value) = &self.value {
+            write!(f, " = {value}")?;
+        }
+        write!(f, ": {}", self.reason)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            field: String::new(),
+            value: None,
+            reason: format!("cannot read the file: {e}"),
+        })?;
+        Scenario::from_toml(&text, path)
+    }
+
+    /// Parses and validates scenario text; `file` only names the source in errors.
+    pub fn from_toml(text: &str, file: &Path) -> Result<Scenario, ConfigError> {
+        let deserializer = toml::Deserializer::parse(text).map_err(|e| ConfigError {
+            file: file.to_path_buf(),
+            field: String::new(),
+            value: None,
+            reason: one_line(&e.to_string()),
+        })?;
+        let scenario: Scenario = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let field = e.path().to_string();
+            ConfigError {
+                file: file.to_path_buf(),
+                field: if field == "." { String::new() } else { field },
+                value: None,
+                reason: one_line(&e.into_inner().to_string()),
+            }
+        })?;
+        scenario.validate().map_err(|v| ConfigError {
+            file: file.to_path_buf(),
+            field: v.field,
+            value: Some(v.value),
+            reason: v.reason,
+        })?;
+        Ok(scenario)
+    }
+
+    /// Number of ticks of the experiment: `round(duration / T)`.
+    pub fn ticks(&self) -> u64 {
+        (self.timing.duration_s / self.timing.period_s).round() as u64
+    }
+
+    /// Tick of the first model change, if any (the split of the before/after statistics).
+    pub fn first_change_tick(&self) -> Option<u64> {
+        self.plant
+            .model_changes
+            .first()
+            .map(|c| seconds_to_tick(c.at_s, self.timing.period_s))
+    }
+
+    fn validate(&self) -> Result<(), Invalid> {
+        let t = &self.timing;
+        positive("timing.period_s", t.period_s)?;
+        positive("timing.duration_s", t.duration_s)?;
+        check(
+            "timing.duration_s",
+            t.duration_s,
+            t.duration_s >= t.period_s,
+            "must be at least one period (timing.period_s)",
+        )?;
+        let r = &self.reference;
+        positive("reference.amplitude_x_m", r.amplitude_x_m)?;
+        positive("reference.omega_x_rad_s", r.omega_x_rad_s)?;
+        positive("reference.amplitude_y_m", r.amplitude_y_m)?;
+        positive("reference.omega_y_rad_s", r.omega_y_rad_s)?;
+        non_negative("plant.noise_variance", self.plant.noise_variance)?;
+        let mut previous_at = f64::NEG_INFINITY;
+        for (i, change) in self.plant.model_changes.iter().enumerate() {
+            let at = format!("plant.model_changes[{i}].at_s");
+            non_negative(&at, change.at_s)?;
+            check(
+                &at,
+                change.at_s,
+                change.at_s > previous_at,
+                "model changes must be in increasing time order",
+            )?;
+            previous_at = change.at_s;
+            positive(
+                &format!("plant.model_changes[{i}].period_scale"),
+                change.period_scale,
+            )?;
+        }
+        let c = &self.controller;
+        for (i, &pole) in c.poles.iter().enumerate() {
+            check(
+                &format!("controller.poles[{i}]"),
+                pole,
+                pole.is_finite() && pole.abs() < 1.0,
+                "a closed-loop pole must lie strictly inside the unit circle (|λ| < 1)",
+            )?;
+        }
+        let n = &c.network;
+        check_count("controller.network.hidden_f", n.hidden_f)?;
+        check_count("controller.network.hidden_g", n.hidden_g)?;
+        non_negative(
+            "controller.network.initial_weight_sigma",
+            n.initial_weight_sigma,
+        )?;
+        positive("controller.ekf.p0", c.ekf.p0)?;
+        positive(
+            "controller.ekf.measurement_noise_variance",
+            c.ekf.measurement_noise_variance,
+        )?;
+        let g = &c.t_hat_guard;
+        check(
+            "controller.t_hat_guard.min_factor",
+            g.min_factor,
+            g.min_factor.is_finite() && g.min_factor > 0.0 && g.min_factor <= 1.0,
+            "must be in (0, 1]",
+        )?;
+        check(
+            "controller.t_hat_guard.max_factor",
+            g.max_factor,
+            g.max_factor.is_finite() && g.max_factor >= 1.0,
+            "must be finite and at least 1",
+        )?;
+        let e = &self.evaluation;
+        non_negative("evaluation.bounded_after_s", e.bounded_after_s)?;
+        positive("evaluation.bounded_limit_m", e.bounded_limit_m)?;
+        check(
+            "evaluation.divergence_limit_m",
+            e.divergence_limit_m,
+            e.divergence_limit_m.is_finite() && e.divergence_limit_m > e.bounded_limit_m,
+            "must be finite and larger than evaluation.bounded_limit_m",
+        )?;
+        Ok(())
+    }
+}
+
+/// The tick nearest to a time in seconds.
+pub fn seconds_to_tick(seconds: f64, period_s: f64) -> u64 {
+    (seconds / period_s).round() as u64
+}
+
+struct Invalid {
+    field: String,
+    value: String,
+    reason: String,
+}
+
+fn check(field: &str, value: impl fmt::Display, ok: bool, reason: &str) -> Result<(), Invalid> {
+    if ok {
+        Ok(())
+    } else {
+        Err(Invalid {
+            field: field.to_string(),
+            value: value.to_string(),
+            reason: reason.to_string(),
+        })
+    }
+}
+
+fn positive(field: &str, value: f64) -> Result<(), Invalid> {
+    check(
+        field,
+        value,
+        value.is_finite() && value > 0.0,
+        "must be a finite number > 0",
+    )
+}
+
+fn non_negative(field: &str, value: f64) -> Result<(), Invalid> {
+    check(
+        field,
+        value,
+        value.is_finite() && value >= 0.0,
+        "must be a finite number >= 0",
+    )
+}
+
+fn check_count(field: &str, value: usize) -> Result<(), Invalid> {
+    check(
+        field,
+        value,
+        (1..=1024).contains(&value),
+        "must be between 1 and 1024",
+    )
+}
+
+fn one_line(message: &str) -> String {
+    message.split_whitespace().collect::<Vec<_>>().join(" ")
+}

@@ -1,0 +1,390 @@
+//! The trajectory-tracking law (eqs 33-36), the paper's adaptive controller built on it by
+//! certainty equivalence (MLPs + EKF), and the non-adaptive baseline (Corradini et al. 2003).
+
+use nalgebra::{Vector2, Vector3};
+use rand_distr::{Distribution, Normal};
+
+use crate::config::{ControllerKind, Scenario};
+use crate::ekf::{EkfFault, WeightEkf};
+use crate::flags;
+use crate::networks::{Activations, ErrorModelNetworks, ModelEstimate};
+use crate::reference::ReferenceSample;
+use crate::robot::{Command, Pose, error_model, tracking_error};
+use crate::streams;
+
+/// Smallest |v_r| the e2 gain divides by (the figure of eight never comes near it).
+const MIN_REFERENCE_SPEED: f64 = 1e-6;
+
+/// Gains of eq (36) from the closed-loop poles. The printed (36) swaps the labels of k2 and
+/// k3; here (NOTES.md) k1 acts on e1, k2 on e2 and k3 on e3, so that k2·e2 is an angle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoleGains {
+    /// k1 = 1 − λ1.
+    pub k1: f64,
+    /// k3 = 2 − λ2 − λ3.
+    pub k3: f64,
+    /// (1 − λ2)(1 − λ3); k2 = this / (T v_r).
+    k2_times_t_vr: f64,
+}
+
+impl PoleGains {
+    pub fn from_poles(poles: [f64; 3]) -> Self {
+        let [l1, l2, l3] = poles;
+        PoleGains {
+            k1: 1.0 - l1,
+            k3: 2.0 - l2 - l3,
+            k2_times_t_vr: (1.0 - l2) * (1.0 - l3),
+        }
+    }
+
+    /// k2 = (1 − λ2)(1 − λ3) / (T v_r).
+    pub fn k2(&self, period: f64, v_r: f64) -> f64 {
+        let speed = if v_r.abs() < MIN_REFERENCE_SPEED {
+            MIN_REFERENCE_SPEED.copysign(v_r)
+        } else {
+            v_r
+        };
+        self.k2_times_t_vr / (period * speed)
+    }
+}
+
+/// The model terms the law of eq (35) needs (eq 33-34): h1 = g12, h3 = f3 − e3, h4 = f1 − e1,
+/// and the gains of u in the e1 and e3 rows, t_v = −g11 and t_w = −g32 (both T when exact).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawTerms {
+    pub h1: f64,
+    pub h3: f64,
+    pub h4: f64,
+    pub t_v: f64,
+    pub t_w: f64,
+}
+
+impl LawTerms {
+    /// Terms of a model e' = e + f_increment + G u.
+    fn from_model(f_increment: &Vector3<f64>, g: &nalgebra::Matrix3x2<f64>) -> Self {
+        LawTerms {
+            h1: g[(0, 1)],
+            h3: f_increment.z,
+            h4: f_increment.x,
+            t_v: -g[(0, 0)],
+            t_w: -g[(2, 1)],
+        }
+    }
+}
+
+/// Eq (35), solved for the model of (33) so that the linearised loop has the poles of `gains`:
+/// w = (h3 + k2 e2 + k3 e3) / t_w, then v = (k1 e1 + h1 w + h4) / t_v.
+pub fn control_law(
+    e: &Vector3<f64>,
+    v_r: f64,
+    period: f64,
+    gains: &PoleGains,
+    terms: &LawTerms,
+) -> Command {
+    let w = (terms.h3 + gains.k2(period, v_r) * e.y + gains.k3 * e.z) / terms.t_w;
+    let v = (gains.k1 * e.x + terms.h1 * w + terms.h4) / terms.t_v;
+    Command { v, w }
+}
+
+/// What the controller reports about one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// Tracking error e_k, eq (2).
+    pub e: Vector3<f64>,
+    pub command: Command,
+    /// Mean of diag(P) after this tick's update (NaN for the nominal controller).
+    pub p_mean_diag: f64,
+    /// Extremes of the weight vector after this tick's update (NaN for the nominal controller).
+    pub weight_min: f64,
+    pub weight_max: f64,
+    /// Bits of [`crate::flags`].
+    pub flags: u32,
+}
+
+impl ControlOutput {
+    pub fn weight_max_abs(&self) -> f64 {
+        self.weight_min.abs().max(self.weight_max.abs())
+    }
+}
+
+/// The non-adaptive law with the robot's true nominal functions and nominal T.
+#[derive(Debug, Clone)]
+pub struct NominalController {
+    gains: PoleGains,
+    period: f64,
+}
+
+impl NominalController {
+    fn step(&self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> Command {
+        let (f, g) = error_model(e, v_r, w_r, self.period);
+        control_law(
+            e,
+            v_r,
+            self.period,
+            &self.gains,
+            &LawTerms::from_model(&(f - e), &g),
+        )
+    }
+}
+
+/// The paper's controller: NN_f and NN_G estimate the error model on line, their weights tuned by
+/// the EKF every tick, and the law uses the estimates by certainty equivalence.
+#[derive(Debug, Clone)]
+pub struct AdaptiveController {
+    networks: ErrorModelNetworks,
+    ekf: WeightEkf,
+    gains: PoleGains,
+    period: f64,
+    t_hat_range: (f64, f64),
+    /// Activations at this tick's inputs x_k, with the weights after this tick's update.
+    activations: Activations,
+    /// h(x_k, u_k, ẑ_{k+1}): the model's prediction of e_{k+1}, whose error is the next innovation.
+    prediction: Option<Vector3<f64>>,
+    /// u_k, while the Jacobian for the next update has not been prepared yet.
+    unprepared_command: Option<Vector2<f64>>,
+}
+
+impl AdaptiveController {
+    /// Controller with initial weights drawn from the scenario's `controller.initial_weights` stream.
+    pub fn new(scenario: &Scenario, seed: u64) -> Self {
+        let c = &scenario.controller;
+        let networks = ErrorModelNetworks::new(c.network.hidden_f, c.network.hidden_g);
+        let mut rng = streams::stream(seed, streams::INITIAL_WEIGHTS);
+        let normal = Normal::new(0.0, c.network.initial_weight_sigma)
+            .expect("sigma validated finite and >= 0");
+        let z0: Vec<f64> = (0..networks.weight_count())
+            .map(|_| normal.sample(&mut rng))
+            .collect();
+        let period = scenario.timing.period_s;
+        AdaptiveController {
+            networks,
+            ekf: WeightEkf::new(z0, c.ekf.p0, c.ekf.measurement_noise_variance),
+            gains: PoleGains::from_poles(c.poles),
+            period,
+            t_hat_range: (
+                c.t_hat_guard.min_factor * period,
+                c.t_hat_guard.max_factor * period,
+            ),
+            activations: networks.activations_buffer(),
+            prediction: None,
+            unprepared_command: None,
+        }
+    }
+
+    pub fn ekf(&self) -> &WeightEkf {
+        &self.ekf
+    }
+
+    fn step(&mut self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> (Command, u32) {
+        self.finish_tick();
+        let mut tick_flags = 0;
+        // EKF update with this tick's measurement e_k, eqs (29)-(32).
+        if let Some(prediction) = self.prediction.take() {
+            match self.ekf.update(&(e - prediction)) {
+                Ok(()) | Err(EkfFault::NotPrepared) => {}
+                Err(EkfFault::NonFiniteInnovation) => tick_flags |= flags::EKF_SKIPPED,
+                Err(EkfFault::Reset) => tick_flags |= flags::EKF_RESET,
+            }
+        }
+        // Estimates at x_k from the updated weights, then the certainty-equivalence law.
+        let z = self.ekf.weights();
+        self.networks
+            .activate(z, e, v_r, w_r, &mut self.activations);
+        let estimate = self.networks.estimate(z, &self.activations);
+        let (terms, clamp_flags) = self.guarded_terms(&estimate);
+        let command = control_law(e, v_r, self.period, &self.gains, &terms);
+        let u = command.as_vector();
+        self.prediction = Some(estimate.predict(e, &u));
+        self.unprepared_command = Some(u);
+        (command, tick_flags | clamp_flags)
+    }
+
+    /// Law terms from the estimates (34), with T̂_v = −ĝ11 and T̂_w = −ĝ32 clamped to the guard.
+    fn guarded_terms(&self, estimate: &ModelEstimate) -> (LawTerms, u32) {
+        let mut terms = LawTerms::from_model(&estimate.f_increment, &estimate.g);
+        let (lo, hi) = self.t_hat_range;
+        let mut clamp_flags = 0;
+        if !(lo..=hi).contains(&terms.t_v) {
+            terms.t_v = terms.t_v.clamp(lo, hi);
+            clamp_flags |= flags::T_HAT_V_CLAMPED;
+        }
+        if !(lo..=hi).contains(&terms.t_w) {
+            terms.t_w = terms.t_w.clamp(lo, hi);
+            clamp_flags |= flags::T_HAT_W_CLAMPED;
+        }
+        (terms, clamp_flags)
+    }
+
+    /// Prepares the next update: ∇_{k+1} at (x_k, u_k, ẑ_{k+1}) and the pass over P. Runs at the
+    /// start of the next step if not called earlier; call it after the command has been sent.
+    fn finish_tick(&mut self) {
+        if let Some(u) = self.unprepared_command.take() {
+            let (networks, activations) = (&self.networks, &self.activations);
+            self.ekf
+                .prepare(|z, jacobian| networks.jacobian(z, activations, &u, jacobian));
+        }
+    }
+
+    fn weight_extremes(&self) -> (f64, f64) {
+        self.ekf
+            .weights()
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &w| {
+                (lo.min(w), hi.max(w))
+            })
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Law {
+    Adaptive(Box<AdaptiveController>),
+    Nominal(NominalController),
+}
+
+/// A tracking controller of either kind: pose and reference in, command out, one tick at a time.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    law: Law,
+    last_command: Command,
+}
+
+impl Controller {
+    pub fn new(scenario: &Scenario, seed: u64) -> Self {
+        let law = match scenario.controller.kind {
+            ControllerKind::Adaptive => {
+                Law::Adaptive(Box::new(AdaptiveController::new(scenario, seed)))
+            }
+            ControllerKind::Nominal => Law::Nominal(NominalController {
+                gains: PoleGains::from_poles(scenario.controller.poles),
+                period: scenario.timing.period_s,
+            }),
+        };
+        Controller {
+            law,
+            last_command: Command::default(),
+        }
+    }
+
+    pub fn adaptive(&self) -> Option<&AdaptiveController> {
+        match &self.law {
+            Law::Adaptive(adaptive) => Some(adaptive),
+            Law::Nominal(_) => None,
+        }
+    }
+
+    /// One control step at tick k. A non-finite pose or reference is rejected: the controller's
+    /// state is untouched and the last command is held.
+    pub fn step(&mut self, pose: &Pose, reference: &ReferenceSample) -> ControlOutput {
+        let e = tracking_error(pose, &reference.pose);
+        let finite =
+            e.iter().all(|v| v.is_finite()) && reference.v.is_finite() && reference.w.is_finite();
+        let (command, tick_flags) = if !finite {
+            (self.last_command, flags::INPUT_REJECTED)
+        } else {
+            match &mut self.law {
+                Law::Adaptive(adaptive) => adaptive.step(&e, reference.v, reference.w),
+                Law::Nominal(nominal) => (nominal.step(&e, reference.v, reference.w), 0),
+            }
+        };
+        self.last_command = command;
+        let (p_mean_diag, (weight_min, weight_max)) = match &self.law {
+            Law::Adaptive(adaptive) => (adaptive.ekf.mean_diag(), adaptive.weight_extremes()),
+            Law::Nominal(_) => (f64::NAN, (f64::NAN, f64::NAN)),
+        };
+        ControlOutput {
+            e,
+            command,
+            p_mean_diag,
+            weight_min,
+            weight_max,
+            flags: tick_flags,
+        }
+    }
+
+    /// The work of the step that can wait until its command is out (the pass over P).
+    pub fn finish_tick(&mut self) {
+        if let Law::Adaptive(adaptive) = &mut self.law {
+            adaptive.finish_tick();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Complex, Matrix3};
+
+    /// Jacobian of the closed loop e ↦ f(e) + G(e) u(e) at e = 0, by central differences.
+    fn closed_loop_jacobian(poles: [f64; 3], v_r: f64, w_r: f64, period: f64) -> Matrix3<f64> {
+        let nominal = NominalController {
+            gains: PoleGains::from_poles(poles),
+            period,
+        };
+        let next = |e: Vector3<f64>| {
+            let u = nominal.step(&e, v_r, w_r);
+            let (f, g) = error_model(&e, v_r, w_r, period);
+            f + g * u.as_vector()
+        };
+        let h = 1e-6;
+        Matrix3::from_fn(|i, j| {
+            let mut d = Vector3::zeros();
+            d[j] = h;
+            (next(d)[i] - next(-d)[i]) / (2.0 * h)
+        })
+    }
+
+    fn sorted_eigenvalues(m: Matrix3<f64>) -> Vec<Complex<f64>> {
+        let mut eigen: Vec<_> = m.complex_eigenvalues().iter().copied().collect();
+        eigen.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+        eigen
+    }
+
+    #[test]
+    fn exact_model_places_the_closed_loop_poles_at_the_lambdas() {
+        for (poles, v_r, w_r) in [
+            ([-0.4, 0.95, 0.95], 0.8, 0.3),
+            ([0.5, 0.7, 0.9], 0.4, -0.6),
+            ([0.1, -0.2, 0.6], 1.1, 0.0),
+        ] {
+            let eigen = sorted_eigenvalues(closed_loop_jacobian(poles, v_r, w_r, 0.01));
+            let mut expected = poles.to_vec();
+            expected.sort_by(f64::total_cmp);
+            for (got, want) in eigen.iter().zip(&expected) {
+                // A double pole splits by O(sqrt(finite-difference error)).
+                assert!(
+                    (got.re - want).abs() < 1e-3 && got.im.abs() < 1e-3,
+                    "poles {poles:?}: got {eigen:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn nominal_law_with_scaled_period_moves_the_pole_as_notes_say() {
+        // Plant moving 1.5x as far per tick: λ -> 1 − 1.5 (1 − λ); λ1 = −0.4 goes to −1.1.
+        let (poles, period) = ([-0.4, 0.95, 0.95], 0.01);
+        let nominal = NominalController {
+            gains: PoleGains::from_poles(poles),
+            period,
+        };
+        let e = Vector3::new(1e-4, 0.0, 0.0);
+        let u = nominal.step(&e, 0.8, 0.0);
+        let (f, g) = error_model(&e, 0.8, 0.0, period);
+        let (f0, g0) = error_model(&Vector3::zeros(), 0.8, 0.0, period);
+        let u0 = nominal.step(&Vector3::zeros(), 0.8, 0.0);
+        let e1_next = f.x + 1.5 * (g * u.as_vector()).x;
+        let e1_next0 = f0.x + 1.5 * (g0 * u0.as_vector()).x;
+        assert!(((e1_next - e1_next0) / 1e-4 + 1.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn law_recovers_the_nominal_commands_on_the_reference() {
+        // On the reference (e = 0) the nominal law commands the reference velocities.
+        let nominal = NominalController {
+            gains: PoleGains::from_poles([-0.4, 0.95, 0.95]),
+            period: 0.01,
+        };
+        let u = nominal.step(&Vector3::zeros(), 0.8, 0.3);
+        assert!((u.v - 0.8).abs() < 1e-12 && (u.w - 0.3).abs() < 1e-12);
+    }
+}

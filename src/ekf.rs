@@ -1,0 +1,310 @@
+//! Extended Kalman filter for the network weights, eqs (28)-(32), with a 3-dimensional
+//! measurement (the error vector) and no process noise (z_{k+1} = z_k).
+//!
+//! The covariance update is where the time goes (P is a×a, a = 135), and it is bound by passes
+//! over P's memory, not by arithmetic (`../shared/notes/ekf-cost.md`). So:
+//! - The gain is never formed. With S = ∇P∇ᵀ + R = LLᵀ (Cholesky) and N = L⁻¹∇P, eq (31)'s
+//!   K i equals Nᵀ(L⁻¹ i) and eq (29)'s K∇P equals NᵀN, a rank-3, exactly symmetric downdate.
+//! - One pass over P per tick: the downdate of tick k is applied in the same pass that forms
+//!   M = ∇_{k+1} P for the next tick ([`WeightEkf::prepare`]). The controller runs that pass after
+//!   its command has gone out, so it is off the latency path.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::networks::ERROR_DIM;
+
+/// Why an update was not applied as it stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EkfFault {
+    /// [`WeightEkf::update`] was called without a [`WeightEkf::prepare`] since the last update.
+    NotPrepared,
+    /// The innovation was not finite: the update was skipped, the filter is unchanged.
+    NonFiniteInnovation,
+    /// S was not positive definite or the step was not finite: P was reset to P0 (weights kept).
+    Reset,
+}
+
+#[derive(Debug, Clone)]
+pub struct WeightEkf {
+    a: usize,
+    p0: f64,
+    r: Matrix3<f64>,
+    z: Vec<f64>,
+    /// P, row-major a×a, exactly symmetric, *before* the pending downdate.
+    p: Vec<f64>,
+    /// ∇ of the coming update, row-major 3×a.
+    jacobian: Vec<f64>,
+    /// M = ∇P (with the pending downdate applied), row-major 3×a.
+    projected: Vec<f64>,
+    /// N = L⁻¹M of the last update, whose NᵀN is still to be subtracted from `p`.
+    downdate: Vec<f64>,
+    downdate_pending: bool,
+    prepared: bool,
+}
+
+impl WeightEkf {
+    /// Filter with initial weights `z0`, P0 = p0·I and measurement noise R = r_variance·I3.
+    pub fn new(z0: Vec<f64>, p0: f64, r_variance: f64) -> Self {
+        let a = z0.len();
+        let mut filter = WeightEkf {
+            a,
+            p0,
+            r: Matrix3::identity() * r_variance,
+            z: z0,
+            p: vec![0.0; a * a],
+            jacobian: vec![0.0; ERROR_DIM * a],
+            projected: vec![0.0; ERROR_DIM * a],
+            downdate: vec![0.0; ERROR_DIM * a],
+            downdate_pending: false,
+            prepared: false,
+        };
+        filter.reset_covariance();
+        filter
+    }
+
+    pub fn weights(&self) -> &[f64] {
+        &self.z
+    }
+
+    pub fn weight_count(&self) -> usize {
+        self.a
+    }
+
+    /// P as it stands after the last update (allocates: for tests and checkpoints).
+    pub fn covariance(&self) -> Vec<f64> {
+        let mut p = self.p.clone();
+        if self.downdate_pending {
+            apply_downdate(&mut p, &self.downdate, self.a);
+        }
+        p
+    }
+
+    /// Mean of diag(P) after the last update (the paper's Figure 1 (g)).
+    pub fn mean_diag(&self) -> f64 {
+        let a = self.a;
+        let stored: f64 = (0..a).map(|i| self.p[i * a + i]).sum();
+        let pending: f64 = if self.downdate_pending {
+            self.downdate.iter().map(|n| n * n).sum()
+        } else {
+            0.0
+        };
+        (stored - pending) / a as f64
+    }
+
+    /// Sets ∇ for the next update: `fill(z, ∇)` writes the 3×a row-major Jacobian at the
+    /// current weights. Then one pass over P applies the pending downdate and forms M = ∇P.
+    pub fn prepare(&mut self, fill: impl FnOnce(&[f64], &mut [f64])) {
+        fill(&self.z, &mut self.jacobian);
+        let a = self.a;
+        self.projected.fill(0.0);
+        let (m0, rest) = self.projected.split_at_mut(a);
+        let (m1, m2) = rest.split_at_mut(a);
+        let (n0, n1, n2) = rows3(&self.downdate, a);
+        let (g0, g1, g2) = rows3(&self.jacobian, a);
+        for (r, row) in self.p.chunks_exact_mut(a).enumerate() {
+            if self.downdate_pending {
+                let (n0r, n1r, n2r) = (n0[r], n1[r], n2[r]);
+                for c in 0..a {
+                    row[c] -= n0r * n0[c] + n1r * n1[c] + n2r * n2[c];
+                }
+            }
+            let (g0r, g1r, g2r) = (g0[r], g1[r], g2[r]);
+            for c in 0..a {
+                let p = row[c];
+                m0[c] += g0r * p;
+                m1[c] += g1r * p;
+                m2[c] += g2r * p;
+            }
+        }
+        self.downdate_pending = false;
+        self.prepared = true;
+    }
+
+    /// Measurement update with innovation i = e_k − h(ẑ_k), eqs (29)-(32).
+    pub fn update(&mut self, innovation: &Vector3<f64>) -> Result<(), EkfFault> {
+        if !self.prepared {
+            return Err(EkfFault::NotPrepared);
+        }
+        if !innovation.iter().all(|v| v.is_finite()) {
+            return Err(EkfFault::NonFiniteInnovation);
+        }
+        self.prepared = false;
+        let a = self.a;
+        let (m0, m1, m2) = rows3(&self.projected, a);
+        let (g0, g1, g2) = rows3(&self.jacobian, a);
+        // S = ∇P∇ᵀ + R, the innovation covariance of eq (31).
+        let dot = |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(x, y)| x * y).sum() };
+        let (ms, gs) = ([m0, m1, m2], [g0, g1, g2]);
+        let s = Matrix3::from_fn(|i, j| dot(ms[i], gs[j])) + self.r;
+        let s = (s + s.transpose()) * 0.5;
+        let Some(cholesky) = s.cholesky() else {
+            self.reset_covariance();
+            return Err(EkfFault::Reset);
+        };
+        let l = cholesky.l();
+        let y = l
+            .solve_lower_triangular(innovation)
+            .unwrap_or_else(Vector3::zeros);
+        // N = L⁻¹M, column by column (forward substitution).
+        let (inv0, inv1, inv2) = (1.0 / l[(0, 0)], 1.0 / l[(1, 1)], 1.0 / l[(2, 2)]);
+        let (l10, l20, l21) = (l[(1, 0)], l[(2, 0)], l[(2, 1)]);
+        let (n0, rest) = self.downdate.split_at_mut(a);
+        let (n1, n2) = rest.split_at_mut(a);
+        let mut finite = true;
+        for c in 0..a {
+            let x0 = m0[c] * inv0;
+            let x1 = (m1[c] - l10 * x0) * inv1;
+            let x2 = (m2[c] - l20 * x0 - l21 * x1) * inv2;
+            n0[c] = x0;
+            n1[c] = x1;
+            n2[c] = x2;
+            finite &= (x0 + x1 + x2).is_finite();
+        }
+        if !finite {
+            self.reset_covariance();
+            return Err(EkfFault::Reset);
+        }
+        // ẑ ← ẑ + K i = ẑ + Nᵀ y, eq (30).
+        for (c, z) in self.z.iter_mut().enumerate() {
+            *z += n0[c] * y.x + n1[c] * y.y + n2[c] * y.z;
+        }
+        self.downdate_pending = true;
+        Ok(())
+    }
+
+    /// P ← P0 = p0·I, forgetting any pending downdate; the weights are kept.
+    pub fn reset_covariance(&mut self) {
+        let a = self.a;
+        self.p.fill(0.0);
+        for i in 0..a {
+            self.p[i * a + i] = self.p0;
+        }
+        self.downdate_pending = false;
+        self.prepared = false;
+    }
+}
+
+fn rows3(matrix: &[f64], a: usize) -> (&[f64], &[f64], &[f64]) {
+    let (r0, rest) = matrix.split_at(a);
+    let (r1, r2) = rest.split_at(a);
+    (r0, r1, &r2[..a])
+}
+
+fn apply_downdate(p: &mut [f64], n: &[f64], a: usize) {
+    let (n0, n1, n2) = rows3(n, a);
+    for (r, row) in p.chunks_exact_mut(a).enumerate() {
+        for c in 0..a {
+            row[c] -= n0[r] * n0[c] + n1[r] * n1[c] + n2[r] * n2[c];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal, Uniform};
+
+    /// A small model, nonlinear in its weights: y = [z0 + z1·x, z2·sin(x), tanh(z3·x)].
+    fn model(z: &[f64], x: f64) -> Vector3<f64> {
+        Vector3::new(z[0] + z[1] * x, z[2] * x.sin(), (z[3] * x).tanh())
+    }
+
+    fn model_jacobian(z: &[f64], x: f64, jac: &mut [f64]) {
+        jac.fill(0.0);
+        jac[0] = 1.0;
+        jac[1] = x;
+        jac[4 + 2] = x.sin();
+        jac[8 + 3] = x * (1.0 - (z[3] * x).tanh().powi(2));
+    }
+
+    #[test]
+    fn recovers_known_weights_from_noisy_data() {
+        let truth = [0.7, -1.3, 2.1, 0.8];
+        let noise_variance = 1e-4;
+        let mut ekf = WeightEkf::new(vec![0.0; 4], 5.0, noise_variance);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let inputs = Uniform::new(-2.0, 2.0).unwrap();
+        let noise = Normal::new(0.0, noise_variance.sqrt()).unwrap();
+        for _ in 0..400 {
+            let x = inputs.sample(&mut rng);
+            let measured = model(&truth, x) + Vector3::from_fn(|_, _| noise.sample(&mut rng));
+            ekf.prepare(|z, jac| model_jacobian(z, x, jac));
+            let innovation = measured - model(ekf.weights(), x);
+            ekf.update(&innovation).unwrap();
+        }
+        for (estimate, truth) in ekf.weights().iter().zip(truth) {
+            assert!(
+                (estimate - truth).abs() < 0.02,
+                "estimate {estimate} vs truth {truth}"
+            );
+        }
+        assert!(
+            ekf.mean_diag() < 1e-3,
+            "P should have shrunk from 5, is {}",
+            ekf.mean_diag()
+        );
+    }
+
+    /// The fused, deferred downdate gives the textbook P − K∇P and ẑ + K i.
+    #[test]
+    fn matches_the_textbook_update() {
+        let a = 6;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let normal = Normal::new(0.0, 1.0).unwrap();
+        let z0: Vec<f64> = (0..a).map(|_| normal.sample(&mut rng)).collect();
+        let mut ekf = WeightEkf::new(z0.clone(), 2.0, 0.1);
+        let mut z = nalgebra::DVector::from_vec(z0);
+        let mut p = nalgebra::DMatrix::<f64>::identity(a, a) * 2.0;
+        for _ in 0..5 {
+            let jac: Vec<f64> = (0..3 * a).map(|_| normal.sample(&mut rng)).collect();
+            let innovation = Vector3::from_fn(|_, _| normal.sample(&mut rng));
+            ekf.prepare(|_, out| out.copy_from_slice(&jac));
+            ekf.update(&innovation).unwrap();
+            let grad = nalgebra::DMatrix::from_row_slice(3, a, &jac);
+            let s = &grad * &p * grad.transpose() + nalgebra::DMatrix::identity(3, 3) * 0.1;
+            let gain = &p * grad.transpose() * s.try_inverse().unwrap();
+            z += &gain * nalgebra::DVector::from_column_slice(innovation.as_slice());
+            p = &p - &gain * &grad * &p;
+        }
+        let covariance = ekf.covariance();
+        for r in 0..a {
+            assert!((ekf.weights()[r] - z[r]).abs() < 1e-10);
+            for c in 0..a {
+                assert!((covariance[r * a + c] - p[(r, c)]).abs() < 1e-10);
+                assert_eq!(
+                    covariance[r * a + c],
+                    covariance[c * a + r],
+                    "P must stay exactly symmetric"
+                );
+            }
+        }
+        let mean_diag = (0..a).map(|i| p[(i, i)]).sum::<f64>() / a as f64;
+        assert!((ekf.mean_diag() - mean_diag).abs() < 1e-10);
+    }
+
+    #[test]
+    fn non_finite_innovation_is_rejected_and_changes_nothing() {
+        let mut ekf = WeightEkf::new(vec![0.5; 4], 5.0, 1e-4);
+        ekf.prepare(|z, jac| model_jacobian(z, 0.3, jac));
+        assert_eq!(
+            ekf.update(&Vector3::new(f64::NAN, 0.0, 0.0)),
+            Err(EkfFault::NonFiniteInnovation)
+        );
+        assert_eq!(ekf.weights(), &[0.5; 4]);
+        assert_eq!(ekf.mean_diag(), 5.0);
+    }
+
+    #[test]
+    fn a_non_finite_jacobian_resets_the_covariance() {
+        let mut ekf = WeightEkf::new(vec![0.5; 4], 5.0, 1e-4);
+        ekf.prepare(|_, jac| jac.fill(f64::INFINITY));
+        assert_eq!(
+            ekf.update(&Vector3::new(0.1, 0.0, 0.0)),
+            Err(EkfFault::Reset)
+        );
+        assert_eq!(ekf.weights(), &[0.5; 4]);
+        assert_eq!(ekf.mean_diag(), 5.0);
+    }
+}

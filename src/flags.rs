@@ -1,0 +1,28 @@
+//! The `flags` column of `trace.csv`: a bit set, one bit per condition of the tick.
+//! Bits are only ever added, never renumbered (scripts rely on them).
+
+/// A model change is in force for this tick's interval [k, k+1) (plant).
+pub const MODEL_CHANGED: u32 = 1 << 0;
+/// T̂_v = −ĝ11 was outside the guard and clamped (adaptive controller).
+pub const T_HAT_V_CLAMPED: u32 = 1 << 1;
+/// T̂_w = −ĝ32 was outside the guard and clamped (adaptive controller).
+pub const T_HAT_W_CLAMPED: u32 = 1 << 2;
+/// The EKF skipped this tick's update: the innovation was not finite.
+pub const EKF_SKIPPED: u32 = 1 << 3;
+/// The EKF's covariance was reset to P0 (S not positive definite or a non-finite step).
+pub const EKF_RESET: u32 = 1 << 4;
+/// |e1| or |e2| exceeded the divergence limit on this tick; the run stops here.
+pub const DIVERGED: u32 = 1 << 5;
+/// The controller rejected this tick's input (non-finite pose or reference) and held its command.
+pub const INPUT_REJECTED: u32 = 1 << 6;
+
+/// Every flag with its name, in bit order (for documentation and decoding).
+pub const ALL: [(u32, &str); 7] = [
+    (MODEL_CHANGED, "model_changed"),
+    (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
+    (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
+    (EKF_SKIPPED, "ekf_skipped"),
+    (EKF_RESET, "ekf_reset"),
+    (DIVERGED, "diverged"),
+    (INPUT_REJECTED, "input_rejected"),
+];

@@ -1,0 +1,80 @@
+//! The robot simulator: unicycle pose integrated by Euler with process noise, eq (7) seen from
+//! the pose, and the scheduled model changes ("replacing T by 1.5T in (7)": the robot moves
+//! `period_scale` times as far per tick as commanded; the reference keeps its own timing).
+
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::config::{Scenario, seconds_to_tick};
+use crate::reference::ReferenceGenerator;
+use crate::robot::{Command, Pose};
+use crate::streams;
+
+#[derive(Debug, Clone)]
+pub struct Plant {
+    pose: Pose,
+    tick: u64,
+    period: f64,
+    /// (first tick, period scale), in tick order.
+    changes: Vec<(u64, f64)>,
+    noise: Normal<f64>,
+    rng: ChaCha8Rng,
+}
+
+/// The pose the robot starts from: on the reference, so e_0 = 0 (NOTES.md).
+pub fn initial_pose(scenario: &Scenario) -> Pose {
+    ReferenceGenerator::new(&scenario.reference, scenario.timing.period_s)
+        .next_sample()
+        .pose
+}
+
+impl Plant {
+    /// Plant at tick 0 on the reference, drawing its noise from the `plant.noise` stream.
+    pub fn new(scenario: &Scenario, seed: u64) -> Self {
+        let period = scenario.timing.period_s;
+        Plant {
+            pose: initial_pose(scenario),
+            tick: 0,
+            period,
+            changes: scenario
+                .plant
+                .model_changes
+                .iter()
+                .map(|c| (seconds_to_tick(c.at_s, period), c.period_scale))
+                .collect(),
+            noise: Normal::new(0.0, scenario.plant.noise_variance.sqrt())
+                .expect("variance validated finite and >= 0"),
+            rng: streams::stream(seed, streams::PLANT_NOISE),
+        }
+    }
+
+    pub fn pose(&self) -> Pose {
+        self.pose
+    }
+
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// The factor on T in force for the interval [k, k+1) of the current tick k (1 = nominal).
+    pub fn period_scale(&self) -> f64 {
+        self.changes
+            .iter()
+            .rev()
+            .find(|(from, _)| *from <= self.tick)
+            .map_or(1.0, |(_, scale)| *scale)
+    }
+
+    /// Applies u over [k, k+1): q_{k+1} = q_k + cT·[v cos θ, v sin θ, w] + ε, ε ~ N(0, R).
+    pub fn step(&mut self, command: Command) {
+        let scaled = self.period_scale() * self.period;
+        let theta = self.pose.theta;
+        let noise = [(); 3].map(|_| self.noise.sample(&mut self.rng));
+        self.pose = Pose {
+            x: self.pose.x + scaled * command.v * theta.cos() + noise[0],
+            y: self.pose.y + scaled * command.v * theta.sin() + noise[1],
+            theta: theta + scaled * command.w + noise[2],
+        };
+        self.tick += 1;
+    }
+}

@@ -1,0 +1,99 @@
+//! The whole closed loop in one process, deterministic: scenario + seed -> trace and summary.
+//! The process set reproduces exactly this loop across processes (lockstep mode).
+
+use crate::config::Scenario;
+use crate::control::Controller;
+use crate::flags;
+use crate::plant::Plant;
+use crate::reference::ReferenceGenerator;
+use crate::summary::{Summary, SummaryBuilder, diverged};
+use crate::trace::TraceRow;
+
+/// A finished in-process run.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    pub rows: Vec<TraceRow>,
+    pub summary: Summary,
+}
+
+/// The plant's own flags for its current tick.
+pub fn plant_flags(plant: &Plant) -> u32 {
+    if plant.period_scale() != 1.0 {
+        flags::MODEL_CHANGED
+    } else {
+        0
+    }
+}
+
+/// Runs the scenario's loop: at each tick k the controller sees pose q_k and reference sample k,
+/// commands u_k, and the plant applies u_k over [k, k+1). Stops early on divergence.
+pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
+    let period = scenario.timing.period_s;
+    let mut plant = Plant::new(scenario, seed);
+    let mut reference = ReferenceGenerator::new(&scenario.reference, period);
+    let mut controller = Controller::new(scenario, seed);
+    let mut summary = SummaryBuilder::new(scenario, seed);
+    let ticks = scenario.ticks();
+    let mut rows = Vec::with_capacity(ticks as usize);
+    for tick in 0..ticks {
+        let pose = plant.pose();
+        let sample = reference.next_sample();
+        let out = controller.step(&pose, &sample);
+        let e = [out.e.x, out.e.y, out.e.z];
+        let stop = diverged(&e, &scenario.evaluation);
+        let row = TraceRow {
+            tick,
+            t: tick as f64 * period,
+            pose,
+            reference: sample,
+            e,
+            command: out.command,
+            p_mean_diag: out.p_mean_diag,
+            weight_max_abs: out.weight_max_abs(),
+            flags: out.flags | plant_flags(&plant) | if stop { flags::DIVERGED } else { 0 },
+        };
+        summary.push(&row, Some((out.weight_min, out.weight_max)));
+        rows.push(row);
+        if stop {
+            break;
+        }
+        plant.step(out.command);
+        controller.finish_tick();
+    }
+    RunOutcome {
+        rows,
+        summary: summary.finish(),
+    }
+}
+
+/// Runs `seeds` on up to `threads` threads; results in seed order.
+pub fn sweep(
+    scenario: &Scenario,
+    seeds: &[u64],
+    threads: usize,
+    on_done: impl Fn(u64, &RunOutcome) + Sync,
+) -> Vec<RunOutcome> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<RunOutcome>>> = Mutex::new(vec![None; seeds.len()]);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1).min(seeds.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&seed) = seeds.get(i) else { break };
+                    let outcome = run(scenario, seed);
+                    on_done(seed, &outcome);
+                    results.lock().unwrap_or_else(|p| p.into_inner())[i] = Some(outcome);
+                }
+            });
+        }
+    });
+    results
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+        .into_iter()
+        .map(|r| r.expect("every seed ran"))
+        .collect()
+}

@@ -1,0 +1,176 @@
+//! `summary.json`: how a run went, computed from its rows as they come (the same code judges a
+//! run in `sim` and in the logger process).
+
+use serde::Serialize;
+
+use crate::config::{ControllerKind, EvaluationConfig, Scenario, seconds_to_tick};
+use crate::trace::TraceRow;
+
+/// True when |e1| or |e2| exceeds the divergence limit (the run then stops).
+pub fn diverged(e: &[f64; 3], evaluation: &EvaluationConfig) -> bool {
+    e[0].abs() > evaluation.divergence_limit_m || e[1].abs() > evaluation.divergence_limit_m
+}
+
+/// The fields every run folder's `summary.json` has. Later programs add fields, never remove.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub controller: &'static str,
+    pub seed: u64,
+    /// Ticks recorded.
+    pub ticks: u64,
+    /// Ticks the scenario asks for.
+    pub ticks_planned: u64,
+    pub period_s: f64,
+    /// All planned ticks ran (no divergence, no interruption).
+    pub completed: bool,
+    /// Completed, and |e1|, |e2| < bounded_limit_m from bounded_after_s on.
+    pub bounded: bool,
+    /// First time |e1| or |e2| exceeded divergence_limit_m, or null.
+    pub diverged_at_s: Option<f64>,
+    /// Time of the first model change (the split of the two RMS figures), or null.
+    pub change_at_s: Option<f64>,
+    /// RMS of [e1, e2, e3] over t < change_at_s (all ticks when there is no change).
+    pub rms_e_before_change: Option<[f64; 3]>,
+    /// RMS of [e1, e2, e3] over t >= change_at_s.
+    pub rms_e_after_change: Option<[f64; 3]>,
+    /// Largest |e1|, |e2|, |e3| from bounded_after_s on (the name keeps the paper's 2 s).
+    pub max_abs_e_after_2s: Option<[f64; 3]>,
+    /// Extremes of any weight over the run (adaptive only).
+    pub weights_min: Option<f64>,
+    pub weights_max: Option<f64>,
+    /// Mean of diag(P) at the first and the last tick (adaptive only).
+    pub p_mean_diag_first: Option<f64>,
+    pub p_mean_diag_last: Option<f64>,
+    /// Ticks on which each flag of `trace.csv` was set, by name.
+    pub flag_counts: std::collections::BTreeMap<&'static str, u64>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct RmsAccumulator {
+    sum_squares: [f64; 3],
+    count: u64,
+}
+
+impl RmsAccumulator {
+    fn add(&mut self, e: &[f64; 3]) {
+        for (sum, e) in self.sum_squares.iter_mut().zip(e) {
+            *sum += e * e;
+        }
+        self.count += 1;
+    }
+
+    fn rms(&self) -> Option<[f64; 3]> {
+        (self.count > 0).then(|| self.sum_squares.map(|s| (s / self.count as f64).sqrt()))
+    }
+}
+
+/// Accumulates a [`Summary`] from rows in tick order.
+#[derive(Debug, Clone)]
+pub struct SummaryBuilder {
+    controller: ControllerKind,
+    seed: u64,
+    ticks_planned: u64,
+    period_s: f64,
+    evaluation: EvaluationConfig,
+    change_tick: Option<u64>,
+    judged_from_tick: u64,
+    ticks: u64,
+    before: RmsAccumulator,
+    after: RmsAccumulator,
+    max_abs_judged: Option<[f64; 3]>,
+    weights: Option<(f64, f64)>,
+    p_mean_diag: Option<(f64, f64)>,
+    diverged_at_s: Option<f64>,
+    flag_counts: [u64; crate::flags::ALL.len()],
+}
+
+impl SummaryBuilder {
+    pub fn new(scenario: &Scenario, seed: u64) -> Self {
+        SummaryBuilder {
+            controller: scenario.controller.kind,
+            seed,
+            ticks_planned: scenario.ticks(),
+            period_s: scenario.timing.period_s,
+            evaluation: scenario.evaluation.clone(),
+            change_tick: scenario.first_change_tick(),
+            judged_from_tick: seconds_to_tick(
+                scenario.evaluation.bounded_after_s,
+                scenario.timing.period_s,
+            ),
+            ticks: 0,
+            before: RmsAccumulator::default(),
+            after: RmsAccumulator::default(),
+            max_abs_judged: None,
+            weights: None,
+            p_mean_diag: None,
+            diverged_at_s: None,
+            flag_counts: [0; crate::flags::ALL.len()],
+        }
+    }
+
+    /// Adds one row; `weight_extremes` is (min, max) of the weights after this tick's update.
+    pub fn push(&mut self, row: &TraceRow, weight_extremes: Option<(f64, f64)>) {
+        self.ticks += 1;
+        let e = &row.e;
+        match self.change_tick {
+            Some(change) if row.tick >= change => self.after.add(e),
+            _ => self.before.add(e),
+        }
+        if row.tick >= self.judged_from_tick {
+            let current = e.map(f64::abs);
+            let max = self.max_abs_judged.get_or_insert([0.0; 3]);
+            for (m, c) in max.iter_mut().zip(current) {
+                *m = m.max(c);
+            }
+        }
+        if let Some((lo, hi)) = weight_extremes.filter(|(lo, hi)| lo.is_finite() && hi.is_finite())
+        {
+            let range = self.weights.get_or_insert((lo, hi));
+            *range = (range.0.min(lo), range.1.max(hi));
+        }
+        if row.p_mean_diag.is_finite() {
+            let p = self
+                .p_mean_diag
+                .get_or_insert((row.p_mean_diag, row.p_mean_diag));
+            p.1 = row.p_mean_diag;
+        }
+        if self.diverged_at_s.is_none() && diverged(e, &self.evaluation) {
+            self.diverged_at_s = Some(row.t);
+        }
+        for (count, (bit, _)) in self.flag_counts.iter_mut().zip(crate::flags::ALL) {
+            *count += u64::from(row.flags & bit != 0);
+        }
+    }
+
+    pub fn finish(&self) -> Summary {
+        let completed = self.ticks == self.ticks_planned && self.diverged_at_s.is_none();
+        let limit = self.evaluation.bounded_limit_m;
+        let bounded = completed
+            && self
+                .max_abs_judged
+                .is_some_and(|m| m[0] < limit && m[1] < limit);
+        Summary {
+            controller: self.controller.as_str(),
+            seed: self.seed,
+            ticks: self.ticks,
+            ticks_planned: self.ticks_planned,
+            period_s: self.period_s,
+            completed,
+            bounded,
+            diverged_at_s: self.diverged_at_s,
+            change_at_s: self.change_tick.map(|k| k as f64 * self.period_s),
+            rms_e_before_change: self.before.rms(),
+            rms_e_after_change: self.after.rms(),
+            max_abs_e_after_2s: self.max_abs_judged,
+            weights_min: self.weights.map(|w| w.0),
+            weights_max: self.weights.map(|w| w.1),
+            p_mean_diag_first: self.p_mean_diag.map(|p| p.0),
+            p_mean_diag_last: self.p_mean_diag.map(|p| p.1),
+            flag_counts: crate::flags::ALL
+                .iter()
+                .zip(self.flag_counts)
+                .map(|((_, name), count)| (*name, count))
+                .collect(),
+        }
+    }
+}
