@@ -172,7 +172,7 @@ impl Scenario {
             file: file.to_path_buf(),
             field: String::new(),
             value: None,
-            reason: one_line(&e.to_string()),
+            reason: toml_reason(text, &e),
         })?;
         let scenario: Scenario = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let field = e.path().to_string();
@@ -180,7 +180,7 @@ impl Scenario {
                 file: file.to_path_buf(),
                 field: if field == "." { String::new() } else { field },
                 value: None,
-                reason: one_line(&e.into_inner().to_string()),
+                reason: toml_reason(text, &e.into_inner()),
             }
         })?;
         scenario.validate().map_err(|v| ConfigError {
@@ -334,6 +334,20 @@ fn check_count(field: &str, value: usize) -> Result<(), Invalid> {
     )
 }
 
-fn one_line(message: &str) -> String {
-    message.split_whitespace().collect::<Vec<_>>().join(" ")
+/// The parser's message on one line, with the line and column it points at.
+fn toml_reason(text: &str, error: &toml::de::Error) -> String {
+    let message = error
+        .message()
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ");
+    match error.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("{message} (line {line}, column {column})")
+        }
+        None => message,
+    }
 }

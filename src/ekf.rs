@@ -101,19 +101,36 @@ impl WeightEkf {
         let (m1, m2) = rest.split_at_mut(a);
         let (n0, n1, n2) = rows3(&self.downdate, a);
         let (g0, g1, g2) = rows3(&self.jacobian, a);
-        for (r, row) in self.p.chunks_exact_mut(a).enumerate() {
-            if self.downdate_pending {
-                let (n0r, n1r, n2r) = (n0[r], n1[r], n2[r]);
-                for c in 0..a {
-                    row[c] -= n0r * n0[c] + n1r * n1[c] + n2r * n2[c];
-                }
-            }
-            let (g0r, g1r, g2r) = (g0[r], g1[r], g2[r]);
+        let pending = if self.downdate_pending { 1.0 } else { 0.0 };
+        // Two rows per sweep over the columns: the N and M rows are loaded once for both.
+        let mut rows = self.p.chunks_exact_mut(2 * a);
+        for (pair, rows2) in (&mut rows).enumerate() {
+            let (row0, row1) = rows2.split_at_mut(a);
+            let (r0, r1) = (2 * pair, 2 * pair + 1);
+            let d0 = [n0[r0] * pending, n1[r0] * pending, n2[r0] * pending];
+            let d1 = [n0[r1] * pending, n1[r1] * pending, n2[r1] * pending];
+            let (j0, j1) = ([g0[r0], g1[r0], g2[r0]], [g0[r1], g1[r1], g2[r1]]);
             for c in 0..a {
-                let p = row[c];
-                m0[c] += g0r * p;
-                m1[c] += g1r * p;
-                m2[c] += g2r * p;
+                let p0 = row0[c] - (d0[0] * n0[c] + d0[1] * n1[c] + d0[2] * n2[c]);
+                let p1 = row1[c] - (d1[0] * n0[c] + d1[1] * n1[c] + d1[2] * n2[c]);
+                row0[c] = p0;
+                row1[c] = p1;
+                m0[c] = m0[c] + j0[0] * p0 + j1[0] * p1;
+                m1[c] = m1[c] + j0[1] * p0 + j1[1] * p1;
+                m2[c] = m2[c] + j0[2] * p0 + j1[2] * p1;
+            }
+        }
+        let last = rows.into_remainder();
+        if !last.is_empty() {
+            let r = a - 1;
+            let d = [n0[r] * pending, n1[r] * pending, n2[r] * pending];
+            let j = [g0[r], g1[r], g2[r]];
+            for c in 0..a {
+                let p = last[c] - (d[0] * n0[c] + d[1] * n1[c] + d[2] * n2[c]);
+                last[c] = p;
+                m0[c] += j[0] * p;
+                m1[c] += j[1] * p;
+                m2[c] += j[2] * p;
             }
         }
         self.downdate_pending = false;
@@ -179,6 +196,7 @@ impl WeightEkf {
         for i in 0..a {
             self.p[i * a + i] = self.p0;
         }
+        self.downdate.fill(0.0);
         self.downdate_pending = false;
         self.prepared = false;
     }
