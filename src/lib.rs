@@ -10,6 +10,7 @@
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
 
 pub mod cli;
+pub mod clock;
 pub mod config;
 pub mod control;
 pub mod ekf;
@@ -20,6 +21,7 @@ pub mod plant;
 pub mod reference;
 pub mod robot;
 pub mod run_folder;
+pub mod samples;
 pub mod sim;
 pub mod streams;
 pub mod summary;

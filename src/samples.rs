@@ -1,0 +1,230 @@
+//! The fixed-layout payloads the processes exchange over iceoryx2 shared memory, defined once.
+//! Every sample carries its tick and a CLOCK_MONOTONIC stamp taken just before sending.
+//! Layouts are pinned by a test: a change must be deliberate (and bump the type name's version).
+//! All fields are 8-byte values or explicit padding, so no byte of a sample is uninitialised.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::reference::ReferenceSample;
+use crate::robot;
+
+/// Plant -> everyone: the robot's pose q_k at the start of tick k.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.Pose.v1")]
+#[repr(C)]
+pub struct Pose {
+    pub tick: u64,
+    pub stamp_ns: u64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    /// Round trip of the previous tick: command k−1 received at the plant minus pose k−1's stamp
+    /// (0 when that command did not arrive in time).
+    pub command_latency_ns: u64,
+    /// Deadline misses so far in this run.
+    pub deadline_misses: u64,
+    /// Plant bits of [`crate::flags`] for this tick.
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Reference -> controller, logger, monitors: reference sample k, published one tick ahead.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.Reference.v1")]
+#[repr(C)]
+pub struct Reference {
+    pub tick: u64,
+    pub stamp_ns: u64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub w: f64,
+}
+
+/// Controller -> plant: the command u_k for the interval [k, k+1). Exactly one publisher.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.Command.v1")]
+#[repr(C)]
+pub struct Command {
+    pub tick: u64,
+    pub stamp_ns: u64,
+    pub v: f64,
+    pub w: f64,
+    /// Controller bits of [`crate::flags`] (DIVERGED tells the plant to end the run).
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Controller -> logger, monitors: what the controller computed on tick k.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.Status.v1")]
+#[repr(C)]
+pub struct Status {
+    pub tick: u64,
+    pub stamp_ns: u64,
+    /// Stamp of the pose this tick answered.
+    pub pose_stamp_ns: u64,
+    pub e: [f64; 3],
+    pub v: f64,
+    pub w: f64,
+    pub p_mean_diag: f64,
+    pub weight_min: f64,
+    pub weight_max: f64,
+    /// Time from having both inputs to the command being ready (EKF update, networks, law).
+    pub compute_ns: u64,
+    /// Time of the previous tick's deferred work (the pass over P), done after its command went out.
+    pub deferred_ns: u64,
+    /// Inputs rejected so far (non-finite, out of order, repeated).
+    pub rejected_inputs: u64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Plant -> everyone: where the run is. Published on start, at the end, and once a second.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.RunState.v1")]
+#[repr(C)]
+pub struct RunState {
+    pub stamp_ns: u64,
+    /// Last tick whose pose was published.
+    pub last_tick: u64,
+    pub ticks_planned: u64,
+    pub deadline_misses: u64,
+    /// One of the `RUN_*` constants.
+    pub state: u32,
+    pub _pad: u32,
+}
+
+pub const RUN_RUNNING: u32 = 1;
+/// Every planned tick ran.
+pub const RUN_FINISHED: u32 = 2;
+/// The controller reported divergence; the run stopped there.
+pub const RUN_DIVERGED: u32 = 3;
+/// Stopped by a signal (Ctrl-C, SIGTERM) before the end.
+pub const RUN_INTERRUPTED: u32 = 4;
+/// The plant gave up (lockstep: no command within the timeout).
+pub const RUN_FAILED: u32 = 5;
+
+/// Name of a `RUN_*` state, for summaries and messages.
+pub fn run_state_name(state: u32) -> &'static str {
+    match state {
+        RUN_RUNNING => "running",
+        RUN_FINISHED => "finished",
+        RUN_DIVERGED => "diverged",
+        RUN_INTERRUPTED => "interrupted",
+        RUN_FAILED => "failed",
+        _ => "unknown",
+    }
+}
+
+impl Pose {
+    pub fn pose(&self) -> robot::Pose {
+        robot::Pose {
+            x: self.x,
+            y: self.y,
+            theta: self.theta,
+        }
+    }
+}
+
+impl Reference {
+    pub fn from_sample(sample: &ReferenceSample, stamp_ns: u64) -> Self {
+        Reference {
+            tick: sample.tick,
+            stamp_ns,
+            x: sample.pose.x,
+            y: sample.pose.y,
+            theta: sample.pose.theta,
+            v: sample.v,
+            w: sample.w,
+        }
+    }
+
+    pub fn sample(&self) -> ReferenceSample {
+        ReferenceSample {
+            tick: self.tick,
+            pose: robot::Pose {
+                x: self.x,
+                y: self.y,
+                theta: self.theta,
+            },
+            v: self.v,
+            w: self.w,
+        }
+    }
+}
+
+impl Command {
+    pub fn command(&self) -> robot::Command {
+        robot::Command {
+            v: self.v,
+            w: self.w,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    #[test]
+    fn layouts_are_pinned() {
+        assert_eq!(size_of::<Pose>(), 64);
+        assert_eq!(
+            [
+                offset_of!(Pose, tick),
+                offset_of!(Pose, stamp_ns),
+                offset_of!(Pose, x),
+                offset_of!(Pose, theta)
+            ],
+            [0, 8, 16, 32]
+        );
+        assert_eq!(
+            [
+                offset_of!(Pose, command_latency_ns),
+                offset_of!(Pose, deadline_misses),
+                offset_of!(Pose, flags)
+            ],
+            [40, 48, 56]
+        );
+        assert_eq!(size_of::<Reference>(), 56);
+        assert_eq!(
+            [
+                offset_of!(Reference, x),
+                offset_of!(Reference, v),
+                offset_of!(Reference, w)
+            ],
+            [16, 40, 48]
+        );
+        assert_eq!(size_of::<Command>(), 40);
+        assert_eq!(
+            [
+                offset_of!(Command, v),
+                offset_of!(Command, w),
+                offset_of!(Command, flags)
+            ],
+            [16, 24, 32]
+        );
+        assert_eq!(size_of::<Status>(), 120);
+        assert_eq!(
+            [
+                offset_of!(Status, pose_stamp_ns),
+                offset_of!(Status, e),
+                offset_of!(Status, v),
+                offset_of!(Status, p_mean_diag),
+                offset_of!(Status, weight_max),
+                offset_of!(Status, compute_ns),
+                offset_of!(Status, rejected_inputs),
+                offset_of!(Status, flags),
+            ],
+            [16, 24, 48, 64, 80, 88, 104, 112]
+        );
+        assert_eq!(size_of::<RunState>(), 40);
+        assert_eq!(
+            [offset_of!(RunState, last_tick), offset_of!(RunState, state)],
+            [8, 32]
+        );
+    }
+}
