@@ -78,7 +78,7 @@ fn config_stem(path: &Path) -> String {
 
 fn single(scenario: &Scenario, seed: u64, out: PathBuf) -> Result<(), Failure> {
     let outcome = sim::run(scenario, seed);
-    run_folder::write_run(&out, scenario, &outcome.rows, &outcome.summary)?;
+    run_folder::write_run(&out, scenario, &outcome)?;
     println!("{}", describe(&outcome.summary));
     println!("run folder: {}", out.display());
     Ok(())
@@ -154,7 +154,7 @@ fn sweep(scenario: &Scenario, (first, last): (u64, u64), out: PathBuf) -> Result
     let failures = std::sync::Mutex::new(Vec::new());
     let outcomes: Vec<RunOutcome> = sim::sweep(scenario, &seeds, threads, |seed, outcome| {
         let dir = out.join(format!("seed-{seed}"));
-        if let Err(e) = run_folder::write_run(&dir, scenario, &outcome.rows, &outcome.summary) {
+        if let Err(e) = run_folder::write_run(&dir, scenario, outcome) {
             failures
                 .lock()
                 .unwrap_or_else(|p| p.into_inner())

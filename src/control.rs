@@ -97,6 +97,8 @@ pub struct ControlOutput {
     /// Extremes of the weight vector after this tick's update (NaN for the nominal controller).
     pub weight_min: f64,
     pub weight_max: f64,
+    /// Three weights followed over time (the paper's Figure 1 (d)); NaN for the nominal controller.
+    pub tracked_weights: [f64; 3],
     /// Bits of [`crate::flags`].
     pub flags: u32,
 }
@@ -225,6 +227,14 @@ impl AdaptiveController {
         }
     }
 
+    /// The weights of Figure 1 (d): w_1,1 of NN_f (first output, first sigmoid), the first entry
+    /// of s_f,1 (NN_f's first sigmoid), and w_11 of NN_G.
+    pub fn tracked_weights(&self) -> [f64; 3] {
+        let z = self.ekf.weights();
+        let f = &self.networks.f;
+        [z[0], z[f.outputs * f.hidden], z[f.weight_count()]]
+    }
+
     fn weight_extremes(&self) -> (f64, f64) {
         self.ekf
             .weights()
@@ -287,9 +297,13 @@ impl Controller {
             }
         };
         self.last_command = command;
-        let (p_mean_diag, (weight_min, weight_max)) = match &self.law {
-            Law::Adaptive(adaptive) => (adaptive.ekf.mean_diag(), adaptive.weight_extremes()),
-            Law::Nominal(_) => (f64::NAN, (f64::NAN, f64::NAN)),
+        let (p_mean_diag, (weight_min, weight_max), tracked_weights) = match &self.law {
+            Law::Adaptive(adaptive) => (
+                adaptive.ekf.mean_diag(),
+                adaptive.weight_extremes(),
+                adaptive.tracked_weights(),
+            ),
+            Law::Nominal(_) => (f64::NAN, (f64::NAN, f64::NAN), [f64::NAN; 3]),
         };
         ControlOutput {
             e,
@@ -297,6 +311,7 @@ impl Controller {
             p_mean_diag,
             weight_min,
             weight_max,
+            tracked_weights,
             flags: tick_flags,
         }
     }

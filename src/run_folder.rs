@@ -1,5 +1,6 @@
 //! The run folder every experiment writes: `trace.csv`, `summary.json`, `scenario.toml` (the
-//! scenario as run, seed included), and for a sweep `sweep.csv`. Files are only ever added.
+//! scenario as run, seed included), `weights.csv` (three weights over time), and for a sweep
+//! `sweep.csv`. Files are only ever added.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -8,13 +9,18 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::config::Scenario;
+use crate::sim::RunOutcome;
 use crate::summary::Summary;
-use crate::trace::{TraceRow, TraceWriter};
+use crate::trace::TraceWriter;
 
 pub const TRACE_FILE: &str = "trace.csv";
 pub const SUMMARY_FILE: &str = "summary.json";
 pub const SCENARIO_FILE: &str = "scenario.toml";
 pub const SWEEP_FILE: &str = "sweep.csv";
+pub const WEIGHTS_FILE: &str = "weights.csv";
+
+/// Header of `weights.csv`: the three weights of Figure 1 (d) after each tick's update.
+pub const WEIGHTS_HEADER: &str = "tick,w_f_1_1,s_f_1_1,w_g_11";
 
 /// `runs/<UTC timestamp>-<name>`: the default folder of a run.
 pub fn default_run_dir(name: &str) -> PathBuf {

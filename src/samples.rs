@@ -71,6 +71,8 @@ pub struct Status {
     pub p_mean_diag: f64,
     pub weight_min: f64,
     pub weight_max: f64,
+    /// The three weights of Figure 1 (d), see `AdaptiveController::tracked_weights`.
+    pub tracked_weights: [f64; 3],
     /// Time from having both inputs to the command being ready (EKF update, networks, law).
     pub compute_ns: u64,
     /// Time of the previous tick's deferred work (the pass over P), done after its command went out.
@@ -207,7 +209,7 @@ mod tests {
             ],
             [16, 24, 32]
         );
-        assert_eq!(size_of::<Status>(), 120);
+        assert_eq!(size_of::<Status>(), 144);
         assert_eq!(
             [
                 offset_of!(Status, pose_stamp_ns),
@@ -215,11 +217,12 @@ mod tests {
                 offset_of!(Status, v),
                 offset_of!(Status, p_mean_diag),
                 offset_of!(Status, weight_max),
+                offset_of!(Status, tracked_weights),
                 offset_of!(Status, compute_ns),
                 offset_of!(Status, rejected_inputs),
                 offset_of!(Status, flags),
             ],
-            [16, 24, 48, 64, 80, 88, 104, 112]
+            [16, 24, 48, 64, 80, 88, 112, 128, 136]
         );
         assert_eq!(size_of::<RunState>(), 40);
         assert_eq!(

@@ -13,6 +13,8 @@ use crate::trace::TraceRow;
 #[derive(Debug, Clone)]
 pub struct RunOutcome {
     pub rows: Vec<TraceRow>,
+    /// The three tracked weights after each tick's update (Figure 1 (d)), one entry per row.
+    pub tracked_weights: Vec<[f64; 3]>,
     pub summary: Summary,
 }
 
@@ -35,6 +37,7 @@ pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
     let mut summary = SummaryBuilder::new(scenario, seed);
     let ticks = scenario.ticks();
     let mut rows = Vec::with_capacity(ticks as usize);
+    let mut tracked_weights = Vec::with_capacity(ticks as usize);
     for tick in 0..ticks {
         let pose = plant.pose();
         let sample = reference.next_sample();
@@ -54,6 +57,7 @@ pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
         };
         summary.push(&row, Some((out.weight_min, out.weight_max)));
         rows.push(row);
+        tracked_weights.push(out.tracked_weights);
         if stop {
             break;
         }
