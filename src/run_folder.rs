@@ -65,21 +65,32 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, seed: u64) -> io::Result<
     std::fs::write(&path, text).map_err(|e| with_path(&path, e))
 }
 
-/// Writes a whole in-process run: trace, summary and scenario.
-pub fn write_run(
-    dir: &Path,
-    scenario: &Scenario,
-    rows: &[TraceRow],
-    summary: &Summary,
-) -> io::Result<()> {
+/// Opens `weights.csv` in `dir` and writes its header.
+pub fn weights_writer(dir: &Path) -> io::Result<BufWriter<File>> {
+    let path = dir.join(WEIGHTS_FILE);
+    let mut out = BufWriter::new(File::create(&path).map_err(|e| with_path(&path, e))?);
+    writeln!(out, "{WEIGHTS_HEADER}").map_err(|e| with_path(&path, e))?;
+    Ok(out)
+}
+
+/// One row of `weights.csv`.
+pub fn write_weights_row(out: &mut impl Write, tick: u64, weights: &[f64; 3]) -> io::Result<()> {
+    writeln!(out, "{tick},{},{},{}", weights[0], weights[1], weights[2])
+}
+
+/// Writes a whole in-process run: trace, tracked weights, summary and scenario.
+pub fn write_run(dir: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::Result<()> {
     create(dir)?;
     let mut trace = trace_writer(dir)?;
-    for row in rows {
+    let mut weights = weights_writer(dir)?;
+    for (row, tracked) in outcome.rows.iter().zip(&outcome.tracked_weights) {
         trace.write(row)?;
+        write_weights_row(&mut weights, row.tick, tracked)?;
     }
     trace.flush()?;
-    write_summary(dir, summary)?;
-    write_scenario(dir, scenario, summary.seed)
+    weights.flush()?;
+    write_summary(dir, &outcome.summary)?;
+    write_scenario(dir, scenario, outcome.summary.seed)
 }
 
 fn csv_option(value: Option<f64>) -> String {

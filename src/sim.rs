@@ -66,6 +66,7 @@ pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
     }
     RunOutcome {
         rows,
+        tracked_weights,
         summary: summary.finish(),
     }
 }
