@@ -55,3 +55,62 @@ pub fn exit_with(program: &str, result: Result<(), Failure>) -> ExitCode {
         }
     }
 }
+
+/// The arguments every process of the set takes: `CONFIG [--run NAME] [--seed N]`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ProcessArgs {
+    /// Scenario file, e.g. configs/paper.toml.
+    pub config: std::path::PathBuf,
+    /// Name of the run to join; distinct names isolate concurrent runs.
+    #[arg(long, default_value = crate::bus::DEFAULT_RUN)]
+    pub run: String,
+    /// Seed of every random draw (default: the scenario's `seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// What a process of the set starts from: the scenario, its seed and the run.
+pub struct ProcessSetup {
+    pub scenario: Scenario,
+    pub seed: u64,
+    pub run: crate::bus::RunName,
+}
+
+impl ProcessArgs {
+    pub fn setup(&self) -> Result<ProcessSetup, Failure> {
+        let run = crate::bus::RunName::new(&self.run).map_err(Failure::bad_input)?;
+        let scenario = load_scenario(&self.config)?;
+        let seed = self.seed.unwrap_or(scenario.seed);
+        Ok(ProcessSetup {
+            scenario,
+            seed,
+            run,
+        })
+    }
+}
+
+/// A flag that turns true on SIGINT, SIGTERM or SIGHUP (the process then stops in order).
+pub fn stop_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, Failure> {
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let setter = flag.clone();
+    ctrlc::set_handler(move || setter.store(true, std::sync::atomic::Ordering::SeqCst))
+        .map_err(|e| Failure::runtime(format!("installing the signal handler: {e}")))?;
+    Ok(flag)
+}
+
+/// The line a process prints on stdout once its ports are open (the supervisor waits for it).
+pub const READY_LINE: &str = "ready";
+
+/// Tells a waiting supervisor that this process is ready.
+pub fn announce_ready() {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{READY_LINE}");
+    let _ = out.flush();
+}
+
+impl From<crate::bus::BusError> for Failure {
+    fn from(e: crate::bus::BusError) -> Self {
+        Failure::runtime(e.0)
+    }
+}

@@ -20,6 +20,27 @@ pub struct Scenario {
     pub plant: PlantConfig,
     pub controller: ControllerConfig,
     pub evaluation: EvaluationConfig,
+    /// How the process set keeps time (optional section; defaults below).
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// Consecutive deadline misses the plant holds the last command for before braking (default 5).
+    pub max_consecutive_misses: u32,
+    /// Lockstep: how long the plant waits for a command before it gives the run up (default 5 s).
+    pub lockstep_timeout_s: f64,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        RealtimeConfig {
+            max_consecutive_misses: 5,
+            lockstep_timeout_s: 5.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -279,6 +300,10 @@ impl Scenario {
             e.divergence_limit_m,
             e.divergence_limit_m.is_finite() && e.divergence_limit_m > e.bounded_limit_m,
             "must be finite and larger than evaluation.bounded_limit_m",
+        )?;
+        positive(
+            "realtime.lockstep_timeout_s",
+            self.realtime.lockstep_timeout_s,
         )?;
         Ok(())
     }

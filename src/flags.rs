@@ -16,8 +16,13 @@ pub const DIVERGED: u32 = 1 << 5;
 /// The controller rejected this tick's input (non-finite pose or reference) and held its command.
 pub const INPUT_REJECTED: u32 = 1 << 6;
 
+/// The command for the previous interval missed its deadline: the plant held an older one (plant).
+pub const COMMAND_HELD: u32 = 1 << 7;
+/// The plant braked to a stop over the previous interval after too many consecutive misses (plant).
+pub const BRAKING: u32 = 1 << 8;
+
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 7] = [
+pub const ALL: [(u32, &str); 9] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -25,4 +30,6 @@ pub const ALL: [(u32, &str); 7] = [
     (EKF_RESET, "ekf_reset"),
     (DIVERGED, "diverged"),
     (INPUT_REJECTED, "input_rejected"),
+    (COMMAND_HELD, "command_held"),
+    (BRAKING, "braking"),
 ];

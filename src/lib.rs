@@ -9,20 +9,25 @@
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
 
+pub mod bus;
 pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod control;
 pub mod ekf;
 pub mod flags;
+pub mod launch;
 pub mod mlp;
 pub mod networks;
+pub mod pairing;
 pub mod plant;
+pub mod record;
 pub mod reference;
 pub mod robot;
 pub mod run_folder;
 pub mod samples;
 pub mod sim;
+pub mod stats;
 pub mod streams;
 pub mod summary;
 pub mod trace;

@@ -8,7 +8,7 @@ use rand_distr::{Distribution, Normal};
 use crate::config::{Scenario, seconds_to_tick};
 use crate::reference::ReferenceGenerator;
 use crate::robot::{Command, Pose};
-use crate::streams;
+use crate::{flags, streams};
 
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -76,5 +76,71 @@ impl Plant {
             theta: theta + scaled * command.w + noise[2],
         };
         self.tick += 1;
+    }
+}
+
+/// The plant's rule for commands that miss their deadline: hold the last command, count the
+/// misses, and after `max_consecutive_misses` in a row brake to a stop until commands come back.
+#[derive(Debug, Clone)]
+pub struct CommandHold {
+    max_consecutive_misses: u32,
+    consecutive_misses: u32,
+    total_misses: u64,
+    last: Command,
+}
+
+impl CommandHold {
+    pub fn new(max_consecutive_misses: u32) -> Self {
+        CommandHold {
+            max_consecutive_misses,
+            consecutive_misses: 0,
+            total_misses: 0,
+            last: Command::default(),
+        }
+    }
+
+    /// The command to apply over the interval that is ending, given what arrived for it, and the
+    /// flags to report on the next pose ([`flags::COMMAND_HELD`], [`flags::BRAKING`]).
+    pub fn resolve(&mut self, arrived: Option<Command>) -> (Command, u32) {
+        match arrived {
+            Some(command) => {
+                self.consecutive_misses = 0;
+                self.last = command;
+                (command, 0)
+            }
+            None => {
+                self.consecutive_misses += 1;
+                self.total_misses += 1;
+                if self.consecutive_misses > self.max_consecutive_misses {
+                    (Command::default(), flags::COMMAND_HELD | flags::BRAKING)
+                } else {
+                    (self.last, flags::COMMAND_HELD)
+                }
+            }
+        }
+    }
+
+    pub fn total_misses(&self) -> u64 {
+        self.total_misses
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn holds_then_brakes_then_recovers() {
+        let mut hold = CommandHold::new(2);
+        let go = Command { v: 1.0, w: 0.5 };
+        assert_eq!(hold.resolve(Some(go)), (go, 0));
+        assert_eq!(hold.resolve(None), (go, flags::COMMAND_HELD));
+        assert_eq!(hold.resolve(None), (go, flags::COMMAND_HELD));
+        let (braked, bits) = hold.resolve(None);
+        assert_eq!(braked, Command::default());
+        assert_eq!(bits, flags::COMMAND_HELD | flags::BRAKING);
+        let back = Command { v: 0.2, w: 0.0 };
+        assert_eq!(hold.resolve(Some(back)), (back, 0));
+        assert_eq!(hold.total_misses(), 3);
     }
 }

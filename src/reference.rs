@@ -47,6 +47,11 @@ impl ReferenceGenerator {
         generator
     }
 
+    /// Tick of the sample [`Self::next_sample`] returns next.
+    pub fn next_tick(&self) -> u64 {
+        self.next_tick
+    }
+
     /// Position on the figure of eight at time t, eq (37).
     pub fn position(&self, t: f64) -> (f64, f64) {
         let s = &self.shape;

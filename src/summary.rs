@@ -174,3 +174,29 @@ impl SummaryBuilder {
         }
     }
 }
+
+/// `summary.json` of a run of the process set: the common fields plus what only a real-time,
+/// multi-process run has. Written by the logger; the supervisor adds `peak_rss_kib`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessSetSummary {
+    #[serde(flatten)]
+    pub run: Summary,
+    /// "realtime" (the plant paces ticks on the clock) or "lockstep" (on the commands).
+    pub mode: &'static str,
+    /// How the run ended: finished, diverged, interrupted, failed (or unknown: no word from the plant).
+    pub run_state: &'static str,
+    /// The run was stopped before its end (signal, or the logger stopped early).
+    pub interrupted: bool,
+    /// Ticks whose command had not reached the plant by the next tick.
+    pub deadline_misses: u64,
+    /// Pose publish (plant) to command receive (plant), per tick.
+    pub latency_us: Option<crate::stats::Percentiles>,
+    /// |actual tick period − T| from the pose stamps (real time only).
+    pub tick_period_deviation_us: Option<crate::stats::Percentiles>,
+    /// The controller's compute time per tick (EKF update, networks, law), as it reported.
+    pub controller_compute_us: Option<crate::stats::Percentiles>,
+    /// Ticks the logger never got complete (pose, reference and status).
+    pub missing_ticks: u64,
+    /// Samples received per topic.
+    pub samples_received: std::collections::BTreeMap<&'static str, u64>,
+}

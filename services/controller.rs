@@ -1,0 +1,128 @@
+//! `controller`: the adaptive (or nominal) controller of a run. Woken by a WaitSet when a pose or
+//! reference arrives, pairs them by tick, steps the library's controller, publishes the command
+//! and a status sample, then does the step's deferred work (the EKF's pass over P).
+
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use clap::Parser;
+use iceoryx2::prelude::CallbackProgression;
+use neuroadaptive::bus::{self, Publisher, Subscriber};
+use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::clock::monotonic_ns;
+use neuroadaptive::control::Controller;
+use neuroadaptive::pairing::TickPairer;
+use neuroadaptive::samples::{self, RUN_RUNNING};
+use neuroadaptive::{flags, summary};
+
+/// Tracking controller of a run: pose + reference in, command out, one tick at a time.
+#[derive(Parser, Debug)]
+struct Args {
+    #[command(flatten)]
+    process: ProcessArgs,
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let setup = args.process.setup()?;
+    let scenario = &setup.scenario;
+    let stop = stop_flag()?;
+    let node = bus::node(&setup.run, "controller")?;
+    let commands = Publisher::open(&node, &bus::COMMAND).map_err(|e| {
+        Failure::runtime(format!(
+            "run `{}` already has a controller (only one may command the plant): {e}",
+            setup.run
+        ))
+    })?;
+    let statuses = Publisher::open(&node, &bus::STATUS)?;
+    let poses = Subscriber::open(&node, &bus::POSE)?;
+    let references = Subscriber::open(&node, &bus::REFERENCE)?;
+    let states = Subscriber::open(&node, &bus::RUN_STATE)?;
+    let waitset = bus::waitset()?;
+    let _pose_guard = waitset
+        .attach_notification(poses.listener())
+        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+    let _reference_guard = waitset
+        .attach_notification(references.listener())
+        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+    let _state_guard = waitset
+        .attach_notification(states.listener())
+        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+
+    let mut controller = Controller::new(scenario, setup.seed);
+    let mut pairer = TickPairer::default();
+    let (mut rejected, mut deferred_ns) = (0u64, 0u64);
+    announce_ready();
+    while !stop.load(Ordering::SeqCst) {
+        // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_millis(100),
+            )
+            .map_err(|e| Failure::runtime(format!("waitset: {e:?}")))?;
+        for subscriber_events in [
+            poses.drain_events(),
+            references.drain_events(),
+            states.drain_events(),
+        ] {
+            subscriber_events?;
+        }
+        while let Some(reference) = references.receive()? {
+            rejected += u64::from(pairer.push_reference(reference).is_err());
+        }
+        while let Some(pose) = poses.receive()? {
+            rejected += u64::from(pairer.push_pose(pose).is_err());
+        }
+        while let Some((pose, reference)) = pairer.take_pair() {
+            let started = monotonic_ns();
+            let out = controller.step(&pose.pose(), &reference.sample());
+            let e = [out.e.x, out.e.y, out.e.z];
+            let tick_flags = out.flags
+                | if summary::diverged(&e, &scenario.evaluation) {
+                    flags::DIVERGED
+                } else {
+                    0
+                };
+            let sent = monotonic_ns();
+            commands.send(samples::Command {
+                tick: pose.tick,
+                stamp_ns: sent,
+                v: out.command.v,
+                w: out.command.w,
+                flags: tick_flags,
+                _pad: 0,
+            })?;
+            statuses.send(samples::Status {
+                tick: pose.tick,
+                stamp_ns: monotonic_ns(),
+                pose_stamp_ns: pose.stamp_ns,
+                e,
+                v: out.command.v,
+                w: out.command.w,
+                p_mean_diag: out.p_mean_diag,
+                weight_min: out.weight_min,
+                weight_max: out.weight_max,
+                tracked_weights: out.tracked_weights,
+                compute_ns: sent - started,
+                deferred_ns,
+                rejected_inputs: rejected,
+                flags: tick_flags,
+                _pad: 0,
+            })?;
+            let deferred_start = monotonic_ns();
+            controller.finish_tick();
+            deferred_ns = monotonic_ns() - deferred_start;
+        }
+        while let Some(state) = states.receive()? {
+            if state.state != RUN_RUNNING {
+                return Ok(());
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    exit_with("controller", run(Args::parse()))
+}

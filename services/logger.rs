@@ -1,0 +1,210 @@
+//! `logger`: subscribes to every topic of a run and writes its run folder (trace.csv,
+//! weights.csv, summary.json, scenario.toml), the same contract as `sim`, plus what only a
+//! process-set run has (deadline misses, latency, jitter, missing ticks).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use iceoryx2::prelude::CallbackProgression;
+use neuroadaptive::bus::{self, Subscriber};
+use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::record::{AssembledTick, TickAssembler};
+use neuroadaptive::run_folder;
+use neuroadaptive::samples::{self, RUN_RUNNING, run_state_name};
+use neuroadaptive::stats::DurationHistogram;
+use neuroadaptive::summary::{ProcessSetSummary, SummaryBuilder};
+
+/// Records a run of the process set into a run folder.
+#[derive(Parser, Debug)]
+struct Args {
+    #[command(flatten)]
+    process: ProcessArgs,
+    /// Run folder (default: runs/<timestamp>-<run>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Planned run length in seconds, as given to the plant (default: the scenario's).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// The plant runs in lockstep (the tick period is then not measured).
+    #[arg(long)]
+    lockstep: bool,
+}
+
+/// After the plant's final word, how long to wait for the last samples.
+const DRAIN_GRACE: Duration = Duration::from_secs(2);
+
+/// The run folder being written and everything the logger accumulates.
+struct Recorder {
+    trace: neuroadaptive::trace::TraceWriter<std::io::BufWriter<std::fs::File>>,
+    weights: std::io::BufWriter<std::fs::File>,
+    summary: SummaryBuilder,
+    period_ns: i64,
+    lockstep: bool,
+    latency: DurationHistogram,
+    period_deviation: DurationHistogram,
+    compute: DurationHistogram,
+    last_pose_stamp: Option<u64>,
+    received: BTreeMap<&'static str, u64>,
+    final_state: Option<samples::RunState>,
+    deadline_misses: u64,
+}
+
+impl Recorder {
+    fn count(&mut self, topic: &'static str) {
+        *self.received.entry(topic).or_insert(0) += 1;
+    }
+
+    fn record(&mut self, tick: &AssembledTick) -> std::io::Result<()> {
+        self.trace.write(&tick.row)?;
+        run_folder::write_weights_row(
+            &mut self.weights,
+            tick.row.tick,
+            &tick.status.tracked_weights,
+        )?;
+        self.summary.push(
+            &tick.row,
+            Some((tick.status.weight_min, tick.status.weight_max)),
+        );
+        self.compute.record_ns(tick.status.compute_ns);
+        if let (Some(previous), false) = (self.last_pose_stamp, self.lockstep) {
+            let deviation =
+                (tick.pose.stamp_ns as i64 - previous as i64 - self.period_ns).unsigned_abs();
+            self.period_deviation.record_ns(deviation);
+        }
+        self.last_pose_stamp = Some(tick.pose.stamp_ns);
+        Ok(())
+    }
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let setup = args.process.setup()?;
+    let mut scenario = setup.scenario.clone();
+    if let Some(duration) = args.duration {
+        scenario.timing.duration_s = duration;
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| run_folder::default_run_dir(setup.run.as_str()));
+    let stop = stop_flag()?;
+    let node = bus::node(&setup.run, "logger")?;
+    let poses = Subscriber::open(&node, &bus::POSE)?;
+    let references = Subscriber::open(&node, &bus::REFERENCE)?;
+    let commands = Subscriber::open(&node, &bus::COMMAND)?;
+    let statuses = Subscriber::open(&node, &bus::STATUS)?;
+    let states = Subscriber::open(&node, &bus::RUN_STATE)?;
+    let waitset = bus::waitset()?;
+    let _status_guard = waitset
+        .attach_notification(statuses.listener())
+        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+    let _state_guard = waitset
+        .attach_notification(states.listener())
+        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+
+    run_folder::create(&out)?;
+    run_folder::write_scenario(&out, &scenario, setup.seed)?;
+    let mut recorder = Recorder {
+        trace: run_folder::trace_writer(&out)?,
+        weights: run_folder::weights_writer(&out)?,
+        summary: SummaryBuilder::new(&scenario, setup.seed),
+        period_ns: (scenario.timing.period_s * 1e9).round() as i64,
+        lockstep: args.lockstep,
+        latency: DurationHistogram::default(),
+        period_deviation: DurationHistogram::default(),
+        compute: DurationHistogram::default(),
+        last_pose_stamp: None,
+        received: BTreeMap::new(),
+        final_state: None,
+        deadline_misses: 0,
+    };
+    let mut assembler = TickAssembler::new(scenario.timing.period_s);
+    announce_ready();
+
+    let mut final_seen_at: Option<Instant> = None;
+    let interrupted_by_signal = loop {
+        if stop.load(Ordering::SeqCst) {
+            break true;
+        }
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_millis(100),
+            )
+            .map_err(|e| Failure::runtime(format!("waitset: {e:?}")))?;
+        statuses.drain_events()?;
+        states.drain_events()?;
+        while let Some(pose) = poses.receive()? {
+            recorder.count("pose");
+            if pose.command_latency_ns > 0 {
+                recorder.latency.record_ns(pose.command_latency_ns);
+            }
+            recorder.deadline_misses = recorder.deadline_misses.max(pose.deadline_misses);
+            assembler.push_pose(pose);
+        }
+        while let Some(reference) = references.receive()? {
+            recorder.count("reference");
+            assembler.push_reference(reference);
+        }
+        while let Some(status) = statuses.receive()? {
+            recorder.count("status");
+            assembler.push_status(status);
+        }
+        while commands.receive()?.is_some() {
+            recorder.count("command");
+        }
+        while let Some(state) = states.receive()? {
+            recorder.count("run_state");
+            recorder.deadline_misses = recorder.deadline_misses.max(state.deadline_misses);
+            if state.state != RUN_RUNNING {
+                recorder.final_state = Some(state);
+                final_seen_at.get_or_insert_with(Instant::now);
+            }
+        }
+        while let Some(tick) = assembler.pop_ready() {
+            recorder.record(&tick)?;
+        }
+        if let (Some(state), Some(seen)) = (recorder.final_state, final_seen_at) {
+            if assembler.next_tick() > state.last_tick || seen.elapsed() > DRAIN_GRACE {
+                break false;
+            }
+        }
+    };
+    let last_tick = recorder.final_state.map(|s| s.last_tick);
+    for tick in assembler.finish(last_tick) {
+        recorder.record(&tick)?;
+    }
+    recorder.trace.flush()?;
+    recorder.weights.flush()?;
+    let run_state = recorder
+        .final_state
+        .map_or("unknown", |s| run_state_name(s.state));
+    let result = ProcessSetSummary {
+        run: recorder.summary.finish(),
+        mode: if args.lockstep {
+            "lockstep"
+        } else {
+            "realtime"
+        },
+        run_state,
+        interrupted: interrupted_by_signal || run_state == "interrupted",
+        deadline_misses: recorder.deadline_misses,
+        latency_us: recorder.latency.percentiles_us(),
+        tick_period_deviation_us: recorder.period_deviation.percentiles_us(),
+        controller_compute_us: recorder.compute.percentiles_us(),
+        missing_ticks: assembler.missing_ticks(),
+        samples_received: recorder.received,
+    };
+    run_folder::write_summary(&out, &result)?;
+    let mut stdout = std::io::stdout().lock();
+    let _ = writeln!(stdout, "run folder written: {}", out.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    exit_with("logger", run(Args::parse()))
+}

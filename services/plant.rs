@@ -1,0 +1,177 @@
+//! `plant`: the simulated robot of a run. Paces the ticks (real time on absolute deadlines, or
+//! lockstep on the commands), applies the latest command, integrates, publishes the pose.
+
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use neuroadaptive::bus::{self, Publisher, Subscriber};
+use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::clock::{TickClock, monotonic_ns};
+use neuroadaptive::plant::{CommandHold, Plant};
+use neuroadaptive::samples::{
+    self, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING,
+};
+use neuroadaptive::{flags, sim};
+
+/// Simulated unicycle: publishes pose k on tick k, applies command k over [k, k+1).
+#[derive(Parser, Debug)]
+struct Args {
+    #[command(flatten)]
+    process: ProcessArgs,
+    /// Wait for command k instead of the clock (as fast as the loop goes, deterministic).
+    #[arg(long)]
+    lockstep: bool,
+    /// Run length in seconds (default: the scenario's timing.duration_s).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// Longest single wait, so that a stop request is seen promptly.
+const POLL: Duration = Duration::from_millis(50);
+
+/// What arrived for tick k: the command and its round trip from the pose's stamp.
+struct Arrival {
+    command: samples::Command,
+    latency_ns: u64,
+}
+
+/// Waits for command `tick`: until the next deadline in real time, up to `timeout` in lockstep.
+/// In real time it returns at the deadline, so that tick k+1 starts on time.
+fn await_command(
+    commands: &Subscriber<samples::Command>,
+    tick: u64,
+    pose_stamp_ns: u64,
+    deadline: Option<(&TickClock, u64)>,
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<Option<Arrival>, Failure> {
+    let started = Instant::now();
+    let mut arrival = None;
+    loop {
+        while let Some(command) = commands.receive()? {
+            if command.tick == tick && arrival.is_none() {
+                arrival = Some(Arrival {
+                    command,
+                    latency_ns: monotonic_ns().saturating_sub(pose_stamp_ns),
+                });
+            }
+        }
+        let remaining = match deadline {
+            Some((clock, next_tick)) => clock.until(next_tick),
+            None if arrival.is_some() => return Ok(arrival),
+            None => timeout.saturating_sub(started.elapsed()),
+        };
+        if remaining.is_zero() || stop.load(Ordering::SeqCst) {
+            return Ok(arrival);
+        }
+        if arrival.is_some() {
+            std::thread::sleep(remaining.min(POLL));
+        } else {
+            commands.wait(remaining.min(POLL))?;
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let setup = args.process.setup()?;
+    let scenario = &setup.scenario;
+    let period = scenario.timing.period_s;
+    let ticks = match args.duration {
+        Some(d) if d.is_finite() && d >= period => (d / period).round() as u64,
+        Some(d) => {
+            return Err(Failure::bad_input(format!(
+                "--duration {d}: must be at least one period ({period} s)"
+            )));
+        }
+        None => scenario.ticks(),
+    };
+    let stop = stop_flag()?;
+    let node = bus::node(&setup.run, "plant")?;
+    let poses = Publisher::open(&node, &bus::POSE)?;
+    let states = Publisher::open(&node, &bus::RUN_STATE)?;
+    let commands = Subscriber::open(&node, &bus::COMMAND)?;
+    let mut plant = Plant::new(scenario, setup.seed);
+    let mut hold = CommandHold::new(scenario.realtime.max_consecutive_misses);
+    let lockstep_timeout = Duration::from_secs_f64(scenario.realtime.lockstep_timeout_s);
+    let ticks_per_second = (1.0 / period).round().max(1.0) as u64;
+    let publish_state = |last_tick: u64, misses: u64, state: u32| {
+        states.send(samples::RunState {
+            stamp_ns: monotonic_ns(),
+            last_tick,
+            ticks_planned: ticks,
+            deadline_misses: misses,
+            state,
+            _pad: 0,
+        })
+    };
+    announce_ready();
+
+    let clock = TickClock::starting_now(Duration::from_secs_f64(period));
+    let (mut interval_flags, mut latency_ns, mut outcome, mut last_tick) = (0, 0, RUN_FINISHED, 0);
+    publish_state(0, 0, RUN_RUNNING)?;
+    for tick in 0..ticks {
+        if stop.load(Ordering::SeqCst) {
+            outcome = RUN_INTERRUPTED;
+            break;
+        }
+        let q = plant.pose();
+        let pose = samples::Pose {
+            tick,
+            stamp_ns: monotonic_ns(),
+            x: q.x,
+            y: q.y,
+            theta: q.theta,
+            command_latency_ns: latency_ns,
+            deadline_misses: hold.total_misses(),
+            flags: interval_flags | sim::plant_flags(&plant),
+            _pad: 0,
+        };
+        poses.send(pose)?;
+        last_tick = tick;
+        if tick % ticks_per_second == 0 && tick > 0 {
+            publish_state(tick, hold.total_misses(), RUN_RUNNING)?;
+        }
+        let deadline = (!args.lockstep).then_some((&clock, tick + 1));
+        let arrival = await_command(
+            &commands,
+            tick,
+            pose.stamp_ns,
+            deadline,
+            lockstep_timeout,
+            &stop,
+        )?;
+        if args.lockstep && arrival.is_none() {
+            outcome = if stop.load(Ordering::SeqCst) {
+                RUN_INTERRUPTED
+            } else {
+                RUN_FAILED
+            };
+            break;
+        }
+        if arrival
+            .as_ref()
+            .is_some_and(|a| a.command.flags & flags::DIVERGED != 0)
+        {
+            outcome = RUN_DIVERGED;
+            break;
+        }
+        let (applied, bits) = hold.resolve(arrival.as_ref().map(|a| a.command.command()));
+        interval_flags = bits;
+        latency_ns = arrival.map_or(0, |a| a.latency_ns);
+        plant.step(applied);
+    }
+    publish_state(last_tick, hold.total_misses(), outcome)?;
+    match outcome {
+        RUN_FAILED => Err(Failure::runtime(format!(
+            "no command for tick {last_tick} within {} s (lockstep): is the controller running for run `{}`?",
+            scenario.realtime.lockstep_timeout_s, setup.run
+        ))),
+        _ => Ok(()),
+    }
+}
+
+fn main() -> ExitCode {
+    exit_with("plant", run(Args::parse()))
+}

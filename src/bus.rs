@@ -1,0 +1,416 @@
+//! The iceoryx2 topology of a run, in one place: run names and their isolation, the services
+//! (publish-subscribe plus an event service of the same name for wake-up), their limits, and
+//! typed publisher/subscriber pairs. Every process opens the services through these functions,
+//! so the settings always match (on open, mismatching settings are an error in iceoryx2).
+
+use std::fmt;
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::*;
+
+use crate::samples;
+
+/// The run name `--run` defaults to.
+pub const DEFAULT_RUN: &str = "main";
+
+/// Subscribers each topic admits: logger, supervisor, controller/plant/reference, the latency
+/// harness and at least 8 monitors.
+pub const MAX_SUBSCRIBERS: usize = 16;
+/// Nodes a run may have: the four processes, the supervisor, a harness and the monitors.
+pub const MAX_NODES: usize = 24;
+/// Samples a subscriber can hold before the oldest is overwritten: a few seconds of ticks,
+/// so the logger never loses one even in lockstep bursts.
+pub const SUBSCRIBER_BUFFER: usize = 1024;
+
+/// A validated run name: 1-40 ASCII letters, digits and '-'. The iceoryx2 prefix of the run is
+/// derived from it, and since '_' cannot occur in a name, no run's prefix is a prefix of another's.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunName(String);
+
+impl RunName {
+    pub fn new(name: &str) -> Result<Self, String> {
+        let valid = (1..=40).contains(&name.len())
+            && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-');
+        if valid {
+            Ok(RunName(name.to_string()))
+        } else {
+            Err(format!(
+                "run name `{name}` is not valid: use 1 to 40 ASCII letters, digits and '-' (it names shared-memory files)"
+            ))
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// Prefix of every iceoryx2 file of this run (shared memory and the root path).
+    pub fn prefix(&self) -> String {
+        format!("na_{}_", self.0)
+    }
+}
+
+impl fmt::Display for RunName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Something on the bus failed; the message says what, for which run and service.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusError(pub String);
+
+impl fmt::Display for BusError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BusError {}
+
+fn bus_error(what: impl fmt::Display, error: impl Debug) -> BusError {
+    BusError(format!("{what}: {error:?}"))
+}
+
+/// The iceoryx2 configuration of a run: its own prefix, so runs never see each other.
+pub fn config(run: &RunName) -> Result<Config, BusError> {
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(run.prefix().as_bytes())
+        .map_err(|e| bus_error(format!("prefix of run {run}"), e))?;
+    Ok(config)
+}
+
+/// A node of the run. Signal handling is left to the process (ctrlc), see `../shared/notes`.
+pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
+    let node_name: NodeName = name
+        .try_into()
+        .map_err(|e| bus_error(format!("node name {name}"), e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&config(run)?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| bus_error(format!("creating node {name} of run {run}"), e))
+}
+
+/// A WaitSet that leaves signals to the process.
+pub fn waitset() -> Result<WaitSet<ipc::Service>, BusError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| bus_error("creating a waitset", e))
+}
+
+/// One topic: its service name, payload type and how many may publish.
+pub struct Topic<T> {
+    pub name: &'static str,
+    pub max_publishers: usize,
+    _payload: std::marker::PhantomData<T>,
+}
+
+impl<T> Topic<T> {
+    const fn new(name: &'static str, max_publishers: usize) -> Self {
+        Topic {
+            name,
+            max_publishers,
+            _payload: std::marker::PhantomData,
+        }
+    }
+}
+
+/// q_k from the plant.
+pub const POSE: Topic<samples::Pose> = Topic::new("neuroadaptive/pose", 1);
+/// Reference sample k, one tick ahead, from the reference generator.
+pub const REFERENCE: Topic<samples::Reference> = Topic::new("neuroadaptive/reference", 1);
+/// u_k to the plant: exactly one publisher may command it.
+pub const COMMAND: Topic<samples::Command> = Topic::new("neuroadaptive/command", 1);
+/// The controller's report of each tick.
+pub const STATUS: Topic<samples::Status> = Topic::new("neuroadaptive/status", 1);
+/// Where the run is (running, finished, ...), from the plant.
+pub const RUN_STATE: Topic<samples::RunState> = Topic::new("neuroadaptive/run_state", 1);
+
+/// Every service name of a run (for listings and cleanup).
+pub const SERVICE_NAMES: [&str; 5] = [
+    POSE.name,
+    REFERENCE.name,
+    COMMAND.name,
+    STATUS.name,
+    RUN_STATE.name,
+];
+
+type PubSub<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+fn service_name(name: &str) -> Result<ServiceName, BusError> {
+    name.try_into()
+        .map_err(|e| bus_error(format!("service name {name}"), e))
+}
+
+fn open_pubsub<T: Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    topic: &Topic<T>,
+) -> Result<PubSub<T>, BusError> {
+    node.service_builder(&service_name(topic.name)?)
+        .publish_subscribe::<T>()
+        .max_publishers(topic.max_publishers)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| bus_error(format!("opening service {}", topic.name), e))
+}
+
+fn open_event<T>(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<EventService, BusError> {
+    node.service_builder(&service_name(topic.name)?)
+        .event()
+        .max_notifiers(topic.max_publishers + 1)
+        .max_listeners(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| bus_error(format!("opening event service {}", topic.name), e))
+}
+
+/// Creates (or opens) every service of the run with its limits: what the supervisor does first.
+pub fn create_services(node: &Node<ipc::Service>) -> Result<ServiceHandles, BusError> {
+    Ok(ServiceHandles {
+        _pose: (open_pubsub(node, &POSE)?, open_event(node, &POSE)?),
+        _reference: (
+            open_pubsub(node, &REFERENCE)?,
+            open_event(node, &REFERENCE)?,
+        ),
+        _command: (open_pubsub(node, &COMMAND)?, open_event(node, &COMMAND)?),
+        _status: (open_pubsub(node, &STATUS)?, open_event(node, &STATUS)?),
+        _run_state: (
+            open_pubsub(node, &RUN_STATE)?,
+            open_event(node, &RUN_STATE)?,
+        ),
+    })
+}
+
+/// Keeps the run's services alive while held.
+pub struct ServiceHandles {
+    _pose: (PubSub<samples::Pose>, EventService),
+    _reference: (PubSub<samples::Reference>, EventService),
+    _command: (PubSub<samples::Command>, EventService),
+    _status: (PubSub<samples::Status>, EventService),
+    _run_state: (PubSub<samples::RunState>, EventService),
+}
+
+/// Publishes samples of one topic and wakes its listeners.
+pub struct Publisher<T: Debug + Copy + ZeroCopySend + 'static> {
+    name: &'static str,
+    publisher: IoxPublisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    _service: PubSub<T>,
+    _event: EventService,
+}
+
+impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
+    /// Opens the topic for publishing; fails when its publisher limit is reached.
+    pub fn open(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
+        let service = open_pubsub(node, topic)?;
+        let event = open_event(node, topic)?;
+        let publisher = service.publisher_builder().create().map_err(|e| {
+            bus_error(
+                format!(
+                    "publishing on {} (at most {} publisher(s) per run)",
+                    topic.name, topic.max_publishers
+                ),
+                e,
+            )
+        })?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| bus_error(format!("notifier of {}", topic.name), e))?;
+        Ok(Publisher {
+            name: topic.name,
+            publisher,
+            notifier,
+            _service: service,
+            _event: event,
+        })
+    }
+
+    /// Sends a copy of `sample` and notifies the listeners.
+    pub fn send(&self, sample: T) -> Result<(), BusError> {
+        self.publisher
+            .send_copy(sample)
+            .map_err(|e| bus_error(format!("sending on {}", self.name), e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| bus_error(format!("notifying {}", self.name), e))?;
+        Ok(())
+    }
+}
+
+/// Receives samples of one topic; its listener wakes a waiting process when one arrives.
+pub struct Subscriber<T: Debug + Copy + ZeroCopySend + 'static> {
+    name: &'static str,
+    subscriber: IoxSubscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    _service: PubSub<T>,
+    _event: EventService,
+}
+
+impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
+    pub fn open(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
+        let service = open_pubsub(node, topic)?;
+        let event = open_event(node, topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| bus_error(format!("subscribing to {}", topic.name), e))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| bus_error(format!("listener of {}", topic.name), e))?;
+        Ok(Subscriber {
+            name: topic.name,
+            subscriber,
+            listener,
+            _service: service,
+            _event: event,
+        })
+    }
+
+    /// The next received sample, if any (a copy: the shared-memory slot is released at once).
+    pub fn receive(&self) -> Result<Option<T>, BusError> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => Ok(Some(*sample)),
+            Ok(None) => Ok(None),
+            Err(e) => Err(bus_error(format!("receiving on {}", self.name), e)),
+        }
+    }
+
+    /// Consumes pending wake-ups (call after waking, before receiving).
+    pub fn drain_events(&self) -> Result<(), BusError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| bus_error(format!("listener of {}", self.name), e))
+    }
+
+    /// Blocks until a wake-up arrives, `timeout` passes or a signal interrupts the wait,
+    /// consuming the wake-ups.
+    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(bus_error(format!("waiting on {}", self.name), e)),
+        }
+    }
+
+    /// The listener, to attach to a WaitSet.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+}
+
+/// Nodes of the run that are alive right now, as (name, pid).
+pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
+    let mut alive = Vec::new();
+    Node::<ipc::Service>::list(&config(run)?, |state| {
+        if let NodeState::Alive(view) = &state {
+            if let Some(details) = view.details() {
+                alive.push((
+                    details.name().to_string(),
+                    details.process_id().value() as u32,
+                ));
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| bus_error(format!("listing the nodes of run {run}"), e))?;
+    Ok(alive)
+}
+
+/// Removes what dead nodes of the run left behind (a process killed with SIGKILL).
+/// Returns how many dead nodes were cleaned up.
+pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, BusError> {
+    let mut cleaned = 0;
+    Node::<ipc::Service>::list(&config(run)?, |state| {
+        if let NodeState::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| bus_error(format!("listing the nodes of run {run}"), e))?;
+    Ok(cleaned)
+}
+
+/// Deletes every file of the run in shared memory and under iceoryx2's root path. Only for a run
+/// with no live node left (the supervisor at the very end, or before a restart after SIGKILL).
+pub fn remove_run_files(run: &RunName) -> std::io::Result<usize> {
+    let prefix = run.prefix();
+    let root = config(run)
+        .map_err(std::io::Error::other)?
+        .global
+        .root_path()
+        .to_string();
+    let mut removed = remove_prefixed(std::path::Path::new("/dev/shm"), &prefix, false)?;
+    removed += remove_prefixed(std::path::Path::new(&root), &prefix, true)?;
+    Ok(removed)
+}
+
+/// Removes files named `prefix*` in `dir` (and below it when `recursive`), then the folders
+/// that this left empty. A missing folder is not an error.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str, recursive: bool) -> std::io::Result<usize> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e),
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+        if is_dir && recursive {
+            let inside = remove_prefixed(&path, prefix, true)?;
+            removed += inside;
+            if inside > 0 {
+                // Only folders this run emptied; a folder still in use is not empty and stays.
+                let _ = std::fs::remove_dir(&path);
+            }
+        } else if !is_dir && entry.file_name().to_string_lossy().starts_with(prefix) {
+            match std::fs::remove_file(&path) {
+                Ok(()) => removed += 1,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(e),
+            }
+        }
+    }
+    Ok(removed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_names_are_checked() {
+        assert!(RunName::new("main").is_ok());
+        assert!(RunName::new("test-42-abc").is_ok());
+        for bad in ["", "a_b", "a.b", "a/b", "spaced name", "é", &"x".repeat(41)] {
+            let error = RunName::new(bad).unwrap_err();
+            assert!(error.contains("not valid"), "{error}");
+        }
+    }
+
+    #[test]
+    fn no_run_prefix_is_a_prefix_of_another() {
+        let a = RunName::new("a").unwrap().prefix();
+        let ab = RunName::new("a-b").unwrap().prefix();
+        assert!(!ab.starts_with(&a) && !a.starts_with(&ab));
+    }
+}

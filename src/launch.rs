@@ -1,0 +1,198 @@
+//! Starting and watching the processes of a run. Each child runs in its own process group (so a
+//! Ctrl-C at the terminal reaches only the supervisor, which stops the set in order), says
+//! [`crate::cli::READY_LINE`] on stdout once its ports are open, and is reaped with wait4, which
+//! gives its exit status and peak RSS.
+
+use std::ffi::OsString;
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use crate::cli::READY_LINE;
+
+/// How a child ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Exit {
+    pub status: ExitStatus,
+    /// Peak resident set size in KiB (ru_maxrss).
+    pub peak_rss_kib: u64,
+}
+
+impl Exit {
+    /// "exit status 1", "killed by SIGKILL", ...
+    pub fn describe(&self) -> String {
+        describe_status(self.status)
+    }
+}
+
+pub fn describe_status(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exit status {code}"),
+        (None, Some(signal)) => format!("killed by signal {signal} ({})", signal_name(signal)),
+        _ => format!("{status}"),
+    }
+}
+
+fn signal_name(signal: i32) -> &'static str {
+    match signal {
+        libc::SIGINT => "SIGINT",
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGHUP => "SIGHUP",
+        _ => "other",
+    }
+}
+
+/// The program `name` next to the running executable (how the supervisor finds its siblings).
+pub fn sibling_binary(name: &str) -> std::io::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let path = exe
+        .parent()
+        .map(|dir| dir.join(name))
+        .unwrap_or_else(|| PathBuf::from(name));
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            format!(
+                "{} not found next to {} (build all binaries: cargo build --release)",
+                path.display(),
+                exe.display()
+            ),
+        ))
+    }
+}
+
+/// A child process of the run.
+#[derive(Debug)]
+pub struct ChildProcess {
+    pub name: &'static str,
+    child: Child,
+    exit: Option<Exit>,
+}
+
+impl ChildProcess {
+    /// Starts `program` and waits until it says it is ready. Its further stdout lines are echoed
+    /// with a `[name]` prefix; stderr is the supervisor's.
+    pub fn start(
+        name: &'static str,
+        program: &Path,
+        args: &[OsString],
+        ready_timeout: Duration,
+    ) -> Result<Self, String> {
+        let mut child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .process_group(0)
+            .spawn()
+            .map_err(|e| format!("starting {name} ({}): {e}", program.display()))?;
+        let stdout = child
+            .stdout
+            .take()
+            .ok_or_else(|| format!("{name}: no stdout pipe"))?;
+        let (ready_tx, ready_rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if line == READY_LINE {
+                    let _ = ready_tx.send(());
+                } else {
+                    println!("[{name}] {line}");
+                }
+            }
+        });
+        let mut process = ChildProcess {
+            name,
+            child,
+            exit: None,
+        };
+        let started = Instant::now();
+        loop {
+            match ready_rx.recv_timeout(Duration::from_millis(20)) {
+                Ok(()) => return Ok(process),
+                Err(mpsc::RecvTimeoutError::Disconnected)
+                | Err(mpsc::RecvTimeoutError::Timeout) => {}
+            }
+            if let Some(exit) = process.try_reap() {
+                return Err(format!(
+                    "{name} exited before it was ready ({})",
+                    exit.describe()
+                ));
+            }
+            if started.elapsed() > ready_timeout {
+                process.stop(Duration::from_secs(1));
+                return Err(format!("{name} was not ready within {ready_timeout:?}"));
+            }
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// The exit, once the child has ended (non-blocking).
+    pub fn try_reap(&mut self) -> Option<Exit> {
+        if self.exit.is_none() {
+            let mut status = 0;
+            // SAFETY: an all-zero rusage is valid; wait4 fills it in for our own child pid.
+            let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+            let pid = self.child.id() as libc::pid_t;
+            // SAFETY: plain syscall on our child's pid with valid out-pointers.
+            let reaped = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut usage) };
+            if reaped == pid {
+                self.exit = Some(Exit {
+                    status: ExitStatus::from_raw(status),
+                    peak_rss_kib: usage.ru_maxrss.max(0) as u64,
+                });
+            }
+        }
+        self.exit
+    }
+
+    pub fn exit(&self) -> Option<Exit> {
+        self.exit
+    }
+
+    /// Sends `signal` unless the child has already been reaped.
+    pub fn signal(&mut self, signal: i32) {
+        if self.try_reap().is_none() {
+            // SAFETY: kill on our own, not yet reaped child pid.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, signal) };
+        }
+    }
+
+    /// Waits up to `timeout` for the child to end.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<Exit> {
+        let started = Instant::now();
+        loop {
+            if let Some(exit) = self.try_reap() {
+                return Some(exit);
+            }
+            if started.elapsed() >= timeout {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// SIGTERM, then SIGKILL after `grace`; returns how it ended.
+    pub fn stop(&mut self, grace: Duration) -> Exit {
+        self.signal(libc::SIGTERM);
+        if let Some(exit) = self.wait_exit(grace) {
+            return exit;
+        }
+        self.signal(libc::SIGKILL);
+        loop {
+            if let Some(exit) = self.wait_exit(Duration::from_secs(1)) {
+                return exit;
+            }
+        }
+    }
+}

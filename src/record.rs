@@ -1,0 +1,215 @@
+//! The logger's bookkeeping: assembles trace rows from the samples of one tick (pose from the
+//! plant, reference, status from the controller), whatever order they arrive in, and accounts
+//! for ticks that never completed. Pure logic, no transport.
+
+use std::collections::BTreeMap;
+
+use crate::robot::Command;
+use crate::samples;
+use crate::trace::TraceRow;
+
+/// A tick whose row is still incomplete is given up once a tick this much later is complete.
+const GIVE_UP_AFTER_TICKS: u64 = 200;
+
+#[derive(Debug, Clone, Default)]
+struct Partial {
+    pose: Option<samples::Pose>,
+    reference: Option<samples::Reference>,
+    status: Option<samples::Status>,
+}
+
+/// One tick, complete: its trace row and what the run folder keeps besides.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AssembledTick {
+    pub row: TraceRow,
+    pub pose: samples::Pose,
+    pub status: samples::Status,
+}
+
+/// Collects samples by tick and hands out rows in tick order.
+#[derive(Debug, Clone)]
+pub struct TickAssembler {
+    period_s: f64,
+    next_tick: u64,
+    pending: BTreeMap<u64, Partial>,
+    missing_ticks: u64,
+}
+
+impl TickAssembler {
+    pub fn new(period_s: f64) -> Self {
+        TickAssembler {
+            period_s,
+            next_tick: 0,
+            pending: BTreeMap::new(),
+            missing_ticks: 0,
+        }
+    }
+
+    fn slot(&mut self, tick: u64) -> Option<&mut Partial> {
+        (tick >= self.next_tick).then(|| self.pending.entry(tick).or_default())
+    }
+
+    pub fn push_pose(&mut self, pose: samples::Pose) {
+        if let Some(slot) = self.slot(pose.tick) {
+            slot.pose = Some(pose);
+        }
+    }
+
+    pub fn push_reference(&mut self, reference: samples::Reference) {
+        if let Some(slot) = self.slot(reference.tick) {
+            slot.reference = Some(reference);
+        }
+    }
+
+    pub fn push_status(&mut self, status: samples::Status) {
+        if let Some(slot) = self.slot(status.tick) {
+            slot.status = Some(status);
+        }
+    }
+
+    fn is_complete(partial: &Partial) -> bool {
+        partial.pose.is_some() && partial.reference.is_some() && partial.status.is_some()
+    }
+
+    /// The next row in tick order, once complete. A tick still incomplete when one
+    /// `GIVE_UP_AFTER_TICKS` later is complete is counted missing and skipped.
+    pub fn pop_ready(&mut self) -> Option<AssembledTick> {
+        loop {
+            if let Some(row) = self.take_if_complete(self.next_tick) {
+                return Some(row);
+            }
+            let newest_complete = self
+                .pending
+                .iter()
+                .rev()
+                .find(|(_, p)| Self::is_complete(p))
+                .map(|(k, _)| *k)?;
+            if newest_complete < self.next_tick + GIVE_UP_AFTER_TICKS {
+                return None;
+            }
+            self.skip_next();
+        }
+    }
+
+    /// Ends the run at `last_tick`: the rows still to come, in order; what never completed is
+    /// counted missing.
+    pub fn finish(&mut self, last_tick: Option<u64>) -> Vec<AssembledTick> {
+        let mut rows = Vec::new();
+        let Some(last) = last_tick else { return rows };
+        while self.next_tick <= last {
+            match self.take_if_complete(self.next_tick) {
+                Some(row) => rows.push(row),
+                None => self.skip_next(),
+            }
+        }
+        rows
+    }
+
+    fn skip_next(&mut self) {
+        self.pending.remove(&self.next_tick);
+        self.missing_ticks += 1;
+        self.next_tick += 1;
+    }
+
+    fn take_if_complete(&mut self, tick: u64) -> Option<AssembledTick> {
+        if !self.pending.get(&tick).is_some_and(Self::is_complete) {
+            return None;
+        }
+        let partial = self.pending.remove(&tick)?;
+        let (pose, reference, status) = (partial.pose?, partial.reference?, partial.status?);
+        self.next_tick = tick + 1;
+        Some(AssembledTick {
+            row: TraceRow {
+                tick,
+                t: tick as f64 * self.period_s,
+                pose: pose.pose(),
+                reference: reference.sample(),
+                e: status.e,
+                command: Command {
+                    v: status.v,
+                    w: status.w,
+                },
+                p_mean_diag: status.p_mean_diag,
+                weight_max_abs: status.weight_min.abs().max(status.weight_max.abs()),
+                flags: status.flags | pose.flags,
+            },
+            pose,
+            status,
+        })
+    }
+
+    /// The tick whose row comes next.
+    pub fn next_tick(&self) -> u64 {
+        self.next_tick
+    }
+
+    /// Ticks given up as missing so far.
+    pub fn missing_ticks(&self) -> u64 {
+        self.missing_ticks
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn feed(assembler: &mut TickAssembler, tick: u64, with_status: bool) {
+        assembler.push_pose(samples::Pose {
+            tick,
+            x: tick as f64,
+            ..Default::default()
+        });
+        assembler.push_reference(samples::Reference {
+            tick,
+            ..Default::default()
+        });
+        if with_status {
+            assembler.push_status(samples::Status {
+                tick,
+                weight_min: -3.0,
+                weight_max: 2.0,
+                flags: 2,
+                ..Default::default()
+            });
+        }
+    }
+
+    #[test]
+    fn rows_come_out_in_tick_order_whatever_the_arrival_order() {
+        let mut assembler = TickAssembler::new(0.01);
+        assembler.push_status(samples::Status {
+            tick: 1,
+            ..Default::default()
+        });
+        feed(&mut assembler, 1, false);
+        assert!(assembler.pop_ready().is_none(), "tick 0 comes first");
+        feed(&mut assembler, 0, true);
+        let first = assembler.pop_ready().unwrap();
+        assert_eq!(
+            (first.row.tick, first.row.weight_max_abs, first.row.flags),
+            (0, 3.0, 2)
+        );
+        assert_eq!(assembler.pop_ready().unwrap().row.tick, 1);
+        assert!(assembler.pop_ready().is_none());
+        assert_eq!(assembler.missing_ticks(), 0);
+    }
+
+    #[test]
+    fn incomplete_ticks_are_counted_missing() {
+        let mut assembler = TickAssembler::new(0.01);
+        feed(&mut assembler, 0, true);
+        feed(&mut assembler, 1, false); // the controller never answered tick 1
+        for tick in 2..=GIVE_UP_AFTER_TICKS + 1 {
+            feed(&mut assembler, tick, true);
+        }
+        let ticks: Vec<u64> = std::iter::from_fn(|| assembler.pop_ready())
+            .map(|a| a.row.tick)
+            .collect();
+        assert_eq!(ticks.first(), Some(&0));
+        assert_eq!(ticks[1], 2, "tick 1 skipped");
+        assert_eq!(assembler.missing_ticks(), 1);
+        feed(&mut assembler, GIVE_UP_AFTER_TICKS + 2, false);
+        assert!(assembler.finish(Some(GIVE_UP_AFTER_TICKS + 2)).is_empty());
+        assert_eq!(assembler.missing_ticks(), 2);
+    }
+}
