@@ -168,10 +168,10 @@ fn run(args: Args) -> Result<(), Failure> {
         while let Some(tick) = assembler.pop_ready() {
             recorder.record(&tick)?;
         }
-        if let (Some(state), Some(seen)) = (recorder.final_state, final_seen_at) {
-            if assembler.next_tick() > state.last_tick || seen.elapsed() > DRAIN_GRACE {
-                break false;
-            }
+        if let (Some(state), Some(seen)) = (recorder.final_state, final_seen_at)
+            && (assembler.next_tick() > state.last_tick || seen.elapsed() > DRAIN_GRACE)
+        {
+            break false;
         }
     };
     let last_tick = recorder.final_state.map(|s| s.last_tick);

@@ -319,13 +319,13 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
 pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
     let mut alive = Vec::new();
     Node::<ipc::Service>::list(&config(run)?, |state| {
-        if let NodeState::Alive(view) = &state {
-            if let Some(details) = view.details() {
-                alive.push((
-                    details.name().to_string(),
-                    details.process_id().value() as u32,
-                ));
-            }
+        if let NodeState::Alive(view) = &state
+            && let Some(details) = view.details()
+        {
+            alive.push((
+                details.name().to_string(),
+                details.process_id().value() as u32,
+            ));
         }
         CallbackProgression::Continue
     })
@@ -338,10 +338,10 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
 pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, BusError> {
     let mut cleaned = 0;
     Node::<ipc::Service>::list(&config(run)?, |state| {
-        if let NodeState::Dead(view) = state {
-            if view.try_remove_stale_resources().is_ok() {
-                cleaned += 1;
-            }
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
         }
         CallbackProgression::Continue
     })
