@@ -11,7 +11,7 @@ use iceoryx2::prelude::CallbackProgression;
 use neuroadaptive::bus::{self, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::clock::monotonic_ns;
-use neuroadaptive::control::Controller;
+use neuroadaptive::control::{ControlOutput, Controller};
 use neuroadaptive::pairing::TickPairer;
 use neuroadaptive::samples::{self, RUN_RUNNING};
 use neuroadaptive::{flags, summary};
@@ -21,6 +21,26 @@ use neuroadaptive::{flags, summary};
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
+    /// Answer every pose at once with the reference's own velocities, skipping the controller's
+    /// work: what iceoryx2 and the wake-up path alone cost (for the latency harness).
+    #[arg(long)]
+    echo: bool,
+}
+
+/// The `--echo` reply: the reference velocities, no estimator.
+fn echo_output(reference: &samples::Reference) -> ControlOutput {
+    ControlOutput {
+        e: nalgebra::Vector3::zeros(),
+        command: neuroadaptive::robot::Command {
+            v: reference.v,
+            w: reference.w,
+        },
+        p_mean_diag: f64::NAN,
+        weight_min: f64::NAN,
+        weight_max: f64::NAN,
+        tracked_weights: [f64::NAN; 3],
+        flags: 0,
+    }
 }
 
 fn run(args: Args) -> Result<(), Failure> {
@@ -76,7 +96,11 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         while let Some((pose, reference)) = pairer.take_pair() {
             let started = monotonic_ns();
-            let out = controller.step(&pose.pose(), &reference.sample());
+            let out = if args.echo {
+                echo_output(&reference)
+            } else {
+                controller.step(&pose.pose(), &reference.sample())
+            };
             let e = [out.e.x, out.e.y, out.e.z];
             let tick_flags = out.flags
                 | if summary::diverged(&e, &scenario.evaluation) {
@@ -110,9 +134,11 @@ fn run(args: Args) -> Result<(), Failure> {
                 flags: tick_flags,
                 _pad: 0,
             })?;
-            let deferred_start = monotonic_ns();
-            controller.finish_tick();
-            deferred_ns = monotonic_ns() - deferred_start;
+            if !args.echo {
+                let deferred_start = monotonic_ns();
+                controller.finish_tick();
+                deferred_ns = monotonic_ns() - deferred_start;
+            }
         }
         while let Some(state) = states.receive()? {
             if state.state != RUN_RUNNING {

@@ -2,13 +2,14 @@
 //! lockstep on the commands), applies the latest command, integrates, publishes the pose.
 
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
 
 use clap::Parser;
 use neuroadaptive::bus::{self, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::clock::{TickClock, monotonic_ns};
+use neuroadaptive::pacing::{Pacing, await_command};
 use neuroadaptive::plant::{CommandHold, Plant};
 use neuroadaptive::samples::{
     self, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING,
@@ -26,52 +27,6 @@ struct Args {
     /// Run length in seconds (default: the scenario's timing.duration_s).
     #[arg(long)]
     duration: Option<f64>,
-}
-
-/// Longest single wait, so that a stop request is seen promptly.
-const POLL: Duration = Duration::from_millis(50);
-
-/// What arrived for tick k: the command and its round trip from the pose's stamp.
-struct Arrival {
-    command: samples::Command,
-    latency_ns: u64,
-}
-
-/// Waits for command `tick`: until the next deadline in real time, up to `timeout` in lockstep.
-/// In real time it returns at the deadline, so that tick k+1 starts on time.
-fn await_command(
-    commands: &Subscriber<samples::Command>,
-    tick: u64,
-    pose_stamp_ns: u64,
-    deadline: Option<(&TickClock, u64)>,
-    timeout: Duration,
-    stop: &AtomicBool,
-) -> Result<Option<Arrival>, Failure> {
-    let started = Instant::now();
-    let mut arrival = None;
-    loop {
-        while let Some(command) = commands.receive()? {
-            if command.tick == tick && arrival.is_none() {
-                arrival = Some(Arrival {
-                    command,
-                    latency_ns: monotonic_ns().saturating_sub(pose_stamp_ns),
-                });
-            }
-        }
-        let remaining = match deadline {
-            Some((clock, next_tick)) => clock.until(next_tick),
-            None if arrival.is_some() => return Ok(arrival),
-            None => timeout.saturating_sub(started.elapsed()),
-        };
-        if remaining.is_zero() || stop.load(Ordering::SeqCst) {
-            return Ok(arrival);
-        }
-        if arrival.is_some() {
-            std::thread::sleep(remaining.min(POLL));
-        } else {
-            commands.wait(remaining.min(POLL))?;
-        }
-    }
 }
 
 fn run(args: Args) -> Result<(), Failure> {
@@ -133,15 +88,17 @@ fn run(args: Args) -> Result<(), Failure> {
         if tick % ticks_per_second == 0 && tick > 0 {
             publish_state(tick, hold.total_misses(), RUN_RUNNING)?;
         }
-        let deadline = (!args.lockstep).then_some((&clock, tick + 1));
-        let arrival = await_command(
-            &commands,
-            tick,
-            pose.stamp_ns,
-            deadline,
-            lockstep_timeout,
-            &stop,
-        )?;
+        let pacing = if args.lockstep {
+            Pacing::Arrival {
+                timeout: lockstep_timeout,
+            }
+        } else {
+            Pacing::Deadline {
+                clock: &clock,
+                next_tick: tick + 1,
+            }
+        };
+        let arrival = await_command(&commands, tick, pose.stamp_ns, pacing, &stop)?;
         if args.lockstep && arrival.is_none() {
             outcome = if stop.load(Ordering::SeqCst) {
                 RUN_INTERRUPTED
@@ -159,7 +116,7 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         let (applied, bits) = hold.resolve(arrival.as_ref().map(|a| a.command.command()));
         interval_flags = bits;
-        latency_ns = arrival.map_or(0, |a| a.latency_ns);
+        latency_ns = arrival.map_or(0, |a| a.round_trip_ns);
         plant.step(applied);
     }
     publish_state(last_tick, hold.total_misses(), outcome)?;

@@ -19,6 +19,7 @@ pub mod flags;
 pub mod launch;
 pub mod mlp;
 pub mod networks;
+pub mod pacing;
 pub mod pairing;
 pub mod plant;
 pub mod record;

@@ -1,0 +1,267 @@
+//! `latency`: the controller in isolation. Runs the real `controller` process (starting it, or
+//! attaching to one started by hand with the same `--run`), plays the plant and the reference in
+//! closed loop (the paper's scenario, so the controller sees realistic inputs), and measures per
+//! tick the pose-publish to command-receive round trip, the controller's own compute time (from
+//! its status samples) and missed deadlines.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use clap::Parser;
+use neuroadaptive::bus::{self, Publisher, RunName, Subscriber};
+use neuroadaptive::cli::{Failure, exit_with, load_scenario, stop_flag};
+use neuroadaptive::clock::{TickClock, monotonic_ns};
+use neuroadaptive::launch::{ChildProcess, sibling_binary};
+use neuroadaptive::pacing::{Pacing, await_command};
+use neuroadaptive::plant::{CommandHold, Plant};
+use neuroadaptive::reference::ReferenceGenerator;
+use neuroadaptive::samples::{self, RUN_FINISHED, RUN_RUNNING};
+use neuroadaptive::stats::{DurationHistogram, Percentiles};
+use serde::Serialize;
+
+/// Measures the controller process's control-loop latency.
+#[derive(Parser, Debug)]
+#[command(version)]
+struct Args {
+    /// Scenario file.
+    #[arg(default_value = "configs/paper.toml")]
+    config: PathBuf,
+    /// Run name; a controller already running under it is used instead of starting one.
+    #[arg(long, default_value = "latency")]
+    run: String,
+    /// Seed (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Ticks to measure.
+    #[arg(long, default_value_t = 10_000)]
+    ticks: u64,
+    /// Tick period in ms; 0 = as fast as possible (the next tick as soon as the command is in).
+    #[arg(long, default_value_t = 10.0)]
+    period_ms: f64,
+    /// Also write the figures as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Start the controller with --echo: it answers at once, so the figures are iceoryx2's and
+    /// the wake-up path's alone.
+    #[arg(long)]
+    echo: bool,
+}
+
+/// How long the harness waits for a command when there is no deadline.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
+
+#[derive(Debug, Serialize)]
+struct Report {
+    config: String,
+    run: String,
+    ticks: u64,
+    period_ms: f64,
+    echo: bool,
+    controller_started_by_harness: bool,
+    round_trip_us: Option<Percentiles>,
+    controller_compute_us: Option<Percentiles>,
+    controller_deferred_us: Option<Percentiles>,
+    deadline_misses: u64,
+    unanswered_ticks: u64,
+    cpu_features: &'static str,
+}
+
+/// The CPU features this binary was built for (see .cargo/config.toml).
+fn cpu_features() -> &'static str {
+    if cfg!(target_feature = "avx512f") {
+        "avx512f (native)"
+    } else if cfg!(target_feature = "avx2") && cfg!(target_feature = "fma") {
+        "x86-64-v3 (avx2, fma)"
+    } else {
+        "portable x86-64 (sse2)"
+    }
+}
+
+fn print_row(label: &str, p: &Option<Percentiles>) {
+    match p {
+        Some(p) => println!(
+            "{label:<24} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}   (n = {})",
+            p.p50, p.p90, p.p99, p.p999, p.max, p.count
+        ),
+        None => println!("{label:<24} no samples"),
+    }
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
+    let scenario = load_scenario(&args.config)?;
+    let seed = args.seed.unwrap_or(scenario.seed);
+    if !(args.period_ms.is_finite() && args.period_ms >= 0.0) {
+        return Err(Failure::bad_input(format!(
+            "--period-ms {}: must be a number >= 0",
+            args.period_ms
+        )));
+    }
+    let stop = stop_flag()?;
+    let attached = bus::alive_nodes(&run)?
+        .iter()
+        .any(|(name, _)| name == "controller");
+    let mut controller = None;
+    if !attached {
+        let _ = bus::cleanup_dead_nodes(&run);
+        let mut child_args = vec![
+            args.config.clone().into_os_string(),
+            "--run".into(),
+            run.as_str().into(),
+        ];
+        child_args.extend(
+            args.seed
+                .map(|s| ["--seed".into(), s.to_string().into()])
+                .into_iter()
+                .flatten(),
+        );
+        if args.echo {
+            child_args.push("--echo".into());
+        }
+        let program = sibling_binary("controller")?;
+        controller = Some(
+            ChildProcess::start("controller", &program, &child_args, Duration::from_secs(20))
+                .map_err(Failure::runtime)?,
+        );
+    } else if args.echo {
+        eprintln!(
+            "latency: attached to a running controller; --echo only applies to a controller the harness starts"
+        );
+    }
+    let node = bus::node(&run, "latency-harness")?;
+    let poses = Publisher::open(&node, &bus::POSE)?;
+    let references = Publisher::open(&node, &bus::REFERENCE)?;
+    let states = Publisher::open(&node, &bus::RUN_STATE)?;
+    let commands = Subscriber::open(&node, &bus::COMMAND)?;
+    let statuses = Subscriber::open(&node, &bus::STATUS)?;
+
+    let mut plant = Plant::new(&scenario, seed);
+    let mut reference = ReferenceGenerator::new(&scenario.reference, scenario.timing.period_s);
+    let mut hold = CommandHold::new(scenario.realtime.max_consecutive_misses);
+    let (mut round_trip, mut compute, mut deferred) = (
+        DurationHistogram::default(),
+        DurationHistogram::default(),
+        DurationHistogram::default(),
+    );
+    let mut unanswered = 0;
+    let run_state = |state: u32, last_tick: u64, misses: u64| samples::RunState {
+        stamp_ns: monotonic_ns(),
+        last_tick,
+        ticks_planned: args.ticks,
+        deadline_misses: misses,
+        state,
+        _pad: 0,
+    };
+    states.send(run_state(RUN_RUNNING, 0, 0))?;
+    let period = Duration::from_secs_f64(args.period_ms / 1e3);
+    let clock = TickClock::starting_now(period);
+    for tick in 0..args.ticks {
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+        if !period.is_zero() {
+            std::thread::sleep(clock.until(tick));
+        }
+        references.send(samples::Reference::from_sample(
+            &reference.next_sample(),
+            monotonic_ns(),
+        ))?;
+        let q = plant.pose();
+        let stamp_ns = monotonic_ns();
+        poses.send(samples::Pose {
+            tick,
+            stamp_ns,
+            x: q.x,
+            y: q.y,
+            theta: q.theta,
+            ..Default::default()
+        })?;
+        let pacing = if period.is_zero() {
+            Pacing::Arrival {
+                timeout: ANSWER_TIMEOUT,
+            }
+        } else {
+            Pacing::Deadline {
+                clock: &clock,
+                next_tick: tick + 1,
+            }
+        };
+        let arrival = await_command(&commands, tick, stamp_ns, pacing, &stop)?;
+        match &arrival {
+            Some(a) => round_trip.record_ns(a.round_trip_ns),
+            None => unanswered += 1,
+        }
+        while let Some(status) = statuses.receive()? {
+            compute.record_ns(status.compute_ns);
+            if status.deferred_ns > 0 {
+                deferred.record_ns(status.deferred_ns);
+            }
+        }
+        let (applied, _) = hold.resolve(arrival.map(|a| a.command.command()));
+        plant.step(applied);
+    }
+    states.send(run_state(
+        RUN_FINISHED,
+        args.ticks.saturating_sub(1),
+        hold.total_misses(),
+    ))?;
+    if let Some(mut child) = controller {
+        if child.wait_exit(Duration::from_secs(3)).is_none() {
+            child.stop(Duration::from_secs(2));
+        }
+    }
+    drop((poses, references, states, commands, statuses, node));
+    if !attached {
+        let _ = bus::cleanup_dead_nodes(&run);
+        bus::remove_run_files(&run)?;
+    }
+    let report = Report {
+        config: args.config.display().to_string(),
+        run: run.to_string(),
+        ticks: args.ticks,
+        period_ms: args.period_ms,
+        echo: args.echo,
+        controller_started_by_harness: !attached,
+        round_trip_us: round_trip.percentiles_us(),
+        controller_compute_us: compute.percentiles_us(),
+        controller_deferred_us: deferred.percentiles_us(),
+        deadline_misses: if period.is_zero() {
+            0
+        } else {
+            hold.total_misses()
+        },
+        unanswered_ticks: unanswered,
+        cpu_features: cpu_features(),
+    };
+    println!(
+        "controller latency, {} ticks at {} ms{} ({}); microseconds:",
+        report.ticks,
+        report.period_ms,
+        if report.echo { ", --echo" } else { "" },
+        report.cpu_features
+    );
+    println!(
+        "{:<24} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "", "p50", "p90", "p99", "p99.9", "max"
+    );
+    print_row("round trip", &report.round_trip_us);
+    print_row("controller compute", &report.controller_compute_us);
+    print_row("controller deferred", &report.controller_deferred_us);
+    println!(
+        "deadline misses: {}   unanswered ticks: {}",
+        report.deadline_misses, report.unanswered_ticks
+    );
+    if let Some(path) = &args.json {
+        let text =
+            serde_json::to_string_pretty(&report).map_err(|e| Failure::runtime(e.to_string()))?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    exit_with("latency", run(Args::parse()))
+}

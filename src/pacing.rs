@@ -1,0 +1,68 @@
+//! Waiting for the answer to a tick: the plant (and the latency harness that plays it) publishes
+//! pose k and then waits for command k, until the next deadline in real time or until it arrives
+//! (up to a timeout) in lockstep.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::bus::{BusError, Subscriber};
+use crate::clock::{TickClock, monotonic_ns};
+use crate::samples;
+
+/// Longest single wait, so that a stop request is seen promptly.
+const POLL: Duration = Duration::from_millis(50);
+
+/// Command k as it arrived, with its round trip from pose k's stamp to its receipt.
+#[derive(Debug, Clone, Copy)]
+pub struct Arrival {
+    pub command: samples::Command,
+    pub round_trip_ns: u64,
+}
+
+/// When to stop waiting for command k.
+#[derive(Debug, Clone, Copy)]
+pub enum Pacing<'a> {
+    /// Real time: return at the deadline of tick `next_tick`, so that it starts on time.
+    Deadline {
+        clock: &'a TickClock,
+        next_tick: u64,
+    },
+    /// Lockstep / as fast as possible: return as soon as the command arrives, or after `timeout`.
+    Arrival { timeout: Duration },
+}
+
+/// Waits for command `tick` (older commands are drained and ignored). Returns `None` when it did
+/// not arrive in time or a stop was requested.
+pub fn await_command(
+    commands: &Subscriber<samples::Command>,
+    tick: u64,
+    pose_stamp_ns: u64,
+    pacing: Pacing<'_>,
+    stop: &AtomicBool,
+) -> Result<Option<Arrival>, BusError> {
+    let started = Instant::now();
+    let mut arrival = None;
+    loop {
+        while let Some(command) = commands.receive()? {
+            if command.tick == tick && arrival.is_none() {
+                arrival = Some(Arrival {
+                    command,
+                    round_trip_ns: monotonic_ns().saturating_sub(pose_stamp_ns),
+                });
+            }
+        }
+        let remaining = match pacing {
+            Pacing::Deadline { clock, next_tick } => clock.until(next_tick),
+            Pacing::Arrival { .. } if arrival.is_some() => return Ok(arrival),
+            Pacing::Arrival { timeout } => timeout.saturating_sub(started.elapsed()),
+        };
+        if remaining.is_zero() || stop.load(Ordering::SeqCst) {
+            return Ok(arrival);
+        }
+        if arrival.is_some() {
+            std::thread::sleep(remaining.min(POLL));
+        } else {
+            commands.wait(remaining.min(POLL))?;
+        }
+    }
+}
