@@ -207,10 +207,10 @@ fn run(args: Args) -> Result<(), Failure> {
         args.ticks.saturating_sub(1),
         hold.total_misses(),
     ))?;
-    if let Some(mut child) = controller {
-        if child.wait_exit(Duration::from_secs(3)).is_none() {
-            child.stop(Duration::from_secs(2));
-        }
+    if let Some(mut child) = controller
+        && child.wait_exit(Duration::from_secs(3)).is_none()
+    {
+        child.stop(Duration::from_secs(2));
     }
     drop((poses, references, states, commands, statuses, node));
     if !attached {
