@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use iceoryx2::prelude::CallbackProgression;
-use neuroadaptive::bus::{self, Publisher, Subscriber};
+use neuroadaptive::bus::{self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::clock::monotonic_ns;
 use neuroadaptive::control::{ControlOutput, Controller};
@@ -25,6 +25,43 @@ struct Args {
     /// work: what iceoryx2 and the wake-up path alone cost (for the latency harness).
     #[arg(long)]
     echo: bool,
+    /// Resume from the latest estimator checkpoint of the run (a restart mid-run).
+    #[arg(long)]
+    resume: bool,
+}
+
+/// How long a resuming controller waits for the checkpoint.
+const CHECKPOINT_WAIT: Duration = Duration::from_secs(2);
+
+/// Restores the latest checkpoint of the run (which the supervisor hands over once this process
+/// is ready); returns the tick it was taken at.
+fn resume(
+    checkpoints: &CheckpointSubscriber,
+    controller: &mut Controller,
+) -> Result<Option<u64>, Failure> {
+    let mut state = Vec::with_capacity(controller.checkpoint_len());
+    let started = std::time::Instant::now();
+    while started.elapsed() < CHECKPOINT_WAIT {
+        if let Some(header) = checkpoints.latest(&mut state)? {
+            let last = neuroadaptive::robot::Command {
+                v: header.v,
+                w: header.w,
+            };
+            controller.restore_checkpoint(&state, last).map_err(|e| {
+                Failure::runtime(format!("checkpoint of tick {}: {e}", header.tick))
+            })?;
+            eprintln!(
+                "controller: resumed from the checkpoint of tick {}",
+                header.tick
+            );
+            return Ok(Some(header.tick));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    eprintln!(
+        "controller: no checkpoint within {CHECKPOINT_WAIT:?}; starting from the initial weights"
+    );
+    Ok(None)
 }
 
 /// The `--echo` reply: the reference velocities, no estimator.
@@ -70,9 +107,27 @@ fn run(args: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::runtime(format!("{e:?}")))?;
 
     let mut controller = Controller::new(scenario, setup.seed);
-    let mut pairer = TickPairer::default();
-    let (mut rejected, mut deferred_ns) = (0u64, 0u64);
+    let checkpoint_source = if args.resume {
+        Some(CheckpointSubscriber::open(&node)?)
+    } else {
+        None
+    };
     announce_ready();
+    let resumed_at = match &checkpoint_source {
+        Some(source) => resume(source, &mut controller)?,
+        None => None,
+    };
+    drop(checkpoint_source);
+    let mut pairer = TickPairer::after(resumed_at);
+    let checkpoint_len = controller.checkpoint_len();
+    let checkpoints = if checkpoint_len > 0 && !args.echo {
+        Some(CheckpointPublisher::open(&node, checkpoint_len)?)
+    } else {
+        None
+    };
+    let mut checkpoint = vec![0.0; checkpoint_len];
+    let checkpoint_every = scenario.supervision.checkpoint_every_ticks;
+    let (mut rejected, mut deferred_ns) = (0u64, 0u64);
     while !stop.load(Ordering::SeqCst) {
         // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
         waitset
@@ -138,6 +193,19 @@ fn run(args: Args) -> Result<(), Failure> {
                 let deferred_start = monotonic_ns();
                 controller.finish_tick();
                 deferred_ns = monotonic_ns() - deferred_start;
+            }
+            if let Some(publisher) = checkpoints
+                .as_ref()
+                .filter(|_| pose.tick % checkpoint_every == 0)
+            {
+                controller.write_checkpoint(&mut checkpoint);
+                let header = samples::CheckpointHeader {
+                    tick: pose.tick,
+                    stamp_ns: monotonic_ns(),
+                    v: out.command.v,
+                    w: out.command.w,
+                };
+                publisher.send(header, &checkpoint)?;
             }
         }
         while let Some(state) = states.receive()? {

@@ -10,8 +10,10 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use neuroadaptive::bus::{self, RunName, Subscriber};
+use iceoryx2::prelude::{Node, ipc};
+use neuroadaptive::bus::{self, CheckpointPublisher, CheckpointSubscriber, RunName, Subscriber};
 use neuroadaptive::cli::{Failure, exit_with, load_scenario, stop_flag};
+use neuroadaptive::config::{FailureAction, SupervisionConfig};
 use neuroadaptive::launch::{ChildProcess, sibling_binary};
 use neuroadaptive::run_folder;
 use neuroadaptive::samples;
@@ -53,31 +55,10 @@ enum Ending {
     ChildFailed(String),
 }
 
-/// The processes of the run, in start order.
-struct ProcessSet {
-    children: Vec<ChildProcess>,
-}
-
-impl ProcessSet {
-    fn get(&mut self, name: &str) -> &mut ChildProcess {
-        self.children
-            .iter_mut()
-            .find(|c| c.name == name)
-            .expect("known child")
-    }
-
-    /// Ends every child still running (SIGTERM, then SIGKILL).
-    fn stop_all(&mut self) {
-        for child in self.children.iter_mut().rev() {
-            child.stop(STOP_GRACE);
-        }
-    }
-}
-
-fn progress_line(status: &samples::Status, ticks: u64, period: f64, misses: u64) -> String {
+fn progress_line(status: &samples::Status, ticks: u64, period: f64, restarts: usize) -> String {
     let [e1, e2, e3] = status.e;
     format!(
-        "[{:6.2} s] tick {:>5}/{ticks}  e = ({e1:+.4}, {e2:+.4}, {e3:+.4})  v = {:+.3} w = {:+.3}  mean diag(P) = {:.4}  misses {misses}",
+        "[{:6.2} s] tick {:>5}/{ticks}  e = ({e1:+.4}, {e2:+.4}, {e3:+.4})  v = {:+.3} w = {:+.3}  mean diag(P) = {:.4}  restarts {restarts}",
         status.tick as f64 * period,
         status.tick,
         status.v,
@@ -86,117 +67,273 @@ fn progress_line(status: &samples::Status, ticks: u64, period: f64, misses: u64)
     )
 }
 
-fn start_set(config: &Path, args: &Args, out: &Path) -> Result<ProcessSet, Failure> {
-    let common: Vec<OsString> = vec![config.into(), "--run".into(), args.run.clone().into()];
-    let with = |extra: &[&str]| -> Vec<OsString> {
-        common
-            .iter()
-            .cloned()
-            .chain(extra.iter().map(OsString::from))
-            .collect()
-    };
-    let out_text = out.to_string_lossy().into_owned();
-    let plan: [(&'static str, Vec<OsString>); 4] = [
-        (
-            "logger",
-            with(&if args.lockstep {
-                vec!["--out", &out_text, "--lockstep"]
-            } else {
-                vec!["--out", &out_text]
-            }),
-        ),
-        ("controller", with(&[])),
-        ("reference", with(&[])),
-        (
-            "plant",
-            with(if args.lockstep { &["--lockstep"] } else { &[] }),
-        ),
-    ];
-    let mut set = ProcessSet {
-        children: Vec::new(),
-    };
-    for (name, child_args) in plan {
-        let started = sibling_binary(name)
-            .map_err(|e| e.to_string())
-            .and_then(|program| ChildProcess::start(name, &program, &child_args, READY_TIMEOUT));
-        match started {
-            Ok(child) => set.children.push(child),
-            Err(message) => {
-                set.stop_all();
-                return Err(Failure::runtime(message));
+/// One process of the run: how to start it, the running instance, and its history.
+struct Slot {
+    name: &'static str,
+    args: Vec<OsString>,
+    child: ChildProcess,
+    restarts: u32,
+    /// Largest peak RSS over every instance so far.
+    peak_rss_kib: u64,
+}
+
+/// A restart the supervisor performed, as recorded in summary.json.
+#[derive(serde::Serialize)]
+struct Restart {
+    process: &'static str,
+    exit: String,
+    /// Last tick the controller had reported before the failure.
+    after_tick: Option<u64>,
+    /// Tick of the checkpoint handed to a restarted controller.
+    checkpoint_tick: Option<u64>,
+    /// From noticing the failure to the new instance being ready.
+    restart_ms: f64,
+}
+
+/// The processes of the run, in start order.
+struct ProcessSet {
+    slots: Vec<Slot>,
+}
+
+fn start_child(name: &'static str, args: &[OsString]) -> Result<ChildProcess, Failure> {
+    let program = sibling_binary(name).map_err(|e| Failure::runtime(e.to_string()))?;
+    ChildProcess::start(name, &program, args, READY_TIMEOUT).map_err(Failure::runtime)
+}
+
+impl ProcessSet {
+    fn start(config: &Path, args: &Args, out: &Path) -> Result<Self, Failure> {
+        let common: Vec<OsString> = vec![config.into(), "--run".into(), args.run.clone().into()];
+        let with = |extra: &[&str]| -> Vec<OsString> {
+            common
+                .iter()
+                .cloned()
+                .chain(extra.iter().map(OsString::from))
+                .collect()
+        };
+        let out_text = out.to_string_lossy().into_owned();
+        let lockstep: &[&str] = if args.lockstep { &["--lockstep"] } else { &[] };
+        let plan: [(&'static str, Vec<OsString>); 4] = [
+            (
+                "logger",
+                with(&[&["--out", out_text.as_str()], lockstep].concat()),
+            ),
+            ("controller", with(&[])),
+            ("reference", with(&[])),
+            ("plant", with(lockstep)),
+        ];
+        let mut set = ProcessSet { slots: Vec::new() };
+        for (name, args) in plan {
+            match start_child(name, &args) {
+                Ok(child) => set.slots.push(Slot {
+                    name,
+                    args,
+                    child,
+                    restarts: 0,
+                    peak_rss_kib: 0,
+                }),
+                Err(failure) => {
+                    set.stop_all();
+                    return Err(failure);
+                }
+            }
+        }
+        Ok(set)
+    }
+
+    fn get(&mut self, name: &str) -> &mut ChildProcess {
+        &mut self
+            .slots
+            .iter_mut()
+            .find(|s| s.name == name)
+            .expect("known child")
+            .child
+    }
+
+    fn reap_all(&mut self) {
+        for slot in self.slots.iter_mut() {
+            if let Some(exit) = slot.child.try_reap() {
+                slot.peak_rss_kib = slot.peak_rss_kib.max(exit.peak_rss_kib);
             }
         }
     }
-    Ok(set)
+
+    /// Ends every child still running (SIGTERM, then SIGKILL).
+    fn stop_all(&mut self) {
+        for slot in self.slots.iter_mut().rev() {
+            let exit = slot.child.stop(STOP_GRACE);
+            slot.peak_rss_kib = slot.peak_rss_kib.max(exit.peak_rss_kib);
+        }
+    }
 }
 
-/// Watches the running set until it ends one way or another.
-fn watch(
-    set: &mut ProcessSet,
-    stop: &std::sync::atomic::AtomicBool,
-    statuses: &Subscriber<samples::Status>,
+/// The latest estimator checkpoint, kept for a controller restart.
+struct CheckpointKeeper {
+    subscriber: CheckpointSubscriber,
+    publisher: Option<CheckpointPublisher>,
+    state: Vec<f64>,
+    header: Option<samples::CheckpointHeader>,
+}
+
+impl CheckpointKeeper {
+    fn poll(&mut self) -> Result<(), Failure> {
+        if let Some(header) = self.subscriber.latest(&mut self.state)? {
+            self.header = Some(header);
+        }
+        Ok(())
+    }
+
+    /// Publishes the kept checkpoint (history 1), so the restarted controller finds it.
+    fn hand_over(&mut self, node: &Node<ipc::Service>) -> Result<Option<u64>, Failure> {
+        self.poll()?;
+        let Some(header) = self.header else {
+            return Ok(None);
+        };
+        if self.publisher.is_none() {
+            self.publisher = Some(CheckpointPublisher::open(node, self.state.len())?);
+        }
+        if let Some(publisher) = &self.publisher {
+            publisher.send(header, &self.state)?;
+        }
+        Ok(Some(header.tick))
+    }
+}
+
+/// What `watch` needs besides the processes.
+struct Watch<'a> {
+    run: &'a RunName,
+    node: &'a Node<ipc::Service>,
+    stop: &'a std::sync::atomic::AtomicBool,
+    statuses: &'a Subscriber<samples::Status>,
+    checkpoints: CheckpointKeeper,
+    supervision: &'a SupervisionConfig,
     ticks: u64,
     period: f64,
-) -> Result<Ending, Failure> {
-    let mut latest: Option<samples::Status> = None;
-    let mut last_report = Instant::now();
-    let mut plant_done_at: Option<Instant> = None;
-    loop {
-        std::thread::sleep(Duration::from_millis(50));
-        while let Some(status) = statuses.receive()? {
-            latest = Some(status);
+    restarts: Vec<Restart>,
+}
+
+impl Watch<'_> {
+    /// Restarts a failed child if its policy allows it; Err(message) when the run must stop.
+    fn restart(
+        &mut self,
+        set: &mut ProcessSet,
+        index: usize,
+        after_tick: Option<u64>,
+    ) -> Result<(), String> {
+        let slot = &mut set.slots[index];
+        let exit = slot
+            .child
+            .exit()
+            .map_or_else(|| "unknown".into(), |e| e.describe());
+        let failed = format!(
+            "{} (pid {}) ended unexpectedly: {exit}",
+            slot.name,
+            slot.child.pid()
+        );
+        let policy = self.supervision.policy(slot.name);
+        if policy.action != FailureAction::Restart || slot.restarts >= policy.max_restarts {
+            return Err(failed);
         }
-        if last_report.elapsed() >= Duration::from_secs(1) {
-            last_report = Instant::now();
-            if let Some(status) = &latest {
-                println!("{}", progress_line(status, ticks, period, 0));
+        let noticed = Instant::now();
+        eprintln!(
+            "supervisor: {failed}; restarting it ({} of {})",
+            slot.restarts + 1,
+            policy.max_restarts
+        );
+        // Free what the dead process held (its publisher slot above all) before the new one opens.
+        bus::cleanup_dead_nodes(self.run).map_err(|e| e.0)?;
+        let mut args = slot.args.clone();
+        if slot.name == "controller" {
+            args.push("--resume".into());
+        }
+        slot.child = start_child(slot.name, &args)
+            .map_err(|f| format!("{failed}; the restart failed: {}", f.message))?;
+        // The new controller is subscribed now: hand it the latest checkpoint.
+        let checkpoint_tick = if slot.name == "controller" {
+            self.checkpoints
+                .hand_over(self.node)
+                .map_err(|f| f.message)?
+        } else {
+            None
+        };
+        slot.restarts += 1;
+        self.restarts.push(Restart {
+            process: slot.name,
+            exit,
+            after_tick,
+            checkpoint_tick,
+            restart_ms: noticed.elapsed().as_secs_f64() * 1e3,
+        });
+        Ok(())
+    }
+
+    /// Watches the running set until it ends one way or another.
+    fn watch(&mut self, set: &mut ProcessSet) -> Result<Ending, Failure> {
+        let mut latest: Option<samples::Status> = None;
+        let mut last_report = Instant::now();
+        let mut plant_done_at: Option<Instant> = None;
+        loop {
+            std::thread::sleep(Duration::from_millis(20));
+            while let Some(status) = self.statuses.receive()? {
+                latest = Some(status);
             }
-        }
-        if stop.load(Ordering::SeqCst) {
-            // The plant first: it announces the interruption, so the logger writes a partial folder.
-            set.get("plant").stop(STOP_GRACE);
-            if set.get("logger").wait_exit(LOGGER_GRACE).is_none() {
-                set.get("logger").stop(STOP_GRACE);
+            self.checkpoints.poll()?;
+            if last_report.elapsed() >= Duration::from_secs(1) {
+                last_report = Instant::now();
+                if let Some(status) = &latest {
+                    println!(
+                        "{}",
+                        progress_line(status, self.ticks, self.period, self.restarts.len())
+                    );
+                }
             }
-            return Ok(Ending::Interrupted);
-        }
-        for child in set.children.iter_mut() {
-            child.try_reap();
-        }
-        let plant_ok = set.get("plant").exit().map(|exit| exit.status.success());
-        if plant_ok == Some(true) {
-            plant_done_at.get_or_insert_with(Instant::now);
-        }
-        for child in set.children.iter() {
-            let Some(exit) = child.exit() else { continue };
-            // Once the plant has finished, the others end by themselves when they see it.
-            let expected =
-                exit.status.success() && (child.name == "plant" || plant_ok == Some(true));
-            if !expected {
-                return Ok(Ending::ChildFailed(format!(
-                    "{} (pid {}) ended unexpectedly: {}",
-                    child.name,
-                    child.pid(),
-                    exit.describe()
-                )));
+            if self.stop.load(Ordering::SeqCst) {
+                // The plant first: it announces the interruption, so the logger writes a partial folder.
+                set.get("plant").stop(STOP_GRACE);
+                if set.get("logger").wait_exit(LOGGER_GRACE).is_none() {
+                    set.get("logger").stop(STOP_GRACE);
+                }
+                return Ok(Ending::Interrupted);
             }
-        }
-        if let Some(done) = plant_done_at {
-            if set.get("logger").exit().is_some() {
-                return Ok(Ending::Completed);
+            set.reap_all();
+            let plant_ok = set.get("plant").exit().map(|exit| exit.status.success());
+            if plant_ok == Some(true) {
+                plant_done_at.get_or_insert_with(Instant::now);
             }
-            if done.elapsed() > LOGGER_GRACE {
-                set.get("logger").stop(STOP_GRACE);
-                return Ok(Ending::ChildFailed(
-                    "logger did not finish the run folder in time".into(),
-                ));
+            for index in 0..set.slots.len() {
+                let Some(exit) = set.slots[index].child.exit() else {
+                    continue;
+                };
+                // Once the plant has finished, the others end by themselves when they see it.
+                let name = set.slots[index].name;
+                if exit.status.success() && (name == "plant" || plant_ok == Some(true)) {
+                    continue;
+                }
+                if let Err(message) = self.restart(set, index, latest.map(|s| s.tick)) {
+                    return Ok(Ending::ChildFailed(message));
+                }
+            }
+            if let Some(done) = plant_done_at {
+                if set.get("logger").exit().is_some() {
+                    return Ok(Ending::Completed);
+                }
+                if done.elapsed() > LOGGER_GRACE {
+                    set.get("logger").stop(STOP_GRACE);
+                    return Ok(Ending::ChildFailed(
+                        "logger did not finish the run folder in time".into(),
+                    ));
+                }
             }
         }
     }
 }
 
-/// Adds each process's peak RSS to the logger's summary.json (adding fields, changing none).
-fn add_peak_rss(out: &Path, set: &ProcessSet) -> Result<Option<serde_json::Value>, Failure> {
+/// Adds what only the supervisor knows to the logger's summary.json (adding fields, changing
+/// none): each process's peak RSS and the restarts.
+fn add_supervisor_fields(
+    out: &Path,
+    set: &ProcessSet,
+    restarts: &[Restart],
+) -> Result<Option<serde_json::Value>, Failure> {
     let path = out.join(run_folder::SUMMARY_FILE);
     let Ok(text) = std::fs::read_to_string(&path) else {
         return Ok(None);
@@ -204,14 +341,13 @@ fn add_peak_rss(out: &Path, set: &ProcessSet) -> Result<Option<serde_json::Value
     let mut summary: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?;
     let rss: serde_json::Map<String, serde_json::Value> = set
-        .children
+        .slots
         .iter()
-        .filter_map(|c| {
-            c.exit()
-                .map(|e| (c.name.to_string(), e.peak_rss_kib.into()))
-        })
+        .map(|s| (s.name.to_string(), s.peak_rss_kib.into()))
         .collect();
     summary["peak_rss_kib"] = rss.into();
+    summary["restarts"] =
+        serde_json::to_value(restarts).map_err(|e| Failure::runtime(e.to_string()))?;
     run_folder::write_summary(out, &summary)?;
     Ok(Some(summary))
 }
@@ -306,19 +442,31 @@ fn run(args: Args) -> Result<u8, Failure> {
         out.display()
     );
     let started = Instant::now();
-    let mut set = start_set(&config, &args, &out)?;
-    let ending = watch(
-        &mut set,
-        &stop,
-        &statuses,
-        scenario.ticks(),
-        scenario.timing.period_s,
-    );
+    let mut set = ProcessSet::start(&config, &args, &out)?;
+    let mut watch = Watch {
+        run: &run,
+        node: &node,
+        stop: &stop,
+        statuses: &statuses,
+        checkpoints: CheckpointKeeper {
+            subscriber: CheckpointSubscriber::open(&node)?,
+            publisher: None,
+            state: Vec::new(),
+            header: None,
+        },
+        supervision: &scenario.supervision,
+        ticks: scenario.ticks(),
+        period: scenario.timing.period_s,
+        restarts: Vec::new(),
+    };
+    let ending = watch.watch(&mut set);
     set.stop_all();
+    let restarts = std::mem::take(&mut watch.restarts);
+    drop(watch);
     drop((statuses, services, node));
     let _ = bus::cleanup_dead_nodes(&run);
     bus::remove_run_files(&run)?;
-    let summary = add_peak_rss(&out, &set)?;
+    let summary = add_supervisor_fields(&out, &set, &restarts)?;
     let elapsed = started.elapsed().as_secs_f64();
     match ending? {
         Ending::Completed => {

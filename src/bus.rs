@@ -88,6 +88,9 @@ pub fn config(run: &RunName) -> Result<Config, BusError> {
 
 /// A node of the run. Signal handling is left to the process (ctrlc), see `../shared/notes`.
 pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
+    // iceoryx2 warns on stderr when it cleans up after a dead node, which a supervised restart
+    // does on purpose; errors still show. IOX2_LOG_LEVEL overrides this.
+    set_log_level_from_env_or(LogLevel::Error);
     let node_name: NodeName = name
         .try_into()
         .map_err(|e| bus_error(format!("node name {name}"), e))?;
@@ -135,18 +138,17 @@ pub const STATUS: Topic<samples::Status> = Topic::new("neuroadaptive/status", 1)
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new("neuroadaptive/run_state", 1);
 
-/// Every service name of a run (for listings and cleanup).
-pub const SERVICE_NAMES: [&str; 5] = [
-    POSE.name,
-    REFERENCE.name,
-    COMMAND.name,
-    STATUS.name,
-    RUN_STATE.name,
-];
+/// Estimator checkpoints from the controller; the supervisor keeps the latest for a restart.
+pub const CHECKPOINT: &str = "neuroadaptive/checkpoint";
 
 type PubSub<T> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
 type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+type CheckpointService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    [f64],
+    samples::CheckpointHeader,
+>;
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {
     name.try_into()
@@ -193,7 +195,97 @@ pub fn create_services(node: &Node<ipc::Service>) -> Result<ServiceHandles, BusE
             open_pubsub(node, &RUN_STATE)?,
             open_event(node, &RUN_STATE)?,
         ),
+        _checkpoint: open_checkpoint_service(node)?,
     })
+}
+
+/// Checkpoints: the controller and the supervisor (re-publishing the latest to a restarted
+/// controller) may publish; history 1, so a new subscriber gets the latest at once.
+fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointService, BusError> {
+    node.service_builder(&service_name(CHECKPOINT)?)
+        .publish_subscribe::<[f64]>()
+        .user_header::<samples::CheckpointHeader>()
+        .max_publishers(2)
+        .max_subscribers(4)
+        .max_nodes(MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| bus_error(format!("opening service {CHECKPOINT}"), e))
+}
+
+/// Publishes estimator checkpoints of a fixed length.
+pub struct CheckpointPublisher {
+    publisher: IoxPublisher<ipc::Service, [f64], samples::CheckpointHeader>,
+    _service: CheckpointService,
+}
+
+impl CheckpointPublisher {
+    pub fn open(node: &Node<ipc::Service>, len: usize) -> Result<Self, BusError> {
+        let service = open_checkpoint_service(node)?;
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(len)
+            .create()
+            .map_err(|e| bus_error(format!("publishing on {CHECKPOINT}"), e))?;
+        Ok(CheckpointPublisher {
+            publisher,
+            _service: service,
+        })
+    }
+
+    pub fn send(&self, header: samples::CheckpointHeader, state: &[f64]) -> Result<(), BusError> {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(state.len())
+            .map_err(|e| bus_error(format!("loaning on {CHECKPOINT}"), e))?;
+        *sample.user_header_mut() = header;
+        sample
+            .write_from_slice(state)
+            .send()
+            .map_err(|e| bus_error(format!("sending on {CHECKPOINT}"), e))?;
+        Ok(())
+    }
+}
+
+/// Receives estimator checkpoints.
+pub struct CheckpointSubscriber {
+    subscriber: IoxSubscriber<ipc::Service, [f64], samples::CheckpointHeader>,
+    _service: CheckpointService,
+}
+
+impl CheckpointSubscriber {
+    pub fn open(node: &Node<ipc::Service>) -> Result<Self, BusError> {
+        let service = open_checkpoint_service(node)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| bus_error(format!("subscribing to {CHECKPOINT}"), e))?;
+        Ok(CheckpointSubscriber {
+            subscriber,
+            _service: service,
+        })
+    }
+
+    /// Drains what arrived; the newest checkpoint's state goes to `state`, its header is returned.
+    pub fn latest(
+        &self,
+        state: &mut Vec<f64>,
+    ) -> Result<Option<samples::CheckpointHeader>, BusError> {
+        let mut header = None;
+        loop {
+            let received = self
+                .subscriber
+                .receive()
+                .map_err(|e| bus_error(format!("receiving on {CHECKPOINT}"), e))?;
+            let Some(sample) = received else { break };
+            state.clear();
+            state.extend_from_slice(sample.payload());
+            header = Some(*sample.user_header());
+        }
+        Ok(header)
+    }
 }
 
 /// Keeps the run's services alive while held.
@@ -203,6 +295,7 @@ pub struct ServiceHandles {
     _command: (PubSub<samples::Command>, EventService),
     _status: (PubSub<samples::Status>, EventService),
     _run_state: (PubSub<samples::RunState>, EventService),
+    _checkpoint: CheckpointService,
 }
 
 /// Publishes samples of one topic and wakes its listeners.

@@ -23,6 +23,76 @@ pub struct Scenario {
     /// How the process set keeps time (optional section; defaults below).
     #[serde(default)]
     pub realtime: RealtimeConfig,
+    /// What the supervisor does when a process fails (optional section; defaults below).
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
+}
+
+/// What to do when a process of the set dies before the run is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FailureAction {
+    /// Start it again (up to `max_restarts` times), the run goes on.
+    Restart,
+    /// Stop the whole run.
+    Stop,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FailurePolicy {
+    pub action: FailureAction,
+    #[serde(default)]
+    pub max_restarts: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisionConfig {
+    /// The controller publishes its estimator state (weights, P) every this many ticks.
+    pub checkpoint_every_ticks: u64,
+    /// The controller resumes from the latest checkpoint when restarted.
+    pub controller: FailurePolicy,
+    /// The reference is stateless: a restarted one skips ahead to the current tick.
+    pub reference: FailurePolicy,
+    /// The plant is the robot: it cannot be restarted, only `stop` is valid.
+    pub plant: FailurePolicy,
+    /// Restarting the logger is not supported yet: only `stop` is valid.
+    pub logger: FailurePolicy,
+}
+
+impl Default for SupervisionConfig {
+    fn default() -> Self {
+        let stop = FailurePolicy {
+            action: FailureAction::Stop,
+            max_restarts: 0,
+        };
+        SupervisionConfig {
+            checkpoint_every_ticks: 10,
+            controller: FailurePolicy {
+                action: FailureAction::Restart,
+                max_restarts: 3,
+            },
+            reference: FailurePolicy {
+                action: FailureAction::Restart,
+                max_restarts: 3,
+            },
+            plant: stop,
+            logger: stop,
+        }
+    }
+}
+
+impl SupervisionConfig {
+    /// The policy for the process named `name`.
+    pub fn policy(&self, name: &str) -> FailurePolicy {
+        match name {
+            "controller" => self.controller,
+            "reference" => self.reference,
+            "plant" => self.plant,
+            _ => self.logger,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -305,6 +375,24 @@ impl Scenario {
             "realtime.lockstep_timeout_s",
             self.realtime.lockstep_timeout_s,
         )?;
+        let sup = &self.supervision;
+        check(
+            "supervision.checkpoint_every_ticks",
+            sup.checkpoint_every_ticks,
+            sup.checkpoint_every_ticks >= 1,
+            "must be at least 1",
+        )?;
+        for (field, policy) in [
+            ("supervision.plant.action", sup.plant),
+            ("supervision.logger.action", sup.logger),
+        ] {
+            check(
+                field,
+                "\"restart\"",
+                policy.action == FailureAction::Stop,
+                "only \"stop\" is supported for this process",
+            )?;
+        }
         Ok(())
     }
 }

@@ -316,6 +316,34 @@ impl Controller {
         }
     }
 
+    /// Length of [`Self::write_checkpoint`]'s output (0 for the nominal controller: no state).
+    pub fn checkpoint_len(&self) -> usize {
+        self.adaptive().map_or(0, |a| a.ekf.checkpoint_len())
+    }
+
+    /// Writes the estimator's state (weights and P after the last update) for a restart.
+    pub fn write_checkpoint(&self, out: &mut [f64]) {
+        if let Some(adaptive) = self.adaptive() {
+            adaptive.ekf.write_checkpoint(out);
+        }
+    }
+
+    /// Resumes from a checkpoint and the last command sent: the next step computes its command
+    /// from the restored weights and skips the EKF update (it has no previous tick to learn from).
+    pub fn restore_checkpoint(
+        &mut self,
+        data: &[f64],
+        last_command: Command,
+    ) -> Result<(), String> {
+        if let Law::Adaptive(adaptive) = &mut self.law {
+            adaptive.ekf.restore_checkpoint(data)?;
+            adaptive.prediction = None;
+            adaptive.unprepared_command = None;
+        }
+        self.last_command = last_command;
+        Ok(())
+    }
+
     /// The work of the step that can wait until its command is out (the pass over P).
     pub fn finish_tick(&mut self) {
         if let Law::Adaptive(adaptive) = &mut self.law {
@@ -390,6 +418,57 @@ mod tests {
         let e1_next = f.x + 1.5 * (g * u.as_vector()).x;
         let e1_next0 = f0.x + 1.5 * (g0 * u0.as_vector()).x;
         assert!(((e1_next - e1_next0) / 1e-4 + 1.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_restored_controller_continues_with_the_checkpointed_estimates() {
+        let scenario = crate::config::Scenario::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/paper.toml"
+        )))
+        .unwrap();
+        let mut plant = crate::plant::Plant::new(&scenario, 1);
+        let mut reference = crate::reference::ReferenceGenerator::new(
+            &scenario.reference,
+            scenario.timing.period_s,
+        );
+        let mut original = Controller::new(&scenario, 1);
+        for _ in 0..200 {
+            let out = original.step(&plant.pose(), &reference.next_sample());
+            plant.step(out.command);
+            original.finish_tick();
+        }
+        let mut data = vec![0.0; original.checkpoint_len()];
+        original.write_checkpoint(&mut data);
+        // A fresh controller (other initial weights) resumed from the checkpoint.
+        let mut resumed = Controller::new(&scenario, 99);
+        resumed
+            .restore_checkpoint(&data, Command::default())
+            .unwrap();
+        let mut round_trip = vec![0.0; data.len()];
+        resumed.write_checkpoint(&mut round_trip);
+        assert_eq!(round_trip, data);
+        let (pose, sample) = (plant.pose(), reference.next_sample());
+        let fresh = Controller::new(&scenario, 99).step(&pose, &sample);
+        let first = resumed.step(&pose, &sample);
+        // No update on the first tick after a restore: P and the weights are the checkpoint's.
+        let a = resumed.adaptive().unwrap().ekf().weight_count();
+        let (weights, _) = data.split_at(a);
+        let max_abs = weights.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        assert_eq!(first.weight_max_abs(), max_abs);
+        assert!(
+            (first.command.v - fresh.command.v).abs() > 1e-3,
+            "the checkpoint made no difference"
+        );
+        // And it keeps tracking without relearning.
+        plant.step(first.command);
+        resumed.finish_tick();
+        for _ in 0..300 {
+            let out = resumed.step(&plant.pose(), &reference.next_sample());
+            assert!(out.e.x.abs() < 0.1 && out.e.y.abs() < 0.1, "{:?}", out.e);
+            plant.step(out.command);
+            resumed.finish_tick();
+        }
     }
 
     #[test]

@@ -189,6 +189,59 @@ impl WeightEkf {
         Ok(())
     }
 
+    /// Length of a checkpoint: the weights, then P's upper triangle row by row.
+    pub fn checkpoint_len(&self) -> usize {
+        self.a + self.a * (self.a + 1) / 2
+    }
+
+    /// Writes the filter's state after the last update (weights, P's upper triangle) to `out`,
+    /// which must be [`Self::checkpoint_len`] long. Allocates nothing.
+    pub fn write_checkpoint(&self, out: &mut [f64]) {
+        let a = self.a;
+        let (weights, triangle) = out.split_at_mut(a);
+        weights.copy_from_slice(&self.z);
+        let (n0, n1, n2) = rows3(&self.downdate, a);
+        let pending = if self.downdate_pending { 1.0 } else { 0.0 };
+        let mut i = 0;
+        for r in 0..a {
+            for c in r..a {
+                let downdate = n0[r] * n0[c] + n1[r] * n1[c] + n2[r] * n2[c];
+                triangle[i] = self.p[r * a + c] - pending * downdate;
+                i += 1;
+            }
+        }
+    }
+
+    /// Restores a state written by [`Self::write_checkpoint`]; refuses one of the wrong length
+    /// or with non-finite numbers, leaving the filter as it was.
+    pub fn restore_checkpoint(&mut self, data: &[f64]) -> Result<(), String> {
+        if data.len() != self.checkpoint_len() {
+            return Err(format!(
+                "checkpoint has {} numbers, this filter needs {}",
+                data.len(),
+                self.checkpoint_len()
+            ));
+        }
+        if !data.iter().all(|v| v.is_finite()) {
+            return Err("checkpoint holds non-finite numbers".to_string());
+        }
+        let a = self.a;
+        let (weights, triangle) = data.split_at(a);
+        self.z.copy_from_slice(weights);
+        let mut i = 0;
+        for r in 0..a {
+            for c in r..a {
+                self.p[r * a + c] = triangle[i];
+                self.p[c * a + r] = triangle[i];
+                i += 1;
+            }
+        }
+        self.downdate.fill(0.0);
+        self.downdate_pending = false;
+        self.prepared = false;
+        Ok(())
+    }
+
     /// P ← P0 = p0·I, forgetting any pending downdate; the weights are kept.
     pub fn reset_covariance(&mut self) {
         let a = self.a;
@@ -300,6 +353,32 @@ mod tests {
         }
         let mean_diag = (0..a).map(|i| p[(i, i)]).sum::<f64>() / a as f64;
         assert!((ekf.mean_diag() - mean_diag).abs() < 1e-10);
+    }
+
+    #[test]
+    fn a_checkpoint_restores_weights_and_covariance_exactly() {
+        let mut ekf = WeightEkf::new(vec![0.1, -0.2, 0.3, 0.4], 5.0, 1e-4);
+        for x in [0.3, -1.2, 0.8] {
+            ekf.prepare(|z, jac| model_jacobian(z, x, jac));
+            let innovation = model(&[0.7, -1.3, 2.1, 0.8], x) - model(ekf.weights(), x);
+            ekf.update(&innovation).unwrap();
+        }
+        // Pending downdate included: the checkpoint is the state after the last update.
+        let mut data = vec![0.0; ekf.checkpoint_len()];
+        ekf.write_checkpoint(&mut data);
+        let mut restored = WeightEkf::new(vec![0.0; 4], 5.0, 1e-4);
+        restored.restore_checkpoint(&data).unwrap();
+        assert_eq!(restored.weights(), ekf.weights());
+        assert_eq!(restored.covariance(), ekf.covariance());
+        assert!(restored.restore_checkpoint(&data[1..]).is_err());
+        let mut poisoned = data.clone();
+        poisoned[7] = f64::NAN;
+        assert!(restored.restore_checkpoint(&poisoned).is_err());
+        assert_eq!(
+            restored.weights(),
+            ekf.weights(),
+            "a refused checkpoint changes nothing"
+        );
     }
 
     #[test]

@@ -98,6 +98,20 @@ pub struct RunState {
     pub _pad: u32,
 }
 
+/// Controller -> supervisor (and a restarted controller): the header of an estimator checkpoint,
+/// whose payload is a slice of f64: the weights, then P's upper triangle row by row.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.CheckpointHeader.v1")]
+#[repr(C)]
+pub struct CheckpointHeader {
+    /// The state is the one after this tick's update.
+    pub tick: u64,
+    pub stamp_ns: u64,
+    /// The command sent on that tick (held again by a restarted controller until it computes one).
+    pub v: f64,
+    pub w: f64,
+}
+
 pub const RUN_RUNNING: u32 = 1;
 /// Every planned tick ran.
 pub const RUN_FINISHED: u32 = 2;
@@ -225,6 +239,14 @@ mod tests {
             [16, 24, 48, 64, 80, 88, 112, 128, 136]
         );
         assert_eq!(size_of::<RunState>(), 40);
+        assert_eq!(size_of::<CheckpointHeader>(), 32);
+        assert_eq!(
+            [
+                offset_of!(CheckpointHeader, v),
+                offset_of!(CheckpointHeader, w)
+            ],
+            [16, 24]
+        );
         assert_eq!(
             [offset_of!(RunState, last_tick), offset_of!(RunState, state)],
             [8, 32]

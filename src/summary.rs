@@ -21,7 +21,8 @@ pub struct Summary {
     /// Ticks the scenario asks for.
     pub ticks_planned: u64,
     pub period_s: f64,
-    /// All planned ticks ran (no divergence, no interruption).
+    /// The run reached its last planned tick (no divergence, no interruption); rows may be
+    /// missing in between when a process was restarted (see `missing_ticks` of the process set).
     pub completed: bool,
     /// Completed, and |e1|, |e2| < bounded_limit_m from bounded_after_s on.
     pub bounded: bool,
@@ -75,6 +76,7 @@ pub struct SummaryBuilder {
     change_tick: Option<u64>,
     judged_from_tick: u64,
     ticks: u64,
+    last_tick: Option<u64>,
     before: RmsAccumulator,
     after: RmsAccumulator,
     max_abs_judged: Option<[f64; 3]>,
@@ -98,6 +100,7 @@ impl SummaryBuilder {
                 scenario.timing.period_s,
             ),
             ticks: 0,
+            last_tick: None,
             before: RmsAccumulator::default(),
             after: RmsAccumulator::default(),
             max_abs_judged: None,
@@ -111,6 +114,7 @@ impl SummaryBuilder {
     /// Adds one row; `weight_extremes` is (min, max) of the weights after this tick's update.
     pub fn push(&mut self, row: &TraceRow, weight_extremes: Option<(f64, f64)>) {
         self.ticks += 1;
+        self.last_tick = Some(row.tick);
         let e = &row.e;
         match self.change_tick {
             Some(change) if row.tick >= change => self.after.add(e),
@@ -143,7 +147,10 @@ impl SummaryBuilder {
     }
 
     pub fn finish(&self) -> Summary {
-        let completed = self.ticks == self.ticks_planned && self.diverged_at_s.is_none();
+        let reached_end = self
+            .last_tick
+            .is_some_and(|last| last + 1 == self.ticks_planned);
+        let completed = reached_end && self.diverged_at_s.is_none();
         let limit = self.evaluation.bounded_limit_m;
         let bounded = completed
             && self
