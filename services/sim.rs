@@ -4,13 +4,16 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use neuroadaptive::cli::{Failure, exit_with, load_scenario};
 use neuroadaptive::config::Scenario;
+use neuroadaptive::figure;
 use neuroadaptive::run_folder;
 use neuroadaptive::sim::{self, RunOutcome};
 use neuroadaptive::summary::Summary;
 
-/// Runs a scenario in one process and writes its run folder (trace.csv, summary.json, scenario.toml).
+/// Runs a scenario in one process and writes its run folder (trace.csv, summary.json,
+/// scenario.toml, weights.csv, figure.png, run.mcap).
 #[derive(Parser, Debug)]
 #[command(version)]
 struct Args {
@@ -147,11 +150,22 @@ fn print_sweep_table(summaries: &[&Summary]) {
     }
 }
 
+/// Seeds done, with the time left, on stderr (drawn only when stderr is a terminal).
+fn progress_bar(seeds: u64) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(seeds), ProgressDrawTarget::stderr());
+    let style =
+        ProgressStyle::with_template("{bar:40} {pos}/{len} seeds, {elapsed} elapsed, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar
+}
+
 fn sweep(scenario: &Scenario, (first, last): (u64, u64), out: PathBuf) -> Result<(), Failure> {
     run_folder::create(&out)?;
     let seeds: Vec<u64> = (first..=last).collect();
     let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
     let failures = std::sync::Mutex::new(Vec::new());
+    let progress = progress_bar(seeds.len() as u64);
     let outcomes: Vec<RunOutcome> = sim::sweep(scenario, &seeds, threads, |seed, outcome| {
         let dir = out.join(format!("seed-{seed}"));
         if let Err(e) = run_folder::write_run(&dir, scenario, outcome) {
@@ -160,7 +174,9 @@ fn sweep(scenario: &Scenario, (first, last): (u64, u64), out: PathBuf) -> Result
                 .unwrap_or_else(|p| p.into_inner())
                 .push(e.to_string());
         }
+        progress.inc(1);
     });
+    progress.finish_and_clear();
     if let Some(first_error) = failures
         .into_inner()
         .unwrap_or_else(|p| p.into_inner())
@@ -171,8 +187,13 @@ fn sweep(scenario: &Scenario, (first, last): (u64, u64), out: PathBuf) -> Result
     }
     let summaries: Vec<&Summary> = outcomes.iter().map(|o| &o.summary).collect();
     run_folder::write_sweep(&out, &summaries)?;
+    figure::write_sweep_figure(&out.join(run_folder::SWEEP_FIGURE_FILE), &summaries)?;
     print_sweep_table(&summaries);
-    println!("sweep folder: {} (sweep.csv, seed-N/)", out.display());
+    println!(
+        "sweep folder: {} (sweep.csv, {}, seed-N/)",
+        out.display(),
+        run_folder::SWEEP_FIGURE_FILE
+    );
     Ok(())
 }
 

@@ -8,12 +8,14 @@
 //! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
+//! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`
 
 pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod control;
 pub mod ekf;
+pub mod figure;
 pub mod flags;
 pub mod mlp;
 pub mod networks;

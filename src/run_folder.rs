@@ -1,6 +1,7 @@
 //! The run folder every experiment writes: `trace.csv`, `summary.json`, `scenario.toml` (the
-//! scenario as run, seed included), `weights.csv` (three weights over time), and for a sweep
-//! `sweep.csv`. Files are only ever added.
+//! scenario as run, seed included), `weights.csv` (three weights over time), `figure.png` (the
+//! paper's Figure 1 from this run), and for a sweep `sweep.csv` and `sweep.png`. Files are only
+//! ever added.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -18,6 +19,8 @@ pub const SUMMARY_FILE: &str = "summary.json";
 pub const SCENARIO_FILE: &str = "scenario.toml";
 pub const SWEEP_FILE: &str = "sweep.csv";
 pub const WEIGHTS_FILE: &str = "weights.csv";
+pub const FIGURE_FILE: &str = "figure.png";
+pub const SWEEP_FIGURE_FILE: &str = "sweep.png";
 
 /// Header of `weights.csv`: the three weights of Figure 1 (d) after each tick's update.
 pub const WEIGHTS_HEADER: &str = "tick,w_f_1_1,s_f_1_1,w_g_11";
@@ -78,7 +81,7 @@ pub fn write_weights_row(out: &mut impl Write, tick: u64, weights: &[f64; 3]) ->
     writeln!(out, "{tick},{},{},{}", weights[0], weights[1], weights[2])
 }
 
-/// Writes a whole in-process run: trace, tracked weights, summary and scenario.
+/// Writes a whole in-process run: trace, tracked weights, summary, scenario and figure.
 pub fn write_run(dir: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::Result<()> {
     create(dir)?;
     let mut trace = trace_writer(dir)?;
@@ -90,7 +93,14 @@ pub fn write_run(dir: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::R
     trace.flush()?;
     weights.flush()?;
     write_summary(dir, &outcome.summary)?;
-    write_scenario(dir, scenario, outcome.summary.seed)
+    write_scenario(dir, scenario, outcome.summary.seed)?;
+    crate::figure::write_figure(
+        &dir.join(FIGURE_FILE),
+        scenario,
+        outcome.summary.seed,
+        &outcome.rows,
+        &outcome.tracked_weights,
+    )
 }
 
 fn csv_option(value: Option<f64>) -> String {

@@ -1,0 +1,143 @@
+//! `sweep.png`: how the seeds of a sweep spread. Per seed, the RMS of e1, e2, e3 before and
+//! after the model change (log axes: a diverging seed is orders of magnitude off), and when
+//! the run diverged (the non-adaptive controller's runs end a little after the change).
+
+use std::io;
+use std::path::Path;
+
+use super::canvas::{self, Area, Axes, BLUE, Curve, DrawResult, GREY, ORANGE, RED, Stroke};
+use crate::summary::Summary;
+
+const SIZE: (u32, u32) = (1600, 1160);
+const HEADER_HEIGHT: u32 = 64;
+
+/// Writes `sweep.png` for the summaries of a sweep's seeds.
+pub fn write_sweep_figure(path: &Path, summaries: &[&Summary]) -> io::Result<()> {
+    canvas::write_png(path, SIZE, |root| draw(root, summaries))
+}
+
+fn draw(root: &Area, summaries: &[&Summary]) -> DrawResult {
+    let (header, body) = root.split_vertically(HEADER_HEIGHT);
+    header.draw_text(&headline(summaries), &canvas::bold(24.0), (24, 18))?;
+    let panels = body.split_evenly((2, 2));
+    for (i, area) in panels.iter().take(3).enumerate() {
+        rms_panel(area, summaries, i)?;
+    }
+    divergence_panel(&panels[3], summaries)
+}
+
+fn headline(summaries: &[&Summary]) -> String {
+    let n = summaries.len();
+    let controller = summaries
+        .first()
+        .map_or("-", |s| super::controller_name(s.controller));
+    let count = |f: fn(&Summary) -> bool| summaries.iter().filter(|s| f(s)).count();
+    format!(
+        "Sweep over {n} seeds, {controller} controller: bounded {}/{n}, diverged {}/{n}",
+        count(|s| s.bounded),
+        count(|s| s.diverged_at_s.is_some())
+    )
+}
+
+/// Seeds on the x axis, with half a seed of room on each side.
+fn seed_axis(summaries: &[&Summary]) -> std::ops::Range<f64> {
+    let (lo, hi) = canvas::span(summaries.iter().map(|s| s.seed as f64)).unwrap_or((0.0, 0.0));
+    lo - 0.5..hi + 0.5
+}
+
+/// RMS of e_{i+1} per seed, before and after the first model change.
+fn rms_panel(area: &Area, summaries: &[&Summary], i: usize) -> DrawResult {
+    let unit = if i == 2 { "rad" } else { "m" };
+    let title = format!("RMS e{} per seed", i + 1);
+    let change = summaries.iter().find_map(|s| s.change_at_s);
+    let before_label = change.map_or("whole run".to_string(), |t| format!("before {t} s"));
+    let after_label = change.map_or(String::new(), |t| format!("after {t} s (model change)"));
+    let dots = |label: String, color, pick: fn(&Summary) -> Option<[f64; 3]>| {
+        Curve::new(
+            label,
+            color,
+            Stroke::Dots,
+            summaries
+                .iter()
+                .filter_map(|s| pick(s).map(|v| (s.seed as f64, v[i])))
+                .filter(|p| p.1 > 0.0),
+        )
+    };
+    let curves: Vec<Curve> = [
+        dots(before_label, BLUE, |s| s.rms_e_before_change),
+        dots(after_label, ORANGE, |s| s.rms_e_after_change),
+    ]
+    .into_iter()
+    .filter(|c| !c.points.is_empty())
+    .collect();
+    let Some((lo, hi)) = canvas::span(curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)))
+    else {
+        return canvas::note_panel(area, &title, "n/a: no finished seed");
+    };
+    let axes = Axes {
+        title: &title,
+        x_desc: "seed",
+        y_desc: &format!("RMS e{} [{unit}]  (log scale)", i + 1),
+    };
+    let y = canvas::log_axis(lo, hi);
+    let format = Some(canvas::log_label as fn(&f64) -> String);
+    canvas::panel(area, &axes, seed_axis(summaries), y, format, &curves, &[])
+}
+
+/// When each seed's run diverged, with the model change as a horizontal line.
+fn divergence_panel(area: &Area, summaries: &[&Summary]) -> DrawResult {
+    let title = "when each seed diverged";
+    let diverged = Curve::new(
+        "diverged at",
+        RED,
+        Stroke::Dots,
+        summaries
+            .iter()
+            .filter_map(|s| s.diverged_at_s.map(|t| (s.seed as f64, t))),
+    );
+    if diverged.points.is_empty() {
+        let bounded = summaries.iter().filter(|s| s.bounded).count();
+        let note = format!(
+            "no seed diverged ({bounded} of {} seeds bounded)",
+            summaries.len()
+        );
+        return canvas::note_panel(area, title, &note);
+    }
+    let x = seed_axis(summaries);
+    let change = summaries.iter().find_map(|s| s.change_at_s);
+    let times = diverged.points.iter().map(|p| p.1).chain(change);
+    let y = canvas::padded(canvas::span(times).unwrap_or((0.0, 1.0)));
+    let mut curves = vec![diverged];
+    if let Some(t) = change {
+        let label = format!("model change {t} s");
+        curves.push(Curve::new(
+            label,
+            GREY,
+            Stroke::Dashed,
+            [(x.start, t), (x.end, t)],
+        ));
+    }
+    let axes = Axes {
+        title,
+        x_desc: "seed",
+        y_desc: "t [s]",
+    };
+    canvas::panel(area, &axes, x, y, None, &curves, &[])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_an_empty_sweep() {
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("sweep.png");
+        write_sweep_figure(&path, &[]).expect("an empty sweep still draws");
+        assert!(
+            std::fs::read(&path)
+                .expect("written")
+                .starts_with(b"\x89PNG")
+        );
+    }
+}
