@@ -8,7 +8,8 @@
 //! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
-//! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`
+//! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
+//!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
 
 pub mod cli;
 pub mod clock;
@@ -17,6 +18,7 @@ pub mod control;
 pub mod ekf;
 pub mod figure;
 pub mod flags;
+pub mod mcap_log;
 pub mod mlp;
 pub mod networks;
 pub mod plant;

@@ -1,7 +1,7 @@
 //! The run folder every experiment writes: `trace.csv`, `summary.json`, `scenario.toml` (the
 //! scenario as run, seed included), `weights.csv` (three weights over time), `figure.png` (the
-//! paper's Figure 1 from this run), and for a sweep `sweep.csv` and `sweep.png`. Files are only
-//! ever added.
+//! paper's Figure 1 from this run), `run.mcap` (every sample, for Foxglove and PlotJuggler), and
+//! for a sweep `sweep.csv` and `sweep.png`. Files are only ever added.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -20,6 +20,7 @@ pub const SCENARIO_FILE: &str = "scenario.toml";
 pub const SWEEP_FILE: &str = "sweep.csv";
 pub const WEIGHTS_FILE: &str = "weights.csv";
 pub const FIGURE_FILE: &str = "figure.png";
+pub const MCAP_FILE: &str = "run.mcap";
 pub const SWEEP_FIGURE_FILE: &str = "sweep.png";
 
 /// Header of `weights.csv`: the three weights of Figure 1 (d) after each tick's update.
@@ -59,12 +60,17 @@ pub fn write_summary(dir: &Path, summary: &impl Serialize) -> io::Result<()> {
     std::fs::write(&path, text).map_err(|e| with_path(&path, e))
 }
 
-/// Writes `scenario.toml`: the scenario as run, with the seed actually used.
-pub fn write_scenario(dir: &Path, scenario: &Scenario, seed: u64) -> io::Result<()> {
-    let path = dir.join(SCENARIO_FILE);
+/// The text of `scenario.toml`: the scenario as run, with the seed actually used.
+pub fn scenario_text(scenario: &Scenario, seed: u64) -> io::Result<String> {
     let mut resolved = scenario.clone();
     resolved.seed = seed;
-    let text = toml::to_string(&resolved).map_err(io::Error::other)?;
+    toml::to_string(&resolved).map_err(io::Error::other)
+}
+
+/// Writes `scenario.toml`.
+pub fn write_scenario(dir: &Path, scenario: &Scenario, seed: u64) -> io::Result<()> {
+    let path = dir.join(SCENARIO_FILE);
+    let text = scenario_text(scenario, seed)?;
     std::fs::write(&path, text).map_err(|e| with_path(&path, e))
 }
 
@@ -81,7 +87,7 @@ pub fn write_weights_row(out: &mut impl Write, tick: u64, weights: &[f64; 3]) ->
     writeln!(out, "{tick},{},{},{}", weights[0], weights[1], weights[2])
 }
 
-/// Writes a whole in-process run: trace, tracked weights, summary, scenario and figure.
+/// Writes a whole in-process run: trace, tracked weights, summary, scenario, figure and MCAP log.
 pub fn write_run(dir: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::Result<()> {
     create(dir)?;
     let mut trace = trace_writer(dir)?;
@@ -100,7 +106,8 @@ pub fn write_run(dir: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::R
         outcome.summary.seed,
         &outcome.rows,
         &outcome.tracked_weights,
-    )
+    )?;
+    crate::mcap_log::write_run(&dir.join(MCAP_FILE), scenario, outcome)
 }
 
 fn csv_option(value: Option<f64>) -> String {
