@@ -9,8 +9,8 @@ mod canvas;
 mod run;
 mod sweep;
 
-pub use run::write_figure;
-pub use sweep::write_sweep_figure;
+pub use run::{SIZE as RUN_FIGURE_SIZE, write_figure};
+pub use sweep::{SIZE as SWEEP_FIGURE_SIZE, write_sweep_figure};
 
 /// How the figures name a controller (`Summary::controller`): the paper's words.
 fn controller_name(kind: &str) -> &str {

@@ -17,7 +17,8 @@ use crate::sim;
 use crate::summary::{Summary, SummaryBuilder};
 use crate::trace::TraceRow;
 
-const SIZE: (u32, u32) = (1800, 1560);
+/// Width and height of `figure.png` in pixels.
+pub const SIZE: (u32, u32) = (1800, 1560);
 const HEADER_HEIGHT: u32 = 96;
 /// Length of the magnified learning phase, panel (f).
 const LEARNING_WINDOW_S: f64 = 1.0;

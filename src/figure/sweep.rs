@@ -8,7 +8,8 @@ use std::path::Path;
 use super::canvas::{self, Area, Axes, BLUE, Curve, DrawResult, GREY, ORANGE, RED, Stroke};
 use crate::summary::Summary;
 
-const SIZE: (u32, u32) = (1600, 1160);
+/// Width and height of `sweep.png` in pixels.
+pub const SIZE: (u32, u32) = (1600, 1160);
 const HEADER_HEIGHT: u32 = 64;
 
 /// Writes `sweep.png` for the summaries of a sweep's seeds.
