@@ -208,6 +208,18 @@ pub fn log_label(value: &f64) -> String {
     }
 }
 
+/// `lo..hi` raised at the top so that the legend of `curves` fits above the data (nothing to
+/// raise when no curve has a label). For a linear axis; apply before [`padded`].
+pub fn headroom((lo, hi): (f64, f64), area: &Area, curves: &[Curve]) -> (f64, f64) {
+    let labels: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
+    if labels.iter().all(|l| l.is_empty()) {
+        return (lo, hi);
+    }
+    let share = (f64::from(legend_size(&labels).1) + 12.0) / plot_size(area).1.max(1.0);
+    let share = share.min(0.5);
+    (lo, hi + (hi - lo) * share / (1.0 - share))
+}
+
 /// Width and height in pixels of the plotting area [`panel`] leaves inside `area`.
 pub fn plot_size(area: &Area) -> (f64, f64) {
     let (w, h) = area.dim_in_pixel();

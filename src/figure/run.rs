@@ -83,7 +83,11 @@ fn draw(root: &Area, run: &Run) -> DrawResult {
             i + 1,
             ["longitudinal", "lateral", "heading"][i]
         );
-        let curve = error_curve(run.rows, i, f64::INFINITY);
+        // One curve: the title and the axis name it, no legend.
+        let curve = Curve {
+            label: String::new(),
+            ..error_curve(run.rows, i, f64::INFINITY)
+        };
         time_panel(
             &panels[i],
             &title,
@@ -211,15 +215,8 @@ fn time_panel(
         x_desc: "t [s]",
         y_desc,
     };
-    canvas::panel(
-        area,
-        &axes,
-        0.0..duration,
-        canvas::padded(span),
-        None,
-        curves,
-        marks,
-    )
+    let y = canvas::padded(canvas::headroom(span, area, curves));
+    canvas::panel(area, &axes, 0.0..duration, y, None, curves, marks)
 }
 
 /// (d): three weights over time.
@@ -282,7 +279,7 @@ fn path_panel(area: &Area, run: &Run) -> DrawResult {
     };
     let (x, y) = equal_scales(
         canvas::padded(xs),
-        canvas::padded(ys),
+        canvas::padded(canvas::headroom(ys, area, &curves)),
         canvas::plot_size(area),
     );
     let axes = Axes {
@@ -404,15 +401,9 @@ fn commands_panel(area: &Area, run: &Run) -> DrawResult {
         y_desc: "v [m/s],  ω [rad/s]",
     };
     let marks = marks(scenario, run.rows);
-    canvas::panel(
-        area,
-        &axes,
-        0.0..scenario.timing.duration_s,
-        canvas::padded(span),
-        None,
-        &curves,
-        &marks,
-    )
+    let y = canvas::padded(canvas::headroom(span, area, &curves));
+    let x = 0.0..scenario.timing.duration_s;
+    canvas::panel(area, &axes, x, y, None, &curves, &marks)
 }
 
 #[cfg(test)]
