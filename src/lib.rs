@@ -8,6 +8,8 @@
 //! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
+//! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
+//!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
 
 pub mod bus;
 pub mod cli;
@@ -15,8 +17,10 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod ekf;
+pub mod figure;
 pub mod flags;
 pub mod launch;
+pub mod mcap_log;
 pub mod mlp;
 pub mod networks;
 pub mod pacing;
