@@ -13,7 +13,9 @@ use clap::Parser;
 use iceoryx2::prelude::CallbackProgression;
 use neuroadaptive::bus::{self, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
-use neuroadaptive::record::{AssembledTick, TickAssembler};
+use neuroadaptive::figure;
+use neuroadaptive::mcap_log::{McapLog, Stamps};
+use neuroadaptive::record::{AssembledTick, FigureRows, TickAssembler};
 use neuroadaptive::run_folder;
 use neuroadaptive::samples::{self, RUN_RUNNING, run_state_name};
 use neuroadaptive::stats::DurationHistogram;
@@ -35,6 +37,9 @@ struct Args {
     lockstep: bool,
 }
 
+/// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
+const FIGURE_ROWS: usize = 5000;
+
 /// After the plant's final word, how long to wait for the last samples.
 const DRAIN_GRACE: Duration = Duration::from_secs(2);
 
@@ -52,6 +57,8 @@ struct Recorder {
     received: BTreeMap<&'static str, u64>,
     final_state: Option<samples::RunState>,
     deadline_misses: u64,
+    mcap: McapLog,
+    figure: FigureRows,
 }
 
 impl Recorder {
@@ -77,6 +84,7 @@ impl Recorder {
             self.period_deviation.record_ns(deviation);
         }
         self.last_pose_stamp = Some(tick.pose.stamp_ns);
+        self.figure.push(&tick.row, tick.status.tracked_weights);
         Ok(())
     }
 }
@@ -121,6 +129,13 @@ fn run(args: Args) -> Result<(), Failure> {
         received: BTreeMap::new(),
         final_state: None,
         deadline_misses: 0,
+        mcap: McapLog::create(
+            &out.join(run_folder::MCAP_FILE),
+            &scenario,
+            setup.seed,
+            Stamps::Monotonic,
+        )?,
+        figure: FigureRows::new(FIGURE_ROWS),
     };
     let mut assembler = TickAssembler::new(scenario.timing.period_s);
     announce_ready();
@@ -140,6 +155,7 @@ fn run(args: Args) -> Result<(), Failure> {
         states.drain_events()?;
         while let Some(pose) = poses.receive()? {
             recorder.count("pose");
+            recorder.mcap.write(&pose)?;
             if pose.command_latency_ns > 0 {
                 recorder.latency.record_ns(pose.command_latency_ns);
             }
@@ -148,17 +164,21 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         while let Some(reference) = references.receive()? {
             recorder.count("reference");
+            recorder.mcap.write(&reference)?;
             assembler.push_reference(reference);
         }
         while let Some(status) = statuses.receive()? {
             recorder.count("status");
+            recorder.mcap.write(&status)?;
             assembler.push_status(status);
         }
-        while commands.receive()?.is_some() {
+        while let Some(command) = commands.receive()? {
             recorder.count("command");
+            recorder.mcap.write(&command)?;
         }
         while let Some(state) = states.receive()? {
             recorder.count("run_state");
+            recorder.mcap.write(&state)?;
             recorder.deadline_misses = recorder.deadline_misses.max(state.deadline_misses);
             if state.state != RUN_RUNNING {
                 recorder.final_state = Some(state);
@@ -200,6 +220,15 @@ fn run(args: Args) -> Result<(), Failure> {
         samples_received: recorder.received,
     };
     run_folder::write_summary(&out, &result)?;
+    recorder.mcap.finish()?;
+    let (rows, tracked_weights) = recorder.figure.into_parts();
+    figure::write_figure(
+        &out.join(run_folder::FIGURE_FILE),
+        &scenario,
+        setup.seed,
+        &rows,
+        &tracked_weights,
+    )?;
     let mut stdout = std::io::stdout().lock();
     let _ = writeln!(stdout, "run folder written: {}", out.display());
     Ok(())

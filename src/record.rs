@@ -149,6 +149,49 @@ impl TickAssembler {
     }
 }
 
+/// The rows a run's figure is drawn from, in bounded memory: when full, every other row is
+/// dropped and from then on only every second (fourth, ...) row is kept, so an hour-long run
+/// still fits and its figure still spans the whole run.
+#[derive(Debug, Clone)]
+pub struct FigureRows {
+    capacity: usize,
+    stride: u64,
+    seen: u64,
+    kept: Vec<(TraceRow, [f64; 3])>,
+}
+
+impl FigureRows {
+    pub fn new(capacity: usize) -> Self {
+        FigureRows {
+            capacity: capacity.max(2),
+            stride: 1,
+            seen: 0,
+            kept: Vec::new(),
+        }
+    }
+
+    pub fn push(&mut self, row: &TraceRow, tracked_weights: [f64; 3]) {
+        let index = self.seen;
+        self.seen += 1;
+        if self.kept.len() == self.capacity && index % self.stride == 0 {
+            let mut i = 0;
+            self.kept.retain(|_| {
+                i += 1;
+                i % 2 == 1
+            });
+            self.stride *= 2;
+        }
+        if index % self.stride == 0 {
+            self.kept.push((*row, tracked_weights));
+        }
+    }
+
+    /// The kept rows and their tracked weights.
+    pub fn into_parts(self) -> (Vec<TraceRow>, Vec<[f64; 3]>) {
+        self.kept.into_iter().unzip()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -193,6 +236,53 @@ mod tests {
         assert!(assembler.pop_ready().is_none());
         assert_eq!(assembler.missing_ticks(), 0);
     }
+
+    #[test]
+    fn figure_rows_stay_bounded_and_span_the_run() {
+        let mut kept = FigureRows::new(100);
+        for tick in 0..1000 {
+            let row = TraceRow { tick, ..EMPTY_ROW };
+            kept.push(&row, [0.0; 3]);
+        }
+        let (rows, weights) = kept.into_parts();
+        assert!(rows.len() <= 100 && rows.len() >= 50, "{}", rows.len());
+        assert_eq!(rows.len(), weights.len());
+        assert_eq!(rows[0].tick, 0);
+        assert!(
+            rows.last().unwrap().tick >= 900,
+            "the last part of the run is kept"
+        );
+        let step = rows[1].tick - rows[0].tick;
+        assert!(
+            rows.windows(2).all(|w| w[1].tick - w[0].tick == step),
+            "evenly spaced"
+        );
+    }
+
+    const EMPTY_ROW: TraceRow = TraceRow {
+        tick: 0,
+        t: 0.0,
+        pose: crate::robot::Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        },
+        reference: crate::reference::ReferenceSample {
+            tick: 0,
+            pose: crate::robot::Pose {
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            },
+            v: 0.0,
+            w: 0.0,
+        },
+        e: [0.0; 3],
+        command: Command { v: 0.0, w: 0.0 },
+        p_mean_diag: 0.0,
+        weight_max_abs: 0.0,
+        flags: 0,
+    };
 
     #[test]
     fn incomplete_ticks_are_counted_missing() {
