@@ -173,7 +173,7 @@ impl FigureRows {
     pub fn push(&mut self, row: &TraceRow, tracked_weights: [f64; 3]) {
         let index = self.seen;
         self.seen += 1;
-        if self.kept.len() == self.capacity && index % self.stride == 0 {
+        if self.kept.len() == self.capacity && index.is_multiple_of(self.stride) {
             let mut i = 0;
             self.kept.retain(|_| {
                 i += 1;
@@ -181,7 +181,7 @@ impl FigureRows {
             });
             self.stride *= 2;
         }
-        if index % self.stride == 0 {
+        if index.is_multiple_of(self.stride) {
             self.kept.push((*row, tracked_weights));
         }
     }
