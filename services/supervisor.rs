@@ -75,6 +75,9 @@ struct Slot {
     restarts: u32,
     /// Largest peak RSS over every instance so far.
     peak_rss_kib: u64,
+    /// Resident set size at the first and the latest progress report (memory flat over a run?).
+    rss_first_kib: Option<u64>,
+    rss_last_kib: Option<u64>,
 }
 
 /// A restart the supervisor performed, as recorded in summary.json.
@@ -130,6 +133,8 @@ impl ProcessSet {
                     child,
                     restarts: 0,
                     peak_rss_kib: 0,
+                    rss_first_kib: None,
+                    rss_last_kib: None,
                 }),
                 Err(failure) => {
                     set.stop_all();
@@ -147,6 +152,15 @@ impl ProcessSet {
             .find(|s| s.name == name)
             .expect("known child")
             .child
+    }
+
+    fn sample_rss(&mut self) {
+        for slot in self.slots.iter_mut() {
+            if let Some(rss) = slot.child.rss_kib() {
+                slot.rss_first_kib.get_or_insert(rss);
+                slot.rss_last_kib = Some(rss);
+            }
+        }
     }
 
     fn reap_all(&mut self) {
@@ -279,6 +293,7 @@ impl Watch<'_> {
             self.checkpoints.poll()?;
             if last_report.elapsed() >= Duration::from_secs(1) {
                 last_report = Instant::now();
+                set.sample_rss();
                 if let Some(status) = &latest {
                     println!(
                         "{}",
@@ -346,6 +361,17 @@ fn add_supervisor_fields(
         .map(|s| (s.name.to_string(), s.peak_rss_kib.into()))
         .collect();
     summary["peak_rss_kib"] = rss.into();
+    let samples: serde_json::Map<String, serde_json::Value> = set
+        .slots
+        .iter()
+        .map(|s| {
+            (
+                s.name.to_string(),
+                serde_json::json!({ "first": s.rss_first_kib, "last": s.rss_last_kib }),
+            )
+        })
+        .collect();
+    summary["rss_kib"] = samples.into();
     summary["restarts"] =
         serde_json::to_value(restarts).map_err(|e| Failure::runtime(e.to_string()))?;
     run_folder::write_summary(out, &summary)?;

@@ -137,6 +137,16 @@ impl ChildProcess {
         self.child.id()
     }
 
+    /// Current resident set size in KiB (VmRSS), while the child runs.
+    pub fn rss_kib(&self) -> Option<u64> {
+        if self.exit.is_some() {
+            return None;
+        }
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+        line.split_whitespace().nth(1)?.parse().ok()
+    }
+
     /// The exit, once the child has ended (non-blocking).
     pub fn try_reap(&mut self) -> Option<Exit> {
         if self.exit.is_none() {
