@@ -88,11 +88,12 @@ fn run(args: Args) -> Result<(), Failure> {
         ] {
             subscriber_events?;
         }
+        let now = monotonic_ns();
         while let Some(reference) = references.receive()? {
-            rejected += u64::from(pairer.push_reference(reference).is_err());
+            rejected += u64::from(pairer.offer_reference(reference, now).is_err());
         }
         while let Some(pose) = poses.receive()? {
-            rejected += u64::from(pairer.push_pose(pose).is_err());
+            rejected += u64::from(pairer.offer_pose(pose, now).is_err());
         }
         while let Some((pose, reference)) = pairer.take_pair() {
             let started = monotonic_ns();
@@ -101,6 +102,8 @@ fn run(args: Args) -> Result<(), Failure> {
             } else {
                 controller.step(&pose.pose(), &reference.sample())
             };
+            // A non-finite pose or reference: the step held the last command.
+            rejected += u64::from(out.flags & flags::INPUT_REJECTED != 0);
             let e = [out.e.x, out.e.y, out.e.z];
             let tick_flags = out.flags
                 | if summary::diverged(&e, &scenario.evaluation) {

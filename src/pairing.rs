@@ -1,5 +1,6 @@
 //! The controller's input discipline: pair pose k with reference sample k, in tick order, and
-//! reject what does not fit (a tick out of order or repeated). Pure logic, no transport.
+//! reject what does not fit (a tick out of order or repeated, a stamp that cannot be right).
+//! Pure logic, no transport: the current time is passed in.
 
 use crate::samples;
 
@@ -8,6 +9,22 @@ use crate::samples;
 pub enum Rejection {
     /// Its tick is not after the last tick the controller answered (stale, repeated, reordered).
     StaleTick,
+    /// Its `stamp_ns` is 0 (never stamped) or more than [`MAX_STAMP_AHEAD_NS`] in the future.
+    BadStamp,
+}
+
+/// How far ahead of the receiver's clock a sample's stamp may be (CLOCK_MONOTONIC is shared by
+/// every process of the machine, so a real sample is never ahead; this only absorbs the time
+/// between stamping `now` and reading the sample).
+pub const MAX_STAMP_AHEAD_NS: u64 = 1_000_000_000;
+
+/// A sample's CLOCK_MONOTONIC stamp is plausible at `now_ns`: not 0 and not in the future.
+pub fn check_stamp(stamp_ns: u64, now_ns: u64) -> Result<(), Rejection> {
+    if stamp_ns == 0 || stamp_ns > now_ns.saturating_add(MAX_STAMP_AHEAD_NS) {
+        Err(Rejection::BadStamp)
+    } else {
+        Ok(())
+    }
 }
 
 /// References kept while waiting for their pose (the reference runs one tick ahead).
@@ -33,6 +50,22 @@ impl TickPairer {
 
     fn is_stale(&self, tick: u64) -> bool {
         self.answered.is_some_and(|done| tick <= done)
+    }
+
+    /// Offers a pose received at `now_ns`: its stamp is checked, then its tick.
+    pub fn offer_pose(&mut self, pose: samples::Pose, now_ns: u64) -> Result<(), Rejection> {
+        check_stamp(pose.stamp_ns, now_ns)?;
+        self.push_pose(pose)
+    }
+
+    /// Offers a reference sample received at `now_ns`: its stamp is checked, then its tick.
+    pub fn offer_reference(
+        &mut self,
+        reference: samples::Reference,
+        now_ns: u64,
+    ) -> Result<(), Rejection> {
+        check_stamp(reference.stamp_ns, now_ns)?;
+        self.push_reference(reference)
     }
 
     /// Offers a pose; the newest pose wins over an older unanswered one.
@@ -126,5 +159,139 @@ mod tests {
             "older than the waiting pose"
         );
         assert_eq!(pairer.answered(), Some(5));
+    }
+
+    #[test]
+    fn a_repeated_tick_while_waiting_is_rejected_and_the_first_sample_kept() {
+        let mut pairer = TickPairer::default();
+        let first = samples::Reference {
+            tick: 4,
+            v: 1.0,
+            ..Default::default()
+        };
+        pairer.push_reference(first).unwrap();
+        let again = samples::Reference { v: 2.0, ..first };
+        assert_eq!(pairer.push_reference(again), Err(Rejection::StaleTick));
+        pairer.push_pose(pose(4)).unwrap();
+        assert_eq!(
+            pairer.push_pose(pose(4)),
+            Err(Rejection::StaleTick),
+            "the same pose tick twice"
+        );
+        let (p, r) = pairer.take_pair().unwrap();
+        assert_eq!(
+            (p.tick, r.v),
+            (4, 1.0),
+            "the first reference of tick 4 is used"
+        );
+    }
+
+    #[test]
+    fn references_out_of_order_within_the_window_still_pair() {
+        let mut pairer = TickPairer::default();
+        for tick in [3, 1, 2] {
+            pairer.push_reference(reference(tick)).unwrap();
+        }
+        for tick in 1..=3 {
+            pairer.push_pose(pose(tick)).unwrap();
+            assert_eq!(
+                pairer.take_pair().map(|(p, r)| (p.tick, r.tick)),
+                Some((tick, tick))
+            );
+        }
+        assert_eq!(pairer.answered(), Some(3));
+    }
+
+    #[test]
+    fn a_newer_pose_replaces_an_unanswered_older_one() {
+        let mut pairer = TickPairer::default();
+        pairer.push_pose(pose(7)).unwrap();
+        pairer.push_pose(pose(8)).unwrap();
+        pairer.push_reference(reference(7)).unwrap();
+        assert!(pairer.take_pair().is_none(), "pose 7 was superseded");
+        pairer.push_reference(reference(8)).unwrap();
+        assert_eq!(pairer.take_pair().map(|(p, _)| p.tick), Some(8));
+        assert_eq!(pairer.push_pose(pose(7)), Err(Rejection::StaleTick));
+    }
+
+    #[test]
+    fn rejected_samples_leave_the_pairing_untouched() {
+        let mut pairer = TickPairer::default();
+        pairer.push_reference(reference(0)).unwrap();
+        pairer.push_pose(pose(0)).unwrap();
+        pairer.take_pair().unwrap();
+        pairer.push_pose(pose(2)).unwrap();
+        pairer.push_reference(reference(2)).unwrap();
+        let before = format!("{pairer:?}");
+        for _ in 0..3 {
+            assert!(pairer.push_pose(pose(0)).is_err());
+            assert!(pairer.push_pose(pose(1)).is_err());
+            assert!(pairer.push_pose(pose(2)).is_err());
+            assert!(pairer.push_reference(reference(0)).is_err());
+            assert!(pairer.push_reference(reference(2)).is_err());
+        }
+        assert_eq!(format!("{pairer:?}"), before);
+        assert_eq!(pairer.take_pair().map(|(p, _)| p.tick), Some(2));
+    }
+
+    #[test]
+    fn stamps_of_zero_or_from_the_future_are_rejected() {
+        let now = 50_000_000_000;
+        assert_eq!(check_stamp(0, now), Err(Rejection::BadStamp));
+        assert_eq!(
+            check_stamp(1, now),
+            Ok(()),
+            "old is fine (stale ticks catch replays)"
+        );
+        assert_eq!(check_stamp(now, now), Ok(()));
+        assert_eq!(check_stamp(now + MAX_STAMP_AHEAD_NS, now), Ok(()));
+        assert_eq!(
+            check_stamp(now + MAX_STAMP_AHEAD_NS + 1, now),
+            Err(Rejection::BadStamp)
+        );
+        assert_eq!(check_stamp(u64::MAX, now), Err(Rejection::BadStamp));
+        assert_eq!(check_stamp(u64::MAX, u64::MAX), Ok(()), "no overflow");
+    }
+
+    #[test]
+    fn a_badly_stamped_sample_is_rejected_without_using_up_its_tick() {
+        let now = 10_000_000_000;
+        let stamped = |tick, stamp_ns| samples::Pose {
+            tick,
+            stamp_ns,
+            ..Default::default()
+        };
+        let mut pairer = TickPairer::default();
+        let good_reference = samples::Reference {
+            stamp_ns: now - 5,
+            ..reference(0)
+        };
+        assert_eq!(
+            pairer.offer_reference(
+                samples::Reference {
+                    stamp_ns: 0,
+                    ..good_reference
+                },
+                now
+            ),
+            Err(Rejection::BadStamp)
+        );
+        assert_eq!(
+            pairer.offer_pose(stamped(0, now + 2 * MAX_STAMP_AHEAD_NS), now),
+            Err(Rejection::BadStamp)
+        );
+        assert_eq!(
+            pairer.offer_pose(stamped(0, 0), now),
+            Err(Rejection::BadStamp)
+        );
+        assert!(pairer.take_pair().is_none(), "nothing bad was kept");
+        pairer.offer_reference(good_reference, now).unwrap();
+        pairer.offer_pose(stamped(0, now - 1), now).unwrap();
+        assert_eq!(pairer.take_pair().map(|(p, _)| p.tick), Some(0));
+        assert_eq!(
+            pairer.offer_pose(stamped(0, now), now),
+            Err(Rejection::StaleTick),
+            "a good stamp does not excuse a stale tick"
+        );
     }
 }
