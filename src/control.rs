@@ -402,4 +402,136 @@ mod tests {
         let u = nominal.step(&Vector3::zeros(), 0.8, 0.3);
         assert!((u.v - 0.8).abs() < 1e-12 && (u.w - 0.3).abs() < 1e-12);
     }
+
+    fn paper_scenario() -> Scenario {
+        Scenario::from_toml(
+            include_str!("../configs/paper.toml"),
+            std::path::Path::new("configs/paper.toml"),
+        )
+        .unwrap()
+    }
+
+    /// The paper's closed loop for `ticks` ticks; returns the controller, plant and reference
+    /// ready for the next tick.
+    fn closed_loop(
+        scenario: &Scenario,
+        ticks: u64,
+    ) -> (
+        Controller,
+        crate::plant::Plant,
+        crate::reference::ReferenceGenerator,
+    ) {
+        let mut controller = Controller::new(scenario, 1);
+        let mut plant = crate::plant::Plant::new(scenario, 1);
+        let mut reference = crate::reference::ReferenceGenerator::new(
+            &scenario.reference,
+            scenario.timing.period_s,
+        );
+        for _ in 0..ticks {
+            let out = controller.step(&plant.pose(), &reference.next_sample());
+            controller.finish_tick();
+            plant.step(out.command);
+        }
+        (controller, plant, reference)
+    }
+
+    fn bad_inputs(pose: Pose, reference: ReferenceSample) -> Vec<(Pose, ReferenceSample)> {
+        let mut cases = Vec::new();
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            cases.push((Pose { x: bad, ..pose }, reference));
+            cases.push((Pose { y: bad, ..pose }, reference));
+            cases.push((Pose { theta: bad, ..pose }, reference));
+            let mut r = reference;
+            r.pose.x = bad;
+            cases.push((pose, r));
+            let mut r = reference;
+            r.pose.theta = bad;
+            cases.push((pose, r));
+            cases.push((
+                pose,
+                ReferenceSample {
+                    v: bad,
+                    ..reference
+                },
+            ));
+            cases.push((
+                pose,
+                ReferenceSample {
+                    w: bad,
+                    ..reference
+                },
+            ));
+        }
+        cases
+    }
+
+    #[test]
+    fn a_non_finite_input_leaves_the_estimator_as_if_it_had_never_come() {
+        let scenario = paper_scenario();
+        // Well into learning: the weights and P move every tick.
+        let (warm, plant, reference) = closed_loop(&scenario, 150);
+        let mut probe = reference.clone();
+        let next = probe.next_sample();
+        for (bad_pose, bad_reference) in bad_inputs(plant.pose(), next) {
+            let mut untouched = warm.clone();
+            let mut hit = warm.clone();
+            let before = hit.step(&plant.pose(), &next);
+            hit.finish_tick();
+            let held = untouched.step(&plant.pose(), &next);
+            untouched.finish_tick();
+            assert_eq!(before, held);
+            // The bad sample arrives for the following tick: rejected, command held, state kept.
+            let rejected = hit.step(&bad_pose, &bad_reference);
+            hit.finish_tick();
+            assert_eq!(
+                rejected.flags,
+                flags::INPUT_REJECTED,
+                "{bad_pose:?} {bad_reference:?}"
+            );
+            assert_eq!(rejected.command, before.command, "the last command is held");
+            assert_eq!(
+                (rejected.weight_min, rejected.weight_max),
+                (before.weight_min, before.weight_max),
+                "no EKF update on a rejected input"
+            );
+            // P is the twin's: both did the previous tick's deferred pass over P, which rounds
+            // differently from the pending form `before` was reported in.
+            let twin_p = untouched.adaptive().unwrap().ekf().mean_diag();
+            assert_eq!(rejected.p_mean_diag, twin_p);
+            assert_eq!(rejected.tracked_weights, before.tracked_weights);
+            // Then the loop goes on: every later output equals the run that never saw it.
+            let mut plant = plant.clone();
+            plant.step(before.command);
+            let mut later = probe.clone();
+            for _ in 0..20 {
+                let r = later.next_sample();
+                let a = hit.step(&plant.pose(), &r);
+                hit.finish_tick();
+                let b = untouched.step(&plant.pose(), &r);
+                untouched.finish_tick();
+                assert_eq!(a, b, "after {bad_pose:?} {bad_reference:?}");
+                assert_eq!(a.flags & flags::INPUT_REJECTED, 0);
+                plant.step(a.command);
+            }
+        }
+    }
+
+    #[test]
+    fn the_nominal_controller_holds_its_last_command_on_a_non_finite_input() {
+        let mut scenario = paper_scenario();
+        scenario.controller.kind = ControllerKind::Nominal;
+        let (mut controller, plant, mut reference) = closed_loop(&scenario, 10);
+        let next = reference.next_sample();
+        let good = controller.step(&plant.pose(), &next);
+        for (pose, r) in bad_inputs(plant.pose(), next) {
+            let out = controller.step(&pose, &r);
+            assert_eq!(out.flags, flags::INPUT_REJECTED);
+            assert_eq!(out.command, good.command);
+        }
+        let again = controller.step(&plant.pose(), &next);
+        assert_eq!(
+            again.command, good.command,
+            "a nominal step has no state to disturb"
+        );
+    }
 }
