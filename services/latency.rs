@@ -93,9 +93,9 @@ fn run(args: Args) -> Result<(), Failure> {
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
     let scenario = load_scenario(&args.config)?;
     let seed = args.seed.unwrap_or(scenario.seed);
-    if !(args.period_ms.is_finite() && args.period_ms >= 0.0) {
+    if !(args.period_ms.is_finite() && (0.0..=60_000.0).contains(&args.period_ms)) {
         return Err(Failure::bad_input(format!(
-            "--period-ms {}: must be a number >= 0",
+            "--period-ms {}: must be a number from 0 to 60000",
             args.period_ms
         )));
     }

@@ -9,6 +9,7 @@ use clap::Parser;
 use neuroadaptive::bus::{self, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::clock::{TickClock, monotonic_ns};
+use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::pacing::{Pacing, await_command};
 use neuroadaptive::plant::{CommandHold, Plant};
 use neuroadaptive::samples::{
@@ -34,12 +35,11 @@ fn run(args: Args) -> Result<(), Failure> {
     let scenario = &setup.scenario;
     let period = scenario.timing.period_s;
     let ticks = match args.duration {
-        Some(d) if d.is_finite() && d >= period => (d / period).round() as u64,
-        Some(d) => {
-            return Err(Failure::bad_input(format!(
-                "--duration {d}: must be at least one period ({period} s)"
-            )));
-        }
+        Some(d) => run_ticks(d, period).ok_or_else(|| {
+            Failure::bad_input(format!(
+                "--duration {d}: must be at least one period ({period} s) and at most {MAX_TICKS} periods"
+            ))
+        })?,
         None => scenario.ticks(),
     };
     let stop = stop_flag()?;

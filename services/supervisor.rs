@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use clap::Parser;
 use neuroadaptive::bus::{self, RunName, Subscriber};
 use neuroadaptive::cli::{Failure, exit_with, load_scenario, stop_flag};
+use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::launch::{ChildProcess, sibling_binary};
 use neuroadaptive::run_folder;
 use neuroadaptive::samples;
@@ -258,9 +259,9 @@ fn run(args: Args) -> Result<u8, Failure> {
     let mut scenario = load_scenario(&args.config)?;
     scenario.seed = args.seed.unwrap_or(scenario.seed);
     if let Some(duration) = args.duration {
-        if !(duration.is_finite() && duration >= scenario.timing.period_s) {
+        if run_ticks(duration, scenario.timing.period_s).is_none() {
             return Err(Failure::bad_input(format!(
-                "--duration {duration}: must be at least one period"
+                "--duration {duration}: must be at least one period and at most {MAX_TICKS} periods"
             )));
         }
         scenario.timing.duration_s = duration;

@@ -9,6 +9,22 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+/// Most ticks a run may have (about 28 hours at T = 10 ms): the in-process loop keeps every row
+/// in memory, and a longer run would overflow it.
+pub const MAX_TICKS: u64 = 10_000_000;
+/// Longest sampling interval T accepted, in seconds.
+pub const MAX_PERIOD_S: f64 = 60.0;
+/// Longest lockstep timeout accepted, in seconds.
+pub const MAX_LOCKSTEP_TIMEOUT_S: f64 = 3600.0;
+
+/// The ticks of a run of `duration_s` at `period_s`, if that is a valid run length: finite, at
+/// least one period and at most [`MAX_TICKS`] periods.
+pub fn run_ticks(duration_s: f64, period_s: f64) -> Option<u64> {
+    let ticks = (duration_s / period_s).round();
+    (duration_s.is_finite() && duration_s >= period_s && ticks <= MAX_TICKS as f64)
+        .then_some(ticks as u64)
+}
+
 /// One experiment: plant, reference, controller and how a run is judged.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -197,11 +213,12 @@ impl Scenario {
         })?;
         let scenario: Scenario = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let field = e.path().to_string();
+            let error = e.into_inner();
             ConfigError {
                 file: file.to_path_buf(),
                 field: if field == "." { String::new() } else { field },
-                value: None,
-                reason: toml_reason(text, &e.into_inner()),
+                value: written_value(text, &error),
+                reason: toml_reason(text, &error),
             }
         })?;
         scenario.validate().map_err(|v| ConfigError {
@@ -229,12 +246,24 @@ impl Scenario {
     fn validate(&self) -> Result<(), Invalid> {
         let t = &self.timing;
         positive("timing.period_s", t.period_s)?;
+        check(
+            "timing.period_s",
+            t.period_s,
+            t.period_s <= MAX_PERIOD_S,
+            &format!("must be at most {MAX_PERIOD_S} s"),
+        )?;
         positive("timing.duration_s", t.duration_s)?;
         check(
             "timing.duration_s",
             t.duration_s,
             t.duration_s >= t.period_s,
             "must be at least one period (timing.period_s)",
+        )?;
+        check(
+            "timing.duration_s",
+            t.duration_s,
+            run_ticks(t.duration_s, t.period_s).is_some(),
+            &format!("must be at most {MAX_TICKS} periods (timing.period_s)"),
         )?;
         let r = &self.reference;
         positive("reference.amplitude_x_m", r.amplitude_x_m)?;
@@ -305,6 +334,12 @@ impl Scenario {
             "realtime.lockstep_timeout_s",
             self.realtime.lockstep_timeout_s,
         )?;
+        check(
+            "realtime.lockstep_timeout_s",
+            self.realtime.lockstep_timeout_s,
+            self.realtime.lockstep_timeout_s <= MAX_LOCKSTEP_TIMEOUT_S,
+            &format!("must be at most {MAX_LOCKSTEP_TIMEOUT_S} s"),
+        )?;
         Ok(())
     }
 }
@@ -357,6 +392,19 @@ fn check_count(field: &str, value: usize) -> Result<(), Invalid> {
         (1..=1024).contains(&value),
         "must be between 1 and 1024",
     )
+}
+
+/// The value a type error points at, as written, when the message does not show it already
+/// (e.g. `kind = 7`: "wanted string or table"). None for errors about keys, and for long or
+/// multi-line values.
+fn written_value(text: &str, error: &toml::de::Error) -> Option<String> {
+    let written = text.get(error.span()?)?.trim();
+    let message = error.message();
+    let about_a_key = ["unknown field", "missing field", "duplicate"]
+        .iter()
+        .any(|p| message.starts_with(p));
+    let short = !written.is_empty() && written.len() <= 60 && !written.contains(['\n', '\r']);
+    (!about_a_key && short && !message.contains(written)).then(|| written.to_string())
 }
 
 /// The parser's message on one line, with the line and column it points at.
