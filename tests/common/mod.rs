@@ -1,8 +1,10 @@
 //! Helpers shared by the integration tests: paths of the built binaries and of the configs.
 #![allow(dead_code)] // each test crate uses its own subset
 
+use std::os::unix::ffi::OsStrExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
 
 pub fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)
@@ -61,6 +63,22 @@ impl TestRun {
 
     /// PIDs of live processes started with `--run <name>`.
     pub fn processes(&self) -> Vec<u32> {
+        self.named_processes()
+            .into_iter()
+            .map(|(pid, _)| pid)
+            .collect()
+    }
+
+    /// PID of the run's live process whose program is `program` (supervisor, plant, ...).
+    pub fn process(&self, program: &str) -> Option<u32> {
+        self.named_processes()
+            .into_iter()
+            .find(|(_, name)| name == program)
+            .map(|(pid, _)| pid)
+    }
+
+    /// Live processes started with `--run <name>`, with their program's file name.
+    pub fn named_processes(&self) -> Vec<(u32, String)> {
         let mut pids = Vec::new();
         for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
             let Some(pid) = entry
@@ -80,7 +98,10 @@ impl TestRun {
             let zombie = std::fs::read_to_string(entry.path().join("stat"))
                 .is_ok_and(|s| s.contains(") Z "));
             if is_ours && !zombie {
-                pids.push(pid);
+                let program = std::path::Path::new(std::ffi::OsStr::from_bytes(args[0]))
+                    .file_name()
+                    .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+                pids.push((pid, program));
             }
         }
         pids
@@ -104,6 +125,36 @@ impl TestRun {
         found
     }
 
+    /// Starts `command` with its stdout and stderr going to `<label>.stdout` / `<label>.stderr`
+    /// in the test's folder (no pipe to fill up, readable after the fact).
+    pub fn spawn_logged(&self, command: &mut Command, label: &str) -> Child {
+        let file = |ext: &str| {
+            std::fs::File::create(self.dir.path().join(format!("{label}.{ext}"))).expect("log file")
+        };
+        command
+            .stdin(Stdio::null())
+            .stdout(file("stdout"))
+            .stderr(file("stderr"))
+            .spawn()
+            .expect("the binary starts")
+    }
+
+    /// What a process started by [`TestRun::spawn_logged`] wrote: stdout + stderr.
+    pub fn log(&self, label: &str) -> (String, String) {
+        let read = |ext: &str| {
+            std::fs::read_to_string(self.dir.path().join(format!("{label}.{ext}")))
+                .unwrap_or_default()
+        };
+        (read("stdout"), read("stderr"))
+    }
+
+    /// Waits until every program in `programs` runs for this run (or panics after `timeout`).
+    pub fn wait_for_processes(&self, programs: &[&str], timeout: Duration) {
+        wait_until(timeout, &format!("{programs:?} running"), || {
+            programs.iter().all(|p| self.process(p).is_some())
+        });
+    }
+
     pub fn read(&self, file: &str) -> String {
         let path = self.out().join(file);
         std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
@@ -119,4 +170,64 @@ impl Drop for TestRun {
             let _ = std::fs::remove_file(file);
         }
     }
+}
+
+/// Polls `condition` every 20 ms; panics with `what` if it is not true within `timeout`.
+pub fn wait_until(timeout: Duration, what: &str, mut condition: impl FnMut() -> bool) {
+    let started = Instant::now();
+    while !condition() {
+        assert!(
+            started.elapsed() < timeout,
+            "timed out after {timeout:?}: {what}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits at most `timeout` for `child` to end; kills it and panics past that (no test hangs).
+pub fn wait_bounded(child: &mut Child, timeout: Duration, what: &str) -> ExitStatus {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return status;
+        }
+        if started.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not end within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Runs `command` to its end, at most `timeout` (then kills it and panics). Output goes to
+/// anonymous files, not pipes: a grandchild that inherits them cannot make the test wait.
+pub fn run_bounded(command: &mut Command, timeout: Duration) -> Output {
+    use std::io::{Read, Seek};
+    let (mut out, mut err) = (tempfile::tempfile().unwrap(), tempfile::tempfile().unwrap());
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(out.try_clone().unwrap())
+        .stderr(err.try_clone().unwrap())
+        .spawn()
+        .expect("the binary starts");
+    let status = wait_bounded(&mut child, timeout, &format!("{command:?}"));
+    let read = |file: &mut std::fs::File| {
+        let mut buf = Vec::new();
+        file.rewind().unwrap();
+        file.read_to_end(&mut buf).unwrap();
+        buf
+    };
+    Output {
+        status,
+        stdout: read(&mut out),
+        stderr: read(&mut err),
+    }
+}
+
+/// Sends `signal` to `pid` (libc::kill).
+pub fn send_signal(pid: u32, signal: i32) {
+    // SAFETY: a plain syscall; the pid belongs to a process of this test's run.
+    let result = unsafe { libc::kill(pid as libc::pid_t, signal) };
+    assert_eq!(result, 0, "kill({pid}, {signal}) failed");
 }

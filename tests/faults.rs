@@ -1,0 +1,303 @@
+//! Faults injected into the real process set: a child killed with SIGKILL mid-run, everything
+//! killed and the run started again under the same name, a second controller for a running run,
+//! and who may touch a running run's shared memory.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use common::{TestRun, binary, repo_file, run_bounded, send_signal, text, wait_bounded};
+
+const PAPER: &str = "configs/paper.toml";
+/// Every wait on a process of these tests is bounded by one of these.
+const STOP_TIMEOUT: Duration = Duration::from_secs(15);
+const START_TIMEOUT: Duration = Duration::from_secs(30);
+const RUN_TIMEOUT: Duration = Duration::from_secs(90);
+const CHILDREN: [&str; 4] = ["logger", "controller", "reference", "plant"];
+
+fn supervisor(test: &TestRun, out: &Path, extra: &[&str]) -> Command {
+    let mut command = binary("supervisor");
+    command
+        .arg(PAPER)
+        .args(["--run", &test.name, "--out"])
+        .arg(out)
+        .args(extra);
+    command
+}
+
+fn assert_nothing_left(test: &TestRun) {
+    assert!(
+        test.processes().is_empty(),
+        "processes left: {:?}",
+        test.named_processes()
+    );
+    assert!(test.files().is_empty(), "files left: {:?}", test.files());
+}
+
+/// trace.csv parses: the header, then rows of 18 numeric cells with ticks 0, 1, 2, ...
+fn trace_rows(test: &TestRun) -> usize {
+    let trace = test.read("trace.csv");
+    let mut lines = trace.lines();
+    let header = lines.next().expect("trace.csv has a header");
+    assert!(header.starts_with("tick,t,x,y,theta"), "{header}");
+    let mut rows = 0;
+    for (i, line) in lines.enumerate() {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), 18, "row {i}: {line}");
+        assert_eq!(cells[0].parse::<usize>().ok(), Some(i), "row {i}: {line}");
+        for cell in &cells {
+            assert!(cell.parse::<f64>().is_ok(), "row {i}: `{cell}` in {line}");
+        }
+        rows += 1;
+    }
+    rows
+}
+
+/// SIGKILL to one child of a real-time run: the supervisor names it and how it ended, stops the
+/// others, removes every file of the run and exits 1; the logger's partial trace is readable.
+fn kill_one_child_mid_run(victim: &str) {
+    let test = TestRun::new(&format!("kill-{victim}"));
+    let mut supervisor = test.spawn_logged(
+        &mut supervisor(&test, &test.out(), &["--duration", "5"]),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        supervisor.try_wait().unwrap().is_none(),
+        "the run ended before the fault: {:?}",
+        test.log("supervisor")
+    );
+    let pid = test.process(victim).expect("victim running");
+    send_signal(pid, libc::SIGKILL);
+    let status = wait_bounded(&mut supervisor, STOP_TIMEOUT, "supervisor after the fault");
+    let (stdout, stderr) = test.log("supervisor");
+    assert_eq!(status.code(), Some(1), "{stdout}{stderr}");
+    let expected = format!("{victim} (pid {pid}) ended unexpectedly: killed by signal 9 (SIGKILL)");
+    assert!(stderr.contains(&expected), "no `{expected}` in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_nothing_left(&test);
+    let rows = trace_rows(&test);
+    assert!((50..500).contains(&rows), "{rows} rows after ~1.5 s of 5 s");
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["completed"], false);
+    assert_eq!(summary["ticks"].as_u64(), Some(rows as u64));
+}
+
+#[test]
+fn plant_killed_mid_run_stops_the_run_cleanly() {
+    kill_one_child_mid_run("plant");
+}
+
+#[test]
+fn reference_killed_mid_run_stops_the_run_cleanly() {
+    kill_one_child_mid_run("reference");
+}
+
+/// `configs/paper.toml` with `timing.duration_s` set, written into `dir`.
+fn paper_with_duration(dir: &Path, duration_s: f64) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
+    assert!(text.contains("duration_s = 25.0"));
+    let path = dir.join("short.toml");
+    std::fs::write(
+        &path,
+        text.replacen(
+            "duration_s = 25.0",
+            &format!("duration_s = {duration_s:?}"),
+            1,
+        ),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
+    let test = TestRun::new("killall");
+    let first_out = test.dir.path().join("first");
+    let mut first = test.spawn_logged(&mut supervisor(&test, &first_out, &[]), "first");
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(1000));
+    let victims = test.named_processes();
+    assert_eq!(
+        victims.len(),
+        5,
+        "supervisor and four children: {victims:?}"
+    );
+    for (pid, _) in &victims {
+        send_signal(*pid, libc::SIGKILL);
+    }
+    let status = wait_bounded(&mut first, STOP_TIMEOUT, "killed supervisor");
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&status),
+        Some(9)
+    );
+    common::wait_until(STOP_TIMEOUT, "every killed process gone", || {
+        test.processes().is_empty()
+    });
+    let stale = test.files();
+    assert!(
+        !stale.is_empty(),
+        "SIGKILL leaves the run's iceoryx2 files behind"
+    );
+
+    // The same run name again, in lockstep for 2 s.
+    let second = run_bounded(
+        &mut supervisor(
+            &test,
+            &test.out(),
+            &["--lockstep", "--duration", "2", "--seed", "7"],
+        ),
+        RUN_TIMEOUT,
+    );
+    let stderr = text(&second.stderr);
+    assert!(second.status.success(), "{}{stderr}", text(&second.stdout));
+    assert!(
+        stderr.contains("stale resource(s) of an earlier run"),
+        "the supervisor says it cleaned up: {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let short = paper_with_duration(test.dir.path(), 2.0);
+    let sim_out = test.dir.path().join("sim");
+    let sim = run_bounded(
+        binary("sim")
+            .arg(&short)
+            .args(["--seed", "7", "--out"])
+            .arg(&sim_out),
+        RUN_TIMEOUT,
+    );
+    assert!(sim.status.success(), "{}", text(&sim.stderr));
+    let sim_trace = std::fs::read_to_string(sim_out.join("trace.csv")).unwrap();
+    assert_eq!(sim_trace.lines().count(), 201);
+    assert_eq!(
+        test.read("trace.csv"),
+        sim_trace,
+        "lockstep after the restart differs from sim"
+    );
+    assert_nothing_left(&test);
+}
+
+#[test]
+fn a_second_controller_is_refused_and_the_run_goes_on() {
+    let test = TestRun::new("two-ctl");
+    let mut supervisor = test.spawn_logged(
+        &mut supervisor(&test, &test.out(), &["--duration", "4"]),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(800));
+    let first = test.process("controller").unwrap();
+    let intruder = run_bounded(
+        binary("controller").args([PAPER, "--run", &test.name]),
+        STOP_TIMEOUT,
+    );
+    let stderr = text(&intruder.stderr);
+    assert!(
+        !intruder.status.success(),
+        "the second controller must not run"
+    );
+    assert!(
+        stderr.contains(&format!("run `{}` already has a controller", test.name)),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+    assert_eq!(
+        test.process("controller"),
+        Some(first),
+        "the first one still runs"
+    );
+
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
+    let (stdout, stderr) = test.log("supervisor");
+    assert!(status.success(), "{stdout}{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished");
+    assert_eq!(summary["missing_ticks"], 0);
+    assert_eq!(summary["ticks"], 400);
+    assert_eq!(trace_rows(&test), 400);
+    assert_nothing_left(&test);
+}
+
+/// Runs `args` as user `nobody` (only when this test runs as root and `setpriv` exists).
+fn as_nobody(args: &[&str]) -> Option<std::process::Output> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        return None;
+    }
+    let mut command = Command::new("setpriv");
+    command
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
+        .args(args)
+        .current_dir("/");
+    command.output().ok()
+}
+
+#[test]
+fn a_running_runs_iceoryx2_files_are_private_to_its_user() {
+    use std::os::unix::fs::PermissionsExt;
+    let test = TestRun::new("perms");
+    let mut supervisor = test.spawn_logged(
+        &mut supervisor(&test, &test.out(), &["--duration", "4"]),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(800));
+    let files = test.files();
+    assert!(
+        files.iter().any(|f| f.starts_with("/dev/shm"))
+            && files.iter().any(|f| f.starts_with("/tmp/iceoryx2")),
+        "{files:?}"
+    );
+    let mut private = Vec::new();
+    for file in &files {
+        let meta = std::fs::metadata(file).unwrap();
+        let mode = meta.permissions().mode() & 0o777;
+        if file.to_string_lossy().ends_with(".global_mgmt") {
+            // iceoryx2 creates this one for every user on purpose (enable_global_access, with or
+            // without `dev_permissions`): one per prefix, holding only a node counter.
+            assert!(
+                meta.len() <= 16,
+                "{} is {} bytes",
+                file.display(),
+                meta.len()
+            );
+            continue;
+        }
+        assert_eq!(mode & 0o006, 0, "{} has mode {mode:o}", file.display());
+        let dir = file.parent().unwrap();
+        if dir.starts_with("/tmp/iceoryx2") {
+            let dir_mode = std::fs::metadata(dir).unwrap().permissions().mode();
+            assert_eq!(
+                dir_mode & 0o002,
+                0,
+                "{} has mode {dir_mode:o}",
+                dir.display()
+            );
+        }
+        private.push(file.clone());
+    }
+    assert!(private.len() > 20, "{} private files", private.len());
+
+    // Another user can neither read them, nor signal the processes, nor join the run.
+    let plant = test.process("plant").unwrap().to_string();
+    if let Some(out) = as_nobody(&["kill", "-0", &plant]) {
+        assert!(!out.status.success(), "nobody may signal the plant");
+        for file in &private {
+            let out = as_nobody(&["head", "-c1", &file.to_string_lossy()]).unwrap();
+            assert!(!out.status.success(), "nobody read {}", file.display());
+        }
+        let controller = env!("CARGO_BIN_EXE_controller");
+        let config = repo_file(PAPER);
+        let out = as_nobody(&[controller, &config.to_string_lossy(), "--run", &test.name]).unwrap();
+        assert!(!out.status.success(), "nobody joined the run: {out:?}");
+    }
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished");
+    assert_eq!(summary["missing_ticks"], 0);
+    assert_nothing_left(&test);
+}
