@@ -190,6 +190,153 @@ fn config_errors_name_the_file_the_field_and_the_value() {
             "evaluation.divergence_limit_m",
             "0.1",
         ),
+        // Wrong types.
+        ("seed = 0", "seed = \"zero\"", "seed", "zero"),
+        ("seed = 0", "seed = -1", "seed", "-1"),
+        (
+            "period_s = 0.01",
+            "period_s = \"fast\"",
+            "timing.period_s",
+            "fast",
+        ),
+        (
+            "hidden_f = 18",
+            "hidden_f = 1.5",
+            "controller.network.hidden_f",
+            "1.5",
+        ),
+        ("kind = \"adaptive\"", "kind = 7", "controller.kind", "7"),
+        (
+            "poles = [-0.4, 0.95, 0.95]",
+            "poles = [-0.4, 0.95]",
+            "controller.poles",
+            "[-0.4, 0.95]",
+        ),
+        (
+            "max_consecutive_misses = 5",
+            "max_consecutive_misses = -5",
+            "realtime.max_consecutive_misses",
+            "-5",
+        ),
+        // Out of range.
+        ("period_s = 0.01", "period_s = 0", "timing.period_s", "0"),
+        (
+            "period_s = 0.01",
+            "period_s = 120.0",
+            "timing.period_s",
+            "120",
+        ),
+        (
+            "duration_s = 25.0",
+            "duration_s = 1e12",
+            "timing.duration_s",
+            "1000000000000",
+        ),
+        (
+            "poles = [-0.4, 0.95, 0.95]",
+            "poles = [-1.0, 0.95, 0.95]",
+            "controller.poles[0]",
+            "-1",
+        ),
+        (
+            "poles = [-0.4, 0.95, 0.95]",
+            "poles = [-0.4, 0.95, 1.0]",
+            "controller.poles[2]",
+            "1",
+        ),
+        (
+            "poles = [-0.4, 0.95, 0.95]",
+            "poles = [-0.4, inf, 0.95]",
+            "controller.poles[1]",
+            "inf",
+        ),
+        (
+            "hidden_g = 1 ",
+            "hidden_g = 0 ",
+            "controller.network.hidden_g",
+            "0",
+        ),
+        (
+            "hidden_f = 18",
+            "hidden_f = 1025",
+            "controller.network.hidden_f",
+            "1025",
+        ),
+        ("p0 = 5.0", "p0 = -1.0", "controller.ekf.p0", "-1"),
+        (
+            "initial_weight_sigma = 0.01",
+            "initial_weight_sigma = -0.01",
+            "controller.network.initial_weight_sigma",
+            "-0.01",
+        ),
+        (
+            "min_factor = 0.25",
+            "min_factor = 1.5",
+            "controller.t_hat_guard.min_factor",
+            "1.5",
+        ),
+        (
+            "max_factor = 4.0",
+            "max_factor = 0.5",
+            "controller.t_hat_guard.max_factor",
+            "0.5",
+        ),
+        (
+            "period_scale = 1.5",
+            "period_scale = 1.5\n\n[[plant.model_changes]]\nat_s = 5.0\nperiod_scale = 2.0",
+            "plant.model_changes[1].at_s",
+            "5",
+        ),
+        (
+            "at_s = 12.5",
+            "at_s = -1.0",
+            "plant.model_changes[0].at_s",
+            "-1",
+        ),
+        (
+            "period_scale = 1.5",
+            "period_scale = 0.0",
+            "plant.model_changes[0].period_scale",
+            "0",
+        ),
+        (
+            "lockstep_timeout_s = 5.0",
+            "lockstep_timeout_s = 0.0",
+            "realtime.lockstep_timeout_s",
+            "0",
+        ),
+        (
+            "lockstep_timeout_s = 5.0",
+            "lockstep_timeout_s = -1.0",
+            "realtime.lockstep_timeout_s",
+            "-1",
+        ),
+        (
+            "lockstep_timeout_s = 5.0",
+            "lockstep_timeout_s = 1e300",
+            "realtime.lockstep_timeout_s",
+            "1000000",
+        ),
+        // Unknown keys, at the top level and in a section (a misspelt section is one too).
+        ("seed = 0", "seed = 0\nsurprise = 1", "surprise", "surprise"),
+        ("[timing]", "[timingz]", "timingz", "timingz"),
+        (
+            "noise_variance = 1e-5",
+            "noise_variance = 1e-5\nnoise_varaince = 1e-5",
+            "plant",
+            "noise_varaince",
+        ),
+        // Missing fields: the section is named, and the field in the message.
+        ("p0 = 5.0", "", "controller.ekf", "p0"),
+        ("seed = 0", "", "missing field", "seed"),
+        // Not TOML at all: the line and column instead.
+        (
+            "period_s = 0.01",
+            "period_s = 0.01.5",
+            "line 6",
+            "invalid float",
+        ),
+        ("[timing]", "[timing", "line 5", "unclosed table"),
     ];
     for (find, replace, field, value) in cases {
         let (status, stderr) = run_mutated(find, replace);
@@ -207,7 +354,9 @@ fn config_errors_name_the_file_the_field_and_the_value() {
             "`{replace}` does not show the value {value}: {stderr}"
         );
         assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+        assert!(!stderr.contains("panicked"), "`{replace}`: {stderr}");
     }
+    assert!(cases.len() >= 40, "{} bad configs", cases.len());
 }
 
 #[test]
@@ -219,4 +368,26 @@ fn a_missing_config_file_is_named() {
         stderr.contains("configs/no-such-file.toml") && stderr.contains("cannot read"),
         "{stderr}"
     );
+}
+
+#[test]
+fn a_config_that_is_not_a_text_file_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let binary_file = dir.path().join("binary.toml");
+    std::fs::write(&binary_file, [0xff, 0xfe, 0x00, 0x80]).unwrap();
+    for path in [dir.path().to_path_buf(), binary_file, "/dev/null".into()] {
+        let out = run(binary("sim")
+            .arg(&path)
+            .arg("--out")
+            .arg(dir.path().join("out")));
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {stderr}", path.display());
+        assert!(
+            stderr.contains(&*path.to_string_lossy()),
+            "{}: {stderr}",
+            path.display()
+        );
+        assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
 }
