@@ -16,6 +16,7 @@ use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::launch::{ChildProcess, sibling_binary};
 use neuroadaptive::run_folder;
 use neuroadaptive::samples;
+use neuroadaptive::say;
 
 /// Runs a scenario through the process set (plant, reference, controller, logger) over iceoryx2.
 #[derive(Parser, Debug)]
@@ -150,7 +151,7 @@ fn watch(
         if last_report.elapsed() >= Duration::from_secs(1) {
             last_report = Instant::now();
             if let Some(status) = &latest {
-                println!("{}", progress_line(status, ticks, period, 0));
+                say!("{}", progress_line(status, ticks, period, 0));
             }
         }
         if stop.load(Ordering::SeqCst) {
@@ -230,7 +231,7 @@ fn print_human_summary(summary: &serde_json::Value, out: &Path) {
     } else {
         "not bounded".into()
     };
-    println!(
+    say!(
         "{} seed {}: {verdict}; run {} ({}/{} ticks)",
         summary["controller"].as_str().unwrap_or("?"),
         summary["seed"],
@@ -238,20 +239,20 @@ fn print_human_summary(summary: &serde_json::Value, out: &Path) {
         summary["ticks"],
         summary["ticks_planned"]
     );
-    println!(
+    say!(
         "rms e before change {}, after {}",
         triple(&summary["rms_e_before_change"]),
         triple(&summary["rms_e_after_change"])
     );
     let latency = &summary["latency_us"];
-    println!(
+    say!(
         "deadline misses {}; pose->command latency p50 {} us, p99 {} us, max {} us",
         summary["deadline_misses"],
         num(&latency["p50"]),
         num(&latency["p99"]),
         num(&latency["max"])
     );
-    println!("run folder: {}", out.display());
+    say!("run folder: {}", out.display());
 }
 
 fn run(args: Args) -> Result<u8, Failure> {
@@ -299,7 +300,7 @@ fn run(args: Args) -> Result<u8, Failure> {
     } else {
         "real time"
     };
-    println!(
+    say!(
         "run `{run}`: {} controller, seed {}, {} s in {mode}; writing {}",
         scenario.controller.kind.as_str(),
         scenario.seed,
@@ -326,11 +327,11 @@ fn run(args: Args) -> Result<u8, Failure> {
             if let Some(summary) = summary {
                 print_human_summary(&summary, &out);
             }
-            println!("took {elapsed:.2} s");
+            say!("took {elapsed:.2} s");
             Ok(0)
         }
         Ending::Interrupted => {
-            println!(
+            say!(
                 "interrupted after {elapsed:.2} s; partial run folder: {}",
                 out.display()
             );

@@ -98,6 +98,16 @@ pub fn stop_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, Fail
     Ok(flag)
 }
 
+/// `println!` that ignores a closed stdout (`supervisor | head`): a run must not die, and leave
+/// its processes behind, because nobody reads its progress any more.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 /// The line a process prints on stdout once its ports are open (the supervisor waits for it).
 pub const READY_LINE: &str = "ready";
 

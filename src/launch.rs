@@ -104,7 +104,7 @@ impl ChildProcess {
                 if line == READY_LINE {
                     let _ = ready_tx.send(());
                 } else {
-                    println!("[{name}] {line}");
+                    crate::say!("[{name}] {line}");
                 }
             }
         });

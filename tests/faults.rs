@@ -160,16 +160,7 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
     let short = paper_with_duration(test.dir.path(), 2.0);
-    let sim_out = test.dir.path().join("sim");
-    let sim = run_bounded(
-        binary("sim")
-            .arg(&short)
-            .args(["--seed", "7", "--out"])
-            .arg(&sim_out),
-        RUN_TIMEOUT,
-    );
-    assert!(sim.status.success(), "{}", text(&sim.stderr));
-    let sim_trace = std::fs::read_to_string(sim_out.join("trace.csv")).unwrap();
+    let sim_trace = sim_trace(&test, &short, "7");
     assert_eq!(sim_trace.lines().count(), 201);
     assert_eq!(
         test.read("trace.csv"),
@@ -179,21 +170,43 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
     assert_nothing_left(&test);
 }
 
+/// Runs `sim` on `config` with `seed`; returns its trace.csv.
+fn sim_trace(test: &TestRun, config: &Path, seed: &str) -> String {
+    let out = test.dir.path().join("sim");
+    let sim = run_bounded(
+        binary("sim")
+            .arg(config)
+            .args(["--seed", seed, "--out"])
+            .arg(&out),
+        RUN_TIMEOUT,
+    );
+    assert!(sim.status.success(), "{}", text(&sim.stderr));
+    std::fs::read_to_string(out.join("trace.csv")).unwrap()
+}
+
 #[test]
 fn a_second_controller_is_refused_and_the_run_goes_on() {
+    // Lockstep, so that "not disturbed" can be checked to the bit: the trace must equal sim's.
+    // 300 s of ticks take a few seconds, time enough for the intruder.
     let test = TestRun::new("two-ctl");
-    let mut supervisor = test.spawn_logged(
-        &mut supervisor(&test, &test.out(), &["--duration", "4"]),
-        "supervisor",
-    );
+    let long = paper_with_duration(test.dir.path(), 300.0);
+    let mut supervisor = binary("supervisor");
+    supervisor
+        .arg(&long)
+        .args(["--run", &test.name, "--lockstep", "--seed", "3", "--out"])
+        .arg(test.out());
+    let mut supervisor = test.spawn_logged(&mut supervisor, "supervisor");
     test.wait_for_processes(&CHILDREN, START_TIMEOUT);
-    std::thread::sleep(Duration::from_millis(800));
     let first = test.process("controller").unwrap();
     let intruder = run_bounded(
         binary("controller").args([PAPER, "--run", &test.name]),
         STOP_TIMEOUT,
     );
     let stderr = text(&intruder.stderr);
+    assert!(
+        supervisor.try_wait().unwrap().is_none(),
+        "the run ended before the intruder was done; make it longer"
+    );
     assert!(
         !intruder.status.success(),
         "the second controller must not run"
@@ -216,8 +229,12 @@ fn a_second_controller_is_refused_and_the_run_goes_on() {
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["missing_ticks"], 0);
-    assert_eq!(summary["ticks"], 400);
-    assert_eq!(trace_rows(&test), 400);
+    assert_eq!(summary["ticks"], 30_000);
+    assert_eq!(
+        test.read("trace.csv"),
+        sim_trace(&test, &long, "3"),
+        "the run was disturbed"
+    );
     assert_nothing_left(&test);
 }
 
@@ -299,5 +316,35 @@ fn a_running_runs_iceoryx2_files_are_private_to_its_user() {
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["missing_ticks"], 0);
+    assert_nothing_left(&test);
+}
+
+#[test]
+fn a_run_survives_its_stdout_being_closed() {
+    // `supervisor | head -1`: the reader goes away after the first line.
+    use std::io::BufRead;
+    let test = TestRun::new("stdout-gone");
+    let stderr = std::fs::File::create(test.dir.path().join("supervisor.stderr")).unwrap();
+    let mut supervisor = supervisor(&test, &test.out(), &["--duration", "3"])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    let mut stdout = std::io::BufReader::new(supervisor.stdout.take().unwrap());
+    stdout.read_line(&mut first).unwrap();
+    assert!(
+        first.starts_with(&format!("run `{}`", test.name)),
+        "{first}"
+    );
+    drop(stdout);
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor without a reader");
+    let (_, stderr) = test.log("supervisor");
+    assert!(status.success(), "{status:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished");
+    assert_eq!(summary["ticks"], 300);
     assert_nothing_left(&test);
 }
