@@ -13,10 +13,11 @@ use clap::Parser;
 use iceoryx2::prelude::{Node, ipc};
 use neuroadaptive::bus::{self, CheckpointPublisher, CheckpointSubscriber, RunName, Subscriber};
 use neuroadaptive::cli::{Failure, exit_with, load_scenario, stop_flag};
-use neuroadaptive::config::{FailureAction, SupervisionConfig};
+use neuroadaptive::config::{FailureAction, MAX_TICKS, SupervisionConfig, run_ticks};
 use neuroadaptive::launch::{ChildProcess, sibling_binary};
 use neuroadaptive::run_folder;
 use neuroadaptive::samples;
+use neuroadaptive::say;
 
 /// Runs a scenario through the process set (plant, reference, controller, logger) over iceoryx2.
 #[derive(Parser, Debug)]
@@ -295,7 +296,7 @@ impl Watch<'_> {
                 last_report = Instant::now();
                 set.sample_rss();
                 if let Some(status) = &latest {
-                    println!(
+                    say!(
                         "{}",
                         progress_line(status, self.ticks, self.period, self.restarts.len())
                     );
@@ -391,7 +392,7 @@ fn print_human_summary(summary: &serde_json::Value, out: &Path) {
     } else {
         "not bounded".into()
     };
-    println!(
+    say!(
         "{} seed {}: {verdict}; run {} ({}/{} ticks)",
         summary["controller"].as_str().unwrap_or("?"),
         summary["seed"],
@@ -399,20 +400,20 @@ fn print_human_summary(summary: &serde_json::Value, out: &Path) {
         summary["ticks"],
         summary["ticks_planned"]
     );
-    println!(
+    say!(
         "rms e before change {}, after {}",
         triple(&summary["rms_e_before_change"]),
         triple(&summary["rms_e_after_change"])
     );
     let latency = &summary["latency_us"];
-    println!(
+    say!(
         "deadline misses {}; pose->command latency p50 {} us, p99 {} us, max {} us",
         summary["deadline_misses"],
         num(&latency["p50"]),
         num(&latency["p99"]),
         num(&latency["max"])
     );
-    println!("run folder: {}", out.display());
+    say!("run folder: {}", out.display());
 }
 
 fn run(args: Args) -> Result<u8, Failure> {
@@ -420,9 +421,9 @@ fn run(args: Args) -> Result<u8, Failure> {
     let mut scenario = load_scenario(&args.config)?;
     scenario.seed = args.seed.unwrap_or(scenario.seed);
     if let Some(duration) = args.duration {
-        if !(duration.is_finite() && duration >= scenario.timing.period_s) {
+        if run_ticks(duration, scenario.timing.period_s).is_none() {
             return Err(Failure::bad_input(format!(
-                "--duration {duration}: must be at least one period"
+                "--duration {duration}: must be at least one period and at most {MAX_TICKS} periods"
             )));
         }
         scenario.timing.duration_s = duration;
@@ -460,7 +461,7 @@ fn run(args: Args) -> Result<u8, Failure> {
     } else {
         "real time"
     };
-    println!(
+    say!(
         "run `{run}`: {} controller, seed {}, {} s in {mode}; writing {}",
         scenario.controller.kind.as_str(),
         scenario.seed,
@@ -499,11 +500,11 @@ fn run(args: Args) -> Result<u8, Failure> {
             if let Some(summary) = summary {
                 print_human_summary(&summary, &out);
             }
-            println!("took {elapsed:.2} s");
+            say!("took {elapsed:.2} s");
             Ok(0)
         }
         Ending::Interrupted => {
-            println!(
+            say!(
                 "interrupted after {elapsed:.2} s; partial run folder: {}",
                 out.display()
             );
