@@ -8,6 +8,7 @@
 //! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
+//! - [`monitor_view`]: what the `monitor` process shows (windowed statistics, its text)
 
 pub mod bus;
 pub mod cli;
@@ -18,6 +19,7 @@ pub mod ekf;
 pub mod flags;
 pub mod launch;
 pub mod mlp;
+pub mod monitor_view;
 pub mod networks;
 pub mod pairing;
 pub mod plant;
