@@ -17,6 +17,7 @@ pub fn binary(name: &str) -> Command {
         "reference" => env!("CARGO_BIN_EXE_reference"),
         "controller" => env!("CARGO_BIN_EXE_controller"),
         "logger" => env!("CARGO_BIN_EXE_logger"),
+        "monitor" => env!("CARGO_BIN_EXE_monitor"),
         other => panic!("unknown binary {other}"),
     };
     let mut command = Command::new(path);
