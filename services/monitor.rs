@@ -10,13 +10,14 @@
 //! It ends with the run: exit 0 on the plant's final state, 1 when there is no such run or when
 //! the run's processes vanish without one. The view logic is in [`neuroadaptive::monitor_view`].
 
-use std::io::Write;
+use std::fmt::Debug;
+use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use iceoryx2::prelude::{Node, ipc};
+use iceoryx2::prelude::{Node, ZeroCopySend, ipc};
 use neuroadaptive::bus::{self, RunName, Subscriber};
 use neuroadaptive::cli::{Failure, exit_with, stop_flag};
 use neuroadaptive::monitor_view::{
@@ -69,25 +70,25 @@ impl Feeds {
 
     /// Moves every pending sample into the view; true when any arrived.
     fn pump(&self, view: &mut RunView) -> Result<bool, Failure> {
-        let mut any = false;
-        while let Some(pose) = self.poses.receive()? {
-            view.push_pose(pose);
-            any = true;
-        }
-        while let Some(reference) = self.references.receive()? {
-            view.push_reference(reference);
-            any = true;
-        }
-        while let Some(status) = self.statuses.receive()? {
-            view.push_status(status);
-            any = true;
-        }
-        while let Some(state) = self.states.receive()? {
-            view.push_run_state(state);
-            any = true;
-        }
-        Ok(any)
+        let poses = take_all(&self.poses, |s| view.push_pose(s))?;
+        let references = take_all(&self.references, |s| view.push_reference(s))?;
+        let statuses = take_all(&self.statuses, |s| view.push_status(s))?;
+        let states = take_all(&self.states, |s| view.push_run_state(s))?;
+        Ok(poses || references || statuses || states)
     }
+}
+
+/// Hands every pending sample of one topic to `push`; true when there was any.
+fn take_all<T: Debug + Copy + ZeroCopySend + 'static>(
+    subscriber: &Subscriber<T>,
+    mut push: impl FnMut(T),
+) -> Result<bool, Failure> {
+    let mut any = false;
+    while let Some(sample) = subscriber.receive()? {
+        push(sample);
+        any = true;
+    }
+    Ok(any)
 }
 
 /// Where the view goes: a line a second on stdout, or the full screen.
@@ -126,6 +127,11 @@ struct Screen {
 
 impl Screen {
     fn open() -> Result<Self, Failure> {
+        if !std::io::stdout().is_terminal() {
+            return Err(Failure::bad_input(
+                "stdout is not a terminal: use --plain for one line per second",
+            ));
+        }
         Ok(Screen {
             terminal: ratatui::try_init()?,
         })
