@@ -3,9 +3,10 @@
 //! It is read-only: it opens only [`Subscriber`]s (pose, reference, status, run state) and never
 //! a publisher, so it can never command the plant or take a publisher slot of the run. It does
 //! not slow the loop either: with safe overflow a publisher never waits for a subscriber, and
-//! the monitor sleeps on the run-state listener alone. The other listeners are never drained, so
-//! after their first wake-up iceoryx2 sees the notification pending and sends no more (an atomic
-//! check instead of a syscall per sample for the plant and the controller).
+//! the monitor sleeps on the run-state listener alone (woken once a second and at the end, so it
+//! leaves before the supervisor clears the run). The other listeners are never drained: after
+//! their first wake-up iceoryx2 sees the notification pending and sends no more, so a monitor
+//! costs the plant and the controller an atomic check per sample, not a syscall.
 //!
 //! It ends with the run: exit 0 on the plant's final state, 1 when there is no such run or when
 //! the run's processes vanish without one. The view logic is in [`neuroadaptive::monitor_view`].
