@@ -18,7 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use iceoryx2::prelude::{Node, ZeroCopySend, ipc};
+use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
 use neuroadaptive::bus::{self, RunName, Subscriber};
 use neuroadaptive::cli::{Failure, exit_with, stop_flag};
 use neuroadaptive::monitor_view::{
@@ -266,6 +266,10 @@ fn run(args: Args) -> Result<(), Failure> {
         follow(&run, &feeds, &mut Screen::open()?, &stop, args.period)
     }?;
     if let Ending::RunEnded(message) = ending {
+        // The supervisor clears the run's files once its own processes are gone; a monitor
+        // leaving at that moment finds some already removed, which is no cause for a warning.
+        set_log_level(LogLevel::Error);
+        drop((feeds, node));
         println!("monitor: {message}");
     }
     Ok(())
