@@ -173,6 +173,7 @@ fn monitors_come_and_go_without_disturbing_the_run_and_end_with_it() {
     for (i, monitor) in monitors.into_iter().enumerate() {
         let (status, lines, stderr) = monitor.finish(Duration::from_secs(10));
         assert!(status.success(), "monitor {i}: {status}: {stderr}{lines:?}");
+        assert!(stderr.is_empty(), "monitor {i} complained: {stderr}");
         assert!(
             lines.last().is_some_and(|l| l.contains(&finished)),
             "monitor {i} ended with {:?}",
