@@ -10,6 +10,7 @@
 //! - [`sim`]: the whole loop in one process; [`trace`], [`summary`], [`run_folder`]: its record
 //! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
 //!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
+//! - [`monitor_view`]: what the `monitor` process shows (windowed statistics, its text)
 
 pub mod bus;
 pub mod cli;
@@ -22,6 +23,7 @@ pub mod flags;
 pub mod launch;
 pub mod mcap_log;
 pub mod mlp;
+pub mod monitor_view;
 pub mod networks;
 pub mod pacing;
 pub mod pairing;

@@ -20,6 +20,7 @@ pub fn binary(name: &str) -> Command {
         "controller" => env!("CARGO_BIN_EXE_controller"),
         "logger" => env!("CARGO_BIN_EXE_logger"),
         "latency" => env!("CARGO_BIN_EXE_latency"),
+        "monitor" => env!("CARGO_BIN_EXE_monitor"),
         other => panic!("unknown binary {other}"),
     };
     let mut command = Command::new(path);
