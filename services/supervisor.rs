@@ -47,6 +47,8 @@ struct Args {
 const EXIT_INTERRUPTED: u8 = 130;
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
 const STOP_GRACE: Duration = Duration::from_secs(3);
+/// At the end, how long attached monitors get to leave before the run's files are removed.
+const MONITOR_GRACE: Duration = Duration::from_millis(1500);
 /// After the plant is done, how long the logger may take to write the run folder.
 const LOGGER_GRACE: Duration = Duration::from_secs(10);
 
@@ -219,6 +221,9 @@ struct Watch<'a> {
     node: &'a Node<ipc::Service>,
     stop: &'a std::sync::atomic::AtomicBool,
     statuses: &'a Subscriber<samples::Status>,
+    run_states: Subscriber<samples::RunState>,
+    /// The plant has announced the end of the run (the others may exit before it is reaped).
+    final_seen: bool,
     checkpoints: CheckpointKeeper,
     supervision: &'a SupervisionConfig,
     ticks: u64,
@@ -291,6 +296,9 @@ impl Watch<'_> {
             while let Some(status) = self.statuses.receive()? {
                 latest = Some(status);
             }
+            while let Some(state) = self.run_states.receive()? {
+                self.final_seen |= state.state != samples::RUN_RUNNING;
+            }
             self.checkpoints.poll()?;
             if last_report.elapsed() >= Duration::from_secs(1) {
                 last_report = Instant::now();
@@ -319,9 +327,11 @@ impl Watch<'_> {
                 let Some(exit) = set.slots[index].child.exit() else {
                     continue;
                 };
-                // Once the plant has finished, the others end by themselves when they see it.
+                // Once the plant has announced the end, the others end by themselves when they see it
+                // (possibly before the plant itself has been reaped).
                 let name = set.slots[index].name;
-                if exit.status.success() && (name == "plant" || plant_ok == Some(true)) {
+                let run_over = plant_ok == Some(true) || self.final_seen;
+                if exit.status.success() && (name == "plant" || run_over) {
                     continue;
                 }
                 if let Err(message) = self.restart(set, index, latest.map(|s| s.tick)) {
@@ -340,6 +350,17 @@ impl Watch<'_> {
                 }
             }
         }
+    }
+}
+
+/// Monitors leave by themselves once the run has ended; give them a moment before the run's
+/// files are removed from under them.
+fn wait_for_monitors_to_leave(run: &RunName) {
+    let started = Instant::now();
+    while started.elapsed() < MONITOR_GRACE
+        && bus::alive_nodes(run).is_ok_and(|nodes| !nodes.is_empty())
+    {
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
@@ -475,6 +496,8 @@ fn run(args: Args) -> Result<u8, Failure> {
         node: &node,
         stop: &stop,
         statuses: &statuses,
+        run_states: Subscriber::open(&node, &bus::RUN_STATE)?,
+        final_seen: false,
         checkpoints: CheckpointKeeper {
             subscriber: CheckpointSubscriber::open(&node)?,
             publisher: None,
@@ -491,6 +514,7 @@ fn run(args: Args) -> Result<u8, Failure> {
     let restarts = std::mem::take(&mut watch.restarts);
     drop(watch);
     drop((statuses, services, node));
+    wait_for_monitors_to_leave(&run);
     let _ = bus::cleanup_dead_nodes(&run);
     bus::remove_run_files(&run)?;
     let summary = add_supervisor_fields(&out, &set, &restarts)?;

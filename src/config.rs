@@ -69,7 +69,7 @@ pub struct SupervisionConfig {
     pub checkpoint_every_ticks: u64,
     /// The controller resumes from the latest checkpoint when restarted.
     pub controller: FailurePolicy,
-    /// The reference is stateless: a restarted one skips ahead to the current tick.
+    /// The reference is stateless: a restarted one skips ahead to the current tick (default: stop).
     pub reference: FailurePolicy,
     /// The plant is the robot: it cannot be restarted, only `stop` is valid.
     pub plant: FailurePolicy,
@@ -89,10 +89,7 @@ impl Default for SupervisionConfig {
                 action: FailureAction::Restart,
                 max_restarts: 3,
             },
-            reference: FailurePolicy {
-                action: FailureAction::Restart,
-                max_restarts: 3,
-            },
+            reference: stop,
             plant: stop,
             logger: stop,
         }

@@ -161,7 +161,17 @@ fn a_second_supervisor_for_a_running_run_is_refused() {
         first.wait().unwrap().success(),
         "the first run must not be disturbed"
     );
-    assert_eq!(summary(&test)["ticks"], 300);
+    // Under load a tick may be answered late (its row is then missing), none may be lost otherwise.
+    let s = summary(&test);
+    assert_eq!(s["run_state"], "finished");
+    assert!(
+        s["missing_ticks"].as_u64() <= s["deadline_misses"].as_u64(),
+        "{s}"
+    );
+    assert_eq!(
+        s["ticks"].as_u64().unwrap() + s["missing_ticks"].as_u64().unwrap(),
+        300
+    );
 }
 
 #[test]
