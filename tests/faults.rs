@@ -27,15 +27,6 @@ fn supervisor(test: &TestRun, out: &Path, extra: &[&str]) -> Command {
     command
 }
 
-fn assert_nothing_left(test: &TestRun) {
-    assert!(
-        test.processes().is_empty(),
-        "processes left: {:?}",
-        test.named_processes()
-    );
-    assert!(test.files().is_empty(), "files left: {:?}", test.files());
-}
-
 /// trace.csv parses: the header, then rows of 18 numeric cells with ticks 0, 1, 2, ...
 fn trace_rows(test: &TestRun) -> usize {
     let trace = test.read("trace.csv");
@@ -78,7 +69,7 @@ fn kill_one_child_mid_run(victim: &str) {
     let expected = format!("{victim} (pid {pid}) ended unexpectedly: killed by signal 9 (SIGKILL)");
     assert!(stderr.contains(&expected), "no `{expected}` in: {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert_nothing_left(&test);
+    test.assert_left_nothing();
     let rows = trace_rows(&test);
     assert!((50..500).contains(&rows), "{rows} rows after ~1.5 s of 5 s");
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
@@ -167,7 +158,7 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
         sim_trace,
         "lockstep after the restart differs from sim"
     );
-    assert_nothing_left(&test);
+    test.assert_left_nothing();
 }
 
 /// Runs `sim` on `config` with `seed`; returns its trace.csv.
@@ -235,7 +226,7 @@ fn a_second_controller_is_refused_and_the_run_goes_on() {
         sim_trace(&test, &long, "3"),
         "the run was disturbed"
     );
-    assert_nothing_left(&test);
+    test.assert_left_nothing();
 }
 
 /// Runs `args` as user `nobody` (only when this test runs as root and `setpriv` exists).
@@ -316,7 +307,7 @@ fn a_running_runs_iceoryx2_files_are_private_to_its_user() {
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["missing_ticks"], 0);
-    assert_nothing_left(&test);
+    test.assert_left_nothing();
 }
 
 #[test]
@@ -346,5 +337,5 @@ fn a_run_survives_its_stdout_being_closed() {
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["ticks"], 300);
-    assert_nothing_left(&test);
+    test.assert_left_nothing();
 }

@@ -22,12 +22,7 @@ fn harness(test: &TestRun, extra: &[&str]) -> serde_json::Value {
         "{}",
         text(&out.stdout)
     );
-    assert!(
-        test.processes().is_empty(),
-        "processes left: {:?}",
-        test.processes()
-    );
-    assert!(test.files().is_empty(), "files left: {:?}", test.files());
+    test.assert_left_nothing();
     serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
 }
 

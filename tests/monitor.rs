@@ -188,12 +188,7 @@ fn monitors_come_and_go_without_disturbing_the_run_and_end_with_it() {
         );
     }
     assert_undisturbed(&test, 400);
-    assert!(
-        test.processes().is_empty(),
-        "processes left: {:?}",
-        test.processes()
-    );
-    assert!(test.files().is_empty(), "files left: {:?}", test.files());
+    test.assert_left_nothing();
 }
 
 #[test]

@@ -65,12 +65,7 @@ fn lockstep_across_processes_equals_the_in_process_loop() {
             "finished"
         };
         assert_eq!(s["run_state"], expected_state, "{config}");
-        assert!(
-            test.processes().is_empty(),
-            "processes left: {:?}",
-            test.processes()
-        );
-        assert!(test.files().is_empty(), "files left: {:?}", test.files());
+        test.assert_left_nothing();
     }
 }
 
@@ -102,12 +97,7 @@ fn sigint_stops_the_set_cleanly_and_leaves_a_partial_run_folder() {
         text(&out.stdout),
         text(&out.stderr)
     );
-    assert!(
-        test.processes().is_empty(),
-        "processes left: {:?}",
-        test.processes()
-    );
-    assert!(test.files().is_empty(), "files left: {:?}", test.files());
+    test.assert_left_nothing();
     let s = summary(&test);
     assert_eq!(s["interrupted"], true);
     assert_eq!(s["completed"], false);

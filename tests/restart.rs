@@ -72,7 +72,7 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
         max[0].as_f64().unwrap() < 0.3 && max[1].as_f64().unwrap() < 0.3,
         "{summary}"
     );
-    assert!(test.processes().is_empty() && test.files().is_empty());
+    test.assert_left_nothing();
 }
 
 fn find_controller(test: &TestRun) -> Option<u32> {

@@ -156,6 +156,16 @@ impl TestRun {
         });
     }
 
+    /// Asserts that no process and no iceoryx2 file of the run is left.
+    pub fn assert_left_nothing(&self) {
+        assert!(
+            self.processes().is_empty(),
+            "processes left: {:?}",
+            self.named_processes()
+        );
+        assert!(self.files().is_empty(), "files left: {:?}", self.files());
+    }
+
     pub fn read(&self, file: &str) -> String {
         let path = self.out().join(file);
         std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
