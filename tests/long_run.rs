@@ -59,12 +59,17 @@ fn an_hour_of_ticks_loses_no_sample_and_keeps_memory_flat() {
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["ticks"], 360_000);
     assert_eq!(summary["missing_ticks"], 0, "{summary}");
-    for topic in ["pose", "reference", "command", "status"] {
+    for topic in ["pose", "command", "status"] {
         assert_eq!(
             summary["samples_received"][topic], 360_000,
             "{topic} samples lost: {summary}"
         );
     }
+    // The reference runs one tick ahead: it also published the sample of tick 360 000.
+    assert_eq!(
+        summary["samples_received"]["reference"], 360_001,
+        "{summary}"
+    );
     assert_eq!(summary["bounded"], true);
     // Memory flat: resident size at the last report within 4 MiB of the first, for every process.
     for process in ["plant", "reference", "controller", "logger"] {
