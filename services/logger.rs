@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use iceoryx2::prelude::CallbackProgression;
-use neuroadaptive::bus::{self, Subscriber};
+use neuroadaptive::bus::{self, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::figure;
 use neuroadaptive::mcap_log::{McapLog, Stamps};
@@ -35,6 +35,10 @@ struct Args {
     /// The plant runs in lockstep (the tick period is then not measured).
     #[arg(long)]
     lockstep: bool,
+    /// Continue the run folder of a logger that died (the supervisor's restart): append to its
+    /// trace, count the ticks it missed, write the samples to the next free run.N.mcap.
+    #[arg(long)]
+    resume: bool,
 }
 
 /// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
@@ -106,6 +110,8 @@ fn run(args: Args) -> Result<(), Failure> {
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
     let statuses = Subscriber::open(&node, &bus::STATUS)?;
     let states = Subscriber::open(&node, &bus::RUN_STATE)?;
+    let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
+    let mut newest_pose: Option<u64> = None;
     let waitset = bus::waitset()?;
     let _status_guard = waitset
         .attach_notification(statuses.listener())
@@ -115,10 +121,25 @@ fn run(args: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::runtime(format!("{e:?}")))?;
 
     run_folder::create(&out)?;
-    run_folder::write_scenario(&out, &scenario, setup.seed)?;
+    // A restarted logger continues the folder: the rows so far feed the summary and the figure.
+    let (trace, weights, earlier) = if args.resume {
+        let resumed = run_folder::resume_run(&out)?;
+        (
+            resumed.trace,
+            resumed.weights,
+            Some((resumed.rows, resumed.tracked_weights)),
+        )
+    } else {
+        run_folder::write_scenario(&out, &scenario, setup.seed)?;
+        (
+            run_folder::trace_writer(&out)?,
+            run_folder::weights_writer(&out)?,
+            None,
+        )
+    };
     let mut recorder = Recorder {
-        trace: run_folder::trace_writer(&out)?,
-        weights: run_folder::weights_writer(&out)?,
+        trace,
+        weights,
         summary: SummaryBuilder::new(&scenario, setup.seed),
         period_ns: (scenario.timing.period_s * 1e9).round() as i64,
         lockstep: args.lockstep,
@@ -130,14 +151,23 @@ fn run(args: Args) -> Result<(), Failure> {
         final_state: None,
         deadline_misses: 0,
         mcap: McapLog::create(
-            &out.join(run_folder::MCAP_FILE),
+            &run_folder::mcap_path(&out, args.resume),
             &scenario,
             setup.seed,
             Stamps::Monotonic,
         )?,
         figure: FigureRows::new(FIGURE_ROWS),
     };
-    let mut assembler = TickAssembler::new(scenario.timing.period_s);
+    let mut next_tick = 0;
+    if let Some((rows, tracked_weights)) = &earlier {
+        for (row, tracked) in rows.iter().zip(tracked_weights) {
+            // The weight extremes of the rows before the restart are not in the folder.
+            recorder.summary.push(row, None);
+            recorder.figure.push(row, *tracked);
+            next_tick = row.tick + 1;
+        }
+    }
+    let mut assembler = TickAssembler::starting_at(scenario.timing.period_s, next_tick);
     announce_ready();
 
     let mut final_seen_at: Option<Instant> = None;
@@ -156,6 +186,7 @@ fn run(args: Args) -> Result<(), Failure> {
         while let Some(pose) = poses.receive()? {
             recorder.count("pose");
             recorder.mcap.write(&pose)?;
+            newest_pose = Some(pose.tick);
             if pose.command_latency_ns > 0 {
                 recorder.latency.record_ns(pose.command_latency_ns);
             }
@@ -188,6 +219,15 @@ fn run(args: Args) -> Result<(), Failure> {
         while let Some(tick) = assembler.pop_ready() {
             recorder.record(&tick)?;
         }
+        // What is written is safe from a kill, and a lockstep plant may go on.
+        recorder.trace.flush()?;
+        recorder.weights.flush()?;
+        if let Some(tick) = newest_pose.take() {
+            progress.send(samples::LoggerProgress {
+                tick,
+                stamp_ns: neuroadaptive::clock::monotonic_ns(),
+            })?;
+        }
         if let (Some(state), Some(seen)) = (recorder.final_state, final_seen_at)
             && (assembler.next_tick() > state.last_tick || seen.elapsed() > DRAIN_GRACE)
         {
@@ -217,6 +257,8 @@ fn run(args: Args) -> Result<(), Failure> {
         tick_period_deviation_us: recorder.period_deviation.percentiles_us(),
         controller_compute_us: recorder.compute.percentiles_us(),
         missing_ticks: assembler.missing_ticks(),
+        missing_tick_ranges: assembler.missing_ranges().to_vec(),
+        logger_resumes: u64::from(args.resume),
         samples_received: recorder.received,
     };
     run_folder::write_summary(&out, &result)?;

@@ -25,9 +25,37 @@ struct Args {
     /// Wait for command k instead of the clock (as fast as the loop goes, deterministic).
     #[arg(long)]
     lockstep: bool,
+    /// Lockstep: keep within `bus::LOGGER_WINDOW` ticks of the logger's progress, so that its
+    /// buffers never overflow (the supervisor sets this; a plant started by hand need not).
+    #[arg(long, requires = "lockstep")]
+    paced_by_logger: bool,
     /// Run length in seconds (default: the scenario's timing.duration_s).
     #[arg(long)]
     duration: Option<f64>,
+}
+
+/// Waits until tick `tick` is within the window of the logger's progress (`logged` = ticks it has
+/// taken in). False when the logger made no progress for `timeout`.
+fn keep_within_logger_window(
+    progress: &Subscriber<samples::LoggerProgress>,
+    tick: u64,
+    logged: &mut u64,
+    timeout: Duration,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<bool, Failure> {
+    let started = std::time::Instant::now();
+    loop {
+        while let Some(p) = progress.receive()? {
+            *logged = (*logged).max(p.tick + 1);
+        }
+        if tick < *logged + bus::LOGGER_WINDOW || stop.load(Ordering::SeqCst) {
+            return Ok(true);
+        }
+        if started.elapsed() > timeout {
+            return Ok(false);
+        }
+        progress.wait(Duration::from_millis(50))?;
+    }
 }
 
 fn run(args: Args) -> Result<(), Failure> {
@@ -47,6 +75,12 @@ fn run(args: Args) -> Result<(), Failure> {
     let poses = Publisher::open(&node, &bus::POSE)?;
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
+    let mut logger_progress = if args.paced_by_logger {
+        Some(Subscriber::open(&node, &bus::LOGGER_PROGRESS)?)
+    } else {
+        None
+    };
+    let mut logged = 0u64;
     let mut plant = Plant::new(scenario, setup.seed);
     let mut hold = CommandHold::new(scenario.realtime.max_consecutive_misses);
     let lockstep_timeout = Duration::from_secs_f64(scenario.realtime.lockstep_timeout_s);
@@ -70,6 +104,14 @@ fn run(args: Args) -> Result<(), Failure> {
         if stop.load(Ordering::SeqCst) {
             outcome = RUN_INTERRUPTED;
             break;
+        }
+        if let Some(progress) = &logger_progress
+            && !keep_within_logger_window(progress, tick, &mut logged, lockstep_timeout, &stop)?
+        {
+            eprintln!(
+                "plant: no progress from the logger for {lockstep_timeout:?}; no longer waiting for it"
+            );
+            logger_progress = None;
         }
         let q = plant.pose();
         let pose = samples::Pose {

@@ -125,7 +125,14 @@ impl ProcessSet {
             ),
             ("controller", with(&[])),
             ("reference", with(&[])),
-            ("plant", with(lockstep)),
+            (
+                "plant",
+                with(if args.lockstep {
+                    &["--lockstep", "--paced-by-logger"]
+                } else {
+                    &[]
+                }),
+            ),
         ];
         let mut set = ProcessSet { slots: Vec::new() };
         for (name, args) in plan {
@@ -262,7 +269,7 @@ impl Watch<'_> {
         // Free what the dead process held (its publisher slot above all) before the new one opens.
         bus::cleanup_dead_nodes(self.run).map_err(|e| e.0)?;
         let mut args = slot.args.clone();
-        if slot.name == "controller" {
+        if matches!(slot.name, "controller" | "logger") {
             args.push("--resume".into());
         }
         slot.child = start_child(slot.name, &args)

@@ -24,9 +24,11 @@ pub const DEFAULT_RUN: &str = "main";
 pub const MAX_SUBSCRIBERS: usize = 16;
 /// Nodes a run may have: the four processes, the supervisor, a harness and the monitors.
 pub const MAX_NODES: usize = 24;
-/// Samples a subscriber can hold before the oldest is overwritten: a few seconds of ticks,
-/// so the logger never loses one even in lockstep bursts.
+/// Samples a subscriber can hold before the oldest is overwritten: 10 s of ticks in real time;
+/// in lockstep the plant keeps within half of it of the logger (`LOGGER_PROGRESS`).
 pub const SUBSCRIBER_BUFFER: usize = 1024;
+/// How many ticks a lockstep plant may run ahead of the logger's progress.
+pub const LOGGER_WINDOW: u64 = SUBSCRIBER_BUFFER as u64 / 2;
 
 /// A validated run name: 1-40 ASCII letters, digits and '-'. The iceoryx2 prefix of the run is
 /// derived from it, and since '_' cannot occur in a name, no run's prefix is a prefix of another's.
@@ -138,6 +140,10 @@ pub const STATUS: Topic<samples::Status> = Topic::new("neuroadaptive/status", 1)
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new("neuroadaptive/run_state", 1);
 
+/// The logger's progress, which paces a lockstep plant.
+pub const LOGGER_PROGRESS: Topic<samples::LoggerProgress> =
+    Topic::new("neuroadaptive/logger_progress", 1);
+
 /// Estimator checkpoints from the controller; the supervisor keeps the latest for a restart.
 pub const CHECKPOINT: &str = "neuroadaptive/checkpoint";
 
@@ -196,6 +202,10 @@ pub fn create_services(node: &Node<ipc::Service>) -> Result<ServiceHandles, BusE
             open_event(node, &RUN_STATE)?,
         ),
         _checkpoint: open_checkpoint_service(node)?,
+        _logger_progress: (
+            open_pubsub(node, &LOGGER_PROGRESS)?,
+            open_event(node, &LOGGER_PROGRESS)?,
+        ),
     })
 }
 
@@ -296,6 +306,7 @@ pub struct ServiceHandles {
     _status: (PubSub<samples::Status>, EventService),
     _run_state: (PubSub<samples::RunState>, EventService),
     _checkpoint: CheckpointService,
+    _logger_progress: (PubSub<samples::LoggerProgress>, EventService),
 }
 
 /// Publishes samples of one topic and wakes its listeners.

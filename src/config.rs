@@ -73,7 +73,7 @@ pub struct SupervisionConfig {
     pub reference: FailurePolicy,
     /// The plant is the robot: it cannot be restarted, only `stop` is valid.
     pub plant: FailurePolicy,
-    /// Restarting the logger is not supported yet: only `stop` is valid.
+    /// A restarted logger continues the run folder and records the ticks it missed.
     pub logger: FailurePolicy,
 }
 
@@ -91,7 +91,10 @@ impl Default for SupervisionConfig {
             },
             reference: stop,
             plant: stop,
-            logger: stop,
+            logger: FailurePolicy {
+                action: FailureAction::Restart,
+                max_restarts: 3,
+            },
         }
     }
 }
@@ -414,17 +417,12 @@ impl Scenario {
             sup.checkpoint_every_ticks >= 1,
             "must be at least 1",
         )?;
-        for (field, policy) in [
-            ("supervision.plant.action", sup.plant),
-            ("supervision.logger.action", sup.logger),
-        ] {
-            check(
-                field,
-                "\"restart\"",
-                policy.action == FailureAction::Stop,
-                "only \"stop\" is supported for this process",
-            )?;
-        }
+        check(
+            "supervision.plant.action",
+            "\"restart\"",
+            sup.plant.action == FailureAction::Stop,
+            "only \"stop\" is supported: the plant is the robot, a new one would start over",
+        )?;
         Ok(())
     }
 }

@@ -33,15 +33,23 @@ pub struct TickAssembler {
     next_tick: u64,
     pending: BTreeMap<u64, Partial>,
     missing_ticks: u64,
+    /// Inclusive ranges of the ticks given up as missing.
+    missing_ranges: Vec<[u64; 2]>,
 }
 
 impl TickAssembler {
     pub fn new(period_s: f64) -> Self {
+        Self::starting_at(period_s, 0)
+    }
+
+    /// An assembler whose next row is `tick` (a logger resuming a run folder).
+    pub fn starting_at(period_s: f64, tick: u64) -> Self {
         TickAssembler {
             period_s,
-            next_tick: 0,
+            next_tick: tick,
             pending: BTreeMap::new(),
             missing_ticks: 0,
+            missing_ranges: Vec::new(),
         }
     }
 
@@ -106,9 +114,19 @@ impl TickAssembler {
     }
 
     fn skip_next(&mut self) {
-        self.pending.remove(&self.next_tick);
+        let tick = self.next_tick;
+        self.pending.remove(&tick);
         self.missing_ticks += 1;
+        match self.missing_ranges.last_mut() {
+            Some(range) if range[1] + 1 == tick => range[1] = tick,
+            _ => self.missing_ranges.push([tick, tick]),
+        }
         self.next_tick += 1;
+    }
+
+    /// The ticks given up as missing, as inclusive ranges.
+    pub fn missing_ranges(&self) -> &[[u64; 2]] {
+        &self.missing_ranges
     }
 
     fn take_if_complete(&mut self, tick: u64) -> Option<AssembledTick> {
@@ -301,5 +319,9 @@ mod tests {
         feed(&mut assembler, GIVE_UP_AFTER_TICKS + 2, false);
         assert!(assembler.finish(Some(GIVE_UP_AFTER_TICKS + 2)).is_empty());
         assert_eq!(assembler.missing_ticks(), 2);
+        assert_eq!(
+            assembler.missing_ranges(),
+            [[1, 1], [GIVE_UP_AFTER_TICKS + 2, GIVE_UP_AFTER_TICKS + 2]]
+        );
     }
 }

@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::config::Scenario;
 use crate::sim::RunOutcome;
 use crate::summary::Summary;
-use crate::trace::TraceWriter;
+use crate::trace::{TraceRow, TraceWriter, parse_row};
 
 pub const TRACE_FILE: &str = "trace.csv";
 pub const SUMMARY_FILE: &str = "summary.json";
@@ -50,6 +50,86 @@ pub fn trace_writer(dir: &Path) -> io::Result<TraceWriter<BufWriter<File>>> {
     let path = dir.join(TRACE_FILE);
     let file = File::create(&path).map_err(|e| with_path(&path, e))?;
     TraceWriter::new(BufWriter::new(file)).map_err(|e| with_path(&path, e))
+}
+
+/// What a resuming logger finds in a run folder: the complete rows written so far (a killed
+/// logger may leave a cut last line, which is dropped) and writers that append after them.
+pub struct ResumedRun {
+    pub rows: Vec<TraceRow>,
+    pub tracked_weights: Vec<[f64; 3]>,
+    pub trace: TraceWriter<BufWriter<File>>,
+    pub weights: BufWriter<File>,
+}
+
+fn parse_weights_row(line: &str) -> Option<(u64, [f64; 3])> {
+    let cells: Vec<&str> = line.split(',').collect();
+    if cells.len() != 4 {
+        return None;
+    }
+    let f = |i: usize| cells[i].parse::<f64>().ok();
+    Some((cells[0].parse().ok()?, [f(1)?, f(2)?, f(3)?]))
+}
+
+/// The complete, parsing lines after the header, each with the byte offset where it ends.
+fn complete_lines<T>(text: &str, parse: impl Fn(&str) -> Option<T>) -> Vec<(T, usize)> {
+    let mut rows = Vec::new();
+    let mut offset = match text.find('\n') {
+        Some(i) => i + 1,
+        None => return rows,
+    };
+    while let Some(len) = text[offset..].find('\n') {
+        let Some(row) = parse(&text[offset..offset + len]) else {
+            break;
+        };
+        offset += len + 1;
+        rows.push((row, offset));
+    }
+    rows
+}
+
+/// Opens `trace.csv` and `weights.csv` of a run folder to continue them: both are cut back to
+/// the last tick complete in both, then appended to.
+pub fn resume_run(dir: &Path) -> io::Result<ResumedRun> {
+    let (trace_path, weights_path) = (dir.join(TRACE_FILE), dir.join(WEIGHTS_FILE));
+    let read = |path: &Path| std::fs::read_to_string(path).map_err(|e| with_path(path, e));
+    let (trace_text, weights_text) = (read(&trace_path)?, read(&weights_path)?);
+    let mut rows = complete_lines(&trace_text, parse_row);
+    let mut weights = complete_lines(&weights_text, parse_weights_row);
+    let keep = rows.len().min(weights.len());
+    rows.truncate(keep);
+    weights.truncate(keep);
+    let reopen = |path: &Path, end: usize| -> io::Result<BufWriter<File>> {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| with_path(path, e))?;
+        file.set_len(end as u64).map_err(|e| with_path(path, e))?;
+        let mut file = file;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0))?;
+        Ok(BufWriter::new(file))
+    };
+    let header_end = |text: &str| text.find('\n').map_or(0, |i| i + 1);
+    let trace_end = rows.last().map_or(header_end(&trace_text), |r| r.1);
+    let weights_end = weights.last().map_or(header_end(&weights_text), |r| r.1);
+    Ok(ResumedRun {
+        trace: TraceWriter::appending(reopen(&trace_path, trace_end)?),
+        weights: reopen(&weights_path, weights_end)?,
+        rows: rows.into_iter().map(|(row, _)| row).collect(),
+        tracked_weights: weights.into_iter().map(|((_, w), _)| w).collect(),
+    })
+}
+
+/// `run.mcap`, or for a resumed logger the first free `run.N.mcap` (a killed writer's file has
+/// no footer and cannot be continued).
+pub fn mcap_path(dir: &Path, resumed: bool) -> PathBuf {
+    let first = dir.join(MCAP_FILE);
+    if !resumed || !first.exists() {
+        return first;
+    }
+    (1..)
+        .map(|n| dir.join(format!("run.{n}.mcap")))
+        .find(|p| !p.exists())
+        .expect("a free name")
 }
 
 /// Writes `summary.json` (any serialisable superset of [`Summary`]).

@@ -112,6 +112,16 @@ pub struct CheckpointHeader {
     pub w: f64,
 }
 
+/// Logger -> plant (lockstep): the newest tick whose samples the logger has taken in, so that a
+/// plant running as fast as it can never outruns the logger's buffers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.LoggerProgress.v1")]
+#[repr(C)]
+pub struct LoggerProgress {
+    pub tick: u64,
+    pub stamp_ns: u64,
+}
+
 pub const RUN_RUNNING: u32 = 1;
 /// Every planned tick ran.
 pub const RUN_FINISHED: u32 = 2;

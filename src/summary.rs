@@ -202,8 +202,12 @@ pub struct ProcessSetSummary {
     pub tick_period_deviation_us: Option<crate::stats::Percentiles>,
     /// The controller's compute time per tick (EKF update, networks, law), as it reported.
     pub controller_compute_us: Option<crate::stats::Percentiles>,
-    /// Ticks the logger never got complete (pose, reference and status).
+    /// Ticks the logger never got complete (pose, reference and status), and which they are
+    /// (inclusive ranges; e.g. while a restarted logger was down).
     pub missing_ticks: u64,
+    pub missing_tick_ranges: Vec<[u64; 2]>,
+    /// Times this logger resumed the run folder after a restart.
+    pub logger_resumes: u64,
     /// Samples received per topic.
     pub samples_received: std::collections::BTreeMap<&'static str, u64>,
 }

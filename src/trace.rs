@@ -38,6 +38,11 @@ impl<W: Write> TraceWriter<W> {
         Ok(TraceWriter { out })
     }
 
+    /// Continues a trace whose header (and rows) are already written.
+    pub fn appending(out: W) -> Self {
+        TraceWriter { out }
+    }
+
     pub fn write(&mut self, row: &TraceRow) -> io::Result<()> {
         let (q, r) = (&row.pose, &row.reference);
         writeln!(
@@ -66,5 +71,93 @@ impl<W: Write> TraceWriter<W> {
 
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
+    }
+}
+
+/// Parses one row of `trace.csv`; None when it is not a complete, well-formed row.
+pub fn parse_row(line: &str) -> Option<TraceRow> {
+    let cells: Vec<&str> = line.split(',').collect();
+    if cells.len() != 18 {
+        return None;
+    }
+    let f = |i: usize| cells[i].parse::<f64>().ok();
+    Some(TraceRow {
+        tick: cells[0].parse().ok()?,
+        t: f(1)?,
+        pose: Pose {
+            x: f(2)?,
+            y: f(3)?,
+            theta: f(4)?,
+        },
+        reference: ReferenceSample {
+            tick: cells[0].parse().ok()?,
+            pose: Pose {
+                x: f(5)?,
+                y: f(6)?,
+                theta: f(7)?,
+            },
+            v: f(8)?,
+            w: f(9)?,
+        },
+        e: [f(10)?, f(11)?, f(12)?],
+        command: Command {
+            v: f(13)?,
+            w: f(14)?,
+        },
+        p_mean_diag: f(15)?,
+        weight_max_abs: f(16)?,
+        flags: cells[17].parse().ok()?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_round_trip_through_text() {
+        let row = TraceRow {
+            tick: 7,
+            t: 0.07,
+            pose: Pose {
+                x: 1.5,
+                y: -0.25,
+                theta: 3.0,
+            },
+            reference: ReferenceSample {
+                tick: 7,
+                pose: Pose {
+                    x: 1.0,
+                    y: 2.0,
+                    theta: -1.0,
+                },
+                v: 0.9,
+                w: 0.1,
+            },
+            e: [0.001, -0.002, 0.003],
+            command: Command { v: 1.1, w: -0.3 },
+            p_mean_diag: f64::NAN,
+            weight_max_abs: 4.5,
+            flags: 3,
+        };
+        let mut text = Vec::new();
+        TraceWriter::new(&mut text).unwrap().write(&row).unwrap();
+        let line = String::from_utf8(text)
+            .unwrap()
+            .lines()
+            .nth(1)
+            .unwrap()
+            .to_string();
+        let back = parse_row(&line).unwrap();
+        assert_eq!(
+            (back.tick, back.pose, back.command, back.flags),
+            (7, row.pose, row.command, 3)
+        );
+        assert!(back.p_mean_diag.is_nan());
+        assert!(
+            parse_row(&line[..line.len() - 3]).is_none_or(|r| r.flags != 3),
+            "a cut line is not the row"
+        );
+        assert!(parse_row("1,2,3").is_none());
     }
 }

@@ -27,7 +27,7 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
         .unwrap();
     // Kill the controller about 2 s into the run (after the learning phase).
     std::thread::sleep(Duration::from_secs(2));
-    let controller = find_controller(&test).expect("a controller process of the run");
+    let controller = find_process(&test, "controller").expect("a controller process of the run");
     let killed = std::process::Command::new("kill")
         .args(["-9", &controller.to_string()])
         .status()
@@ -75,14 +75,89 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
     test.assert_left_nothing();
 }
 
-fn find_controller(test: &TestRun) -> Option<u32> {
+fn find_process(test: &TestRun, program: &str) -> Option<u32> {
     test.processes().into_iter().find(|pid| {
         std::fs::read(format!("/proc/{pid}/cmdline"))
             .map(|c| {
                 c.split(|b| *b == 0)
                     .next()
-                    .is_some_and(|exe| exe.ends_with(b"controller"))
+                    .is_some_and(|exe| exe.ends_with(program.as_bytes()))
             })
             .unwrap_or(false)
     })
+}
+
+#[test]
+fn a_killed_logger_is_restarted_and_the_folder_says_which_ticks_are_missing() {
+    let test = TestRun::new("logger-kill");
+    let mut supervisor = binary("supervisor")
+        .args([
+            "configs/paper.toml",
+            "--run",
+            &test.name,
+            "--duration",
+            "4",
+            "--out",
+        ])
+        .arg(test.out())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let logger = find_process(&test, "logger").expect("a logger process of the run");
+    let killed = std::process::Command::new("kill")
+        .args(["-9", &logger.to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let started = Instant::now();
+    while supervisor.try_wait().unwrap().is_none() {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "the run did not end"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = supervisor.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["restarts"][0]["process"], "logger", "{summary}");
+    assert_eq!(summary["logger_resumes"], 1);
+    assert_eq!(summary["run_state"], "finished");
+    // The folder says which ticks are missing, and the trace has exactly the others.
+    let ranges = summary["missing_tick_ranges"].as_array().unwrap();
+    assert!(!ranges.is_empty(), "{summary}");
+    let missing: u64 = ranges
+        .iter()
+        .map(|r| r[1].as_u64().unwrap() - r[0].as_u64().unwrap() + 1)
+        .sum();
+    assert_eq!(summary["missing_ticks"].as_u64(), Some(missing));
+    let ticks: Vec<u64> = test
+        .read("trace.csv")
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(ticks.len() as u64 + missing, 400);
+    for range in ranges {
+        let (a, b) = (range[0].as_u64().unwrap(), range[1].as_u64().unwrap());
+        assert!(
+            !ticks.iter().any(|t| (a..=b).contains(t)),
+            "tick of {a}-{b} in the trace"
+        );
+    }
+    assert!(ticks.windows(2).all(|w| w[0] < w[1]), "rows in order");
+    assert!(
+        test.out().join("run.1.mcap").exists(),
+        "the resumed logger writes the next MCAP file"
+    );
+    // The loop itself was not disturbed: the controller was never restarted.
+    assert_eq!(summary["restarts"].as_array().unwrap().len(), 1);
+    test.assert_left_nothing();
 }
