@@ -1,6 +1,7 @@
-//! A controller killed with SIGKILL mid-run: the plant holds, then brakes; the supervisor cleans
-//! the dead node and restarts the controller, which resumes from its last checkpoint of weights
-//! and P, so tracking goes on without relearning. The run completes.
+//! Processes killed with SIGKILL mid-run and restarted by the supervisor. The controller: the
+//! plant holds, then brakes; the new controller resumes from the last checkpoint of weights and
+//! P, so tracking goes on without relearning. The logger: the new one continues the run folder
+//! and records the ticks it missed. Either way the run completes.
 
 mod common;
 
@@ -11,37 +12,8 @@ use common::{TestRun, binary, text};
 #[test]
 fn a_killed_controller_is_restarted_from_its_checkpoint() {
     let test = TestRun::new("restart");
-    let mut supervisor = binary("supervisor")
-        .args([
-            "configs/paper.toml",
-            "--run",
-            &test.name,
-            "--duration",
-            "5",
-            "--out",
-        ])
-        .arg(test.out())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
     // Kill the controller about 2 s into the run (after the learning phase).
-    std::thread::sleep(Duration::from_secs(2));
-    let controller = find_process(&test, "controller").expect("a controller process of the run");
-    let killed = std::process::Command::new("kill")
-        .args(["-9", &controller.to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
-    let started = Instant::now();
-    while supervisor.try_wait().unwrap().is_none() {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "the run did not end"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = supervisor.wait_with_output().unwrap();
+    let out = run_killing(&test, "5", Duration::from_secs(2), "controller");
     let stderr = text(&out.stderr);
     assert!(out.status.success(), "{}{stderr}", text(&out.stdout));
     assert!(
@@ -75,6 +47,47 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
     test.assert_left_nothing();
 }
 
+/// Runs the paper's scenario for `duration` seconds in real time, SIGKILLs the run's `program`
+/// after `after`, and waits (bounded) for the supervisor to end.
+fn run_killing(
+    test: &TestRun,
+    duration: &str,
+    after: Duration,
+    program: &str,
+) -> std::process::Output {
+    let mut supervisor = binary("supervisor")
+        .args([
+            "configs/paper.toml",
+            "--run",
+            &test.name,
+            "--duration",
+            duration,
+            "--out",
+        ])
+        .arg(test.out())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(after);
+    let pid =
+        find_process(test, program).unwrap_or_else(|| panic!("a {program} process of the run"));
+    let killed = std::process::Command::new("kill")
+        .args(["-9", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let started = Instant::now();
+    while supervisor.try_wait().unwrap().is_none() {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "the run did not end"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    supervisor.wait_with_output().unwrap()
+}
+
 fn find_process(test: &TestRun, program: &str) -> Option<u32> {
     test.processes().into_iter().find(|pid| {
         std::fs::read(format!("/proc/{pid}/cmdline"))
@@ -90,36 +103,7 @@ fn find_process(test: &TestRun, program: &str) -> Option<u32> {
 #[test]
 fn a_killed_logger_is_restarted_and_the_folder_says_which_ticks_are_missing() {
     let test = TestRun::new("logger-kill");
-    let mut supervisor = binary("supervisor")
-        .args([
-            "configs/paper.toml",
-            "--run",
-            &test.name,
-            "--duration",
-            "4",
-            "--out",
-        ])
-        .arg(test.out())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    let logger = find_process(&test, "logger").expect("a logger process of the run");
-    let killed = std::process::Command::new("kill")
-        .args(["-9", &logger.to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
-    let started = Instant::now();
-    while supervisor.try_wait().unwrap().is_none() {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "the run did not end"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = supervisor.wait_with_output().unwrap();
+    let out = run_killing(&test, "4", Duration::from_millis(1500), "logger");
     assert!(
         out.status.success(),
         "{}{}",
