@@ -65,11 +65,10 @@ fn an_hour_of_ticks_loses_no_sample_and_keeps_memory_flat() {
             "{topic} samples lost: {summary}"
         );
     }
-    // The reference runs one tick ahead: it also published the sample of tick 360 000.
-    assert_eq!(
-        summary["samples_received"]["reference"], 360_001,
-        "{summary}"
-    );
+    // The reference runs one tick ahead: the sample of tick 360 000 (past the run) may or may not
+    // arrive before the logger closes; every sample of the run's own ticks must.
+    let references = summary["samples_received"]["reference"].as_u64().unwrap();
+    assert!((360_000..=360_001).contains(&references), "{summary}");
     assert_eq!(summary["bounded"], true);
     // Memory flat: resident size at the last report within 4 MiB of the first, for every process.
     for process in ["plant", "reference", "controller", "logger"] {
