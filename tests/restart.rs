@@ -28,9 +28,18 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
     let checkpoint = restarts[0]["checkpoint_tick"]
         .as_u64()
         .expect("a checkpoint was handed over");
+    // The latest checkpoint before the kill: a multiple of 10 ticks, within 20 ticks of the last
+    // tick the supervisor saw reported (how far the run got by then depends on the load).
+    let after_tick = restarts[0]["after_tick"]
+        .as_u64()
+        .expect("the controller had reported");
     assert!(
-        checkpoint >= 150,
-        "checkpoint of tick {checkpoint}, the kill came at ~200"
+        checkpoint > 0 && checkpoint.is_multiple_of(10),
+        "checkpoint of tick {checkpoint}"
+    );
+    assert!(
+        checkpoint.abs_diff(after_tick) <= 20,
+        "checkpoint {checkpoint}, last tick {after_tick}"
     );
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["completed"], true);
