@@ -9,7 +9,6 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use iceoryx2::prelude::CallbackProgression;
 use neuroadaptive::bus::{self, Publisher, RunName, Subscriber};
 use neuroadaptive::samples;
 
@@ -18,17 +17,10 @@ fn echo(run: RunName, ready: mpsc::Sender<()>, stop: Arc<AtomicBool>) {
     let poses = Subscriber::open(&node, &bus::POSE).expect("pose subscriber");
     let commands = Publisher::open(&node, &bus::COMMAND).expect("command publisher");
     let waitset = bus::waitset().expect("waitset");
-    let _guard = waitset
-        .attach_notification(poses.listener())
-        .expect("attach");
+    let _guard = poses.attach_to(&waitset).expect("attach");
     ready.send(()).expect("bench waits");
     while !stop.load(Ordering::SeqCst) {
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_millis(50),
-            )
-            .expect("wait");
+        bus::wait_for_wakeup(&waitset, Duration::from_millis(50)).expect("wait");
         poses.drain_events().expect("drain");
         while let Some(pose) = poses.receive().expect("receive") {
             commands

@@ -7,7 +7,6 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use iceoryx2::prelude::CallbackProgression;
 use neuroadaptive::bus::{self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::clock::monotonic_ns;
@@ -96,15 +95,9 @@ fn run(args: Args) -> Result<(), Failure> {
     let references = Subscriber::open(&node, &bus::REFERENCE)?;
     let states = Subscriber::open(&node, &bus::RUN_STATE)?;
     let waitset = bus::waitset()?;
-    let _pose_guard = waitset
-        .attach_notification(poses.listener())
-        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
-    let _reference_guard = waitset
-        .attach_notification(references.listener())
-        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
-    let _state_guard = waitset
-        .attach_notification(states.listener())
-        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+    let _pose_guard = poses.attach_to(&waitset)?;
+    let _reference_guard = references.attach_to(&waitset)?;
+    let _state_guard = states.attach_to(&waitset)?;
 
     let mut controller = Controller::new(scenario, setup.seed);
     let checkpoint_source = if args.resume {
@@ -130,12 +123,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let (mut rejected, mut deferred_ns) = (0u64, 0u64);
     while !stop.load(Ordering::SeqCst) {
         // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_millis(100),
-            )
-            .map_err(|e| Failure::runtime(format!("waitset: {e:?}")))?;
+        bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
         for subscriber_events in [
             poses.drain_events(),
             references.drain_events(),

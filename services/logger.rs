@@ -10,7 +10,6 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use iceoryx2::prelude::CallbackProgression;
 use neuroadaptive::bus::{self, Publisher, Subscriber};
 use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
 use neuroadaptive::figure;
@@ -113,12 +112,8 @@ fn run(args: Args) -> Result<(), Failure> {
     let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
     let mut newest_pose: Option<u64> = None;
     let waitset = bus::waitset()?;
-    let _status_guard = waitset
-        .attach_notification(statuses.listener())
-        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
-    let _state_guard = waitset
-        .attach_notification(states.listener())
-        .map_err(|e| Failure::runtime(format!("{e:?}")))?;
+    let _status_guard = statuses.attach_to(&waitset)?;
+    let _state_guard = states.attach_to(&waitset)?;
 
     run_folder::create(&out)?;
     // A restarted logger continues the folder: the rows so far feed the summary and the figure.
@@ -175,12 +170,7 @@ fn run(args: Args) -> Result<(), Failure> {
         if stop.load(Ordering::SeqCst) {
             break true;
         }
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_millis(100),
-            )
-            .map_err(|e| Failure::runtime(format!("waitset: {e:?}")))?;
+        bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
         statuses.drain_events()?;
         states.drain_events()?;
         while let Some(pose) = poses.receive()? {

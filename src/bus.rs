@@ -112,6 +112,15 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, BusError> {
         .map_err(|e| bus_error("creating a waitset", e))
 }
 
+/// Sleeps until a topic attached to `waitset` wakes it, `timeout` passes or a signal arrives
+/// (the caller then drains the topics and checks its stop flag).
+pub fn wait_for_wakeup(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<(), BusError> {
+    waitset
+        .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+        .map(|_| ())
+        .map_err(|e| bus_error("waiting on a waitset", e))
+}
+
 /// One topic: its service name, payload type and how many may publish.
 pub struct Topic<T> {
     pub name: &'static str,
@@ -413,9 +422,14 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
         }
     }
 
-    /// The listener, to attach to a WaitSet.
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+    /// Attaches this topic's wake-ups to `waitset`; they count while the guard lives.
+    pub fn attach_to<'w, 's>(
+        &'s self,
+        waitset: &'w WaitSet<ipc::Service>,
+    ) -> Result<WaitSetGuard<'w, 's, ipc::Service>, BusError> {
+        waitset
+            .attach_notification(&self.listener)
+            .map_err(|e| bus_error(format!("attaching {} to a waitset", self.name), e))
     }
 }
 
