@@ -440,15 +440,27 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
         if let NodeState::Alive(view) = &state
             && let Some(details) = view.details()
         {
-            alive.push((
-                details.name().to_string(),
-                details.process_id().value() as u32,
-            ));
+            let pid = details.process_id().value() as u32;
+            if !is_zombie(pid) {
+                alive.push((details.name().to_string(), pid));
+            }
         }
         CallbackProgression::Continue
     })
     .map_err(|e| bus_error(format!("listing the nodes of run {run}"), e))?;
     Ok(alive)
+}
+
+/// A process that has exited but was not reaped yet (its parent was killed and init has not
+/// collected it): iceoryx2 still counts its node as alive, but it will never do anything again.
+fn is_zombie(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|stat| {
+            stat.rsplit_once(") ")
+                .map(|(_, rest)| rest.starts_with('Z'))
+        })
+        .unwrap_or(false)
 }
 
 /// Removes what dead nodes of the run left behind (a process killed with SIGKILL).
