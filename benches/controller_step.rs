@@ -5,10 +5,10 @@ use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use neuroadaptive::config::Scenario;
-use neuroadaptive::control::Controller;
-use neuroadaptive::plant::Plant;
-use neuroadaptive::reference::ReferenceGenerator;
-use neuroadaptive::sim;
+use neuroadaptive::paper::control::Controller;
+use neuroadaptive::paper::plant::Plant;
+use neuroadaptive::paper::reference::ReferenceGenerator;
+use neuroadaptive::run::sim;
 
 fn paper() -> Scenario {
     Scenario::load(Path::new(concat!(

@@ -9,8 +9,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use neuroadaptive::bus::{self, Publisher, RunName, Subscriber};
-use neuroadaptive::samples;
+use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
+use neuroadaptive::wire::samples;
 
 fn echo(run: RunName, ready: mpsc::Sender<()>, stop: Arc<AtomicBool>) {
     let node = bus::node(&run, "echo").expect("echo node");

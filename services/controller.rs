@@ -7,13 +7,15 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use neuroadaptive::bus::{self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber};
-use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
-use neuroadaptive::clock::monotonic_ns;
-use neuroadaptive::control::{ControlOutput, Controller};
-use neuroadaptive::pairing::TickPairer;
-use neuroadaptive::samples::{self, RUN_RUNNING};
-use neuroadaptive::{flags, summary};
+use neuroadaptive::paper::control::{ControlOutput, Controller};
+use neuroadaptive::process::bus::{
+    self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber,
+};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::process::clock::monotonic_ns;
+use neuroadaptive::process::pairing::TickPairer;
+use neuroadaptive::wire::samples::{self, RUN_RUNNING};
+use neuroadaptive::{paper::flags, run::summary};
 
 /// Tracking controller of a run: pose + reference in, command out, one tick at a time.
 #[derive(Parser, Debug)]
@@ -42,7 +44,7 @@ fn resume(
     let started = std::time::Instant::now();
     while started.elapsed() < CHECKPOINT_WAIT {
         if let Some(header) = checkpoints.latest(&mut state)? {
-            let last = neuroadaptive::robot::Command {
+            let last = neuroadaptive::paper::robot::Command {
                 v: header.v,
                 w: header.w,
             };
@@ -67,7 +69,7 @@ fn resume(
 fn echo_output(reference: &samples::Reference) -> ControlOutput {
     ControlOutput {
         e: nalgebra::Vector3::zeros(),
-        command: neuroadaptive::robot::Command {
+        command: neuroadaptive::paper::robot::Command {
             v: reference.v,
             w: reference.w,
         },

@@ -10,15 +10,15 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use neuroadaptive::bus::{self, Publisher, RunName, Subscriber};
-use neuroadaptive::cli::{Failure, exit_with, load_scenario, stop_flag};
-use neuroadaptive::clock::{TickClock, monotonic_ns};
-use neuroadaptive::launch::{ChildProcess, sibling_binary};
-use neuroadaptive::pacing::{Pacing, await_command};
-use neuroadaptive::plant::{CommandHold, Plant};
-use neuroadaptive::reference::ReferenceGenerator;
-use neuroadaptive::samples::{self, RUN_FINISHED, RUN_RUNNING};
-use neuroadaptive::stats::{DurationHistogram, Percentiles};
+use neuroadaptive::paper::plant::{CommandHold, Plant};
+use neuroadaptive::paper::reference::ReferenceGenerator;
+use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
+use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
+use neuroadaptive::process::clock::{TickClock, monotonic_ns};
+use neuroadaptive::process::launch::{ChildProcess, sibling_binary};
+use neuroadaptive::process::pacing::{Pacing, await_command};
+use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
+use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
 use serde::Serialize;
 
 /// Measures the controller process's control-loop latency.

@@ -10,15 +10,15 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use neuroadaptive::bus::{self, Publisher, Subscriber};
-use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
-use neuroadaptive::figure;
-use neuroadaptive::mcap_log::{McapLog, Stamps};
-use neuroadaptive::record::{AssembledTick, FigureRows, TickAssembler};
-use neuroadaptive::run_folder;
-use neuroadaptive::samples::{self, RUN_RUNNING, run_state_name};
-use neuroadaptive::stats::DurationHistogram;
-use neuroadaptive::summary::{ProcessSetSummary, SummaryBuilder};
+use neuroadaptive::process::bus::{self, Publisher, Subscriber};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::run::figure;
+use neuroadaptive::run::mcap_log::{McapLog, Stamps};
+use neuroadaptive::run::record::{AssembledTick, FigureRows, TickAssembler};
+use neuroadaptive::run::run_folder;
+use neuroadaptive::run::stats::DurationHistogram;
+use neuroadaptive::run::summary::{ProcessSetSummary, SummaryBuilder};
+use neuroadaptive::wire::samples::{self, RUN_RUNNING, run_state_name};
 
 /// Records a run of the process set into a run folder.
 #[derive(Parser, Debug)]
@@ -48,7 +48,7 @@ const DRAIN_GRACE: Duration = Duration::from_secs(2);
 
 /// The run folder being written and everything the logger accumulates.
 struct Recorder {
-    trace: neuroadaptive::trace::TraceWriter<std::io::BufWriter<std::fs::File>>,
+    trace: neuroadaptive::run::trace::TraceWriter<std::io::BufWriter<std::fs::File>>,
     weights: std::io::BufWriter<std::fs::File>,
     summary: SummaryBuilder,
     period_ns: i64,
@@ -215,7 +215,7 @@ fn run(args: Args) -> Result<(), Failure> {
         if let Some(tick) = newest_pose.take() {
             progress.send(samples::LoggerProgress {
                 tick,
-                stamp_ns: neuroadaptive::clock::monotonic_ns(),
+                stamp_ns: neuroadaptive::process::clock::monotonic_ns(),
             })?;
         }
         if let (Some(state), Some(seen)) = (recorder.final_state, final_seen_at)

@@ -9,7 +9,7 @@
 //! costs the plant and the controller an atomic check per sample, not a syscall.
 //!
 //! It ends with the run: exit 0 on the plant's final state, 1 when there is no such run or when
-//! the run's processes vanish without one. The view logic is in [`neuroadaptive::monitor_view`].
+//! the run's processes vanish without one. The view logic is in [`neuroadaptive::process::monitor_view`].
 
 use std::fmt::Debug;
 use std::io::{IsTerminal, Write};
@@ -19,12 +19,12 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
-use neuroadaptive::bus::{self, RunName, Subscriber};
-use neuroadaptive::cli::{Failure, exit_with, stop_flag};
-use neuroadaptive::monitor_view::{
+use neuroadaptive::process::bus::{self, RunName, Subscriber};
+use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
+use neuroadaptive::process::monitor_view::{
     Health, NODE_NAME, Presence, RunView, ending_message, judge, no_run_message, vanished_message,
 };
-use neuroadaptive::samples;
+use neuroadaptive::wire::samples;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::layout::Constraint;
 use ratatui::style::{Color, Style, Stylize};

@@ -6,16 +6,16 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use neuroadaptive::bus::{self, Publisher, Subscriber};
-use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
-use neuroadaptive::clock::{TickClock, monotonic_ns};
 use neuroadaptive::config::{MAX_TICKS, run_ticks};
-use neuroadaptive::pacing::{Pacing, await_command};
-use neuroadaptive::plant::{CommandHold, Plant};
-use neuroadaptive::samples::{
+use neuroadaptive::paper::plant::{CommandHold, Plant};
+use neuroadaptive::process::bus::{self, Publisher, Subscriber};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::process::clock::{TickClock, monotonic_ns};
+use neuroadaptive::process::pacing::{Pacing, await_command};
+use neuroadaptive::wire::samples::{
     self, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING,
 };
-use neuroadaptive::{flags, sim};
+use neuroadaptive::{paper::flags, run::sim};
 
 /// Simulated unicycle: publishes pose k on tick k, applies command k over [k, k+1).
 #[derive(Parser, Debug)]

@@ -6,11 +6,11 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use neuroadaptive::bus::{self, Publisher, Subscriber};
-use neuroadaptive::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
-use neuroadaptive::clock::monotonic_ns;
-use neuroadaptive::reference::ReferenceGenerator;
-use neuroadaptive::samples::{self, RUN_RUNNING};
+use neuroadaptive::paper::reference::ReferenceGenerator;
+use neuroadaptive::process::bus::{self, Publisher, Subscriber};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::process::clock::monotonic_ns;
+use neuroadaptive::wire::samples::{self, RUN_RUNNING};
 
 /// Reference generator of a run (eq 37).
 #[derive(Parser, Debug)]

@@ -5,12 +5,12 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use neuroadaptive::cli::{Failure, exit_with, load_scenario};
 use neuroadaptive::config::Scenario;
-use neuroadaptive::figure;
-use neuroadaptive::run_folder;
-use neuroadaptive::sim::{self, RunOutcome};
-use neuroadaptive::summary::Summary;
+use neuroadaptive::process::cli::{Failure, exit_with, load_scenario};
+use neuroadaptive::run::figure;
+use neuroadaptive::run::run_folder;
+use neuroadaptive::run::sim::{self, RunOutcome};
+use neuroadaptive::run::summary::Summary;
 
 /// Runs a scenario in one process and writes its run folder (trace.csv, summary.json,
 /// scenario.toml, weights.csv, figure.png, run.mcap).

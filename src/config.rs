@@ -300,6 +300,13 @@ impl Scenario {
         Ok(scenario)
     }
 
+    /// The text of `scenario.toml`: this scenario as run, with the seed actually used.
+    pub fn resolved_text(&self, seed: u64) -> Result<String, toml::ser::Error> {
+        let mut resolved = self.clone();
+        resolved.seed = seed;
+        toml::to_string(&resolved)
+    }
+
     /// Number of ticks of the experiment: `round(duration / T)`.
     pub fn ticks(&self) -> u64 {
         (self.timing.duration_s / self.timing.period_s).round() as u64

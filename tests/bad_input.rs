@@ -529,9 +529,9 @@ fn bad_flag_values_are_usage_errors() {
 
 #[test]
 fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
-    use neuroadaptive::bus::{self, Publisher, RunName, Subscriber};
-    use neuroadaptive::clock::monotonic_ns;
-    use neuroadaptive::samples::{self, RUN_FINISHED, RUN_RUNNING};
+    use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
+    use neuroadaptive::process::clock::monotonic_ns;
+    use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
 
     let test = TestRun::new("bad-samples");
     let mut controller = test.spawn_logged(
@@ -556,11 +556,11 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
     states.send(state(RUN_RUNNING)).unwrap();
 
     let scenario = Scenario::load(&common::repo_file("configs/paper.toml")).unwrap();
-    let mut generator = neuroadaptive::reference::ReferenceGenerator::new(
+    let mut generator = neuroadaptive::paper::reference::ReferenceGenerator::new(
         &scenario.reference,
         scenario.timing.period_s,
     );
-    let start = neuroadaptive::plant::initial_pose(&scenario);
+    let start = neuroadaptive::paper::plant::initial_pose(&scenario);
     let pose = |tick, stamp_ns| samples::Pose {
         tick,
         stamp_ns,
@@ -625,11 +625,14 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
         },
         1,
     );
-    assert_ne!(held.flags & neuroadaptive::flags::INPUT_REJECTED, 0);
+    assert_ne!(held.flags & neuroadaptive::paper::flags::INPUT_REJECTED, 0);
     // The loop goes on as if nothing had happened.
     for tick in 6..30 {
         let status = feed(&[], pose(tick, now()), 0);
-        assert_eq!(status.flags & neuroadaptive::flags::INPUT_REJECTED, 0);
+        assert_eq!(
+            status.flags & neuroadaptive::paper::flags::INPUT_REJECTED,
+            0
+        );
         assert!(status.e.iter().all(|e| e.is_finite()), "{status:?}");
     }
     states.send(state(RUN_FINISHED)).unwrap();

@@ -10,7 +10,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use common::{TestRun, binary, repo_file, run, text};
-use neuroadaptive::launch::ChildProcess;
+use neuroadaptive::process::launch::ChildProcess;
 
 const PAPER: &str = "configs/paper.toml";
 const READY: Duration = Duration::from_secs(20);

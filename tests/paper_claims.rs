@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use neuroadaptive::config::{ControllerKind, Scenario};
-use neuroadaptive::sim;
+use neuroadaptive::run::sim;
 
 fn paper() -> Scenario {
     Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml")).unwrap()

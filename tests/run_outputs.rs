@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use common::{binary, repo_file, run, text};
-use neuroadaptive::figure::{RUN_FIGURE_SIZE, SWEEP_FIGURE_SIZE};
+use neuroadaptive::run::figure::{RUN_FIGURE_SIZE, SWEEP_FIGURE_SIZE};
 
 /// Runs `sim` with `args` into `dir/name` and returns that folder.
 fn sim(dir: &Path, name: &str, args: &[&str]) -> PathBuf {

@@ -95,7 +95,7 @@ fn nominal_trace_has_nan_estimator_columns_and_stops_at_divergence() {
     assert_eq!(&cells[15..17], ["NaN", "NaN"]);
     let flags: u32 = cells[17].parse().unwrap();
     assert_ne!(
-        flags & neuroadaptive::flags::DIVERGED,
+        flags & neuroadaptive::paper::flags::DIVERGED,
         0,
         "the last row is the divergence"
     );

@@ -5,9 +5,9 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::bus::{BusError, Subscriber};
-use crate::clock::{TickClock, monotonic_ns};
-use crate::samples;
+use crate::process::bus::{BusError, Subscriber};
+use crate::process::clock::{TickClock, monotonic_ns};
+use crate::wire::samples;
 
 /// Longest single wait, so that a stop request is seen promptly.
 const POLL: Duration = Duration::from_millis(50);

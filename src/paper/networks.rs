@@ -8,7 +8,7 @@
 
 use nalgebra::{Matrix3x2, Vector2, Vector3};
 
-use crate::mlp::MlpShape;
+use crate::paper::mlp::MlpShape;
 
 /// Number of outputs of the measurement model (the error vector e).
 pub const ERROR_DIM: usize = 3;

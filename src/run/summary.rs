@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use crate::config::{ControllerKind, EvaluationConfig, Scenario, seconds_to_tick};
-use crate::trace::TraceRow;
+use crate::run::trace::TraceRow;
 
 /// True when |e1| or |e2| exceeds the divergence limit (the run then stops).
 pub fn diverged(e: &[f64; 3], evaluation: &EvaluationConfig) -> bool {
@@ -83,7 +83,7 @@ pub struct SummaryBuilder {
     weights: Option<(f64, f64)>,
     p_mean_diag: Option<(f64, f64)>,
     diverged_at_s: Option<f64>,
-    flag_counts: [u64; crate::flags::ALL.len()],
+    flag_counts: [u64; crate::paper::flags::ALL.len()],
 }
 
 impl SummaryBuilder {
@@ -107,7 +107,7 @@ impl SummaryBuilder {
             weights: None,
             p_mean_diag: None,
             diverged_at_s: None,
-            flag_counts: [0; crate::flags::ALL.len()],
+            flag_counts: [0; crate::paper::flags::ALL.len()],
         }
     }
 
@@ -141,7 +141,7 @@ impl SummaryBuilder {
         if self.diverged_at_s.is_none() && diverged(e, &self.evaluation) {
             self.diverged_at_s = Some(row.t);
         }
-        for (count, (bit, _)) in self.flag_counts.iter_mut().zip(crate::flags::ALL) {
+        for (count, (bit, _)) in self.flag_counts.iter_mut().zip(crate::paper::flags::ALL) {
             *count += u64::from(row.flags & bit != 0);
         }
     }
@@ -173,7 +173,7 @@ impl SummaryBuilder {
             weights_max: self.weights.map(|w| w.1),
             p_mean_diag_first: self.p_mean_diag.map(|p| p.0),
             p_mean_diag_last: self.p_mean_diag.map(|p| p.1),
-            flag_counts: crate::flags::ALL
+            flag_counts: crate::paper::flags::ALL
                 .iter()
                 .zip(self.flag_counts)
                 .map(|((_, name), count)| (*name, count))
@@ -197,11 +197,11 @@ pub struct ProcessSetSummary {
     /// Ticks whose command had not reached the plant by the next tick.
     pub deadline_misses: u64,
     /// Pose publish (plant) to command receive (plant), per tick.
-    pub latency_us: Option<crate::stats::Percentiles>,
+    pub latency_us: Option<crate::run::stats::Percentiles>,
     /// |actual tick period − T| from the pose stamps (real time only).
-    pub tick_period_deviation_us: Option<crate::stats::Percentiles>,
+    pub tick_period_deviation_us: Option<crate::run::stats::Percentiles>,
     /// The controller's compute time per tick (EKF update, networks, law), as it reported.
-    pub controller_compute_us: Option<crate::stats::Percentiles>,
+    pub controller_compute_us: Option<crate::run::stats::Percentiles>,
     /// Ticks the logger never got complete (pose, reference and status), and which they are
     /// (inclusive ranges; e.g. while a restarted logger was down).
     pub missing_ticks: u64,

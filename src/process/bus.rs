@@ -14,7 +14,7 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 
-use crate::samples;
+use crate::wire::samples;
 
 /// The run name `--run` defaults to.
 pub const DEFAULT_RUN: &str = "main";

@@ -10,9 +10,9 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::config::Scenario;
-use crate::sim::RunOutcome;
-use crate::summary::Summary;
-use crate::trace::{TraceRow, TraceWriter, parse_row};
+use crate::run::sim::RunOutcome;
+use crate::run::summary::Summary;
+use crate::run::trace::{TraceRow, TraceWriter, parse_row};
 
 pub const TRACE_FILE: &str = "trace.csv";
 pub const SUMMARY_FILE: &str = "summary.json";
@@ -140,17 +140,10 @@ pub fn write_summary(dir: &Path, summary: &impl Serialize) -> io::Result<()> {
     std::fs::write(&path, text).map_err(|e| with_path(&path, e))
 }
 
-/// The text of `scenario.toml`: the scenario as run, with the seed actually used.
-pub fn scenario_text(scenario: &Scenario, seed: u64) -> io::Result<String> {
-    let mut resolved = scenario.clone();
-    resolved.seed = seed;
-    toml::to_string(&resolved).map_err(io::Error::other)
-}
-
 /// Writes `scenario.toml`.
 pub fn write_scenario(dir: &Path, scenario: &Scenario, seed: u64) -> io::Result<()> {
     let path = dir.join(SCENARIO_FILE);
-    let text = scenario_text(scenario, seed)?;
+    let text = scenario.resolved_text(seed).map_err(io::Error::other)?;
     std::fs::write(&path, text).map_err(|e| with_path(&path, e))
 }
 
@@ -180,14 +173,14 @@ pub fn write_run(dir: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::R
     weights.flush()?;
     write_summary(dir, &outcome.summary)?;
     write_scenario(dir, scenario, outcome.summary.seed)?;
-    crate::figure::write_figure(
+    crate::run::figure::write_figure(
         &dir.join(FIGURE_FILE),
         scenario,
         outcome.summary.seed,
         &outcome.rows,
         &outcome.tracked_weights,
     )?;
-    crate::mcap_log::write_run(&dir.join(MCAP_FILE), scenario, outcome)
+    crate::run::mcap_log::write_run(&dir.join(MCAP_FILE), scenario, outcome)
 }
 
 fn csv_option(value: Option<f64>) -> String {

@@ -4,9 +4,9 @@
 
 use std::collections::BTreeMap;
 
-use crate::robot::Command;
-use crate::samples;
-use crate::trace::TraceRow;
+use crate::paper::robot::Command;
+use crate::run::trace::TraceRow;
+use crate::wire::samples;
 
 /// A tick whose row is still incomplete is given up once a tick this much later is complete.
 const GIVE_UP_AFTER_TICKS: u64 = 200;
@@ -280,14 +280,14 @@ mod tests {
     const EMPTY_ROW: TraceRow = TraceRow {
         tick: 0,
         t: 0.0,
-        pose: crate::robot::Pose {
+        pose: crate::paper::robot::Pose {
             x: 0.0,
             y: 0.0,
             theta: 0.0,
         },
-        reference: crate::reference::ReferenceSample {
+        reference: crate::paper::reference::ReferenceSample {
             tick: 0,
-            pose: crate::robot::Pose {
+            pose: crate::paper::robot::Pose {
                 x: 0.0,
                 y: 0.0,
                 theta: 0.0,

@@ -6,9 +6,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use crate::config::{Scenario, seconds_to_tick};
-use crate::reference::ReferenceGenerator;
-use crate::robot::{Command, Pose};
-use crate::{flags, streams};
+use crate::paper::reference::ReferenceGenerator;
+use crate::paper::robot::{Command, Pose};
+use crate::{paper::flags, paper::streams};
 
 #[derive(Debug, Clone)]
 pub struct Plant {

@@ -5,12 +5,12 @@ use nalgebra::{Vector2, Vector3};
 use rand_distr::{Distribution, Normal};
 
 use crate::config::{ControllerKind, Scenario};
-use crate::ekf::{EkfFault, WeightEkf};
-use crate::flags;
-use crate::networks::{Activations, ErrorModelNetworks, ModelEstimate};
-use crate::reference::ReferenceSample;
-use crate::robot::{Command, Pose, error_model, tracking_error};
-use crate::streams;
+use crate::paper::ekf::{EkfFault, WeightEkf};
+use crate::paper::flags;
+use crate::paper::networks::{Activations, ErrorModelNetworks, ModelEstimate};
+use crate::paper::reference::ReferenceSample;
+use crate::paper::robot::{Command, Pose, error_model, tracking_error};
+use crate::paper::streams;
 
 /// Smallest |v_r| the e2 gain divides by (the figure of eight never comes near it).
 const MIN_REFERENCE_SPEED: f64 = 1e-6;
@@ -99,7 +99,7 @@ pub struct ControlOutput {
     pub weight_max: f64,
     /// Three weights followed over time (the paper's Figure 1 (d)); NaN for the nominal controller.
     pub tracked_weights: [f64; 3],
-    /// Bits of [`crate::flags`].
+    /// Bits of [`crate::paper::flags`].
     pub flags: u32,
 }
 
@@ -427,8 +427,8 @@ mod tests {
             "/configs/paper.toml"
         )))
         .unwrap();
-        let mut plant = crate::plant::Plant::new(&scenario, 1);
-        let mut reference = crate::reference::ReferenceGenerator::new(
+        let mut plant = crate::paper::plant::Plant::new(&scenario, 1);
+        let mut reference = crate::paper::reference::ReferenceGenerator::new(
             &scenario.reference,
             scenario.timing.period_s,
         );
@@ -484,7 +484,7 @@ mod tests {
 
     fn paper_scenario() -> Scenario {
         Scenario::from_toml(
-            include_str!("../configs/paper.toml"),
+            include_str!("../../configs/paper.toml"),
             std::path::Path::new("configs/paper.toml"),
         )
         .unwrap()
@@ -497,12 +497,12 @@ mod tests {
         ticks: u64,
     ) -> (
         Controller,
-        crate::plant::Plant,
-        crate::reference::ReferenceGenerator,
+        crate::paper::plant::Plant,
+        crate::paper::reference::ReferenceGenerator,
     ) {
         let mut controller = Controller::new(scenario, 1);
-        let mut plant = crate::plant::Plant::new(scenario, 1);
-        let mut reference = crate::reference::ReferenceGenerator::new(
+        let mut plant = crate::paper::plant::Plant::new(scenario, 1);
+        let mut reference = crate::paper::reference::ReferenceGenerator::new(
             &scenario.reference,
             scenario.timing.period_s,
         );

@@ -2,7 +2,7 @@
 //! reject what does not fit (a tick out of order or repeated, a stamp that cannot be right).
 //! Pure logic, no transport: the current time is passed in.
 
-use crate::samples;
+use crate::wire::samples;
 
 /// Why an input sample was not used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

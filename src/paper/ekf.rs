@@ -11,7 +11,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::networks::ERROR_DIM;
+use crate::paper::networks::ERROR_DIM;
 
 /// Why an update was not applied as it stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -2,12 +2,12 @@
 //! The process set reproduces exactly this loop across processes (lockstep mode).
 
 use crate::config::Scenario;
-use crate::control::Controller;
-use crate::flags;
-use crate::plant::Plant;
-use crate::reference::ReferenceGenerator;
-use crate::summary::{Summary, SummaryBuilder, diverged};
-use crate::trace::TraceRow;
+use crate::paper::control::Controller;
+use crate::paper::flags;
+use crate::paper::plant::Plant;
+use crate::paper::reference::ReferenceGenerator;
+use crate::run::summary::{Summary, SummaryBuilder, diverged};
+use crate::run::trace::TraceRow;
 
 /// A finished in-process run.
 #[derive(Debug, Clone)]

@@ -12,10 +12,10 @@ use super::canvas::{
     self, Area, Axes, Curve, DrawResult, ERROR_COLORS, GREY, INK, Mark, PURPLE, RED, Stroke,
 };
 use crate::config::{ControllerKind, Scenario, seconds_to_tick};
-use crate::flags;
-use crate::sim;
-use crate::summary::{Summary, SummaryBuilder};
-use crate::trace::TraceRow;
+use crate::paper::flags;
+use crate::run::sim;
+use crate::run::summary::{Summary, SummaryBuilder};
+use crate::run::trace::TraceRow;
 
 /// Width and height of `figure.png` in pixels.
 pub const SIZE: (u32, u32) = (1800, 1560);

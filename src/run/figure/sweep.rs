@@ -6,7 +6,7 @@ use std::io;
 use std::path::Path;
 
 use super::canvas::{self, Area, Axes, BLUE, Curve, DrawResult, GREY, ORANGE, RED, Stroke};
-use crate::summary::Summary;
+use crate::run::summary::Summary;
 
 /// Width and height of `sweep.png` in pixels.
 pub const SIZE: (u32, u32) = (1600, 1160);

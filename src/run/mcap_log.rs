@@ -23,10 +23,10 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::ser::{Serialize, SerializeMap, Serializer};
 
 use crate::config::Scenario;
-use crate::flags;
-use crate::samples::{self, Command, Pose, Reference, RunState, Status};
-use crate::sim::RunOutcome;
-use crate::trace::TraceRow;
+use crate::paper::flags;
+use crate::run::sim::RunOutcome;
+use crate::run::trace::TraceRow;
+use crate::wire::samples::{self, Command, Pose, Reference, RunState, Status};
 
 /// What a message field holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -269,7 +269,7 @@ impl McapLog {
             ("stamps", stamps.to_string()),
         ];
         log.metadata("run", run.into_iter().map(|(k, v)| (k.to_string(), v)))?;
-        let scenario_text = crate::run_folder::scenario_text(scenario, seed)?;
+        let scenario_text = scenario.resolved_text(seed).map_err(io::Error::other)?;
         log.metadata("scenario.toml", [("toml".to_string(), scenario_text)])?;
         Ok(log)
     }
@@ -334,7 +334,7 @@ fn in_file(path: &Path, e: impl std::fmt::Display) -> io::Error {
     io::Error::other(format!("{}: {e}", path.display()))
 }
 
-/// Bits of [`crate::flags`] the plant sets (the rest are the controller's).
+/// Bits of [`crate::paper::flags`] the plant sets (the rest are the controller's).
 const PLANT_FLAGS: u32 = flags::MODEL_CHANGED;
 
 /// Simulated time of a tick in ns.

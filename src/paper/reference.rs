@@ -6,7 +6,7 @@
 //! reference is itself an exact trajectory of the Euler unicycle.
 
 use crate::config::ReferenceConfig;
-use crate::robot::{Pose, wrap_angle};
+use crate::paper::robot::{Pose, wrap_angle};
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ReferenceSample {

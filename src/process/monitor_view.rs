@@ -5,11 +5,11 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use crate::samples::{
+use crate::run::stats::{DurationHistogram, Percentiles};
+use crate::wire::samples::{
     Pose, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING, Reference,
     RunState, Status,
 };
-use crate::stats::{DurationHistogram, Percentiles};
 
 /// Name of every monitor's node (monitors do not count as a run being there).
 pub const NODE_NAME: &str = "monitor";

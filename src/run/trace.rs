@@ -4,8 +4,8 @@
 
 use std::io::{self, Write};
 
-use crate::reference::ReferenceSample;
-use crate::robot::{Command, Pose};
+use crate::paper::reference::ReferenceSample;
+use crate::paper::robot::{Command, Pose};
 
 /// The header of `trace.csv`, exactly.
 pub const HEADER: &str =

@@ -5,8 +5,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::reference::ReferenceSample;
-use crate::robot;
+use crate::paper::reference::ReferenceSample;
+use crate::paper::robot;
 
 /// Plant -> everyone: the robot's pose q_k at the start of tick k.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -23,7 +23,7 @@ pub struct Pose {
     pub command_latency_ns: u64,
     /// Deadline misses so far in this run.
     pub deadline_misses: u64,
-    /// Plant bits of [`crate::flags`] for this tick.
+    /// Plant bits of [`crate::paper::flags`] for this tick.
     pub flags: u32,
     pub _pad: u32,
 }
@@ -51,7 +51,7 @@ pub struct Command {
     pub stamp_ns: u64,
     pub v: f64,
     pub w: f64,
-    /// Controller bits of [`crate::flags`] (DIVERGED tells the plant to end the run).
+    /// Controller bits of [`crate::paper::flags`] (DIVERGED tells the plant to end the run).
     pub flags: u32,
     pub _pad: u32,
 }

@@ -62,7 +62,7 @@ pub struct ProcessArgs {
     /// Scenario file, e.g. configs/paper.toml.
     pub config: std::path::PathBuf,
     /// Name of the run to join; distinct names isolate concurrent runs.
-    #[arg(long, default_value = crate::bus::DEFAULT_RUN)]
+    #[arg(long, default_value = crate::process::bus::DEFAULT_RUN)]
     pub run: String,
     /// Seed of every random draw (default: the scenario's `seed`).
     #[arg(long)]
@@ -73,12 +73,12 @@ pub struct ProcessArgs {
 pub struct ProcessSetup {
     pub scenario: Scenario,
     pub seed: u64,
-    pub run: crate::bus::RunName,
+    pub run: crate::process::bus::RunName,
 }
 
 impl ProcessArgs {
     pub fn setup(&self) -> Result<ProcessSetup, Failure> {
-        let run = crate::bus::RunName::new(&self.run).map_err(Failure::bad_input)?;
+        let run = crate::process::bus::RunName::new(&self.run).map_err(Failure::bad_input)?;
         let scenario = load_scenario(&self.config)?;
         let seed = self.seed.unwrap_or(scenario.seed);
         Ok(ProcessSetup {
@@ -119,8 +119,8 @@ pub fn announce_ready() {
     let _ = out.flush();
 }
 
-impl From<crate::bus::BusError> for Failure {
-    fn from(e: crate::bus::BusError) -> Self {
+impl From<crate::process::bus::BusError> for Failure {
+    fn from(e: crate::process::bus::BusError) -> Self {
         Failure::runtime(e.0)
     }
 }

@@ -21,8 +21,8 @@ pub type DrawResult = Result<(), Box<dyn Error>>;
 /// A point of the bitmap, x right and y down.
 type Pixel = (i32, i32);
 
-const FONT_REGULAR: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-const FONT_BOLD: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans-Bold.ttf");
+const FONT_REGULAR: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+const FONT_BOLD: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans-Bold.ttf");
 /// The family every text style below names; registered with the embedded font.
 const FAMILY: &str = "sans-serif";
 

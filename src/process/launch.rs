@@ -1,6 +1,6 @@
 //! Starting and watching the processes of a run. Each child runs in its own process group (so a
 //! Ctrl-C at the terminal reaches only the supervisor, which stops the set in order), says
-//! [`crate::cli::READY_LINE`] on stdout once its ports are open, and is reaped with wait4, which
+//! [`crate::process::cli::READY_LINE`] on stdout once its ports are open, and is reaped with wait4, which
 //! gives its exit status and peak RSS.
 
 use std::ffi::OsString;
@@ -11,7 +11,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::cli::READY_LINE;
+use crate::process::cli::READY_LINE;
 
 /// How a child ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,0 +1,20 @@
+//! Supervising the process set: starting the four processes in order, watching and reaping them,
+//! restarting or stopping per the scenario's `[supervision]` policy, keeping the controller's
+//! latest checkpoint, and adding what only the supervisor knows to `summary.json`. The `supervisor`
+//! program is the thin main around it.
+//!
+//! - [`decision`]: the pure decisions (restart or stop, when the run has ended), unit-tested
+//! - [`process_set`]: the children, their start plan, RSS samples and stopping
+//! - [`checkpoints`]: the latest checkpoint of weights and P, handed to a restarted controller
+//! - [`watch`]: the loop that watches a running set until it ends
+//! - [`report`]: the supervisor's fields in `summary.json` and its printed lines
+
+pub mod checkpoints;
+pub mod decision;
+pub mod process_set;
+pub mod report;
+pub mod watch;
+
+pub use decision::Ending;
+pub use process_set::{LaunchPlan, ProcessSet};
+pub use watch::Watch;

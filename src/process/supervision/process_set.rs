@@ -1,0 +1,184 @@
+//! The run's children: the start plan (logger → controller → reference → plant, each ready before
+//! the next starts), the running instances, their memory, and stopping them.
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::process::cli::Failure;
+use crate::process::launch::{ChildProcess, sibling_binary};
+
+/// How long a child may take to say `ready`.
+pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long a child gets between SIGTERM and SIGKILL.
+pub const STOP_GRACE: Duration = Duration::from_secs(3);
+
+/// What the supervisor starts: the resolved scenario file, the run name, the run folder, the mode.
+#[derive(Debug, Clone)]
+pub struct LaunchPlan {
+    pub scenario: PathBuf,
+    pub run: String,
+    pub out: PathBuf,
+    pub lockstep: bool,
+}
+
+impl LaunchPlan {
+    /// Each process with its arguments, in start order.
+    pub fn processes(&self) -> [(&'static str, Vec<OsString>); 4] {
+        let common: Vec<OsString> = vec![
+            self.scenario.clone().into(),
+            "--run".into(),
+            self.run.clone().into(),
+        ];
+        let with = |extra: &[&str]| -> Vec<OsString> {
+            common
+                .iter()
+                .cloned()
+                .chain(extra.iter().map(OsString::from))
+                .collect()
+        };
+        let out_text = self.out.to_string_lossy().into_owned();
+        let lockstep: &[&str] = if self.lockstep { &["--lockstep"] } else { &[] };
+        [
+            (
+                "logger",
+                with(&[&["--out", out_text.as_str()], lockstep].concat()),
+            ),
+            ("controller", with(&[])),
+            ("reference", with(&[])),
+            (
+                "plant",
+                with(if self.lockstep {
+                    &["--lockstep", "--paced-by-logger"]
+                } else {
+                    &[]
+                }),
+            ),
+        ]
+    }
+}
+
+/// One process of the run: how to start it, the running instance, and its history.
+pub struct Slot {
+    pub name: &'static str,
+    pub args: Vec<OsString>,
+    pub child: ChildProcess,
+    pub restarts: u32,
+    /// Largest peak RSS over every instance so far.
+    pub peak_rss_kib: u64,
+    /// Resident set size at the first and the latest progress report (memory flat over a run?).
+    pub rss_first_kib: Option<u64>,
+    pub rss_last_kib: Option<u64>,
+}
+
+/// Starts the sibling binary `name` and waits for its `ready`.
+pub fn start_child(name: &'static str, args: &[OsString]) -> Result<ChildProcess, Failure> {
+    let program = sibling_binary(name).map_err(|e| Failure::runtime(e.to_string()))?;
+    ChildProcess::start(name, &program, args, READY_TIMEOUT).map_err(Failure::runtime)
+}
+
+/// The processes of the run, in start order.
+pub struct ProcessSet {
+    pub slots: Vec<Slot>,
+}
+
+impl ProcessSet {
+    /// Starts the plan's processes in order; on a failure stops those already started.
+    pub fn start(plan: &LaunchPlan) -> Result<Self, Failure> {
+        let mut set = ProcessSet { slots: Vec::new() };
+        for (name, args) in plan.processes() {
+            match start_child(name, &args) {
+                Ok(child) => set.slots.push(Slot {
+                    name,
+                    args,
+                    child,
+                    restarts: 0,
+                    peak_rss_kib: 0,
+                    rss_first_kib: None,
+                    rss_last_kib: None,
+                }),
+                Err(failure) => {
+                    set.stop_all();
+                    return Err(failure);
+                }
+            }
+        }
+        Ok(set)
+    }
+
+    pub fn get(&mut self, name: &str) -> &mut ChildProcess {
+        &mut self
+            .slots
+            .iter_mut()
+            .find(|s| s.name == name)
+            .expect("known child")
+            .child
+    }
+
+    pub fn sample_rss(&mut self) {
+        for slot in self.slots.iter_mut() {
+            if let Some(rss) = slot.child.rss_kib() {
+                slot.rss_first_kib.get_or_insert(rss);
+                slot.rss_last_kib = Some(rss);
+            }
+        }
+    }
+
+    pub fn reap_all(&mut self) {
+        for slot in self.slots.iter_mut() {
+            if let Some(exit) = slot.child.try_reap() {
+                slot.peak_rss_kib = slot.peak_rss_kib.max(exit.peak_rss_kib);
+            }
+        }
+    }
+
+    /// Ends every child still running (SIGTERM, then SIGKILL), the last started first.
+    pub fn stop_all(&mut self) {
+        for slot in self.slots.iter_mut().rev() {
+            let exit = slot.child.stop(STOP_GRACE);
+            slot.peak_rss_kib = slot.peak_rss_kib.max(exit.peak_rss_kib);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(lockstep: bool) -> LaunchPlan {
+        LaunchPlan {
+            scenario: "runs/x/scenario.toml".into(),
+            run: "x".into(),
+            out: "runs/x".into(),
+            lockstep,
+        }
+    }
+
+    fn args(list: &[OsString]) -> Vec<&str> {
+        list.iter().map(|a| a.to_str().unwrap()).collect()
+    }
+
+    #[test]
+    fn the_logger_starts_first_and_the_plant_last() {
+        let names: Vec<_> = plan(false).processes().map(|(n, _)| n).into();
+        assert_eq!(names, ["logger", "controller", "reference", "plant"]);
+    }
+
+    #[test]
+    fn every_process_gets_the_scenario_and_the_run() {
+        for (_, list) in plan(false).processes() {
+            assert_eq!(args(&list)[..3], ["runs/x/scenario.toml", "--run", "x"]);
+        }
+    }
+
+    #[test]
+    fn lockstep_reaches_the_logger_and_the_plant_only() {
+        let [logger, controller, reference, plant] = plan(true).processes();
+        assert_eq!(args(&logger.1)[3..], ["--out", "runs/x", "--lockstep"]);
+        assert_eq!(args(&controller.1).len(), 3);
+        assert_eq!(args(&reference.1).len(), 3);
+        assert_eq!(args(&plant.1)[3..], ["--lockstep", "--paced-by-logger"]);
+        let [_, _, _, plant] = plan(false).processes();
+        assert_eq!(args(&plant.1).len(), 3);
+    }
+}

@@ -1,0 +1,179 @@
+//! The supervisor's watch loop: drains status and run-state, keeps checkpoints, prints progress,
+//! reaps children and applies [`super::decision`] until the run ends.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::{Node, ipc};
+
+use super::checkpoints::CheckpointKeeper;
+use super::decision::{self, Ending, LOGGER_GRACE, OnExit, RunProgress};
+use super::process_set::{ProcessSet, STOP_GRACE, start_child};
+use super::report::{Restart, progress_line};
+use crate::config::SupervisionConfig;
+use crate::process::bus::{self, RunName, Subscriber};
+use crate::process::cli::Failure;
+use crate::say;
+use crate::wire::samples;
+
+/// What the watch loop needs besides the processes.
+pub struct Watch<'a> {
+    pub run: &'a RunName,
+    pub node: &'a Node<ipc::Service>,
+    pub stop: &'a AtomicBool,
+    pub statuses: &'a Subscriber<samples::Status>,
+    pub run_states: Subscriber<samples::RunState>,
+    /// The plant has announced the end of the run (the others may exit before it is reaped).
+    pub final_seen: bool,
+    pub checkpoints: CheckpointKeeper,
+    pub supervision: &'a SupervisionConfig,
+    pub ticks: u64,
+    pub period: f64,
+    pub restarts: Vec<Restart>,
+}
+
+impl Watch<'_> {
+    /// Restarts the failed child `index`; Err(message) when the run must stop.
+    fn restart(
+        &mut self,
+        set: &mut ProcessSet,
+        index: usize,
+        resume: bool,
+        after_tick: Option<u64>,
+    ) -> Result<(), String> {
+        let failed = Self::failure_message(set, index);
+        let slot = &mut set.slots[index];
+        let exit = slot
+            .child
+            .exit()
+            .map_or_else(|| "unknown".into(), |e| e.describe());
+        let policy = self.supervision.policy(slot.name);
+        let noticed = Instant::now();
+        eprintln!(
+            "supervisor: {failed}; restarting it ({} of {})",
+            slot.restarts + 1,
+            policy.max_restarts
+        );
+        // Free what the dead process held (its publisher slot above all) before the new one opens.
+        bus::cleanup_dead_nodes(self.run).map_err(|e| e.0)?;
+        let mut args = slot.args.clone();
+        if resume {
+            args.push("--resume".into());
+        }
+        slot.child = start_child(slot.name, &args)
+            .map_err(|f| format!("{failed}; the restart failed: {}", f.message))?;
+        // The new controller is subscribed now: hand it the latest checkpoint.
+        let checkpoint_tick = if slot.name == "controller" {
+            self.checkpoints
+                .hand_over(self.node)
+                .map_err(|f| f.message)?
+        } else {
+            None
+        };
+        slot.restarts += 1;
+        self.restarts.push(Restart {
+            process: slot.name,
+            exit,
+            after_tick,
+            checkpoint_tick,
+            restart_ms: noticed.elapsed().as_secs_f64() * 1e3,
+        });
+        Ok(())
+    }
+
+    /// The message for a child that ended and may not be restarted.
+    fn failure_message(set: &ProcessSet, index: usize) -> String {
+        let slot = &set.slots[index];
+        let exit = slot
+            .child
+            .exit()
+            .map_or_else(|| "unknown".into(), |e| e.describe());
+        format!(
+            "{} (pid {}) ended unexpectedly: {exit}",
+            slot.name,
+            slot.child.pid()
+        )
+    }
+
+    /// Watches the running set until it ends one way or another.
+    pub fn watch(&mut self, set: &mut ProcessSet) -> Result<Ending, Failure> {
+        let mut latest: Option<samples::Status> = None;
+        let mut last_report = Instant::now();
+        let mut plant_done_at: Option<Instant> = None;
+        loop {
+            std::thread::sleep(Duration::from_millis(20));
+            while let Some(status) = self.statuses.receive()? {
+                latest = Some(status);
+            }
+            while let Some(state) = self.run_states.receive()? {
+                self.final_seen |= state.state != samples::RUN_RUNNING;
+            }
+            self.checkpoints.poll()?;
+            if last_report.elapsed() >= Duration::from_secs(1) {
+                last_report = Instant::now();
+                set.sample_rss();
+                if let Some(status) = &latest {
+                    say!(
+                        "{}",
+                        progress_line(status, self.ticks, self.period, self.restarts.len())
+                    );
+                }
+            }
+            if self.stop.load(Ordering::SeqCst) {
+                // The plant first: it announces the interruption, so the logger writes a partial folder.
+                set.get("plant").stop(STOP_GRACE);
+                if set.get("logger").wait_exit(LOGGER_GRACE).is_none() {
+                    set.get("logger").stop(STOP_GRACE);
+                }
+                return Ok(Ending::Interrupted);
+            }
+            set.reap_all();
+            let plant_succeeded = set
+                .get("plant")
+                .exit()
+                .is_some_and(|exit| exit.status.success());
+            if plant_succeeded {
+                plant_done_at.get_or_insert_with(Instant::now);
+            }
+            let progress = RunProgress {
+                plant_succeeded,
+                final_state_seen: self.final_seen,
+            };
+            for index in 0..set.slots.len() {
+                let slot = &set.slots[index];
+                let Some(exit) = slot.child.exit() else {
+                    continue;
+                };
+                let policy = self.supervision.policy(slot.name);
+                match decision::on_exit(
+                    slot.name,
+                    exit.status.success(),
+                    progress,
+                    policy,
+                    slot.restarts,
+                ) {
+                    OnExit::Expected => {}
+                    OnExit::Stop => {
+                        return Ok(Ending::ChildFailed(Self::failure_message(set, index)));
+                    }
+                    OnExit::Restart { resume } => {
+                        if let Err(message) =
+                            self.restart(set, index, resume, latest.map(|s| s.tick))
+                        {
+                            return Ok(Ending::ChildFailed(message));
+                        }
+                    }
+                }
+            }
+            if let Some(done) = plant_done_at {
+                let logger_exited = set.get("logger").exit().is_some();
+                if let Some(ending) = decision::after_plant_done(logger_exited, done.elapsed()) {
+                    if matches!(ending, Ending::ChildFailed(_)) {
+                        set.get("logger").stop(STOP_GRACE);
+                    }
+                    return Ok(ending);
+                }
+            }
+        }
+    }
+}

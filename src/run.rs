@@ -1,0 +1,17 @@
+//! One run and its record, free of transport: the loop in one process, and the run folder every
+//! experiment writes (the README's contract).
+//!
+//! - [`sim`]: the whole loop in one process; sweeps
+//! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder
+//! - [`record`]: rows from received samples (the logger's side)
+//! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
+//!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
+
+pub mod figure;
+pub mod mcap_log;
+pub mod record;
+pub mod run_folder;
+pub mod sim;
+pub mod stats;
+pub mod summary;
+pub mod trace;
