@@ -1,6 +1,6 @@
 //! `controller`: the adaptive (or nominal) controller of a run. Woken by a WaitSet when a pose or
-//! reference arrives, pairs them by tick, steps the library's controller, publishes the command
-//! and a status sample, then does the step's deferred work (the EKF's pass over P).
+//! reference arrives, pairs them by tick, steps the library's controller, publishes the command,
+//! then does the step's deferred work (the EKF's pass over P) and publishes a status sample.
 
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -11,7 +11,7 @@ use neuroadaptive::paper::control::{ControlOutput, Controller};
 use neuroadaptive::process::bus::{
     self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber,
 };
-use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::clock::monotonic_ns;
 use neuroadaptive::process::pairing::TickPairer;
 use neuroadaptive::wire::samples::{self, RUN_RUNNING};
@@ -107,7 +107,7 @@ fn run(args: Args) -> Result<(), Failure> {
     } else {
         None
     };
-    announce_ready();
+    setup.announce_ready("controller");
     let resumed_at = match &checkpoint_source {
         Some(source) => resume(source, &mut controller)?,
         None => None,
@@ -122,7 +122,7 @@ fn run(args: Args) -> Result<(), Failure> {
     };
     let mut checkpoint = vec![0.0; checkpoint_len];
     let checkpoint_every = scenario.supervision.checkpoint_every_ticks;
-    let (mut rejected, mut deferred_ns) = (0u64, 0u64);
+    let mut rejected = 0u64;
     while !stop.load(Ordering::SeqCst) {
         // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
         bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
@@ -165,6 +165,13 @@ fn run(args: Args) -> Result<(), Failure> {
                 flags: tick_flags,
                 _pad: 0,
             })?;
+            // The status goes out after the deferred work: whoever it wakes then does not
+            // compete with the plant (woken by the command) or with that work for a CPU.
+            let deferred_start = monotonic_ns();
+            if !args.echo {
+                controller.finish_tick();
+            }
+            let deferred_ns = monotonic_ns() - deferred_start;
             statuses.send(samples::Status {
                 tick: pose.tick,
                 stamp_ns: monotonic_ns(),
@@ -182,11 +189,6 @@ fn run(args: Args) -> Result<(), Failure> {
                 flags: tick_flags,
                 _pad: 0,
             })?;
-            if !args.echo {
-                let deferred_start = monotonic_ns();
-                controller.finish_tick();
-                deferred_ns = monotonic_ns() - deferred_start;
-            }
             if let Some(publisher) = checkpoints
                 .as_ref()
                 .filter(|_| pose.tick % checkpoint_every == 0)

@@ -17,6 +17,8 @@ use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
 use neuroadaptive::process::launch::{ChildProcess, sibling_binary};
 use neuroadaptive::process::pacing::{Pacing, await_command};
+use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
+use neuroadaptive::process::supervision::report::RealtimeSummary;
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
 use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
 use serde::Serialize;
@@ -47,6 +49,10 @@ struct Args {
     /// the wake-up path's alone.
     #[arg(long)]
     echo: bool,
+    /// Leave the scenario's real-time profile off (for the figures without it): the harness and
+    /// the controller it starts then run as started, and /dev/cpu_dma_latency is not held.
+    #[arg(long)]
+    no_realtime: bool,
 }
 
 /// How long the harness waits for a command when there is no deadline.
@@ -66,6 +72,8 @@ struct Report {
     deadline_misses: u64,
     unanswered_ticks: u64,
     cpu_features: &'static str,
+    /// What the scenario's real-time profile took effect as (the harness plays the plant).
+    realtime: RealtimeSummary,
 }
 
 /// The CPU features this binary was built for (see .cargo/config.toml).
@@ -100,6 +108,12 @@ fn run(args: Args) -> Result<(), Failure> {
         )));
     }
     let stop = stop_flag()?;
+    let realtime = !args.no_realtime;
+    let dma_hold = scenario
+        .realtime
+        .cpu_dma_latency_us
+        .filter(|_| realtime)
+        .map(|us| DmaLatencyHold::hold(us, "latency"));
     let attached = bus::alive_nodes(&run)?
         .iter()
         .any(|(name, _)| name == "controller");
@@ -120,6 +134,9 @@ fn run(args: Args) -> Result<(), Failure> {
         if args.echo {
             child_args.push("--echo".into());
         }
+        if realtime {
+            child_args.push("--realtime".into());
+        }
         let program = sibling_binary("controller")?;
         controller = Some(
             ChildProcess::start("controller", &program, &child_args, Duration::from_secs(20))
@@ -135,7 +152,23 @@ fn run(args: Args) -> Result<(), Failure> {
     let references = Publisher::open(&node, &bus::REFERENCE)?;
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
-    let statuses = Subscriber::open(&node, &bus::STATUS)?;
+    let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
+    // The harness plays the plant: it takes the plant's profile.
+    let harness_report = realtime.then(|| apply_process_profile(&scenario.realtime, "plant"));
+    let realtime_summary = match &harness_report {
+        None => RealtimeSummary::not_requested(),
+        Some(report) => RealtimeSummary::applied(
+            dma_hold.as_ref().map(|h| h.report.clone()),
+            [("harness (as plant)", report.clone())].into_iter().chain(
+                controller
+                    .as_ref()
+                    .and_then(|c| Some(("controller", c.realtime_report()?))),
+            ),
+        ),
+    };
+    if realtime {
+        println!("{}", realtime_summary.line());
+    }
 
     let mut plant = Plant::new(&scenario, seed);
     let mut reference = ReferenceGenerator::new(&scenario.reference, scenario.timing.period_s);
@@ -156,15 +189,22 @@ fn run(args: Args) -> Result<(), Failure> {
     };
     states.send(run_state(RUN_RUNNING, 0, 0))?;
     let period = Duration::from_secs_f64(args.period_ms / 1e3);
-    let clock = TickClock::starting_now(period);
+    let mut clock = TickClock::starting_now(period);
+    if realtime {
+        let spin = u64::from(scenario.realtime.deadline_spin_us);
+        clock = clock.spinning(Duration::from_micros(spin));
+    }
     for tick in 0..args.ticks {
         if stop.load(Ordering::SeqCst) {
             break;
         }
         if !period.is_zero() {
-            std::thread::sleep(clock.until(tick));
+            while !clock.sleep_until(tick, Duration::from_millis(50))
+                && !stop.load(Ordering::SeqCst)
+            {}
         }
-        references.send(samples::Reference::from_sample(
+        // Sent just before the pose, which wakes the controller for both.
+        references.send_quietly(samples::Reference::from_sample(
             &reference.next_sample(),
             monotonic_ns(),
         ))?;
@@ -234,7 +274,9 @@ fn run(args: Args) -> Result<(), Failure> {
         },
         unanswered_ticks: unanswered,
         cpu_features: cpu_features(),
+        realtime: realtime_summary,
     };
+    drop(dma_hold);
     println!(
         "controller latency, {} ticks at {} ms{} ({}); microseconds:",
         report.ticks,

@@ -1,6 +1,11 @@
 //! `logger`: subscribes to every topic of a run and writes its run folder (trace.csv,
 //! weights.csv, summary.json, scenario.toml), the same contract as `sim`, plus what only a
 //! process-set run has (deadline misses, latency, jitter, missing ticks).
+//!
+//! In real time it wakes on its own, every [`DRAIN_EVERY_TICKS`] ticks at the middle of a tick,
+//! and drains every topic: no sample of the loop wakes it, so it never competes with the loop's
+//! critical instant. In lockstep it is woken by each status, and the plant keeps within its
+//! progress.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -11,7 +16,8 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use neuroadaptive::process::bus::{self, Publisher, Subscriber};
-use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
+use neuroadaptive::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
 use neuroadaptive::run::figure;
 use neuroadaptive::run::mcap_log::{McapLog, Stamps};
 use neuroadaptive::run::record::{AssembledTick, FigureRows, TickAssembler};
@@ -43,6 +49,10 @@ struct Args {
 /// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
 const FIGURE_ROWS: usize = 5000;
 
+/// Real time: the logger drains its topics every this many ticks (100 ms at T = 10 ms; the
+/// subscriber buffers hold 10 s).
+const DRAIN_EVERY_TICKS: u64 = 10;
+
 /// After the plant's final word, how long to wait for the last samples.
 const DRAIN_GRACE: Duration = Duration::from_secs(2);
 
@@ -71,23 +81,20 @@ impl Recorder {
 
     fn record(&mut self, tick: &AssembledTick) -> std::io::Result<()> {
         self.trace.write(&tick.row)?;
-        run_folder::write_weights_row(
-            &mut self.weights,
-            tick.row.tick,
-            &tick.status.tracked_weights,
-        )?;
-        self.summary.push(
-            &tick.row,
-            Some((tick.status.weight_min, tick.status.weight_max)),
-        );
-        self.compute.record_ns(tick.status.compute_ns);
+        let tracked_weights = tick.status.map_or([f64::NAN; 3], |s| s.tracked_weights);
+        run_folder::write_weights_row(&mut self.weights, tick.row.tick, &tracked_weights)?;
+        self.summary
+            .push(&tick.row, tick.status.map(|s| (s.weight_min, s.weight_max)));
+        if let Some(status) = &tick.status {
+            self.compute.record_ns(status.compute_ns);
+        }
         if let (Some(previous), false) = (self.last_pose_stamp, self.lockstep) {
             let deviation =
                 (tick.pose.stamp_ns as i64 - previous as i64 - self.period_ns).unsigned_abs();
             self.period_deviation.record_ns(deviation);
         }
         self.last_pose_stamp = Some(tick.pose.stamp_ns);
-        self.figure.push(&tick.row, tick.status.tracked_weights);
+        self.figure.push(&tick.row, tracked_weights);
         Ok(())
     }
 }
@@ -104,16 +111,30 @@ fn run(args: Args) -> Result<(), Failure> {
         .unwrap_or_else(|| run_folder::default_run_dir(setup.run.as_str()));
     let stop = stop_flag()?;
     let node = bus::node(&setup.run, "logger")?;
-    let poses = Subscriber::open(&node, &bus::POSE)?;
-    let references = Subscriber::open(&node, &bus::REFERENCE)?;
-    let commands = Subscriber::open(&node, &bus::COMMAND)?;
-    let statuses = Subscriber::open(&node, &bus::STATUS)?;
-    let states = Subscriber::open(&node, &bus::RUN_STATE)?;
+    let poses = Subscriber::open_polled(&node, &bus::POSE)?;
+    let references = Subscriber::open_polled(&node, &bus::REFERENCE)?;
+    let commands = Subscriber::open_polled(&node, &bus::COMMAND)?;
+    let applied = Subscriber::open_polled(&node, &bus::APPLIED)?;
+    // Only a lockstep logger is woken, by the status and the run state.
+    let (statuses, states) = if args.lockstep {
+        (
+            Subscriber::open(&node, &bus::STATUS)?,
+            Subscriber::open(&node, &bus::RUN_STATE)?,
+        )
+    } else {
+        (
+            Subscriber::open_polled(&node, &bus::STATUS)?,
+            Subscriber::open_polled(&node, &bus::RUN_STATE)?,
+        )
+    };
     let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
-    let mut newest_pose: Option<u64> = None;
+    let mut newest_pose: Option<samples::Pose> = None;
     let waitset = bus::waitset()?;
-    let _status_guard = statuses.attach_to(&waitset)?;
-    let _state_guard = states.attach_to(&waitset)?;
+    let _guards = if args.lockstep {
+        Some((statuses.attach_to(&waitset)?, states.attach_to(&waitset)?))
+    } else {
+        None
+    };
 
     run_folder::create(&out)?;
     // A restarted logger continues the folder: the rows so far feed the summary and the figure.
@@ -163,20 +184,30 @@ fn run(args: Args) -> Result<(), Failure> {
         }
     }
     let mut assembler = TickAssembler::starting_at(scenario.timing.period_s, next_tick);
-    announce_ready();
+    setup.announce_ready("logger");
 
+    let period_ns = recorder.period_ns as u64;
+    let mut drain_at = monotonic_ns();
     let mut final_seen_at: Option<Instant> = None;
     let interrupted_by_signal = loop {
         if stop.load(Ordering::SeqCst) {
             break true;
         }
-        bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
-        statuses.drain_events()?;
-        states.drain_events()?;
+        if args.lockstep {
+            bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
+            statuses.drain_events()?;
+            states.drain_events()?;
+        } else {
+            sleep_until_ns(drain_at.min(monotonic_ns() + 100_000_000));
+            if monotonic_ns() < drain_at {
+                continue;
+            }
+        }
+        let last_pose = newest_pose;
         while let Some(pose) = poses.receive()? {
             recorder.count("pose");
             recorder.mcap.write(&pose)?;
-            newest_pose = Some(pose.tick);
+            newest_pose = Some(pose);
             if pose.command_latency_ns > 0 {
                 recorder.latency.record_ns(pose.command_latency_ns);
             }
@@ -197,6 +228,11 @@ fn run(args: Args) -> Result<(), Failure> {
             recorder.count("command");
             recorder.mcap.write(&command)?;
         }
+        while let Some(sample) = applied.receive()? {
+            recorder.count("applied");
+            recorder.mcap.write(&sample)?;
+            assembler.push_applied(sample);
+        }
         while let Some(state) = states.receive()? {
             recorder.count("run_state");
             recorder.mcap.write(&state)?;
@@ -212,12 +248,17 @@ fn run(args: Args) -> Result<(), Failure> {
         // What is written is safe from a kill, and a lockstep plant may go on.
         recorder.trace.flush()?;
         recorder.weights.flush()?;
-        if let Some(tick) = newest_pose.take() {
+        if let Some(pose) = newest_pose.filter(|_| newest_pose != last_pose) {
             progress.send(samples::LoggerProgress {
-                tick,
-                stamp_ns: neuroadaptive::process::clock::monotonic_ns(),
+                tick: pose.tick,
+                stamp_ns: monotonic_ns(),
             })?;
         }
+        // Real time: next at the middle of a tick, DRAIN_EVERY_TICKS from now.
+        let anchor = newest_pose.map_or(monotonic_ns(), |p| p.stamp_ns);
+        let not_before =
+            monotonic_ns() + (DRAIN_EVERY_TICKS * period_ns).saturating_sub(period_ns / 2);
+        drain_at = next_mid_phase_ns(anchor, period_ns, not_before);
         if let (Some(state), Some(seen)) = (recorder.final_state, final_seen_at)
             && (assembler.next_tick() > state.last_tick || seen.elapsed() > DRAIN_GRACE)
         {

@@ -62,9 +62,11 @@ struct Feeds {
 impl Feeds {
     fn open(node: &Node<ipc::Service>) -> Result<Self, Failure> {
         Ok(Feeds {
-            poses: Subscriber::open(node, &bus::POSE)?,
-            references: Subscriber::open(node, &bus::REFERENCE)?,
-            statuses: Subscriber::open(node, &bus::STATUS)?,
+            // Polled: the loop's publishers spend nothing on a monitor. Only the run state (once
+            // a second, and at the end) wakes it.
+            poses: Subscriber::open_polled(node, &bus::POSE)?,
+            references: Subscriber::open_polled(node, &bus::REFERENCE)?,
+            statuses: Subscriber::open_polled(node, &bus::STATUS)?,
             states: Subscriber::open(node, &bus::RUN_STATE)?,
         })
     }

@@ -9,7 +9,7 @@ use clap::Parser;
 use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::paper::plant::{CommandHold, Plant};
 use neuroadaptive::process::bus::{self, Publisher, Subscriber};
-use neuroadaptive::process::cli::{Failure, ProcessArgs, announce_ready, exit_with, stop_flag};
+use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
 use neuroadaptive::process::pacing::{Pacing, await_command};
 use neuroadaptive::wire::samples::{
@@ -74,6 +74,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let node = bus::node(&setup.run, "plant")?;
     let poses = Publisher::open(&node, &bus::POSE)?;
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
+    let applied_commands = Publisher::open(&node, &bus::APPLIED)?;
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
     let mut logger_progress = if args.paced_by_logger {
         Some(Subscriber::open(&node, &bus::LOGGER_PROGRESS)?)
@@ -95,9 +96,13 @@ fn run(args: Args) -> Result<(), Failure> {
             _pad: 0,
         })
     };
-    announce_ready();
+    setup.announce_ready("plant");
 
-    let clock = TickClock::starting_now(Duration::from_secs_f64(period));
+    let mut clock = TickClock::starting_now(Duration::from_secs_f64(period));
+    if setup.realtime {
+        let spin = u64::from(scenario.realtime.deadline_spin_us);
+        clock = clock.spinning(Duration::from_micros(spin));
+    }
     let (mut interval_flags, mut latency_ns, mut outcome, mut last_tick) = (0, 0, RUN_FINISHED, 0);
     publish_state(0, 0, RUN_RUNNING)?;
     for tick in 0..ticks {
@@ -149,6 +154,20 @@ fn run(args: Args) -> Result<(), Failure> {
             };
             break;
         }
+        let (applied, bits) = hold.resolve(arrival.as_ref().map(|a| a.command.command()));
+        let late = if arrival.is_none() {
+            flags::COMMAND_LATE
+        } else {
+            0
+        };
+        applied_commands.send_quietly(samples::Applied {
+            tick,
+            stamp_ns: monotonic_ns(),
+            v: applied.v,
+            w: applied.w,
+            flags: late | bits,
+            _pad: 0,
+        })?;
         if arrival
             .as_ref()
             .is_some_and(|a| a.command.flags & flags::DIVERGED != 0)
@@ -156,7 +175,6 @@ fn run(args: Args) -> Result<(), Failure> {
             outcome = RUN_DIVERGED;
             break;
         }
-        let (applied, bits) = hold.resolve(arrival.as_ref().map(|a| a.command.command()));
         interval_flags = bits;
         latency_ns = arrival.map_or(0, |a| a.round_trip_ns);
         plant.step(applied);

@@ -12,8 +12,11 @@ use clap::Parser;
 use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::process::bus::{self, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
+use neuroadaptive::process::realtime::DmaLatencyHold;
 use neuroadaptive::process::supervision::checkpoints::CheckpointKeeper;
-use neuroadaptive::process::supervision::report::{add_supervisor_fields, print_human_summary};
+use neuroadaptive::process::supervision::report::{
+    RealtimeSummary, add_supervisor_fields, print_human_summary,
+};
 use neuroadaptive::process::supervision::{Ending, LaunchPlan, ProcessSet, Watch};
 use neuroadaptive::run::run_folder;
 use neuroadaptive::say;
@@ -97,7 +100,7 @@ fn run(args: Args) -> Result<u8, Failure> {
 
     let node = bus::node(&run, "supervisor")?;
     let services = bus::create_services(&node)?;
-    let statuses = Subscriber::open(&node, &bus::STATUS)?;
+    let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
     let mode = if args.lockstep {
         "lockstep"
     } else {
@@ -110,6 +113,12 @@ fn run(args: Args) -> Result<u8, Failure> {
         scenario.timing.duration_s,
         out.display()
     );
+    // Real time: keep the CPUs out of deep idle states for as long as the run goes.
+    let dma_hold = scenario
+        .realtime
+        .cpu_dma_latency_us
+        .filter(|_| !args.lockstep)
+        .map(|us| DmaLatencyHold::hold(us, "supervisor"));
     let started = Instant::now();
     let mut set = ProcessSet::start(&LaunchPlan {
         scenario: config,
@@ -117,12 +126,18 @@ fn run(args: Args) -> Result<u8, Failure> {
         out: out.clone(),
         lockstep: args.lockstep,
     })?;
+    let dma_report = dma_hold.as_ref().map(|h| h.report.clone());
+    let realtime = |set: &ProcessSet| match args.lockstep {
+        true => RealtimeSummary::off(),
+        false => RealtimeSummary::applied(dma_report.clone(), set.realtime_reports()),
+    };
+    say!("{}", realtime(&set).line());
     let mut watch = Watch {
         run: &run,
         node: &node,
         stop: &stop,
         statuses: &statuses,
-        run_states: Subscriber::open(&node, &bus::RUN_STATE)?,
+        run_states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
         final_seen: false,
         checkpoints: CheckpointKeeper::open(&node)?,
         supervision: &scenario.supervision,
@@ -138,7 +153,8 @@ fn run(args: Args) -> Result<u8, Failure> {
     wait_for_monitors_to_leave(&run);
     let _ = bus::cleanup_dead_nodes(&run);
     bus::remove_run_files(&run)?;
-    let summary = add_supervisor_fields(&out, &set, &restarts)?;
+    drop(dma_hold);
+    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime(&set))?;
     let elapsed = started.elapsed().as_secs_f64();
     match ending? {
         Ending::Completed => {

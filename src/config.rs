@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod realtime;
+pub use realtime::{MAX_DEADLINE_SPIN_US, ProcessProfile, SchedulingClass};
+
 /// Most ticks a run may have (about 28 hours at T = 10 ms): the in-process loop keeps every row
 /// in memory, and a longer run would overflow it.
 pub const MAX_TICKS: u64 = 10_000_000;
@@ -111,6 +114,8 @@ impl SupervisionConfig {
     }
 }
 
+/// How the process set keeps time, and what a real-time run asks of the operating system (the
+/// real-time profile: applied only in real-time runs, by the processes of the set).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
@@ -118,6 +123,18 @@ pub struct RealtimeConfig {
     pub max_consecutive_misses: u32,
     /// Lockstep: how long the plant waits for a command before it gives the run up (default 5 s).
     pub lockstep_timeout_s: f64,
+    /// Hold `/dev/cpu_dma_latency` at this many µs while the run goes (0: CPUs never enter a deep
+    /// idle state). Left out: not touched.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu_dma_latency_us: Option<u32>,
+    /// Lock every process's memory (mlockall), so no page fault ever stalls a tick.
+    pub lock_memory: bool,
+    /// The plant sleeps until this many µs before a deadline and spins the rest (0: sleeps to it).
+    pub deadline_spin_us: u32,
+    pub plant: ProcessProfile,
+    pub controller: ProcessProfile,
+    pub reference: ProcessProfile,
+    pub logger: ProcessProfile,
 }
 
 impl Default for RealtimeConfig {
@@ -125,7 +142,64 @@ impl Default for RealtimeConfig {
         RealtimeConfig {
             max_consecutive_misses: 5,
             lockstep_timeout_s: 5.0,
+            cpu_dma_latency_us: None,
+            lock_memory: false,
+            deadline_spin_us: 0,
+            plant: ProcessProfile::default(),
+            controller: ProcessProfile::default(),
+            reference: ProcessProfile::default(),
+            logger: ProcessProfile::default(),
         }
+    }
+}
+
+impl RealtimeConfig {
+    /// The profile of the process named `name` (none for a process without one).
+    pub fn profile(&self, name: &str) -> Option<&ProcessProfile> {
+        match name {
+            "plant" => Some(&self.plant),
+            "controller" => Some(&self.controller),
+            "reference" => Some(&self.reference),
+            "logger" => Some(&self.logger),
+            _ => None,
+        }
+    }
+
+    fn check(&self, period_s: f64) -> Result<(), Invalid> {
+        positive("realtime.lockstep_timeout_s", self.lockstep_timeout_s)?;
+        check(
+            "realtime.lockstep_timeout_s",
+            self.lockstep_timeout_s,
+            self.lockstep_timeout_s <= MAX_LOCKSTEP_TIMEOUT_S,
+            &format!("must be at most {MAX_LOCKSTEP_TIMEOUT_S} s"),
+        )?;
+        if let Some(us) = self.cpu_dma_latency_us {
+            check(
+                "realtime.cpu_dma_latency_us",
+                us,
+                us <= i32::MAX as u32,
+                &format!("must be at most {} µs", i32::MAX),
+            )?;
+        }
+        check(
+            "realtime.deadline_spin_us",
+            self.deadline_spin_us,
+            self.deadline_spin_us <= MAX_DEADLINE_SPIN_US
+                && f64::from(self.deadline_spin_us) * 1e-6 < period_s,
+            &format!("must be at most {MAX_DEADLINE_SPIN_US} µs and shorter than timing.period_s"),
+        )?;
+        for name in ["plant", "controller", "reference", "logger"] {
+            if let Some(profile) = self.profile(name) {
+                profile
+                    .check(name)
+                    .map_err(|(field, value, reason)| Invalid {
+                        field,
+                        value,
+                        reason,
+                    })?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -407,16 +481,7 @@ impl Scenario {
             e.divergence_limit_m.is_finite() && e.divergence_limit_m > e.bounded_limit_m,
             "must be finite and larger than evaluation.bounded_limit_m",
         )?;
-        positive(
-            "realtime.lockstep_timeout_s",
-            self.realtime.lockstep_timeout_s,
-        )?;
-        check(
-            "realtime.lockstep_timeout_s",
-            self.realtime.lockstep_timeout_s,
-            self.realtime.lockstep_timeout_s <= MAX_LOCKSTEP_TIMEOUT_S,
-            &format!("must be at most {MAX_LOCKSTEP_TIMEOUT_S} s"),
-        )?;
+        self.realtime.check(self.timing.period_s)?;
         let sup = &self.supervision;
         check(
             "supervision.checkpoint_every_ticks",

@@ -5,6 +5,7 @@
 //! - [`pairing`]: pose k with reference k, stale and repeated ticks rejected
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes
 //! - [`monitor_view`]: what the `monitor` program shows
+//! - [`realtime`]: the real-time profile applied to the machine, and what took effect
 //! - [`supervision`]: starting, watching, restarting and stopping the set (the `supervisor`)
 
 pub mod bus;
@@ -14,4 +15,5 @@ pub mod launch;
 pub mod monitor_view;
 pub mod pacing;
 pub mod pairing;
+pub mod realtime;
 pub mod supervision;

@@ -59,7 +59,7 @@ fn an_hour_of_ticks_loses_no_sample_and_keeps_memory_flat() {
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["ticks"], 360_000);
     assert_eq!(summary["missing_ticks"], 0, "{summary}");
-    for topic in ["pose", "command", "status"] {
+    for topic in ["pose", "command", "status", "applied"] {
         assert_eq!(
             summary["samples_received"][topic], 360_000,
             "{topic} samples lost: {summary}"

@@ -107,6 +107,7 @@ fn assert_mcap_matches_trace(dir: &Path, final_state: &str) {
     assert_eq!(
         counts,
         BTreeMap::from([
+            ("/applied", n),
             ("/command", n),
             ("/pose", n),
             ("/reference", n),
@@ -114,7 +115,7 @@ fn assert_mcap_matches_trace(dir: &Path, final_state: &str) {
             ("/status", n)
         ])
     );
-    let columns: [(&str, &[(&str, &str)]); 4] = [
+    let columns: [(&str, &[(&str, &str)]); 5] = [
         ("/pose", &[("x", "x"), ("y", "y"), ("theta", "theta")]),
         (
             "/reference",
@@ -138,6 +139,7 @@ fn assert_mcap_matches_trace(dir: &Path, final_state: &str) {
             ],
         ),
         ("/command", &[("v", "v"), ("w", "w")]),
+        ("/applied", &[("v", "v"), ("w", "w")]),
     ];
     for (topic, fields) in columns {
         let logged = &by_topic[topic];

@@ -20,9 +20,15 @@ pub const INPUT_REJECTED: u32 = 1 << 6;
 pub const COMMAND_HELD: u32 = 1 << 7;
 /// The plant braked to a stop over the previous interval after too many consecutive misses (plant).
 pub const BRAKING: u32 = 1 << 8;
+/// This tick's command missed its deadline: `v`, `w` of this row are what the plant applied over
+/// [k, k+1) instead (the held command, or the braking step) (plant).
+pub const COMMAND_LATE: u32 = 1 << 9;
+/// The controller did not answer this tick (no status): `e` is computed from the row's pose and
+/// reference (eq 2), the estimator's columns are NaN (logger).
+pub const CONTROLLER_SILENT: u32 = 1 << 10;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 9] = [
+pub const ALL: [(u32, &str); 11] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -32,4 +38,6 @@ pub const ALL: [(u32, &str); 9] = [
     (INPUT_REJECTED, "input_rejected"),
     (COMMAND_HELD, "command_held"),
     (BRAKING, "braking"),
+    (COMMAND_LATE, "command_late"),
+    (CONTROLLER_SILENT, "controller_silent"),
 ];

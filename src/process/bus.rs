@@ -146,6 +146,8 @@ pub const REFERENCE: Topic<samples::Reference> = Topic::new("neuroadaptive/refer
 pub const COMMAND: Topic<samples::Command> = Topic::new("neuroadaptive/command", 1);
 /// The controller's report of each tick.
 pub const STATUS: Topic<samples::Status> = Topic::new("neuroadaptive/status", 1);
+/// The command the plant applied over each tick's interval (sent without waking anyone).
+pub const APPLIED: Topic<samples::Applied> = Topic::new("neuroadaptive/applied", 1);
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new("neuroadaptive/run_state", 1);
 
@@ -206,6 +208,7 @@ pub fn create_services(node: &Node<ipc::Service>) -> Result<ServiceHandles, BusE
         ),
         _command: (open_pubsub(node, &COMMAND)?, open_event(node, &COMMAND)?),
         _status: (open_pubsub(node, &STATUS)?, open_event(node, &STATUS)?),
+        _applied: (open_pubsub(node, &APPLIED)?, open_event(node, &APPLIED)?),
         _run_state: (
             open_pubsub(node, &RUN_STATE)?,
             open_event(node, &RUN_STATE)?,
@@ -313,6 +316,7 @@ pub struct ServiceHandles {
     _reference: (PubSub<samples::Reference>, EventService),
     _command: (PubSub<samples::Command>, EventService),
     _status: (PubSub<samples::Status>, EventService),
+    _applied: (PubSub<samples::Applied>, EventService),
     _run_state: (PubSub<samples::RunState>, EventService),
     _checkpoint: CheckpointService,
     _logger_progress: (PubSub<samples::LoggerProgress>, EventService),
@@ -356,37 +360,67 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
 
     /// Sends a copy of `sample` and notifies the listeners.
     pub fn send(&self, sample: T) -> Result<(), BusError> {
-        self.publisher
-            .send_copy(sample)
-            .map_err(|e| bus_error(format!("sending on {}", self.name), e))?;
+        self.send_quietly(sample)?;
         self.notifier
             .notify()
             .map_err(|e| bus_error(format!("notifying {}", self.name), e))?;
         Ok(())
     }
+
+    /// Sends a copy of `sample` without waking anyone: subscribers find it when they next look
+    /// (a reference published ahead of its tick, read when the pose of that tick wakes them).
+    pub fn send_quietly(&self, sample: T) -> Result<(), BusError> {
+        self.publisher
+            .send_copy(sample)
+            .map_err(|e| bus_error(format!("sending on {}", self.name), e))?;
+        Ok(())
+    }
 }
 
-/// Receives samples of one topic; its listener wakes a waiting process when one arrives.
+/// Receives samples of one topic. A subscriber opened with [`Subscriber::open`] has a listener
+/// that wakes a waiting process when a sample is published; one opened with
+/// [`Subscriber::open_polled`] has none, so publishing never spends time on it: it is for readers
+/// that drain on their own timer (the logger and the monitors in real time, the supervisor).
 pub struct Subscriber<T: Debug + Copy + ZeroCopySend + 'static> {
     name: &'static str,
     subscriber: IoxSubscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    listener: Option<Listener<ipc::Service>>,
     _service: PubSub<T>,
     _event: EventService,
 }
 
 impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
+    /// Subscribes with a listener: every sample published wakes this process's waits.
     pub fn open(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
+        Self::open_with(node, topic, true)
+    }
+
+    /// Subscribes without a listener: the publisher wakes nobody here; `wait` just sleeps.
+    pub fn open_polled(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
+        Self::open_with(node, topic, false)
+    }
+
+    fn open_with(
+        node: &Node<ipc::Service>,
+        topic: &Topic<T>,
+        woken: bool,
+    ) -> Result<Self, BusError> {
         let service = open_pubsub(node, topic)?;
         let event = open_event(node, topic)?;
         let subscriber = service
             .subscriber_builder()
             .create()
             .map_err(|e| bus_error(format!("subscribing to {}", topic.name), e))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| bus_error(format!("listener of {}", topic.name), e))?;
+        let listener = if woken {
+            Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| bus_error(format!("listener of {}", topic.name), e))?,
+            )
+        } else {
+            None
+        };
         Ok(Subscriber {
             name: topic.name,
             subscriber,
@@ -407,28 +441,42 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
 
     /// Consumes pending wake-ups (call after waking, before receiving).
     pub fn drain_events(&self) -> Result<(), BusError> {
-        self.listener
+        let Some(listener) = &self.listener else {
+            return Ok(());
+        };
+        listener
             .try_wait(|_| {})
             .map(|_| ())
             .map_err(|e| bus_error(format!("listener of {}", self.name), e))
     }
 
     /// Blocks until a wake-up arrives, `timeout` passes or a signal interrupts the wait,
-    /// consuming the wake-ups.
+    /// consuming the wake-ups. A polled subscriber sleeps for `timeout`.
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        match self.listener.timed_wait(|_| {}, timeout) {
+        let Some(listener) = &self.listener else {
+            std::thread::sleep(timeout);
+            return Ok(());
+        };
+        match listener.timed_wait(|_| {}, timeout) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
             Err(e) => Err(bus_error(format!("waiting on {}", self.name), e)),
         }
     }
 
-    /// Attaches this topic's wake-ups to `waitset`; they count while the guard lives.
+    /// Attaches this topic's wake-ups to `waitset`; they count while the guard lives. A polled
+    /// subscriber has none to attach.
     pub fn attach_to<'w, 's>(
         &'s self,
         waitset: &'w WaitSet<ipc::Service>,
     ) -> Result<WaitSetGuard<'w, 's, ipc::Service>, BusError> {
+        let listener = self.listener.as_ref().ok_or_else(|| {
+            BusError(format!(
+                "{} was subscribed without a listener: nothing to attach to a waitset",
+                self.name
+            ))
+        })?;
         waitset
-            .attach_notification(&self.listener)
+            .attach_notification(listener)
             .map_err(|e| bus_error(format!("attaching {} to a waitset", self.name), e))
     }
 }

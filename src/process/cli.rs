@@ -67,6 +67,10 @@ pub struct ProcessArgs {
     /// Seed of every random draw (default: the scenario's `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Apply the scenario's real-time profile ([realtime]) to this process (the supervisor
+    /// passes it in real-time runs, never in lockstep).
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 /// What a process of the set starts from: the scenario, its seed and the run.
@@ -74,6 +78,22 @@ pub struct ProcessSetup {
     pub scenario: Scenario,
     pub seed: u64,
     pub run: crate::process::bus::RunName,
+    /// `--realtime`: apply the real-time profile before saying ready.
+    pub realtime: bool,
+}
+
+impl ProcessSetup {
+    /// Says this process is ready, having applied its real-time profile first when asked to
+    /// (with `--realtime`); the report of what took effect goes on the line before `ready`.
+    pub fn announce_ready(&self, process: &str) {
+        if self.realtime {
+            let report =
+                crate::process::realtime::apply_process_profile(&self.scenario.realtime, process);
+            let json = serde_json::to_string(&report).unwrap_or_default();
+            crate::say!("{}{json}", crate::process::realtime::REPORT_PREFIX);
+        }
+        announce_ready();
+    }
 }
 
 impl ProcessArgs {
@@ -85,6 +105,7 @@ impl ProcessArgs {
             scenario,
             seed,
             run,
+            realtime: self.realtime,
         })
     }
 }

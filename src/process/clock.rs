@@ -14,11 +14,43 @@ pub fn monotonic_ns() -> u64 {
     now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
 }
 
+/// Sleeps until CLOCK_MONOTONIC reads `deadline_ns` (an absolute sleep: no drift from the time
+/// it takes to compute how long to sleep), or returns at once when it has passed.
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let deadline = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; with TIMER_ABSTIME it needs no remainder.
+    // EINTR (a signal) just returns early: callers loop on the clock.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &deadline,
+            std::ptr::null_mut(),
+        )
+    };
+}
+
+/// The first moment at or after `not_before` that lies half a period after a tick of the grid
+/// through `tick_stamp_ns` (a pose's stamp): when a process that must not compete with the
+/// control loop's critical instant (pose out, command back) should do its work.
+pub fn next_mid_phase_ns(tick_stamp_ns: u64, period_ns: u64, not_before_ns: u64) -> u64 {
+    let first = tick_stamp_ns + period_ns / 2;
+    if not_before_ns <= first || period_ns == 0 {
+        return first.max(not_before_ns);
+    }
+    first + (not_before_ns - first).div_ceil(period_ns) * period_ns
+}
+
 /// Absolute tick deadlines: tick k is due at `start + k·period`.
 #[derive(Debug, Clone, Copy)]
 pub struct TickClock {
     start_ns: u64,
     period_ns: u64,
+    /// How long before a deadline [`TickClock::sleep_until`] stops sleeping and spins.
+    spin_ns: u64,
 }
 
 impl TickClock {
@@ -27,7 +59,43 @@ impl TickClock {
         TickClock {
             start_ns: monotonic_ns(),
             period_ns: period.as_nanos() as u64,
+            spin_ns: 0,
         }
+    }
+
+    /// The same clock, spinning the last `spin` before each deadline instead of sleeping it
+    /// (a sleeping thread wakes a few µs late; a spinning one does not).
+    pub fn spinning(self, spin: Duration) -> Self {
+        TickClock {
+            spin_ns: spin.as_nanos() as u64,
+            ..self
+        }
+    }
+
+    /// How long before a deadline this clock stops sleeping.
+    pub fn spin(&self) -> Duration {
+        Duration::from_nanos(self.spin_ns)
+    }
+
+    /// Waits until tick `tick` is due, for at most `longest` (so that a caller can look at a stop
+    /// flag); true once it is due.
+    pub fn sleep_until(&self, tick: u64, longest: Duration) -> bool {
+        let deadline = self.deadline_ns(tick);
+        let now = monotonic_ns();
+        if now >= deadline {
+            return true;
+        }
+        let wake = deadline.saturating_sub(self.spin_ns);
+        if wake > now {
+            sleep_until_ns(wake.min(now + longest.as_nanos() as u64));
+            if monotonic_ns() < wake {
+                return false;
+            }
+        }
+        while monotonic_ns() < deadline {
+            std::hint::spin_loop();
+        }
+        true
     }
 
     /// When tick `tick` is due, in CLOCK_MONOTONIC ns.
@@ -43,5 +111,29 @@ impl TickClock {
     /// How late tick `tick` started, if `started_ns` is when it actually began.
     pub fn lateness_ns(&self, tick: u64, started_ns: u64) -> i64 {
         started_ns as i64 - self.deadline_ns(tick) as i64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mid_phase_lies_half_a_period_after_a_tick_of_the_grid() {
+        // Ticks at 1000 + 100·k: mid-phases at 1050, 1150, ...
+        assert_eq!(next_mid_phase_ns(1000, 100, 0), 1050);
+        assert_eq!(next_mid_phase_ns(1000, 100, 1050), 1050);
+        assert_eq!(next_mid_phase_ns(1000, 100, 1051), 1150);
+        assert_eq!(next_mid_phase_ns(1000, 100, 1449), 1450);
+    }
+
+    #[test]
+    fn sleeping_until_a_deadline_never_wakes_before_it() {
+        let clock =
+            TickClock::starting_now(Duration::from_millis(2)).spinning(Duration::from_micros(200));
+        for tick in 1..=5 {
+            while !clock.sleep_until(tick, Duration::from_millis(50)) {}
+            assert!(monotonic_ns() >= clock.deadline_ns(tick));
+        }
     }
 }

@@ -12,6 +12,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use crate::process::cli::READY_LINE;
+use crate::process::realtime::{ProcessReport, REPORT_PREFIX};
 
 /// How a child ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,6 +76,8 @@ pub struct ChildProcess {
     pub name: &'static str,
     child: Child,
     exit: Option<Exit>,
+    /// What its real-time profile took effect as, from the line it printed before `ready`.
+    realtime: std::sync::Arc<std::sync::Mutex<Option<ProcessReport>>>,
 }
 
 impl ChildProcess {
@@ -99,10 +102,17 @@ impl ChildProcess {
             .take()
             .ok_or_else(|| format!("{name}: no stdout pipe"))?;
         let (ready_tx, ready_rx) = mpsc::channel();
+        let realtime = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let report_slot = realtime.clone();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 if line == READY_LINE {
                     let _ = ready_tx.send(());
+                } else if let Some(json) = line.strip_prefix(REPORT_PREFIX) {
+                    let report = serde_json::from_str(json).ok();
+                    if let Ok(mut slot) = report_slot.lock() {
+                        *slot = report;
+                    }
                 } else {
                     crate::say!("[{name}] {line}");
                 }
@@ -112,6 +122,7 @@ impl ChildProcess {
             name,
             child,
             exit: None,
+            realtime,
         };
         let started = Instant::now();
         loop {
@@ -135,6 +146,11 @@ impl ChildProcess {
 
     pub fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// The real-time report the child gave before it said ready (None: it applied no profile).
+    pub fn realtime_report(&self) -> Option<ProcessReport> {
+        self.realtime.lock().ok()?.clone()
     }
 
     /// Current resident set size in KiB (VmRSS), while the child runs.

@@ -51,18 +51,30 @@ pub fn await_command(
                 });
             }
         }
-        let remaining = match pacing {
-            Pacing::Deadline { clock, next_tick } => clock.until(next_tick),
+        let (remaining, spin) = match pacing {
+            Pacing::Deadline { clock, next_tick } => {
+                if arrival.is_some() {
+                    // Answered: sleep (and spin) to the next deadline, looking at `stop` now and then.
+                    if clock.sleep_until(next_tick, POLL) || stop.load(Ordering::SeqCst) {
+                        return Ok(arrival);
+                    }
+                    continue;
+                }
+                (clock.until(next_tick), clock.spin())
+            }
             Pacing::Arrival { .. } if arrival.is_some() => return Ok(arrival),
-            Pacing::Arrival { timeout } => timeout.saturating_sub(started.elapsed()),
+            Pacing::Arrival { timeout } => {
+                (timeout.saturating_sub(started.elapsed()), Duration::ZERO)
+            }
         };
         if remaining.is_zero() || stop.load(Ordering::SeqCst) {
             return Ok(arrival);
         }
-        if arrival.is_some() {
-            std::thread::sleep(remaining.min(POLL));
+        if remaining > spin {
+            commands.wait((remaining - spin).min(POLL))?;
         } else {
-            commands.wait(remaining.min(POLL))?;
+            // The last moments before the deadline: look for the command without sleeping.
+            std::hint::spin_loop();
         }
     }
 }

@@ -1,6 +1,7 @@
 //! `run.mcap`: every sample of a run as an MCAP message, for Foxglove Studio and PlotJuggler.
 //!
-//! One channel per sample type — `/pose`, `/reference`, `/command`, `/status`, `/run_state` —
+//! One channel per sample type — `/pose`, `/reference`, `/command`, `/status`, `/run_state`,
+//! `/applied` —
 //! with JSON messages (`json` message encoding) described by a JSON Schema per channel
 //! (`jsonschema` schema encoding, schema named after the iceoryx2 type, e.g.
 //! `neuroadaptive.Pose.v1`). A message's fields are the sample's fields in order, without
@@ -26,7 +27,7 @@ use crate::config::Scenario;
 use crate::paper::flags;
 use crate::run::sim::RunOutcome;
 use crate::run::trace::TraceRow;
-use crate::wire::samples::{self, Command, Pose, Reference, RunState, Status};
+use crate::wire::samples::{self, Applied, Command, Pose, Reference, RunState, Status};
 
 /// What a message field holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,6 +93,25 @@ impl LogSample for Command {
     const TOPIC: &'static str = "/command";
     const DESCRIPTION: &'static str =
         "Controller: the command u_k = (v [m/s], w [rad/s]) for the interval [k, k+1).";
+    fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
+    }
+    fn fields(&self) -> Vec<(&'static str, Value)> {
+        use Value::*;
+        vec![
+            ("tick", Count(self.tick)),
+            ("stamp_ns", Count(self.stamp_ns)),
+            ("v", Number(self.v)),
+            ("w", Number(self.w)),
+            ("flags", Count(self.flags.into())),
+        ]
+    }
+}
+
+impl LogSample for Applied {
+    const TOPIC: &'static str = "/applied";
+    const DESCRIPTION: &'static str = "Plant: the command (v [m/s], w [rad/s]) it actually applied \
+        over [k, k+1): u_k when it arrived in time, else the held one or the braking step (flags).";
     fn stamp_ns(&self) -> u64 {
         self.stamp_ns
     }
@@ -349,7 +369,7 @@ fn tick_samples(
     row: &TraceRow,
     tracked_weights: [f64; 3],
     rejected: u64,
-) -> (Reference, Pose, Status, Command) {
+) -> (Reference, Pose, Status, Command, Applied) {
     let stamp_ns = simulated_stamp(row.t);
     let controller_flags = row.flags & !PLANT_FLAGS;
     let pose = Pose {
@@ -384,15 +404,24 @@ fn tick_samples(
         flags: controller_flags,
         _pad: 0,
     };
+    let applied = Applied {
+        tick: row.tick,
+        stamp_ns,
+        v: row.command.v,
+        w: row.command.w,
+        flags: row.flags & flags::COMMAND_LATE,
+        _pad: 0,
+    };
     (
         Reference::from_sample(&row.reference, stamp_ns),
         pose,
         status,
         command,
+        applied,
     )
 }
 
-/// Writes `path` for an in-process run: per tick a reference, pose, status and command sample
+/// Writes `path` for an in-process run: per tick a reference, pose, status, command and applied sample
 /// made from its trace row, a run state at the start and one at the end. Stamps are simulated.
 pub fn write_run(path: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::Result<()> {
     let summary = &outcome.summary;
@@ -406,11 +435,12 @@ pub fn write_run(path: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::
     let mut rejected = 0;
     for (row, weights) in outcome.rows.iter().zip(&outcome.tracked_weights) {
         rejected += u64::from(row.flags & flags::INPUT_REJECTED != 0);
-        let (reference, pose, status, command) = tick_samples(row, *weights, rejected);
+        let (reference, pose, status, command, applied) = tick_samples(row, *weights, rejected);
         log.write(&reference)?;
         log.write(&pose)?;
         log.write(&status)?;
         log.write(&command)?;
+        log.write(&applied)?;
     }
     let last = outcome.rows.last();
     let state = if summary.diverged_at_s.is_some() {
@@ -473,7 +503,7 @@ mod tests {
             weight_max_abs: 1.0,
             flags: flags::MODEL_CHANGED | flags::DIVERGED,
         };
-        let (reference, pose, status, command) = tick_samples(&row, [0.0; 3], 0);
+        let (reference, pose, status, command, _) = tick_samples(&row, [0.0; 3], 0);
         assert_eq!(pose.flags, flags::MODEL_CHANGED);
         assert_eq!(
             (status.flags, command.flags),

@@ -1,20 +1,29 @@
-//! The logger's bookkeeping: assembles trace rows from the samples of one tick (pose from the
-//! plant, reference, status from the controller), whatever order they arrive in, and accounts
-//! for ticks that never completed. Pure logic, no transport.
+//! The logger's bookkeeping: assembles trace rows from the samples of one tick (pose and the
+//! command applied from the plant, reference, status from the controller), whatever order they
+//! arrive in, and accounts for ticks that never completed. Pure logic, no transport.
+//!
+//! Every tick the plant ran gets its row, also when the controller did not answer it: the row then
+//! has the pose and reference as they were, the command the plant actually applied, `e` from the
+//! pose and reference (eq 2, exactly as the controller computes it) and NaN in the estimator's
+//! columns, flagged [`flags::CONTROLLER_SILENT`]. Only ticks whose plant or reference samples the
+//! logger never received (it was down) are missing.
 
 use std::collections::BTreeMap;
 
-use crate::paper::robot::Command;
+use crate::paper::flags;
+use crate::paper::robot::{Command, tracking_error};
 use crate::run::trace::TraceRow;
 use crate::wire::samples;
 
-/// A tick whose row is still incomplete is given up once a tick this much later is complete.
+/// A tick still incomplete is given up once a tick this much later is complete; a status still
+/// missing is given up once the pose this much later has arrived.
 const GIVE_UP_AFTER_TICKS: u64 = 200;
 
 #[derive(Debug, Clone, Default)]
 struct Partial {
     pose: Option<samples::Pose>,
     reference: Option<samples::Reference>,
+    applied: Option<samples::Applied>,
     status: Option<samples::Status>,
 }
 
@@ -23,7 +32,8 @@ struct Partial {
 pub struct AssembledTick {
     pub row: TraceRow,
     pub pose: samples::Pose,
-    pub status: samples::Status,
+    /// What the controller reported; None when it did not answer this tick.
+    pub status: Option<samples::Status>,
 }
 
 /// Collects samples by tick and hands out rows in tick order.
@@ -32,6 +42,10 @@ pub struct TickAssembler {
     period_s: f64,
     next_tick: u64,
     pending: BTreeMap<u64, Partial>,
+    /// Statuses come in tick order (one controller at a time, each answering newer ticks), so one
+    /// for a later tick means the earlier ones will never come.
+    newest_status: Option<u64>,
+    newest_pose: Option<u64>,
     missing_ticks: u64,
     /// Inclusive ranges of the ticks given up as missing.
     missing_ranges: Vec<[u64; 2]>,
@@ -48,6 +62,8 @@ impl TickAssembler {
             period_s,
             next_tick: tick,
             pending: BTreeMap::new(),
+            newest_status: None,
+            newest_pose: None,
             missing_ticks: 0,
             missing_ranges: Vec::new(),
         }
@@ -58,6 +74,7 @@ impl TickAssembler {
     }
 
     pub fn push_pose(&mut self, pose: samples::Pose) {
+        self.newest_pose = self.newest_pose.max(Some(pose.tick));
         if let Some(slot) = self.slot(pose.tick) {
             slot.pose = Some(pose);
         }
@@ -69,43 +86,62 @@ impl TickAssembler {
         }
     }
 
+    pub fn push_applied(&mut self, applied: samples::Applied) {
+        if let Some(slot) = self.slot(applied.tick) {
+            slot.applied = Some(applied);
+        }
+    }
+
     pub fn push_status(&mut self, status: samples::Status) {
+        self.newest_status = self.newest_status.max(Some(status.tick));
         if let Some(slot) = self.slot(status.tick) {
             slot.status = Some(status);
         }
     }
 
-    fn is_complete(partial: &Partial) -> bool {
-        partial.pose.is_some() && partial.reference.is_some() && partial.status.is_some()
+    /// The plant's and the reference's samples of the tick are in.
+    fn has_plant_side(partial: &Partial) -> bool {
+        partial.pose.is_some() && partial.reference.is_some() && partial.applied.is_some()
     }
 
-    /// The next row in tick order, once complete. A tick still incomplete when one
-    /// `GIVE_UP_AFTER_TICKS` later is complete is counted missing and skipped.
+    /// The row of `tick` can be written: its plant side is in, and its status is in or will
+    /// never come.
+    fn is_ready(&self, tick: u64, partial: &Partial) -> bool {
+        let status_settled = partial.status.is_some()
+            || self.newest_status.is_some_and(|s| s > tick)
+            || self
+                .newest_pose
+                .is_some_and(|p| p >= tick + GIVE_UP_AFTER_TICKS);
+        Self::has_plant_side(partial) && status_settled
+    }
+
+    /// The next row in tick order, once ready. A tick still incomplete when one
+    /// `GIVE_UP_AFTER_TICKS` later is ready is counted missing and skipped.
     pub fn pop_ready(&mut self) -> Option<AssembledTick> {
         loop {
-            if let Some(row) = self.take_if_complete(self.next_tick) {
+            if let Some(row) = self.take_if(self.next_tick, Self::is_ready) {
                 return Some(row);
             }
-            let newest_complete = self
+            let newest_ready = self
                 .pending
                 .iter()
                 .rev()
-                .find(|(_, p)| Self::is_complete(p))
+                .find(|(tick, p)| self.is_ready(**tick, p))
                 .map(|(k, _)| *k)?;
-            if newest_complete < self.next_tick + GIVE_UP_AFTER_TICKS {
+            if newest_ready < self.next_tick + GIVE_UP_AFTER_TICKS {
                 return None;
             }
             self.skip_next();
         }
     }
 
-    /// Ends the run at `last_tick`: the rows still to come, in order; what never completed is
-    /// counted missing.
+    /// Ends the run at `last_tick`: the rows still to come, in order (a status that has not come
+    /// by now never will); a tick without its plant side is counted missing.
     pub fn finish(&mut self, last_tick: Option<u64>) -> Vec<AssembledTick> {
         let mut rows = Vec::new();
         let Some(last) = last_tick else { return rows };
         while self.next_tick <= last {
-            match self.take_if_complete(self.next_tick) {
+            match self.take_if(self.next_tick, |_, _, p| Self::has_plant_side(p)) {
                 Some(row) => rows.push(row),
                 None => self.skip_next(),
             }
@@ -129,30 +165,33 @@ impl TickAssembler {
         &self.missing_ranges
     }
 
-    fn take_if_complete(&mut self, tick: u64) -> Option<AssembledTick> {
-        if !self.pending.get(&tick).is_some_and(Self::is_complete) {
+    /// Takes the row of `tick` when `ready` says it can be written.
+    fn take_if(
+        &mut self,
+        tick: u64,
+        ready: impl Fn(&Self, u64, &Partial) -> bool,
+    ) -> Option<AssembledTick> {
+        if !self
+            .pending
+            .get(&tick)
+            .is_some_and(|p| ready(self, tick, p))
+        {
             return None;
         }
         let partial = self.pending.remove(&tick)?;
-        let (pose, reference, status) = (partial.pose?, partial.reference?, partial.status?);
+        let (pose, reference, applied) = (partial.pose?, partial.reference?, partial.applied?);
         self.next_tick = tick + 1;
         Some(AssembledTick {
-            row: TraceRow {
+            row: row_of(
                 tick,
-                t: tick as f64 * self.period_s,
-                pose: pose.pose(),
-                reference: reference.sample(),
-                e: status.e,
-                command: Command {
-                    v: status.v,
-                    w: status.w,
-                },
-                p_mean_diag: status.p_mean_diag,
-                weight_max_abs: status.weight_min.abs().max(status.weight_max.abs()),
-                flags: status.flags | pose.flags,
-            },
+                tick as f64 * self.period_s,
+                &pose,
+                &reference,
+                &applied,
+                partial.status.as_ref(),
+            ),
             pose,
-            status,
+            status: partial.status,
         })
     }
 
@@ -164,6 +203,51 @@ impl TickAssembler {
     /// Ticks given up as missing so far.
     pub fn missing_ticks(&self) -> u64 {
         self.missing_ticks
+    }
+}
+
+/// The trace row of one tick: the command is what the plant applied; the controller's columns
+/// come from its status, or (silent) `e` from pose and reference and NaN for the estimator.
+fn row_of(
+    tick: u64,
+    t: f64,
+    pose: &samples::Pose,
+    reference: &samples::Reference,
+    applied: &samples::Applied,
+    status: Option<&samples::Status>,
+) -> TraceRow {
+    let (pose_q, reference_sample) = (pose.pose(), reference.sample());
+    let plant_flags = pose.flags | (applied.flags & flags::COMMAND_LATE);
+    let (e, p_mean_diag, weight_max_abs, controller_flags) = match status {
+        Some(status) => (
+            status.e,
+            status.p_mean_diag,
+            status.weight_min.abs().max(status.weight_max.abs()),
+            status.flags,
+        ),
+        None => {
+            let e = tracking_error(&pose_q, &reference_sample.pose);
+            (
+                [e.x, e.y, e.z],
+                f64::NAN,
+                f64::NAN,
+                flags::CONTROLLER_SILENT,
+            )
+        }
+    };
+    TraceRow {
+        tick,
+        t,
+        pose: pose_q,
+        reference: reference_sample,
+        e,
+        command: Command {
+            v: applied.v,
+            w: applied.w,
+        },
+        p_mean_diag,
+        weight_max_abs,
+        flags: controller_flags | plant_flags,
     }
 }
 
@@ -214,34 +298,57 @@ impl FigureRows {
 mod tests {
     use super::*;
 
-    fn feed(assembler: &mut TickAssembler, tick: u64, with_status: bool) {
+    fn feed_plant_side(assembler: &mut TickAssembler, tick: u64, applied_flags: u32) {
         assembler.push_pose(samples::Pose {
             tick,
             x: tick as f64,
+            theta: 0.1,
             ..Default::default()
         });
         assembler.push_reference(samples::Reference {
             tick,
+            x: tick as f64 + 0.5,
+            y: 0.25,
             ..Default::default()
         });
-        if with_status {
-            assembler.push_status(samples::Status {
-                tick,
-                weight_min: -3.0,
-                weight_max: 2.0,
-                flags: 2,
-                ..Default::default()
-            });
+        assembler.push_applied(samples::Applied {
+            tick,
+            v: 0.5 + tick as f64,
+            w: -0.25,
+            flags: applied_flags,
+            ..Default::default()
+        });
+    }
+
+    fn status(tick: u64) -> samples::Status {
+        samples::Status {
+            tick,
+            e: [0.1, 0.2, 0.3],
+            v: 0.5 + tick as f64,
+            w: -0.25,
+            p_mean_diag: 4.0,
+            weight_min: -3.0,
+            weight_max: 2.0,
+            flags: 2,
+            ..Default::default()
         }
+    }
+
+    fn feed(assembler: &mut TickAssembler, tick: u64, with_status: bool) {
+        feed_plant_side(assembler, tick, 0);
+        if with_status {
+            assembler.push_status(status(tick));
+        }
+    }
+
+    fn drain(assembler: &mut TickAssembler) -> Vec<AssembledTick> {
+        std::iter::from_fn(|| assembler.pop_ready()).collect()
     }
 
     #[test]
     fn rows_come_out_in_tick_order_whatever_the_arrival_order() {
         let mut assembler = TickAssembler::new(0.01);
-        assembler.push_status(samples::Status {
-            tick: 1,
-            ..Default::default()
-        });
+        assembler.push_status(status(1));
         feed(&mut assembler, 1, false);
         assert!(assembler.pop_ready().is_none(), "tick 0 comes first");
         feed(&mut assembler, 0, true);
@@ -250,9 +357,122 @@ mod tests {
             (first.row.tick, first.row.weight_max_abs, first.row.flags),
             (0, 3.0, 2)
         );
+        assert_eq!(first.row.e, [0.1, 0.2, 0.3]);
         assert_eq!(assembler.pop_ready().unwrap().row.tick, 1);
         assert!(assembler.pop_ready().is_none());
         assert_eq!(assembler.missing_ticks(), 0);
+    }
+
+    #[test]
+    fn a_row_waits_for_its_status_while_it_may_still_come() {
+        let mut assembler = TickAssembler::new(0.01);
+        feed(&mut assembler, 0, false);
+        feed(&mut assembler, 1, false);
+        assert!(
+            assembler.pop_ready().is_none(),
+            "the controller may be late"
+        );
+        assembler.push_status(status(0));
+        assert_eq!(drain(&mut assembler).len(), 1);
+    }
+
+    #[test]
+    fn a_tick_the_controller_never_answered_still_has_its_row() {
+        let mut assembler = TickAssembler::new(0.01);
+        feed(&mut assembler, 0, true);
+        feed(&mut assembler, 1, false); // frozen or dead controller: no status for tick 1
+        feed(&mut assembler, 2, true); // it answers again, on a newer tick
+        let rows = drain(&mut assembler);
+        assert_eq!(
+            rows.iter().map(|r| r.row.tick).collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
+        let silent = &rows[1];
+        assert!(silent.status.is_none());
+        assert_eq!(silent.row.flags, flags::CONTROLLER_SILENT);
+        assert!(silent.row.p_mean_diag.is_nan() && silent.row.weight_max_abs.is_nan());
+        assert_eq!(
+            (silent.row.command.v, silent.row.command.w),
+            (1.5, -0.25),
+            "the command the plant applied"
+        );
+        let expected = tracking_error(&silent.pose.pose(), &silent.row.reference.pose);
+        assert_eq!(silent.row.e, [expected.x, expected.y, expected.z]);
+        assert_eq!(assembler.missing_ticks(), 0);
+    }
+
+    #[test]
+    fn a_silent_controller_is_given_up_on_after_a_while_and_at_the_end() {
+        let mut assembler = TickAssembler::new(0.01);
+        for tick in 0..GIVE_UP_AFTER_TICKS {
+            feed(&mut assembler, tick, false);
+        }
+        assert!(assembler.pop_ready().is_none());
+        feed(&mut assembler, GIVE_UP_AFTER_TICKS, false);
+        assert_eq!(assembler.pop_ready().unwrap().row.tick, 0);
+        let rest = assembler.finish(Some(GIVE_UP_AFTER_TICKS));
+        assert_eq!(rest.len() as u64, GIVE_UP_AFTER_TICKS);
+        assert!(
+            rest.iter()
+                .all(|r| r.row.flags & flags::CONTROLLER_SILENT != 0)
+        );
+        assert_eq!(assembler.missing_ticks(), 0);
+    }
+
+    #[test]
+    fn a_late_command_shows_what_the_plant_applied() {
+        let mut assembler = TickAssembler::new(0.01);
+        feed_plant_side(&mut assembler, 0, flags::COMMAND_LATE | flags::COMMAND_HELD);
+        let late = samples::Status {
+            v: 9.0,
+            w: 9.0,
+            ..status(0)
+        };
+        assembler.push_status(late);
+        let row = assembler.pop_ready().unwrap().row;
+        assert_eq!((row.command.v, row.command.w), (0.5, -0.25));
+        assert_eq!(
+            row.flags,
+            2 | flags::COMMAND_LATE,
+            "command_held belongs to the next row, as the plant reports it on the next pose"
+        );
+        assert_eq!(
+            row.p_mean_diag, 4.0,
+            "the late status is still the controller's"
+        );
+    }
+
+    #[test]
+    fn the_logger_computes_e_exactly_as_the_controller() {
+        let scenario = crate::config::Scenario::from_toml(
+            include_str!("../../configs/paper.toml"),
+            std::path::Path::new("configs/paper.toml"),
+        )
+        .unwrap();
+        let mut controller = crate::paper::control::Controller::new(&scenario, 3);
+        let pose = samples::Pose {
+            tick: 0,
+            x: 2.01,
+            y: -0.02,
+            theta: 1.3,
+            ..Default::default()
+        };
+        let reference = samples::Reference {
+            tick: 0,
+            x: 2.0,
+            y: 0.01,
+            theta: 1.2,
+            v: 0.5,
+            w: 0.1,
+            ..Default::default()
+        };
+        let out = controller.step(&pose.pose(), &reference.sample());
+        let mut assembler = TickAssembler::new(0.01);
+        assembler.push_pose(pose);
+        assembler.push_reference(reference);
+        assembler.push_applied(samples::Applied::default());
+        let row = assembler.finish(Some(0))[0].row;
+        assert_eq!(row.e, [out.e.x, out.e.y, out.e.z]);
     }
 
     #[test]
@@ -303,20 +523,22 @@ mod tests {
     };
 
     #[test]
-    fn incomplete_ticks_are_counted_missing() {
+    fn ticks_the_logger_never_received_are_counted_missing() {
         let mut assembler = TickAssembler::new(0.01);
         feed(&mut assembler, 0, true);
-        feed(&mut assembler, 1, false); // the controller never answered tick 1
+        // Tick 1: the logger was down, it has only the status (the plant side never came).
+        assembler.push_status(status(1));
         for tick in 2..=GIVE_UP_AFTER_TICKS + 1 {
             feed(&mut assembler, tick, true);
         }
-        let ticks: Vec<u64> = std::iter::from_fn(|| assembler.pop_ready())
-            .map(|a| a.row.tick)
-            .collect();
+        let ticks: Vec<u64> = drain(&mut assembler).iter().map(|a| a.row.tick).collect();
         assert_eq!(ticks.first(), Some(&0));
         assert_eq!(ticks[1], 2, "tick 1 skipped");
         assert_eq!(assembler.missing_ticks(), 1);
-        feed(&mut assembler, GIVE_UP_AFTER_TICKS + 2, false);
+        assembler.push_pose(samples::Pose {
+            tick: GIVE_UP_AFTER_TICKS + 2,
+            ..Default::default()
+        });
         assert!(assembler.finish(Some(GIVE_UP_AFTER_TICKS + 2)).is_empty());
         assert_eq!(assembler.missing_ticks(), 2);
         assert_eq!(

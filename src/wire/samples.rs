@@ -75,10 +75,28 @@ pub struct Status {
     pub tracked_weights: [f64; 3],
     /// Time from having both inputs to the command being ready (EKF update, networks, law).
     pub compute_ns: u64,
-    /// Time of the previous tick's deferred work (the pass over P), done after its command went out.
+    /// Time of this tick's deferred work (the pass over P), done after its command went out and
+    /// before this status.
     pub deferred_ns: u64,
     /// Inputs rejected so far (non-finite, out of order, repeated).
     pub rejected_inputs: u64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Plant -> logger, monitors: the command the plant actually applied over [k, k+1), known once
+/// tick k's deadline has passed (or, in lockstep, its command has arrived). It is command k when
+/// that arrived in time, otherwise the one held or the braking step (flags say which).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("neuroadaptive.Applied.v1")]
+#[repr(C)]
+pub struct Applied {
+    pub tick: u64,
+    pub stamp_ns: u64,
+    pub v: f64,
+    pub w: f64,
+    /// Plant bits of [`crate::paper::flags`] for this interval: `COMMAND_LATE`, with
+    /// `COMMAND_HELD` or `BRAKING` saying what was applied instead.
     pub flags: u32,
     pub _pad: u32,
 }
@@ -247,6 +265,15 @@ mod tests {
                 offset_of!(Status, flags),
             ],
             [16, 24, 48, 64, 80, 88, 112, 128, 136]
+        );
+        assert_eq!(size_of::<Applied>(), 40);
+        assert_eq!(
+            [
+                offset_of!(Applied, v),
+                offset_of!(Applied, w),
+                offset_of!(Applied, flags)
+            ],
+            [16, 24, 32]
         );
         assert_eq!(size_of::<RunState>(), 40);
         assert_eq!(size_of::<CheckpointHeader>(), 32);

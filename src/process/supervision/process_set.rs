@@ -23,13 +23,18 @@ pub struct LaunchPlan {
 }
 
 impl LaunchPlan {
-    /// Each process with its arguments, in start order.
+    /// Each process with its arguments, in start order. In lockstep the plant, the reference and
+    /// the logger follow the commands; in real time every process applies the scenario's
+    /// real-time profile (`--realtime`).
     pub fn processes(&self) -> [(&'static str, Vec<OsString>); 4] {
-        let common: Vec<OsString> = vec![
+        let mut common: Vec<OsString> = vec![
             self.scenario.clone().into(),
             "--run".into(),
             self.run.clone().into(),
         ];
+        if !self.lockstep {
+            common.push("--realtime".into());
+        }
         let with = |extra: &[&str]| -> Vec<OsString> {
             common
                 .iter()
@@ -45,7 +50,7 @@ impl LaunchPlan {
                 with(&[&["--out", out_text.as_str()], lockstep].concat()),
             ),
             ("controller", with(&[])),
-            ("reference", with(&[])),
+            ("reference", with(lockstep)),
             (
                 "plant",
                 with(if self.lockstep {
@@ -115,9 +120,23 @@ impl ProcessSet {
             .child
     }
 
-    pub fn sample_rss(&mut self) {
-        for slot in self.slots.iter_mut() {
-            if let Some(rss) = slot.child.rss_kib() {
+    /// What each child's real-time profile took effect as (its latest instance).
+    pub fn realtime_reports(&self) -> Vec<(&'static str, crate::process::realtime::ProcessReport)> {
+        self.slots
+            .iter()
+            .filter_map(|s| Some((s.name, s.child.realtime_report()?)))
+            .collect()
+    }
+
+    /// Each child's resident set size now, in slot order.
+    pub fn rss_now(&self) -> Vec<Option<u64>> {
+        self.slots.iter().map(|s| s.child.rss_kib()).collect()
+    }
+
+    /// Keeps a snapshot of [`ProcessSet::rss_now`] as the first (if none yet) and latest sample.
+    pub fn record_rss(&mut self, snapshot: &[Option<u64>]) {
+        for (slot, rss) in self.slots.iter_mut().zip(snapshot) {
+            if let Some(rss) = *rss {
                 slot.rss_first_kib.get_or_insert(rss);
                 slot.rss_last_kib = Some(rss);
             }
@@ -172,13 +191,24 @@ mod tests {
     }
 
     #[test]
-    fn lockstep_reaches_the_logger_and_the_plant_only() {
+    fn real_time_runs_apply_the_profile_and_lockstep_runs_never() {
+        for (name, list) in plan(false).processes() {
+            assert!(args(&list).contains(&"--realtime"), "{name}");
+        }
+        for (name, list) in plan(true).processes() {
+            assert!(!args(&list).contains(&"--realtime"), "{name}");
+        }
+    }
+
+    #[test]
+    fn lockstep_reaches_the_logger_reference_and_plant() {
         let [logger, controller, reference, plant] = plan(true).processes();
         assert_eq!(args(&logger.1)[3..], ["--out", "runs/x", "--lockstep"]);
         assert_eq!(args(&controller.1).len(), 3);
-        assert_eq!(args(&reference.1).len(), 3);
+        assert_eq!(args(&reference.1)[3..], ["--lockstep"]);
         assert_eq!(args(&plant.1)[3..], ["--lockstep", "--paced-by-logger"]);
-        let [_, _, _, plant] = plan(false).processes();
-        assert_eq!(args(&plant.1).len(), 3);
+        let [_, controller, _, plant] = plan(false).processes();
+        assert_eq!(args(&plant.1)[3..], ["--realtime"]);
+        assert_eq!(args(&controller.1)[3..], ["--realtime"]);
     }
 }

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use super::process_set::ProcessSet;
 use crate::process::cli::Failure;
+use crate::process::realtime::{KnobReport, ProcessReport};
 use crate::run::run_folder;
 use crate::wire::samples;
 
@@ -34,12 +35,83 @@ pub fn progress_line(status: &samples::Status, ticks: u64, period: f64, restarts
     )
 }
 
-/// Adds each process's peak RSS, its RSS at the first and last report, and the restarts to the
-/// logger's summary.json; returns the summary (None when the logger wrote none).
+/// What the real-time profile of a run took effect as: `summary.json`'s `realtime`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RealtimeSummary {
+    /// "applied" (real time: each knob below says whether it took effect) or "off".
+    pub profile: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu_dma_latency_us: Option<KnobReport>,
+    /// Per process, the knobs it applied to itself (its latest instance, after a restart).
+    pub processes: std::collections::BTreeMap<&'static str, ProcessReport>,
+}
+
+impl RealtimeSummary {
+    /// A lockstep run: the system is not touched.
+    pub fn off() -> Self {
+        RealtimeSummary {
+            profile: "off",
+            reason: Some("lockstep runs never touch the system"),
+            cpu_dma_latency_us: None,
+            processes: Default::default(),
+        }
+    }
+
+    /// A real-time run: the hold of `/dev/cpu_dma_latency` and what each process reported.
+    pub fn applied(
+        cpu_dma_latency_us: Option<KnobReport>,
+        processes: impl IntoIterator<Item = (&'static str, ProcessReport)>,
+    ) -> Self {
+        RealtimeSummary {
+            profile: "applied",
+            reason: None,
+            cpu_dma_latency_us,
+            processes: processes.into_iter().collect(),
+        }
+    }
+
+    /// Not applied on request (the latency harness's `--no-realtime`).
+    pub fn not_requested() -> Self {
+        RealtimeSummary {
+            reason: Some("turned off on the command line"),
+            ..Self::off()
+        }
+    }
+
+    /// The one line the supervisor prints at the start.
+    pub fn line(&self) -> String {
+        if let Some(reason) = self.reason {
+            return format!("real-time profile off: {reason}");
+        }
+        let mut parts: Vec<String> = self
+            .cpu_dma_latency_us
+            .iter()
+            .map(|k| k.describe("cpu_dma_latency_us"))
+            .collect();
+        for (process, knobs) in &self.processes {
+            if !knobs.is_empty() {
+                let described: Vec<String> = knobs.iter().map(|(n, k)| k.describe(n)).collect();
+                parts.push(format!("{process}: {}", described.join(", ")));
+            }
+        }
+        if parts.is_empty() {
+            "real-time profile: the scenario asks for nothing".into()
+        } else {
+            format!("real-time profile: {}", parts.join("; "))
+        }
+    }
+}
+
+/// Adds each process's peak RSS, its RSS at the first and last report, the restarts and what
+/// the real-time profile took effect as to the logger's summary.json; returns the summary (None
+/// when the logger wrote none).
 pub fn add_supervisor_fields(
     out: &Path,
     set: &ProcessSet,
     restarts: &[Restart],
+    realtime: &RealtimeSummary,
 ) -> Result<Option<serde_json::Value>, Failure> {
     let path = out.join(run_folder::SUMMARY_FILE);
     let Ok(text) = std::fs::read_to_string(&path) else {
@@ -66,6 +138,8 @@ pub fn add_supervisor_fields(
     summary["rss_kib"] = samples.into();
     summary["restarts"] =
         serde_json::to_value(restarts).map_err(|e| Failure::runtime(e.to_string()))?;
+    summary["realtime"] =
+        serde_json::to_value(realtime).map_err(|e| Failure::runtime(e.to_string()))?;
     run_folder::write_summary(out, &summary)?;
     Ok(Some(summary))
 }
@@ -106,4 +180,58 @@ pub fn print_human_summary(summary: &serde_json::Value, out: &Path) {
         num(&latency["max"])
     );
     crate::say!("run folder: {}", out.display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn knob(requested: &str, reason: Option<&str>) -> KnobReport {
+        KnobReport {
+            requested: requested.into(),
+            applied: reason.is_none(),
+            reason: reason.map(String::from),
+        }
+    }
+
+    #[test]
+    fn the_start_line_names_every_knob_and_what_became_of_it() {
+        let summary = RealtimeSummary {
+            profile: "applied",
+            reason: None,
+            cpu_dma_latency_us: Some(knob("0", None)),
+            processes: [
+                (
+                    "controller",
+                    [(
+                        "scheduler".to_string(),
+                        knob("fifo:50", Some("EPERM: Operation not permitted")),
+                    )]
+                    .into(),
+                ),
+                ("logger", ProcessReport::new()),
+            ]
+            .into(),
+        };
+        assert_eq!(
+            summary.line(),
+            "real-time profile: cpu_dma_latency_us=0 ok; controller: scheduler=fifo:50 NOT APPLIED (EPERM: Operation not permitted)"
+        );
+        let json = serde_json::to_value(&summary).unwrap();
+        assert_eq!(
+            json["processes"]["controller"]["scheduler"]["applied"],
+            false
+        );
+        assert_eq!(json["cpu_dma_latency_us"]["requested"], "0");
+    }
+
+    #[test]
+    fn a_lockstep_run_says_the_profile_is_off_and_why() {
+        let off = RealtimeSummary::off();
+        assert_eq!(
+            off.line(),
+            "real-time profile off: lockstep runs never touch the system"
+        );
+        assert_eq!(serde_json::to_value(&off).unwrap()["profile"], "off");
+    }
 }

@@ -102,6 +102,11 @@ impl Watch<'_> {
         let mut plant_done_at: Option<Instant> = None;
         loop {
             std::thread::sleep(Duration::from_millis(20));
+            let report_due = last_report.elapsed() >= Duration::from_secs(1);
+            // Memory is sampled while the run goes on, never once it has ended (the logger then
+            // draws the figure): taken before the run state is read, a sample is kept only if
+            // the end was not announced by then.
+            let rss = (report_due && !self.final_seen).then(|| set.rss_now());
             while let Some(status) = self.statuses.receive()? {
                 latest = Some(status);
             }
@@ -109,9 +114,11 @@ impl Watch<'_> {
                 self.final_seen |= state.state != samples::RUN_RUNNING;
             }
             self.checkpoints.poll()?;
-            if last_report.elapsed() >= Duration::from_secs(1) {
+            if report_due {
                 last_report = Instant::now();
-                set.sample_rss();
+                if let Some(rss) = rss.filter(|_| !self.final_seen) {
+                    set.record_rss(&rss);
+                }
                 if let Some(status) = &latest {
                     say!(
                         "{}",

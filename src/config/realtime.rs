@@ -1,0 +1,136 @@
+//! The real-time profile of a scenario (`[realtime]`): what the process set asks of the operating
+//! system in a real-time run. Every key is optional; lockstep runs and `sim` never apply any.
+
+use serde::{Deserialize, Serialize};
+
+/// Longest spin before a deadline accepted, in µs.
+pub const MAX_DEADLINE_SPIN_US: u32 = 1000;
+
+/// Scheduling class of a process's threads (sched(7)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SchedulingClass {
+    /// SCHED_OTHER, the default time-sharing class (with `nice`).
+    Other,
+    /// SCHED_BATCH: time-sharing, never preempts on wake-up.
+    Batch,
+    /// SCHED_IDLE: runs only when nothing else wants the CPU.
+    Idle,
+    /// SCHED_FIFO: real-time, runs until it blocks (with `priority`).
+    Fifo,
+    /// SCHED_RR: real-time, round-robin among equal priorities (with `priority`).
+    Rr,
+}
+
+impl SchedulingClass {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SchedulingClass::Other => "other",
+            SchedulingClass::Batch => "batch",
+            SchedulingClass::Idle => "idle",
+            SchedulingClass::Fifo => "fifo",
+            SchedulingClass::Rr => "rr",
+        }
+    }
+
+    /// The real-time classes take a priority, the others a nice value.
+    pub fn is_realtime(self) -> bool {
+        matches!(self, SchedulingClass::Fifo | SchedulingClass::Rr)
+    }
+}
+
+/// What one process of the set asks for (`[realtime.controller]`, `[realtime.plant]`, ...).
+/// Each knob left out is left as the process was started.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessProfile {
+    /// Scheduling class of every thread of the process.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scheduler: Option<SchedulingClass>,
+    /// Real-time priority 1-99, with `scheduler = "fifo"` or `"rr"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub priority: Option<u8>,
+    /// Nice value -20 (most favoured) to 19, with `scheduler = "other"` or `"batch"` (or alone).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nice: Option<i8>,
+    /// The CPUs every thread of the process may run on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpus: Option<Vec<usize>>,
+    /// Timer slack of every thread in ns (prctl PR_SET_TIMERSLACK; the kernel's default is
+    /// 50 000): how late the kernel may fire a sleeping thread's timer to batch wake-ups.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timer_slack_ns: Option<u64>,
+}
+
+impl ProcessProfile {
+    /// Checks the profile of `[realtime.<process>]`; Err((field, value, reason)).
+    pub(super) fn check(&self, process: &str) -> Result<(), (String, String, String)> {
+        let field = |name: &str| format!("realtime.{process}.{name}");
+        let class = self.scheduler.unwrap_or(SchedulingClass::Other);
+        if let Some(priority) = self.priority {
+            if !class.is_realtime() {
+                return Err((
+                    field("priority"),
+                    priority.to_string(),
+                    "a priority goes with scheduler = \"fifo\" or \"rr\" (use nice for the others)"
+                        .into(),
+                ));
+            }
+            if !(1..=99).contains(&priority) {
+                return Err((
+                    field("priority"),
+                    priority.to_string(),
+                    "must be from 1 to 99".into(),
+                ));
+            }
+        } else if class.is_realtime() {
+            return Err((
+                field("scheduler"),
+                format!("\"{}\"", class.as_str()),
+                "a real-time class needs a priority (1-99)".into(),
+            ));
+        }
+        if let Some(nice) = self.nice {
+            if class.is_realtime() || class == SchedulingClass::Idle {
+                return Err((
+                    field("nice"),
+                    nice.to_string(),
+                    "nice goes with scheduler = \"other\" or \"batch\"".into(),
+                ));
+            }
+            if !(-20..=19).contains(&nice) {
+                return Err((
+                    field("nice"),
+                    nice.to_string(),
+                    "must be from -20 to 19".into(),
+                ));
+            }
+        }
+        if let Some(cpus) = &self.cpus {
+            if cpus.is_empty() {
+                return Err((
+                    field("cpus"),
+                    "[]".into(),
+                    "name at least one CPU (leave the key out for all)".into(),
+                ));
+            }
+            if let Some(cpu) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
+                return Err((
+                    field("cpus"),
+                    cpu.to_string(),
+                    format!("CPU numbers go from 0 to {}", libc::CPU_SETSIZE - 1),
+                ));
+            }
+        }
+        if let Some(slack) = self.timer_slack_ns
+            && !(1..=1_000_000_000).contains(&slack)
+        {
+            return Err((
+                field("timer_slack_ns"),
+                slack.to_string(),
+                "must be from 1 ns to 1 s".into(),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,219 @@
+//! Real time, through the real process set: every planned tick has its row in trace.csv even when
+//! the controller freezes mid-run, and the real-time profile reports what took effect.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::{TestRun, binary, repo_file, run, send_signal, text, wait_bounded};
+
+const PAPER: &str = "configs/paper.toml";
+const CHILDREN: [&str; 4] = ["plant", "reference", "controller", "logger"];
+const START_TIMEOUT: Duration = Duration::from_secs(20);
+const RUN_TIMEOUT: Duration = Duration::from_secs(60);
+const CONTROLLER_SILENT: u64 = 1 << 10;
+const COMMAND_LATE: u64 = 1 << 9;
+const BRAKING: u64 = 1 << 8;
+
+/// trace.csv as rows of named numbers.
+fn rows(test: &TestRun) -> Vec<std::collections::HashMap<String, f64>> {
+    let trace = test.read("trace.csv");
+    let mut lines = trace.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    lines
+        .map(|line| {
+            header
+                .iter()
+                .cloned()
+                .zip(line.split(',').map(|c| c.parse::<f64>().unwrap()))
+                .collect()
+        })
+        .collect()
+}
+
+fn flags(row: &std::collections::HashMap<String, f64>) -> u64 {
+    row["flags"] as u64
+}
+
+#[test]
+fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
+    let test = TestRun::new("freeze");
+    let mut supervisor = test.spawn_logged(
+        binary("supervisor")
+            .args([PAPER, "--run", &test.name, "--duration", "4", "--out"])
+            .arg(test.out()),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(1500));
+    let controller = test.process("controller").expect("controller running");
+    send_signal(controller, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(300));
+    send_signal(controller, libc::SIGCONT);
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    assert_eq!(summary["missing_ticks"], 0, "{summary}");
+    let rows = rows(&test);
+    assert_eq!(rows.len(), 400, "every planned tick has its row");
+    assert!(
+        rows.iter().enumerate().all(|(i, r)| r["tick"] == i as f64),
+        "ticks 0..400 in order"
+    );
+    // The frozen stretch: the controller's columns NaN, e still the tracking error.
+    let silent: Vec<usize> = (0..rows.len())
+        .filter(|&i| flags(&rows[i]) & CONTROLLER_SILENT != 0)
+        .collect();
+    assert!(
+        silent.len() >= 20,
+        "{} silent ticks in a 0.3 s freeze",
+        silent.len()
+    );
+    for &i in &silent {
+        let row = &rows[i];
+        assert!(row["p_mean_diag"].is_nan(), "tick {i}: {row:?}");
+        assert!(
+            row["e1"].is_finite() && row["e2"].is_finite(),
+            "tick {i}: {row:?}"
+        );
+        assert!(flags(row) & COMMAND_LATE != 0, "tick {i}: no command came");
+    }
+    // The plant held the last command, then braked: the rows show zero commands applied.
+    let braked: Vec<&_> = rows.iter().filter(|r| flags(r) & BRAKING != 0).collect();
+    assert!(!braked.is_empty(), "the plant braked");
+    assert!(
+        silent
+            .iter()
+            .any(|&i| rows[i]["v"] == 0.0 && rows[i]["w"] == 0.0)
+    );
+    // Once thawed, the controller answers the newest tick, not the backlog: it is heard again
+    // right after the silent stretch and to the end of the run.
+    let last_silent = *silent.last().unwrap();
+    assert!(
+        last_silent < 350,
+        "the controller caught up: last silent tick {last_silent}"
+    );
+    assert!(
+        rows[last_silent + 1..]
+            .iter()
+            .all(|r| flags(r) & CONTROLLER_SILENT == 0),
+        "answered after the freeze"
+    );
+    assert!(summary["deadline_misses"].as_u64().unwrap() >= silent.len() as u64);
+    assert_eq!(summary["bounded"], true, "{summary}");
+    test.assert_left_nothing();
+}
+
+/// `configs/paper.toml` with `lines` appended to its `[realtime]` section (or new tables).
+fn paper_with(dir: &Path, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
+    let path = dir.join("rt.toml");
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
+
+#[test]
+fn a_knob_that_cannot_take_effect_warns_and_the_run_goes_on() {
+    let test = TestRun::new("rt-knobs");
+    let config = paper_with(test.dir.path(), "[realtime.logger]\ncpus = [1000]\n");
+    let mut supervisor = test.spawn_logged(
+        binary("supervisor")
+            .arg(&config)
+            .args(["--run", &test.name, "--duration", "1", "--out"])
+            .arg(test.out()),
+        "supervisor",
+    );
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
+    let (stdout, stderr) = test.log("supervisor");
+    assert!(status.success(), "{stdout}{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished");
+    let realtime = &summary["realtime"];
+    assert_eq!(realtime["profile"], "applied", "{realtime}");
+    let cpus = &realtime["processes"]["logger"]["cpus"];
+    assert_eq!(cpus["requested"], "[1000]");
+    assert_eq!(cpus["applied"], false);
+    assert!(
+        cpus["reason"].as_str().unwrap().starts_with("EINVAL"),
+        "{cpus}"
+    );
+    // Warned once, by the process that could not apply it; the start line says so too.
+    assert_eq!(stderr.matches("real-time knob cpus").count(), 1, "{stderr}");
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("real-time profile"))
+        .expect("the start line");
+    assert!(
+        line.contains("logger: cpus=[1000] NOT APPLIED (EINVAL"),
+        "{line}"
+    );
+    // Whatever the scenario asks of the others is reported per knob; the idle-state hold takes
+    // effect exactly when this user may write /dev/cpu_dma_latency.
+    for process in ["plant", "controller", "reference"] {
+        assert!(realtime["processes"][process].is_object(), "{realtime}");
+    }
+    if let Some(hold) = realtime.get("cpu_dma_latency_us") {
+        let writable = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/cpu_dma_latency")
+            .is_ok();
+        assert_eq!(hold["applied"], writable, "{hold}");
+    }
+    test.assert_left_nothing();
+}
+
+#[test]
+fn lockstep_runs_never_touch_the_system() {
+    let test = TestRun::new("rt-lockstep");
+    let out = run(binary("supervisor")
+        .args([
+            PAPER,
+            "--run",
+            &test.name,
+            "--lockstep",
+            "--duration",
+            "1",
+            "--out",
+        ])
+        .arg(test.out()));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("real-time profile off"));
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["realtime"]["profile"], "off");
+    assert_eq!(summary["realtime"]["processes"], serde_json::json!({}));
+    test.assert_left_nothing();
+}
+
+#[test]
+fn the_latency_harness_reports_the_profile_with_and_without() {
+    let test = TestRun::new("rt-harness");
+    for (flag, profile) in [(None, "applied"), (Some("--no-realtime"), "off")] {
+        let json = test.dir.path().join("latency.json");
+        let out = run(binary("latency")
+            .args([
+                PAPER,
+                "--run",
+                &test.name,
+                "--ticks",
+                "100",
+                "--period-ms",
+                "2",
+                "--json",
+            ])
+            .arg(&json)
+            .args(flag));
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(report["realtime"]["profile"], profile, "{report}");
+        if flag.is_none() {
+            assert!(
+                report["realtime"]["processes"]["controller"].is_object(),
+                "{report}"
+            );
+        }
+        test.assert_left_nothing();
+    }
+}
