@@ -49,6 +49,16 @@ pub type ProcessReport = BTreeMap<String, KnobReport>;
 /// as JSON (the supervisor collects it for `summary.json`).
 pub const REPORT_PREFIX: &str = "realtime: ";
 
+/// The outcome of a syscall on one thread: Ok, or the last OS error as
+/// `EPERM: Operation not permitted`. A thread that has ended meanwhile (ESRCH) is no failure.
+fn thread_result(done: bool) -> Result<(), String> {
+    if done || std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH) {
+        Ok(())
+    } else {
+        Err(os_error())
+    }
+}
+
 /// The last OS error as `EPERM: Operation not permitted`.
 fn os_error() -> String {
     let error = std::io::Error::last_os_error();
@@ -100,8 +110,7 @@ fn set_scheduler(class: SchedulingClass, priority: Option<u8>) -> Result<(), Str
     };
     for_every_thread(|tid| {
         // SAFETY: sched_setscheduler on a thread of our own with a valid param.
-        let done = unsafe { libc::sched_setscheduler(tid, policy, &param) } == 0;
-        if done { Ok(()) } else { Err(os_error()) }
+        thread_result(unsafe { libc::sched_setscheduler(tid, policy, &param) } == 0)
     })
 }
 
@@ -125,21 +134,20 @@ fn set_cpus(cpus: &[usize]) -> Result<(), String> {
     }
     for_every_thread(|tid| {
         // SAFETY: sched_setaffinity on a thread of our own with a set of the right size.
-        let done =
-            unsafe { libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set) }
-                == 0;
-        if done {
-            Ok(())
-        } else {
-            Err(format!("{} (this machine has {online} CPUs)", os_error()))
-        }
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        thread_result(unsafe { libc::sched_setaffinity(tid, size, &set) } == 0)
+            .map_err(|e| format!("{e} (this machine has {online} CPUs)"))
     })
 }
 
 fn set_timer_slack(slack_ns: u64) -> Result<(), String> {
     for_every_thread(|tid| {
         let path = format!("/proc/self/task/{tid}/timerslack_ns");
-        std::fs::write(&path, slack_ns.to_string()).map_err(|e| format!("{path}: {e}"))
+        match std::fs::write(&path, slack_ns.to_string()) {
+            // The thread has ended meanwhile.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            result => result.map_err(|e| format!("{path}: {e}")),
+        }
     })
 }
 
