@@ -142,10 +142,16 @@ fn set_cpus(cpus: &[usize]) -> Result<(), String> {
 
 fn set_timer_slack(slack_ns: u64) -> Result<(), String> {
     for_every_thread(|tid| {
-        let path = format!("/proc/self/task/{tid}/timerslack_ns");
+        // /proc/<tid> reaches any thread of ours (the task/ folders have no timerslack_ns).
+        let path = format!("/proc/{tid}/timerslack_ns");
         match std::fs::write(&path, slack_ns.to_string()) {
             // The thread has ended meanwhile.
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            Err(e)
+                if e.kind() == std::io::ErrorKind::NotFound
+                    && !std::path::Path::new(&format!("/proc/{tid}")).exists() =>
+            {
+                Ok(())
+            }
             result => result.map_err(|e| format!("{path}: {e}")),
         }
     })
@@ -287,8 +293,12 @@ mod tests {
     #[test]
     fn knobs_report_what_was_asked() {
         // Setting the class our threads already have, and a timer slack, works without privileges.
-        let realtime = profile("[plant]\nscheduler = \"other\"\ntimer_slack_ns = 50000\n");
+        let realtime = profile("[plant]\nscheduler = \"other\"\ntimer_slack_ns = 54321\n");
         let report = apply_process_profile(&realtime, "plant");
+        // SAFETY: gettid has no arguments and cannot fail.
+        let tid = unsafe { libc::gettid() };
+        let slack = std::fs::read_to_string(format!("/proc/{tid}/timerslack_ns")).unwrap();
+        assert_eq!(slack.trim(), "54321", "this thread's timer slack");
         assert_eq!(
             report["scheduler"],
             KnobReport {
