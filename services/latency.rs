@@ -15,7 +15,7 @@ use neuroadaptive::paper::reference::ReferenceGenerator;
 use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
-use neuroadaptive::process::launch::{ChildProcess, sibling_binary};
+use neuroadaptive::process::launch::Program;
 use neuroadaptive::process::pacing::{Pacing, await_command};
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
 use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
@@ -117,12 +117,20 @@ fn run(args: Args) -> Result<(), Failure> {
                 .into_iter()
                 .flatten(),
         );
+        let command = scenario.supervision.controller.command.as_deref();
         if args.echo {
+            if command.is_some() {
+                return Err(Failure::bad_input(
+                    "--echo: the scenario's controller command is not the project's controller",
+                ));
+            }
             child_args.push("--echo".into());
         }
-        let program = sibling_binary("controller")?;
+        // The controller slot as the supervisor fills it: the scenario's own program, if any.
+        let program = Program::for_slot("controller", command)?;
         controller = Some(
-            ChildProcess::start("controller", &program, &child_args, Duration::from_secs(20))
+            program
+                .start("controller", &child_args)
                 .map_err(Failure::runtime)?,
         );
     } else if args.echo {

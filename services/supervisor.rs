@@ -116,6 +116,7 @@ fn run(args: Args) -> Result<u8, Failure> {
         run: args.run.clone(),
         out: out.clone(),
         lockstep: args.lockstep,
+        controller_command: scenario.supervision.controller.command.clone(),
     })?;
     let mut watch = Watch {
         run: &run,

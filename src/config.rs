@@ -54,12 +54,17 @@ pub enum FailureAction {
     Stop,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FailurePolicy {
     pub action: FailureAction,
     #[serde(default)]
     pub max_restarts: u32,
+    /// Controller slot only: the program (and its first arguments) started instead of the
+    /// project's `controller`, e.g. `["../examples/python/run-controller.sh"]` (docs/protocol.md).
+    /// [`Scenario::load`] resolves relative paths against the scenario file's folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<Vec<String>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,18 +87,21 @@ impl Default for SupervisionConfig {
         let stop = FailurePolicy {
             action: FailureAction::Stop,
             max_restarts: 0,
+            command: None,
         };
         SupervisionConfig {
             checkpoint_every_ticks: 10,
             controller: FailurePolicy {
                 action: FailureAction::Restart,
                 max_restarts: 3,
+                command: None,
             },
-            reference: stop,
+            reference: stop.clone(),
             plant: stop,
             logger: FailurePolicy {
                 action: FailureAction::Restart,
                 max_restarts: 3,
+                command: None,
             },
         }
     }
@@ -103,10 +111,10 @@ impl SupervisionConfig {
     /// The policy for the process named `name`.
     pub fn policy(&self, name: &str) -> FailurePolicy {
         match name {
-            "controller" => self.controller,
-            "reference" => self.reference,
-            "plant" => self.plant,
-            _ => self.logger,
+            "controller" => self.controller.clone(),
+            "reference" => self.reference.clone(),
+            "plant" => self.plant.clone(),
+            _ => self.logger.clone(),
         }
     }
 }
@@ -262,7 +270,9 @@ impl fmt::Display for ConfigError {
 impl std::error::Error for ConfigError {}
 
 impl Scenario {
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file. Relative paths in `supervision.controller.command`
+    /// are made absolute against the file's folder, so a copy of the scenario elsewhere (the run
+    /// folder's `scenario.toml`) still names the same program.
     pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
@@ -270,7 +280,15 @@ impl Scenario {
             value: None,
             reason: format!("cannot read the file: {e}"),
         })?;
-        Scenario::from_toml(&text, path)
+        let mut scenario = Scenario::from_toml(&text, path)?;
+        if let Some(command) = &mut scenario.supervision.controller.command {
+            let folder = std::path::absolute(path)
+                .ok()
+                .and_then(|p| p.parent().map(Path::to_path_buf))
+                .unwrap_or_default();
+            resolve_command(command, &folder);
+        }
+        Ok(scenario)
     }
 
     /// Parses and validates scenario text; `file` only names the source in errors.
@@ -430,8 +448,64 @@ impl Scenario {
             sup.plant.action == FailureAction::Stop,
             "only \"stop\" is supported: the plant is the robot, a new one would start over",
         )?;
+        for (name, policy) in [
+            ("reference", &sup.reference),
+            ("plant", &sup.plant),
+            ("logger", &sup.logger),
+        ] {
+            check(
+                &format!("supervision.{name}.command"),
+                format!("{:?}", policy.command.as_deref().unwrap_or_default()),
+                policy.command.is_none(),
+                "only the controller slot takes a program of your own",
+            )?;
+        }
+        if let Some(command) = &sup.controller.command {
+            check(
+                "supervision.controller.command",
+                format!("{command:?}"),
+                command.first().is_some_and(|program| !program.is_empty())
+                    && command.iter().all(|arg| !arg.contains('\0')),
+                "must start with a program: [\"program\", \"arg\", ...]",
+            )?;
+        }
         Ok(())
     }
+}
+
+/// Resolves a slot command against `folder`: the program when it is a path (contains a '/'; a
+/// bare name is looked up on PATH), and the arguments that start with `./` or `../`.
+pub fn resolve_command(command: &mut [String], folder: &Path) {
+    for (index, word) in command.iter_mut().enumerate() {
+        let relative_path = !word.starts_with('/')
+            && if index == 0 {
+                word.contains('/')
+            } else {
+                word.starts_with("./") || word.starts_with("../")
+            };
+        if relative_path {
+            let joined = folder.join(&*word);
+            *word = normalize(&joined).to_string_lossy().into_owned();
+        }
+    }
+}
+
+/// `a/b/../c` -> `a/c`, `a/./b` -> `a/b`, without touching the file system.
+fn normalize(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            other => out.push(other),
+        }
+    }
+    out
 }
 
 /// The tick nearest to a time in seconds.

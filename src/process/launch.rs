@@ -69,6 +69,57 @@ pub fn sibling_binary(name: &str) -> std::io::Result<PathBuf> {
     }
 }
 
+/// What runs in a slot of the set: a program, the arguments it is always given first, and how
+/// long it may take to say `ready`. The caller appends the slot's own arguments.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Program {
+    pub path: PathBuf,
+    pub leading_args: Vec<OsString>,
+    pub ready_timeout: Duration,
+}
+
+/// How long one of the project's own binaries may take to say `ready`.
+pub const SIBLING_READY_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long a scenario's own program may take: its first start may build its environment (the
+/// Python example creates a virtual environment, about a minute on a busy machine).
+pub const COMMAND_READY_TIMEOUT: Duration = Duration::from_secs(300);
+
+impl Program {
+    /// The project's binary `name`, next to the running executable.
+    pub fn sibling(name: &str) -> std::io::Result<Self> {
+        Ok(Program {
+            path: sibling_binary(name)?,
+            leading_args: Vec::new(),
+            ready_timeout: SIBLING_READY_TIMEOUT,
+        })
+    }
+
+    /// A scenario's `command = ["program", "arg", ...]` (already resolved, see `Scenario::load`).
+    pub fn command(command: &[String]) -> Self {
+        let (program, args) = command.split_first().map_or(("", &[][..]), |(p, a)| (p, a));
+        Program {
+            path: PathBuf::from(program),
+            leading_args: args.iter().map(OsString::from).collect(),
+            ready_timeout: COMMAND_READY_TIMEOUT,
+        }
+    }
+
+    /// What runs in slot `name`: the scenario's `command` for it if there is one (only the
+    /// controller slot takes one), else the project's binary of that name.
+    pub fn for_slot(name: &str, command: Option<&[String]>) -> std::io::Result<Self> {
+        match command {
+            Some(command) => Ok(Program::command(command)),
+            None => Program::sibling(name),
+        }
+    }
+
+    /// Starts it with `args` after its leading arguments, and waits for its `ready`.
+    pub fn start(&self, name: &'static str, args: &[OsString]) -> Result<ChildProcess, String> {
+        let all: Vec<OsString> = self.leading_args.iter().chain(args).cloned().collect();
+        ChildProcess::start(name, &self.path, &all, self.ready_timeout)
+    }
+}
+
 /// A child process of the run.
 #[derive(Debug)]
 pub struct ChildProcess {

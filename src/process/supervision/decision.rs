@@ -84,10 +84,12 @@ mod tests {
     const RESTART_3: FailurePolicy = FailurePolicy {
         action: FailureAction::Restart,
         max_restarts: 3,
+        command: None,
     };
     const STOP: FailurePolicy = FailurePolicy {
         action: FailureAction::Stop,
         max_restarts: 0,
+        command: None,
     };
 
     #[test]

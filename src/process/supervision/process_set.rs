@@ -6,10 +6,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::process::cli::Failure;
-use crate::process::launch::{ChildProcess, sibling_binary};
+use crate::process::launch::{ChildProcess, Program};
 
-/// How long a child may take to say `ready`.
-pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
 /// How long a child gets between SIGTERM and SIGKILL.
 pub const STOP_GRACE: Duration = Duration::from_secs(3);
 
@@ -20,9 +18,21 @@ pub struct LaunchPlan {
     pub run: String,
     pub out: PathBuf,
     pub lockstep: bool,
+    /// The scenario's program for the controller slot (`supervision.controller.command`).
+    pub controller_command: Option<Vec<String>>,
 }
 
 impl LaunchPlan {
+    /// What runs in slot `name`: the project's binary of that name, or for the controller the
+    /// scenario's own program (started with exactly the same arguments).
+    pub fn program(&self, name: &str) -> Result<Program, Failure> {
+        let command = self
+            .controller_command
+            .as_deref()
+            .filter(|_| name == "controller");
+        Program::for_slot(name, command).map_err(|e| Failure::runtime(e.to_string()))
+    }
+
     /// Each process with its arguments, in start order.
     pub fn processes(&self) -> [(&'static str, Vec<OsString>); 4] {
         let common: Vec<OsString> = vec![
@@ -61,6 +71,7 @@ impl LaunchPlan {
 /// One process of the run: how to start it, the running instance, and its history.
 pub struct Slot {
     pub name: &'static str,
+    pub program: Program,
     pub args: Vec<OsString>,
     pub child: ChildProcess,
     pub restarts: u32,
@@ -71,10 +82,13 @@ pub struct Slot {
     pub rss_last_kib: Option<u64>,
 }
 
-/// Starts the sibling binary `name` and waits for its `ready`.
-pub fn start_child(name: &'static str, args: &[OsString]) -> Result<ChildProcess, Failure> {
-    let program = sibling_binary(name).map_err(|e| Failure::runtime(e.to_string()))?;
-    ChildProcess::start(name, &program, args, READY_TIMEOUT).map_err(Failure::runtime)
+/// Starts `program` in slot `name` and waits for its `ready`.
+pub fn start_child(
+    name: &'static str,
+    program: &Program,
+    args: &[OsString],
+) -> Result<ChildProcess, Failure> {
+    program.start(name, args).map_err(Failure::runtime)
 }
 
 /// The processes of the run, in start order.
@@ -87,9 +101,13 @@ impl ProcessSet {
     pub fn start(plan: &LaunchPlan) -> Result<Self, Failure> {
         let mut set = ProcessSet { slots: Vec::new() };
         for (name, args) in plan.processes() {
-            match start_child(name, &args) {
-                Ok(child) => set.slots.push(Slot {
+            match plan
+                .program(name)
+                .and_then(|program| Ok((start_child(name, &program, &args)?, program)))
+            {
+                Ok((child, program)) => set.slots.push(Slot {
                     name,
+                    program,
                     args,
                     child,
                     restarts: 0,
@@ -144,6 +162,7 @@ impl ProcessSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::process::launch::{COMMAND_READY_TIMEOUT, SIBLING_READY_TIMEOUT};
 
     fn plan(lockstep: bool) -> LaunchPlan {
         LaunchPlan {
@@ -151,6 +170,7 @@ mod tests {
             run: "x".into(),
             out: "runs/x".into(),
             lockstep,
+            controller_command: None,
         }
     }
 
@@ -180,5 +200,29 @@ mod tests {
         assert_eq!(args(&plant.1)[3..], ["--lockstep", "--paced-by-logger"]);
         let [_, _, _, plant] = plan(false).processes();
         assert_eq!(args(&plant.1).len(), 3);
+    }
+
+    #[test]
+    fn the_scenario_command_fills_the_controller_slot_only() {
+        let plan = LaunchPlan {
+            controller_command: Some(vec!["/opt/my/ctl".into(), "--fast".into()]),
+            ..plan(false)
+        };
+        let program = plan.program("controller").unwrap();
+        assert_eq!(program.path, std::path::Path::new("/opt/my/ctl"));
+        assert_eq!(program.leading_args, [OsString::from("--fast")]);
+        assert_eq!(program.ready_timeout, COMMAND_READY_TIMEOUT);
+        // The appended arguments are the ones the project's controller gets.
+        let [_, (_, controller_args), ..] = plan.processes();
+        assert_eq!(
+            args(&controller_args),
+            ["runs/x/scenario.toml", "--run", "x"]
+        );
+        for name in ["logger", "reference", "plant"] {
+            if let Ok(other) = plan.program(name) {
+                assert_eq!(other.ready_timeout, SIBLING_READY_TIMEOUT, "{name}");
+                assert!(other.path.ends_with(name));
+            }
+        }
     }
 }

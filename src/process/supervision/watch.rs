@@ -60,7 +60,7 @@ impl Watch<'_> {
         if resume {
             args.push("--resume".into());
         }
-        slot.child = start_child(slot.name, &args)
+        slot.child = start_child(slot.name, &slot.program, &args)
             .map_err(|f| format!("{failed}; the restart failed: {}", f.message))?;
         // The new controller is subscribed now: hand it the latest checkpoint.
         let checkpoint_tick = if slot.name == "controller" {

@@ -1,0 +1,227 @@
+"""The neuroadaptive wire contract (docs/protocol.md) for Python clients, on the official
+`iceoryx2` bindings: the payload layouts as ctypes structures, the service names and the service
+settings every client must open with, and the run's iceoryx2 configuration.
+
+A test of the Rust project (tests/python_controller.rs) checks these layouts against the Rust
+definitions in src/wire/samples.rs, so the two cannot drift apart.
+"""
+
+import ctypes
+import time
+
+import iceoryx2 as iox2
+
+# Limits of every topic (src/process/bus.rs): they must match, or opening a service fails.
+MAX_SUBSCRIBERS = 16
+MAX_NODES = 24
+SUBSCRIBER_BUFFER = 1024
+HISTORY = 1
+
+# RunState.state values.
+RUN_RUNNING = 1
+RUN_FINISHED = 2
+RUN_DIVERGED = 3
+RUN_INTERRUPTED = 4
+RUN_FAILED = 5
+
+# Bits of `flags` (src/paper/flags.rs) a controller may set.
+FLAG_DIVERGED = 1 << 5
+FLAG_INPUT_REJECTED = 1 << 6
+
+READY_LINE = "ready"
+
+
+class _Payload(ctypes.Structure):
+    """A fixed-layout payload; iceoryx2 matches services by `type_name()`, size and alignment."""
+
+    TYPE_NAME = ""
+
+    @classmethod
+    def type_name(cls) -> str:
+        return cls.TYPE_NAME
+
+    @classmethod
+    def copy_from(cls, sample):
+        """A private copy of a received sample's payload (the shared-memory slot can go)."""
+        copy = cls()
+        ctypes.memmove(ctypes.byref(copy), sample.payload_ptr, ctypes.sizeof(cls))
+        return copy
+
+
+class Pose(_Payload):
+    TYPE_NAME = "neuroadaptive.Pose.v1"
+    _fields_ = [
+        ("tick", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("x", ctypes.c_double),
+        ("y", ctypes.c_double),
+        ("theta", ctypes.c_double),
+        ("command_latency_ns", ctypes.c_uint64),
+        ("deadline_misses", ctypes.c_uint64),
+        ("flags", ctypes.c_uint32),
+        ("_pad", ctypes.c_uint32),
+    ]
+
+
+class Reference(_Payload):
+    TYPE_NAME = "neuroadaptive.Reference.v1"
+    _fields_ = [
+        ("tick", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("x", ctypes.c_double),
+        ("y", ctypes.c_double),
+        ("theta", ctypes.c_double),
+        ("v", ctypes.c_double),
+        ("w", ctypes.c_double),
+    ]
+
+
+class Command(_Payload):
+    TYPE_NAME = "neuroadaptive.Command.v1"
+    _fields_ = [
+        ("tick", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("v", ctypes.c_double),
+        ("w", ctypes.c_double),
+        ("flags", ctypes.c_uint32),
+        ("_pad", ctypes.c_uint32),
+    ]
+
+
+class Status(_Payload):
+    TYPE_NAME = "neuroadaptive.Status.v1"
+    _fields_ = [
+        ("tick", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("pose_stamp_ns", ctypes.c_uint64),
+        ("e", ctypes.c_double * 3),
+        ("v", ctypes.c_double),
+        ("w", ctypes.c_double),
+        ("p_mean_diag", ctypes.c_double),
+        ("weight_min", ctypes.c_double),
+        ("weight_max", ctypes.c_double),
+        ("tracked_weights", ctypes.c_double * 3),
+        ("compute_ns", ctypes.c_uint64),
+        ("deferred_ns", ctypes.c_uint64),
+        ("rejected_inputs", ctypes.c_uint64),
+        ("flags", ctypes.c_uint32),
+        ("_pad", ctypes.c_uint32),
+    ]
+
+
+class RunState(_Payload):
+    TYPE_NAME = "neuroadaptive.RunState.v1"
+    _fields_ = [
+        ("stamp_ns", ctypes.c_uint64),
+        ("last_tick", ctypes.c_uint64),
+        ("ticks_planned", ctypes.c_uint64),
+        ("deadline_misses", ctypes.c_uint64),
+        ("state", ctypes.c_uint32),
+        ("_pad", ctypes.c_uint32),
+    ]
+
+
+# Topic -> (service name, payload type, max publishers).
+TOPICS = {
+    "pose": ("neuroadaptive/pose", Pose, 1),
+    "reference": ("neuroadaptive/reference", Reference, 1),
+    "command": ("neuroadaptive/command", Command, 1),
+    "status": ("neuroadaptive/status", Status, 1),
+    "run_state": ("neuroadaptive/run_state", RunState, 1),
+}
+
+
+def monotonic_ns() -> int:
+    """CLOCK_MONOTONIC in ns: the clock every stamp of the run is taken on."""
+    return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+def run_config(run: str):
+    """The iceoryx2 configuration of run `run`: its own prefix `na_<run>_`."""
+    config = iox2.config.default()
+    config.global_cfg.prefix = iox2.FileName.new(f"na_{run}_")
+    return config
+
+
+def node(run: str, name: str):
+    """A node of the run; signals are left to the program (like the Rust processes)."""
+    iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+    return (
+        iox2.NodeBuilder.new()
+        .name(iox2.NodeName.new(name))
+        .config(run_config(run))
+        .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+        .create(iox2.ServiceType.Ipc)
+    )
+
+
+def _open_topic(node_, topic: str):
+    name, payload, max_publishers = TOPICS[topic]
+    service_name = iox2.ServiceName.new(name)
+    pubsub = (
+        node_.service_builder(service_name)
+        .publish_subscribe(payload)
+        .max_publishers(max_publishers)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .history_size(HISTORY)
+        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .enable_safe_overflow(True)
+        .open_or_create()
+    )
+    event = (
+        node_.service_builder(service_name)
+        .event()
+        .max_notifiers(max_publishers + 1)
+        .max_listeners(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+    )
+    return pubsub, event, payload
+
+
+class TopicPublisher:
+    """Publishes one topic and wakes its listeners (the event service of the same name)."""
+
+    def __init__(self, node_, topic: str):
+        self._pubsub, self._event, self.payload = _open_topic(node_, topic)
+        self._publisher = self._pubsub.publisher_builder().create()
+        self._notifier = self._event.notifier_builder().create()
+
+    def send(self, sample) -> None:
+        self._publisher.send_copy(sample)
+        self._notifier.notify()
+
+
+class TopicSubscriber:
+    """Receives one topic; its listener wakes a WaitSet when a sample was published."""
+
+    def __init__(self, node_, topic: str):
+        self._pubsub, self._event, self.payload = _open_topic(node_, topic)
+        self._subscriber = self._pubsub.subscriber_builder().create()
+        self.listener = self._event.listener_builder().create()
+
+    def drain_events(self) -> None:
+        self.listener.try_wait()
+
+    def receive(self):
+        """The next sample (a private copy), or None."""
+        sample = self._subscriber.receive()
+        if sample is None:
+            return None
+        return self.payload.copy_from(sample)
+
+
+def waitset():
+    return (
+        iox2.WaitSetBuilder.new()
+        .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+        .create(iox2.ServiceType.Ipc)
+    )
+
+
+def layout(payload) -> dict:
+    """{field: (offset, size)} and the total size: what the layout test compares with Rust."""
+    fields = {name: (getattr(payload, name).offset, getattr(payload, name).size)
+              for name, _ in payload._fields_}
+    return {"type_name": payload.TYPE_NAME, "size": ctypes.sizeof(payload), "fields": fields}
