@@ -588,3 +588,85 @@ fn toml_reason(text: &str, error: &toml::de::Error) -> String {
         None => message,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn resolved(command: &[&str], folder: &str) -> Vec<String> {
+        let mut command: Vec<String> = command.iter().map(|s| s.to_string()).collect();
+        resolve_command(&mut command, Path::new(folder));
+        command
+    }
+
+    #[test]
+    fn slot_commands_resolve_against_the_scenario_folder() {
+        assert_eq!(
+            resolved(&["../examples/run.sh", "--fast"], "/repo/configs"),
+            ["/repo/examples/run.sh", "--fast"]
+        );
+        assert_eq!(
+            resolved(
+                &["python3", "./ctl.py", "../x/y.toml", "plain", "/abs"],
+                "/c"
+            ),
+            ["python3", "/c/ctl.py", "/x/y.toml", "plain", "/abs"],
+            "a bare program is looked up on PATH; only ./ and ../ arguments are paths"
+        );
+        assert_eq!(resolved(&["bin/ctl"], "/c"), ["/c/bin/ctl"]);
+        assert_eq!(resolved(&["/opt/ctl"], "/c"), ["/opt/ctl"]);
+    }
+
+    #[test]
+    fn loading_makes_the_command_absolute_and_the_copy_keeps_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let nominal = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/nominal-python.toml"),
+        )
+        .unwrap();
+        let file = dir.path().join("mine.toml");
+        std::fs::write(&file, &nominal).unwrap();
+        let scenario = Scenario::load(&file).unwrap();
+        let command = scenario.supervision.controller.command.clone().unwrap();
+        let expected = dir
+            .path()
+            .parent()
+            .unwrap()
+            .join("examples/python/run-controller.sh");
+        assert_eq!(
+            Path::new(&command[0]),
+            expected,
+            "against the file's folder, normalised"
+        );
+        // The resolved copy (the run folder's scenario.toml) loads to the same command.
+        let copy = dir.path().join("sub/scenario.toml");
+        std::fs::create_dir_all(copy.parent().unwrap()).unwrap();
+        std::fs::write(&copy, scenario.resolved_text(0).unwrap()).unwrap();
+        let again = Scenario::load(&copy).unwrap();
+        assert_eq!(again.supervision.controller.command, Some(command));
+    }
+
+    #[test]
+    fn only_the_controller_slot_takes_a_command() {
+        let nominal = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/nominal.toml"),
+        )
+        .unwrap();
+        let bad = nominal.replace(
+            "logger = { action = \"restart\", max_restarts = 3 }",
+            "logger = { action = \"restart\", max_restarts = 3, command = [\"mine\"] }",
+        );
+        let error = Scenario::from_toml(&bad, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "supervision.logger.command", "{error}");
+        let empty = nominal.replace(
+            "controller = { action = \"restart\", max_restarts = 3 }",
+            "controller = { action = \"restart\", max_restarts = 3, command = [] }",
+        );
+        let error = Scenario::from_toml(&empty, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "supervision.controller.command", "{error}");
+        assert!(
+            error.to_string().contains("must start with a program"),
+            "{error}"
+        );
+    }
+}

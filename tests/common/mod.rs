@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests: paths of the built binaries and of the configs.
 #![allow(dead_code)] // each test crate uses its own subset
 
+pub mod protocol;
+
 use std::os::unix::ffi::OsStrExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};

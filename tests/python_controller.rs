@@ -1,0 +1,199 @@
+//! The controller slot filled by a program of the user's: the Python nominal controller of
+//! examples/python/ (on the iceoryx2 wheel from PyPI) started by the real supervisor through
+//! configs/nominal-python.toml. In lockstep its trace equals `sim`'s with the Rust controller bit
+//! for bit; it runs in real time; SIGKILLed, it is restarted like the project's own controller.
+//! The first test to run creates the pinned virtual environment under target/ (once; the others
+//! wait on its lock).
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::protocol::documented_payloads;
+use common::{TestRun, binary, repo_file, run, run_bounded, text, wait_until};
+
+const CONFIG: &str = "configs/nominal-python.toml";
+
+/// The virtual environment's python, created on first use (network to PyPI the first time).
+fn venv_python() -> PathBuf {
+    let out = run_bounded(
+        Command::new("python3").arg(repo_file("examples/python/ensure_venv.py")),
+        Duration::from_secs(900),
+    );
+    assert!(
+        out.status.success(),
+        "creating the Python environment: {}",
+        text(&out.stderr)
+    );
+    PathBuf::from(text(&out.stdout).trim())
+}
+
+fn supervisor(test: &TestRun, extra: &[&str]) -> Command {
+    venv_python();
+    let mut command = binary("supervisor");
+    command
+        .arg(CONFIG)
+        .args(["--run", &test.name, "--out"])
+        .arg(test.out())
+        .args(extra);
+    command
+}
+
+fn sim_trace(seed: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(binary("sim")
+        .args(["configs/nominal.toml", "--seed", seed, "--out"])
+        .arg(dir.path()));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    std::fs::read_to_string(dir.path().join("trace.csv")).unwrap()
+}
+
+fn summary(test: &TestRun) -> serde_json::Value {
+    serde_json::from_str(&test.read("summary.json")).expect("summary.json is JSON")
+}
+
+#[test]
+fn the_python_structures_are_the_documented_layouts() {
+    let script = "import json, neuroadaptive_wire as w\n\
+        print(json.dumps([w.layout(p) for p in (w.Pose, w.Reference, w.Command, w.Status, w.RunState)]))";
+    let out = run(Command::new(venv_python())
+        .current_dir(repo_file("examples/python"))
+        .args(["-c", script]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let python: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let documented = documented_payloads();
+    for layout in python.as_array().unwrap() {
+        let name = layout["type_name"].as_str().unwrap();
+        let doc = documented
+            .iter()
+            .find(|p| p.type_name == name)
+            .unwrap_or_else(|| panic!("{name} is not in docs/protocol.md"));
+        assert_eq!(layout["size"].as_u64(), Some(doc.size as u64), "{name}");
+        let fields = layout["fields"].as_object().unwrap();
+        assert_eq!(fields.len(), doc.fields.len(), "{name}: field count");
+        for (offset, field, _) in &doc.fields {
+            assert_eq!(
+                fields[field.as_str()][0].as_u64(),
+                Some(*offset as u64),
+                "{name}.{field}: offset"
+            );
+        }
+    }
+}
+
+#[test]
+fn lockstep_with_the_python_controller_equals_sim_bit_for_bit() {
+    let test = TestRun::new("py-lockstep");
+    let out = run_bounded(
+        &mut supervisor(&test, &["--lockstep", "--seed", "3"]),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    assert_eq!(
+        test.read("trace.csv"),
+        sim_trace("3"),
+        "the Python controller's lockstep trace differs from sim's"
+    );
+    let s = summary(&test);
+    assert_eq!(
+        s["run_state"], "diverged",
+        "the nominal law goes unstable after the change"
+    );
+    assert_eq!(s["missing_ticks"], 0);
+    // The run folder's scenario names the program by an absolute path, so it runs from anywhere.
+    let scenario = test.read("scenario.toml");
+    let resolved = repo_file("examples/python/run-controller.sh");
+    assert!(
+        scenario.contains(&format!("command = [\"{}\"]", resolved.display())),
+        "{scenario}"
+    );
+    test.assert_left_nothing();
+}
+
+#[test]
+fn the_python_controller_runs_the_set_in_real_time() {
+    let test = TestRun::new("py-realtime");
+    let out = run_bounded(
+        &mut supervisor(&test, &["--duration", "3"]),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let s = summary(&test);
+    assert_eq!(s["mode"], "realtime");
+    assert_eq!(s["run_state"], "finished");
+    assert_eq!(s["ticks"], 300);
+    assert_eq!(s["missing_ticks"], 0);
+    assert!(s["controller_compute_us"]["count"].as_u64().unwrap() >= 300);
+    // Misses depend on the machine's load (not asserted); without any, the trace is sim's.
+    if s["deadline_misses"] == 0 {
+        let sim: Vec<String> = sim_trace("0").lines().take(301).map(String::from).collect();
+        let trace: Vec<String> = test.read("trace.csv").lines().map(String::from).collect();
+        assert_eq!(trace, sim);
+    }
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_killed_python_controller_is_restarted_by_the_supervisor() {
+    let test = TestRun::new("py-kill");
+    let mut child = supervisor(&test, &["--duration", "6"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(test.dir.path().join("supervisor.stderr")).unwrap())
+        .spawn()
+        .unwrap();
+    // The controller is the venv's python (the launcher exec'd it), answering poses.
+    wait_until(
+        Duration::from_secs(60),
+        "the Python controller runs",
+        || test.process("python").is_some(),
+    );
+    let first = test.process("python").unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    common::send_signal(first, libc::SIGKILL);
+    let stderr = || std::fs::read_to_string(test.dir.path().join("supervisor.stderr")).unwrap();
+    let ended = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if ended.elapsed() > Duration::from_secs(90) {
+            let _ = child.kill();
+            panic!("the supervisor did not end within 90 s: {}", stderr());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let stderr = stderr();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains("killed by signal 9 (SIGKILL); restarting it"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("resuming (the nominal law has no state)"),
+        "{stderr}"
+    );
+    let s = summary(&test);
+    let restarts = s["restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), 1, "{s}");
+    assert_eq!(restarts[0]["process"], "controller");
+    assert_eq!(s["run_state"], "finished");
+    assert_eq!(s["completed"], true);
+    assert!(s["deadline_misses"].as_u64().unwrap() >= 1, "{s}");
+    // The restarted controller answered again: rows after the gap up to the last tick.
+    let last_row = test.read("trace.csv").lines().last().unwrap().to_string();
+    assert!(last_row.starts_with("599,"), "{last_row}");
+    test.assert_left_nothing();
+}
