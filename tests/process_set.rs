@@ -5,7 +5,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{TestRun, binary, run, text};
+use common::{TestRun, binary, run, sim_trace, text};
 
 fn supervisor(test: &TestRun, config: &str, extra: &[&str]) -> std::process::Command {
     let mut command = binary("supervisor");
@@ -15,19 +15,6 @@ fn supervisor(test: &TestRun, config: &str, extra: &[&str]) -> std::process::Com
         .arg(test.out())
         .args(extra);
     command
-}
-
-fn sim_trace(config: &str, seed: &str) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let out = run(binary("sim")
-        .args([config, "--seed", seed, "--out"])
-        .arg(dir.path()));
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    std::fs::read_to_string(dir.path().join("trace.csv")).unwrap()
-}
-
-fn summary(test: &TestRun) -> serde_json::Value {
-    serde_json::from_str(&test.read("summary.json")).expect("summary.json is JSON")
 }
 
 #[test]
@@ -55,7 +42,7 @@ fn lockstep_across_processes_equals_the_in_process_loop() {
             test.read("weights.csv").lines().count(),
             trace.lines().count()
         );
-        let s = summary(&test);
+        let s = test.summary();
         assert_eq!(s["mode"], "lockstep");
         assert_eq!(s["missing_ticks"], 0);
         assert!(s["peak_rss_kib"]["controller"].as_u64().unwrap() > 0);
@@ -98,7 +85,7 @@ fn sigint_stops_the_set_cleanly_and_leaves_a_partial_run_folder() {
         text(&out.stderr)
     );
     test.assert_left_nothing();
-    let s = summary(&test);
+    let s = test.summary();
     assert_eq!(s["interrupted"], true);
     assert_eq!(s["completed"], false);
     let rows = test.read("trace.csv").lines().count() - 1;
@@ -152,7 +139,7 @@ fn a_second_supervisor_for_a_running_run_is_refused() {
         "the first run must not be disturbed"
     );
     // Under load a tick may be answered late (its row is then missing), none may be lost otherwise.
-    let s = summary(&test);
+    let s = test.summary();
     assert_eq!(s["run_state"], "finished");
     assert!(
         s["missing_ticks"].as_u64() <= s["deadline_misses"].as_u64(),

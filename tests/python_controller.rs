@@ -12,9 +12,11 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::protocol::documented_payloads;
-use common::{TestRun, binary, repo_file, run, run_bounded, text, wait_until};
+use common::{TestRun, binary, repo_file, run, run_bounded, sim_trace, text, wait_until};
 
 const CONFIG: &str = "configs/nominal-python.toml";
+/// The same scenario with the project's own controller.
+const NOMINAL: &str = "configs/nominal.toml";
 
 /// The virtual environment's python, created on first use (network to PyPI the first time).
 fn venv_python() -> PathBuf {
@@ -41,17 +43,15 @@ fn supervisor(test: &TestRun, extra: &[&str]) -> Command {
     command
 }
 
-fn sim_trace(seed: &str) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let out = run(binary("sim")
-        .args(["configs/nominal.toml", "--seed", seed, "--out"])
-        .arg(dir.path()));
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    std::fs::read_to_string(dir.path().join("trace.csv")).unwrap()
-}
-
-fn summary(test: &TestRun) -> serde_json::Value {
-    serde_json::from_str(&test.read("summary.json")).expect("summary.json is JSON")
+/// Runs the set to its end (bounded) and asserts that it succeeded.
+fn run_supervisor(test: &TestRun, extra: &[&str]) {
+    let out = run_bounded(&mut supervisor(test, extra), Duration::from_secs(120));
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -86,22 +86,13 @@ fn the_python_structures_are_the_documented_layouts() {
 #[test]
 fn lockstep_with_the_python_controller_equals_sim_bit_for_bit() {
     let test = TestRun::new("py-lockstep");
-    let out = run_bounded(
-        &mut supervisor(&test, &["--lockstep", "--seed", "3"]),
-        Duration::from_secs(120),
-    );
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
+    run_supervisor(&test, &["--lockstep", "--seed", "3"]);
     assert_eq!(
         test.read("trace.csv"),
-        sim_trace("3"),
+        sim_trace(NOMINAL, "3"),
         "the Python controller's lockstep trace differs from sim's"
     );
-    let s = summary(&test);
+    let s = test.summary();
     assert_eq!(
         s["run_state"], "diverged",
         "the nominal law goes unstable after the change"
@@ -120,17 +111,8 @@ fn lockstep_with_the_python_controller_equals_sim_bit_for_bit() {
 #[test]
 fn the_python_controller_runs_the_set_in_real_time() {
     let test = TestRun::new("py-realtime");
-    let out = run_bounded(
-        &mut supervisor(&test, &["--duration", "3"]),
-        Duration::from_secs(120),
-    );
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    let s = summary(&test);
+    run_supervisor(&test, &["--duration", "3"]);
+    let s = test.summary();
     assert_eq!(s["mode"], "realtime");
     assert_eq!(s["run_state"], "finished");
     assert_eq!(s["ticks"], 300);
@@ -138,7 +120,11 @@ fn the_python_controller_runs_the_set_in_real_time() {
     assert!(s["controller_compute_us"]["count"].as_u64().unwrap() >= 300);
     // Misses depend on the machine's load (not asserted); without any, the trace is sim's.
     if s["deadline_misses"] == 0 {
-        let sim: Vec<String> = sim_trace("0").lines().take(301).map(String::from).collect();
+        let sim: Vec<String> = sim_trace(NOMINAL, "0")
+            .lines()
+            .take(301)
+            .map(String::from)
+            .collect();
         let trace: Vec<String> = test.read("trace.csv").lines().map(String::from).collect();
         assert_eq!(trace, sim);
     }
@@ -185,7 +171,7 @@ fn a_killed_python_controller_is_restarted_by_the_supervisor() {
         stderr.contains("resuming (the nominal law has no state)"),
         "{stderr}"
     );
-    let s = summary(&test);
+    let s = test.summary();
     let restarts = s["restarts"].as_array().unwrap();
     assert_eq!(restarts.len(), 1, "{s}");
     assert_eq!(restarts[0]["process"], "controller");
@@ -196,4 +182,48 @@ fn a_killed_python_controller_is_restarted_by_the_supervisor() {
     let last_row = test.read("trace.csv").lines().last().unwrap().to_string();
     assert!(last_row.starts_with("599,"), "{last_row}");
     test.assert_left_nothing();
+}
+
+#[test]
+fn latency_measures_the_program_in_the_slot() {
+    venv_python();
+    let test = TestRun::new("py-latency");
+    let json = test.dir.path().join("latency.json");
+    let out = run_bounded(
+        binary("latency")
+            .args([
+                CONFIG,
+                "--run",
+                &test.name,
+                "--ticks",
+                "300",
+                "--period-ms",
+                "0",
+            ])
+            .arg("--json")
+            .arg(&json),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    assert_eq!(report["round_trip_us"]["count"], 300, "{report}");
+    assert_eq!(report["unanswered_ticks"], 0);
+    // The Python controller's own statuses report its compute time; it has no deferred work.
+    assert!(report["controller_compute_us"]["count"].as_u64().unwrap() >= 299);
+    assert!(report["controller_deferred_us"].is_null(), "{report}");
+    test.assert_left_nothing();
+    // --echo is the project controller's flag: refused for a program of the user's.
+    let echo = run(binary("latency").args([CONFIG, "--run", &test.name, "--echo"]));
+    assert_eq!(echo.status.code(), Some(2), "{}", text(&echo.stderr));
+    assert!(
+        text(&echo.stderr).contains("--echo"),
+        "{}",
+        text(&echo.stderr)
+    );
 }

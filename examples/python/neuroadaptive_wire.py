@@ -48,29 +48,23 @@ class _Payload(ctypes.Structure):
         return copy
 
 
+# Every sample starts with its tick and its CLOCK_MONOTONIC stamp; poses add a planar pose.
+_TICK_AND_STAMP = [("tick", ctypes.c_uint64), ("stamp_ns", ctypes.c_uint64)]
+_PLANAR_POSE = [("x", ctypes.c_double), ("y", ctypes.c_double), ("theta", ctypes.c_double)]
+_FLAGS_AND_PAD = [("flags", ctypes.c_uint32), ("_pad", ctypes.c_uint32)]
+
+
 class Pose(_Payload):
     TYPE_NAME = "neuroadaptive.Pose.v1"
-    _fields_ = [
-        ("tick", ctypes.c_uint64),
-        ("stamp_ns", ctypes.c_uint64),
-        ("x", ctypes.c_double),
-        ("y", ctypes.c_double),
-        ("theta", ctypes.c_double),
+    _fields_ = _TICK_AND_STAMP + _PLANAR_POSE + [
         ("command_latency_ns", ctypes.c_uint64),
         ("deadline_misses", ctypes.c_uint64),
-        ("flags", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
-    ]
+    ] + _FLAGS_AND_PAD
 
 
 class Reference(_Payload):
     TYPE_NAME = "neuroadaptive.Reference.v1"
-    _fields_ = [
-        ("tick", ctypes.c_uint64),
-        ("stamp_ns", ctypes.c_uint64),
-        ("x", ctypes.c_double),
-        ("y", ctypes.c_double),
-        ("theta", ctypes.c_double),
+    _fields_ = _TICK_AND_STAMP + _PLANAR_POSE + [
         ("v", ctypes.c_double),
         ("w", ctypes.c_double),
     ]
@@ -78,21 +72,15 @@ class Reference(_Payload):
 
 class Command(_Payload):
     TYPE_NAME = "neuroadaptive.Command.v1"
-    _fields_ = [
-        ("tick", ctypes.c_uint64),
-        ("stamp_ns", ctypes.c_uint64),
+    _fields_ = _TICK_AND_STAMP + [
         ("v", ctypes.c_double),
         ("w", ctypes.c_double),
-        ("flags", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
-    ]
+    ] + _FLAGS_AND_PAD
 
 
 class Status(_Payload):
     TYPE_NAME = "neuroadaptive.Status.v1"
-    _fields_ = [
-        ("tick", ctypes.c_uint64),
-        ("stamp_ns", ctypes.c_uint64),
+    _fields_ = _TICK_AND_STAMP + [
         ("pose_stamp_ns", ctypes.c_uint64),
         ("e", ctypes.c_double * 3),
         ("v", ctypes.c_double),
@@ -104,9 +92,7 @@ class Status(_Payload):
         ("compute_ns", ctypes.c_uint64),
         ("deferred_ns", ctypes.c_uint64),
         ("rejected_inputs", ctypes.c_uint64),
-        ("flags", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
-    ]
+    ] + _FLAGS_AND_PAD
 
 
 class RunState(_Payload):

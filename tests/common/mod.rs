@@ -168,6 +168,11 @@ impl TestRun {
         assert!(self.files().is_empty(), "files left: {:?}", self.files());
     }
 
+    /// The run folder's summary.json.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::from_str(&self.read("summary.json")).expect("summary.json is JSON")
+    }
+
     pub fn read(&self, file: &str) -> String {
         let path = self.out().join(file);
         std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
@@ -183,6 +188,16 @@ impl Drop for TestRun {
             let _ = std::fs::remove_file(file);
         }
     }
+}
+
+/// The trace.csv `sim CONFIG --seed SEED` writes (what a lockstep run of the set must equal).
+pub fn sim_trace(config: &str, seed: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(binary("sim")
+        .args([config, "--seed", seed, "--out"])
+        .arg(dir.path()));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    std::fs::read_to_string(dir.path().join("trace.csv")).unwrap()
 }
 
 /// Polls `condition` every 20 ms; panics with `what` if it is not true within `timeout`.
