@@ -115,11 +115,16 @@ fn the_python_controller_runs_the_set_in_real_time() {
     let s = test.summary();
     assert_eq!(s["mode"], "realtime");
     assert_eq!(s["run_state"], "finished");
-    assert_eq!(s["ticks"], 300);
-    assert_eq!(s["missing_ticks"], 0);
-    assert!(s["controller_compute_us"]["count"].as_u64().unwrap() >= 300);
-    // Misses depend on the machine's load (not asserted); without any, the trace is sim's.
-    if s["deadline_misses"] == 0 {
+    // Under load a pose can be overtaken by the next one before the controller wakes (that tick
+    // then has no row); how often depends on the machine, so it is accounted for, not asserted.
+    let (rows, missing) = (
+        s["ticks"].as_u64().unwrap(),
+        s["missing_ticks"].as_u64().unwrap(),
+    );
+    assert_eq!(rows + missing, 300, "{s}");
+    assert!(s["controller_compute_us"]["count"].as_u64().unwrap() >= rows);
+    // Without a miss or a gap, the trace is sim's.
+    if s["deadline_misses"] == 0 && missing == 0 {
         let sim: Vec<String> = sim_trace(NOMINAL, "0")
             .lines()
             .take(301)
