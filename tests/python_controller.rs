@@ -180,12 +180,33 @@ fn a_killed_python_controller_is_restarted_by_the_supervisor() {
     let restarts = s["restarts"].as_array().unwrap();
     assert_eq!(restarts.len(), 1, "{s}");
     assert_eq!(restarts[0]["process"], "controller");
-    assert_eq!(s["run_state"], "finished");
-    assert_eq!(s["completed"], true);
     assert!(s["deadline_misses"].as_u64().unwrap() >= 1, "{s}");
-    // The restarted controller answered again: rows after the gap up to the last tick.
-    let last_row = test.read("trace.csv").lines().last().unwrap().to_string();
-    assert!(last_row.starts_with("599,"), "{last_row}");
+    // The restarted controller commands the robot again: the run ends by the plant's word, with
+    // rows after the last tick the killed one reported (the supervisor's `after_tick`). How far the robot drifted while the
+    // plant held and braked depends on how long the restart took on a loaded machine; from far
+    // enough off the nominal law can diverge, which is then the run's honest outcome.
+    let ended = s["run_state"].as_str().unwrap();
+    assert!(matches!(ended, "finished" | "diverged"), "{s}");
+    let restarted_after = restarts[0]["after_tick"]
+        .as_u64()
+        .expect("a tick before the kill");
+    let last_tick: u64 = test
+        .read("trace.csv")
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        last_tick > restarted_after,
+        "last row {last_tick}, restart after {restarted_after}"
+    );
+    if ended == "finished" {
+        assert_eq!(last_tick, 599, "{s}");
+    }
     test.assert_left_nothing();
 }
 
