@@ -125,6 +125,7 @@ fn run(args: Args) -> Result<u8, Failure> {
         run: args.run.clone(),
         out: out.clone(),
         lockstep: args.lockstep,
+        controller_command: scenario.supervision.controller.command.clone(),
     })?;
     let dma_report = dma_hold.as_ref().map(|h| h.report.clone());
     let realtime = |set: &ProcessSet| match args.lockstep {

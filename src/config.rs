@@ -57,12 +57,17 @@ pub enum FailureAction {
     Stop,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FailurePolicy {
     pub action: FailureAction,
     #[serde(default)]
     pub max_restarts: u32,
+    /// Controller slot only: the program (and its first arguments) started instead of the
+    /// project's `controller`, e.g. `["../examples/python/run-controller.sh"]` (docs/protocol.md).
+    /// [`Scenario::load`] resolves relative paths against the scenario file's folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<Vec<String>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,18 +90,21 @@ impl Default for SupervisionConfig {
         let stop = FailurePolicy {
             action: FailureAction::Stop,
             max_restarts: 0,
+            command: None,
         };
         SupervisionConfig {
             checkpoint_every_ticks: 10,
             controller: FailurePolicy {
                 action: FailureAction::Restart,
                 max_restarts: 3,
+                command: None,
             },
-            reference: stop,
+            reference: stop.clone(),
             plant: stop,
             logger: FailurePolicy {
                 action: FailureAction::Restart,
                 max_restarts: 3,
+                command: None,
             },
         }
     }
@@ -106,10 +114,10 @@ impl SupervisionConfig {
     /// The policy for the process named `name`.
     pub fn policy(&self, name: &str) -> FailurePolicy {
         match name {
-            "controller" => self.controller,
-            "reference" => self.reference,
-            "plant" => self.plant,
-            _ => self.logger,
+            "controller" => self.controller.clone(),
+            "reference" => self.reference.clone(),
+            "plant" => self.plant.clone(),
+            _ => self.logger.clone(),
         }
     }
 }
@@ -336,7 +344,9 @@ impl fmt::Display for ConfigError {
 impl std::error::Error for ConfigError {}
 
 impl Scenario {
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file. Relative paths in `supervision.controller.command`
+    /// are made absolute against the file's folder, so a copy of the scenario elsewhere (the run
+    /// folder's `scenario.toml`) still names the same program.
     pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
@@ -344,7 +354,15 @@ impl Scenario {
             value: None,
             reason: format!("cannot read the file: {e}"),
         })?;
-        Scenario::from_toml(&text, path)
+        let mut scenario = Scenario::from_toml(&text, path)?;
+        if let Some(command) = &mut scenario.supervision.controller.command {
+            let folder = std::path::absolute(path)
+                .ok()
+                .and_then(|p| p.parent().map(Path::to_path_buf))
+                .unwrap_or_default();
+            resolve_command(command, &folder);
+        }
+        Ok(scenario)
     }
 
     /// Parses and validates scenario text; `file` only names the source in errors.
@@ -495,8 +513,64 @@ impl Scenario {
             sup.plant.action == FailureAction::Stop,
             "only \"stop\" is supported: the plant is the robot, a new one would start over",
         )?;
+        for (name, policy) in [
+            ("reference", &sup.reference),
+            ("plant", &sup.plant),
+            ("logger", &sup.logger),
+        ] {
+            check(
+                &format!("supervision.{name}.command"),
+                format!("{:?}", policy.command.as_deref().unwrap_or_default()),
+                policy.command.is_none(),
+                "only the controller slot takes a program of your own",
+            )?;
+        }
+        if let Some(command) = &sup.controller.command {
+            check(
+                "supervision.controller.command",
+                format!("{command:?}"),
+                command.first().is_some_and(|program| !program.is_empty())
+                    && command.iter().all(|arg| !arg.contains('\0')),
+                "must start with a program: [\"program\", \"arg\", ...]",
+            )?;
+        }
         Ok(())
     }
+}
+
+/// Resolves a slot command against `folder`: the program when it is a path (contains a '/'; a
+/// bare name is looked up on PATH), and the arguments that start with `./` or `../`.
+pub fn resolve_command(command: &mut [String], folder: &Path) {
+    for (index, word) in command.iter_mut().enumerate() {
+        let relative_path = !word.starts_with('/')
+            && if index == 0 {
+                word.contains('/')
+            } else {
+                word.starts_with("./") || word.starts_with("../")
+            };
+        if relative_path {
+            let joined = folder.join(&*word);
+            *word = normalize(&joined).to_string_lossy().into_owned();
+        }
+    }
+}
+
+/// `a/b/../c` -> `a/c`, `a/./b` -> `a/b`, without touching the file system.
+fn normalize(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            other => out.push(other),
+        }
+    }
+    out
 }
 
 /// The tick nearest to a time in seconds.
@@ -577,5 +651,87 @@ fn toml_reason(text: &str, error: &toml::de::Error) -> String {
             format!("{message} (line {line}, column {column})")
         }
         None => message,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn resolved(command: &[&str], folder: &str) -> Vec<String> {
+        let mut command: Vec<String> = command.iter().map(|s| s.to_string()).collect();
+        resolve_command(&mut command, Path::new(folder));
+        command
+    }
+
+    #[test]
+    fn slot_commands_resolve_against_the_scenario_folder() {
+        assert_eq!(
+            resolved(&["../examples/run.sh", "--fast"], "/repo/configs"),
+            ["/repo/examples/run.sh", "--fast"]
+        );
+        assert_eq!(
+            resolved(
+                &["python3", "./ctl.py", "../x/y.toml", "plain", "/abs"],
+                "/c"
+            ),
+            ["python3", "/c/ctl.py", "/x/y.toml", "plain", "/abs"],
+            "a bare program is looked up on PATH; only ./ and ../ arguments are paths"
+        );
+        assert_eq!(resolved(&["bin/ctl"], "/c"), ["/c/bin/ctl"]);
+        assert_eq!(resolved(&["/opt/ctl"], "/c"), ["/opt/ctl"]);
+    }
+
+    #[test]
+    fn loading_makes_the_command_absolute_and_the_copy_keeps_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let nominal = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/nominal-python.toml"),
+        )
+        .unwrap();
+        let file = dir.path().join("mine.toml");
+        std::fs::write(&file, &nominal).unwrap();
+        let scenario = Scenario::load(&file).unwrap();
+        let command = scenario.supervision.controller.command.clone().unwrap();
+        let expected = dir
+            .path()
+            .parent()
+            .unwrap()
+            .join("examples/python/run-controller.sh");
+        assert_eq!(
+            Path::new(&command[0]),
+            expected,
+            "against the file's folder, normalised"
+        );
+        // The resolved copy (the run folder's scenario.toml) loads to the same command.
+        let copy = dir.path().join("sub/scenario.toml");
+        std::fs::create_dir_all(copy.parent().unwrap()).unwrap();
+        std::fs::write(&copy, scenario.resolved_text(0).unwrap()).unwrap();
+        let again = Scenario::load(&copy).unwrap();
+        assert_eq!(again.supervision.controller.command, Some(command));
+    }
+
+    #[test]
+    fn only_the_controller_slot_takes_a_command() {
+        let nominal = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/nominal.toml"),
+        )
+        .unwrap();
+        let bad = nominal.replace(
+            "logger = { action = \"restart\", max_restarts = 3 }",
+            "logger = { action = \"restart\", max_restarts = 3, command = [\"mine\"] }",
+        );
+        let error = Scenario::from_toml(&bad, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "supervision.logger.command", "{error}");
+        let empty = nominal.replace(
+            "controller = { action = \"restart\", max_restarts = 3 }",
+            "controller = { action = \"restart\", max_restarts = 3, command = [] }",
+        );
+        let error = Scenario::from_toml(&empty, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "supervision.controller.command", "{error}");
+        assert!(
+            error.to_string().contains("must start with a program"),
+            "{error}"
+        );
     }
 }

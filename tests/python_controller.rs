@@ -1,0 +1,255 @@
+//! The controller slot filled by a program of the user's: the Python nominal controller of
+//! examples/python/ (on the iceoryx2 wheel from PyPI) started by the real supervisor through
+//! configs/nominal-python.toml. In lockstep its trace equals `sim`'s with the Rust controller bit
+//! for bit; it runs in real time; SIGKILLed, it is restarted like the project's own controller.
+//! The first test to run creates the pinned virtual environment under target/ (once; the others
+//! wait on its lock).
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::protocol::documented_payloads;
+use common::{TestRun, binary, repo_file, run, run_bounded, sim_trace, text, wait_until};
+
+const CONFIG: &str = "configs/nominal-python.toml";
+/// The same scenario with the project's own controller.
+const NOMINAL: &str = "configs/nominal.toml";
+
+/// The virtual environment's python, created on first use (network to PyPI the first time).
+fn venv_python() -> PathBuf {
+    let out = run_bounded(
+        Command::new("python3").arg(repo_file("examples/python/ensure_venv.py")),
+        Duration::from_secs(900),
+    );
+    assert!(
+        out.status.success(),
+        "creating the Python environment: {}",
+        text(&out.stderr)
+    );
+    PathBuf::from(text(&out.stdout).trim())
+}
+
+fn supervisor(test: &TestRun, extra: &[&str]) -> Command {
+    venv_python();
+    let mut command = binary("supervisor");
+    command
+        .arg(CONFIG)
+        .args(["--run", &test.name, "--out"])
+        .arg(test.out())
+        .args(extra);
+    command
+}
+
+/// Runs the set to its end (bounded) and asserts that it succeeded.
+fn run_supervisor(test: &TestRun, extra: &[&str]) {
+    let out = run_bounded(&mut supervisor(test, extra), Duration::from_secs(120));
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn the_python_structures_are_the_documented_layouts() {
+    let script = "import json, neuroadaptive_wire as w\n\
+        print(json.dumps([w.layout(p) for p in (w.Pose, w.Reference, w.Command, w.Status, w.RunState)]))";
+    let out = run(Command::new(venv_python())
+        .current_dir(repo_file("examples/python"))
+        .args(["-c", script]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let python: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let documented = documented_payloads();
+    for layout in python.as_array().unwrap() {
+        let name = layout["type_name"].as_str().unwrap();
+        let doc = documented
+            .iter()
+            .find(|p| p.type_name == name)
+            .unwrap_or_else(|| panic!("{name} is not in docs/protocol.md"));
+        assert_eq!(layout["size"].as_u64(), Some(doc.size as u64), "{name}");
+        let fields = layout["fields"].as_object().unwrap();
+        assert_eq!(fields.len(), doc.fields.len(), "{name}: field count");
+        for (offset, field, _) in &doc.fields {
+            assert_eq!(
+                fields[field.as_str()][0].as_u64(),
+                Some(*offset as u64),
+                "{name}.{field}: offset"
+            );
+        }
+    }
+}
+
+#[test]
+fn lockstep_with_the_python_controller_equals_sim_bit_for_bit() {
+    let test = TestRun::new("py-lockstep");
+    run_supervisor(&test, &["--lockstep", "--seed", "3"]);
+    assert_eq!(
+        test.read("trace.csv"),
+        sim_trace(NOMINAL, "3"),
+        "the Python controller's lockstep trace differs from sim's"
+    );
+    let s = test.summary();
+    assert_eq!(
+        s["run_state"], "diverged",
+        "the nominal law goes unstable after the change"
+    );
+    assert_eq!(s["missing_ticks"], 0);
+    // The run folder's scenario names the program by an absolute path, so it runs from anywhere.
+    let scenario = test.read("scenario.toml");
+    let resolved = repo_file("examples/python/run-controller.sh");
+    assert!(
+        scenario.contains(&format!("command = [\"{}\"]", resolved.display())),
+        "{scenario}"
+    );
+    test.assert_left_nothing();
+}
+
+#[test]
+fn the_python_controller_runs_the_set_in_real_time() {
+    let test = TestRun::new("py-realtime");
+    run_supervisor(&test, &["--duration", "3"]);
+    let s = test.summary();
+    assert_eq!(s["mode"], "realtime");
+    assert_eq!(s["run_state"], "finished");
+    // Under load a pose can be overtaken by the next one before the controller wakes (that tick
+    // then has no row); how often depends on the machine, so it is accounted for, not asserted.
+    let (rows, missing) = (
+        s["ticks"].as_u64().unwrap(),
+        s["missing_ticks"].as_u64().unwrap(),
+    );
+    assert_eq!(rows + missing, 300, "{s}");
+    assert!(s["controller_compute_us"]["count"].as_u64().unwrap() >= rows);
+    // Without a miss or a gap, the trace is sim's.
+    if s["deadline_misses"] == 0 && missing == 0 {
+        let sim: Vec<String> = sim_trace(NOMINAL, "0")
+            .lines()
+            .take(301)
+            .map(String::from)
+            .collect();
+        let trace: Vec<String> = test.read("trace.csv").lines().map(String::from).collect();
+        assert_eq!(trace, sim);
+    }
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_killed_python_controller_is_restarted_by_the_supervisor() {
+    let test = TestRun::new("py-kill");
+    let mut child = supervisor(&test, &["--duration", "6"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(test.dir.path().join("supervisor.stderr")).unwrap())
+        .spawn()
+        .unwrap();
+    // The controller is the venv's python (the launcher exec'd it), answering poses.
+    wait_until(
+        Duration::from_secs(60),
+        "the Python controller runs",
+        || test.process("python").is_some(),
+    );
+    let first = test.process("python").unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    common::send_signal(first, libc::SIGKILL);
+    let stderr = || std::fs::read_to_string(test.dir.path().join("supervisor.stderr")).unwrap();
+    let ended = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if ended.elapsed() > Duration::from_secs(90) {
+            let _ = child.kill();
+            panic!("the supervisor did not end within 90 s: {}", stderr());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let stderr = stderr();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains("killed by signal 9 (SIGKILL); restarting it"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("resuming (the nominal law has no state)"),
+        "{stderr}"
+    );
+    let s = test.summary();
+    let restarts = s["restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), 1, "{s}");
+    assert_eq!(restarts[0]["process"], "controller");
+    assert!(s["deadline_misses"].as_u64().unwrap() >= 1, "{s}");
+    // The restarted controller commands the robot again: the run ends by the plant's word, with
+    // rows after the last tick the killed one reported (the supervisor's `after_tick`). How far the robot drifted while the
+    // plant held and braked depends on how long the restart took on a loaded machine; from far
+    // enough off the nominal law can diverge, which is then the run's honest outcome.
+    let ended = s["run_state"].as_str().unwrap();
+    assert!(matches!(ended, "finished" | "diverged"), "{s}");
+    let restarted_after = restarts[0]["after_tick"]
+        .as_u64()
+        .expect("a tick before the kill");
+    let last_tick: u64 = test
+        .read("trace.csv")
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        last_tick > restarted_after,
+        "last row {last_tick}, restart after {restarted_after}"
+    );
+    if ended == "finished" {
+        assert_eq!(last_tick, 599, "{s}");
+    }
+    test.assert_left_nothing();
+}
+
+#[test]
+fn latency_measures_the_program_in_the_slot() {
+    venv_python();
+    let test = TestRun::new("py-latency");
+    let json = test.dir.path().join("latency.json");
+    let out = run_bounded(
+        binary("latency")
+            .args([
+                CONFIG,
+                "--run",
+                &test.name,
+                "--ticks",
+                "300",
+                "--period-ms",
+                "0",
+            ])
+            .arg("--json")
+            .arg(&json),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    assert_eq!(report["round_trip_us"]["count"], 300, "{report}");
+    assert_eq!(report["unanswered_ticks"], 0);
+    // The Python controller's own statuses report its compute time; it has no deferred work.
+    assert!(report["controller_compute_us"]["count"].as_u64().unwrap() >= 299);
+    assert!(report["controller_deferred_us"].is_null(), "{report}");
+    test.assert_left_nothing();
+    // --echo is the project controller's flag: refused for a program of the user's.
+    let echo = run(binary("latency").args([CONFIG, "--run", &test.name, "--echo"]));
+    assert_eq!(echo.status.code(), Some(2), "{}", text(&echo.stderr));
+    assert!(
+        text(&echo.stderr).contains("--echo"),
+        "{}",
+        text(&echo.stderr)
+    );
+}
