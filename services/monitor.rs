@@ -22,15 +22,16 @@ use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
 use neuroadaptive::process::bus::{self, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
 use neuroadaptive::process::monitor_view::{
-    Health, NODE_NAME, Presence, RunView, ending_message, judge, no_run_message, vanished_message,
+    Health, NODE_NAME, Presence, RunView, ViewOptions, ending_message, judge, no_run_message,
+    render, vanished_message,
 };
 use neuroadaptive::wire::samples;
+use ratatui::crossterm::cursor::Show;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
-use ratatui::layout::Constraint;
-use ratatui::style::{Color, Style, Stylize};
-use ratatui::widgets::{Block, Cell, Row, Table};
+use ratatui::crossterm::execute;
 
-/// Live view of a running set: pose vs reference, errors, command, latency, compute time.
+/// Live view of a running set: charts of the errors, command, mean diag(P) and timing, the
+/// x-y path against the reference, and the latest numbers.
 #[derive(Parser, Debug)]
 struct Args {
     /// Name of the run to watch.
@@ -121,9 +122,16 @@ impl Display for Plain {
     }
 }
 
-/// The full-screen view; the terminal is restored when it is dropped (and on a panic).
+/// The full-screen view; the terminal is restored when it is dropped and on a panic.
 struct Screen {
     terminal: ratatui::DefaultTerminal,
+    options: ViewOptions,
+}
+
+/// Leaves raw mode and the alternate screen and shows the cursor again.
+fn restore_terminal() {
+    ratatui::restore();
+    let _ = execute!(std::io::stdout(), Show);
 }
 
 impl Screen {
@@ -133,39 +141,33 @@ impl Screen {
                 "stdout is not a terminal: use --plain for one line per second",
             ));
         }
+        let terminal = ratatui::try_init()?;
+        // Runs before ratatui's own hook (which does not show the cursor) and the default one.
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            restore_terminal();
+            previous(info);
+        }));
         Ok(Screen {
-            terminal: ratatui::try_init()?,
+            terminal,
+            options: ViewOptions::default(),
         })
     }
 }
 
 impl Drop for Screen {
     fn drop(&mut self) {
-        ratatui::restore();
+        restore_terminal();
     }
 }
 
 impl Display for Screen {
     fn show(&mut self, view: &RunView, health: &Health) -> Result<(), Failure> {
-        let state_color = match health {
-            Health::Live => Color::Green,
-            _ => Color::Yellow,
-        };
-        let rows = view.rows(health).into_iter().map(|(label, value)| {
-            let value = Cell::from(value);
-            Row::new([
-                Cell::from(label).bold(),
-                if label == "state" {
-                    value.style(Style::new().fg(state_color))
-                } else {
-                    value
-                },
-            ])
-        });
-        let table = Table::new(rows, [Constraint::Length(18), Constraint::Fill(1)])
-            .block(Block::bordered().title(" neuroadaptive monitor (read-only) · q quits "));
-        self.terminal
-            .draw(|frame| frame.render_widget(table, frame.area()))?;
+        let options = self.options;
+        self.terminal.draw(|frame| {
+            let area = frame.area();
+            render(view, health, &options, area, frame.buffer_mut());
+        })?;
         Ok(())
     }
 
@@ -177,8 +179,12 @@ impl Display for Screen {
                 // Raw mode turns Ctrl-C into a key rather than SIGINT.
                 let ctrl_c =
                     key.code == KeyCode::Char('c') && key.modifiers.contains(KeyModifiers::CONTROL);
-                if ctrl_c || matches!(key.code, KeyCode::Char('q') | KeyCode::Esc) {
-                    return Ok(true);
+                match key.code {
+                    _ if ctrl_c => return Ok(true),
+                    KeyCode::Char('q') | KeyCode::Esc => return Ok(true),
+                    KeyCode::Char('+' | '=') | KeyCode::Right => self.options.widen(),
+                    KeyCode::Char('-' | '_') | KeyCode::Left => self.options.narrow(),
+                    _ => {}
                 }
             }
         }
