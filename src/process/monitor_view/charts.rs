@@ -115,7 +115,11 @@ impl ChartFrame<'_> {
             ("e2 m", E_COLORS[1]),
             ("e3 rad", E_COLORS[2]),
         ];
-        let title = self.title("tracking error", lines(&names));
+        let mut entries = lines(&names);
+        if self.has_change() {
+            entries.push((format!("{CHANGE_SYMBOL} model change"), CHANGE_COLOR));
+        }
+        let title = self.title("tracking error", entries);
         let y = symmetric_axis(&traces);
         self.render_chart(title, traces, y, area, buf);
     }
@@ -194,19 +198,13 @@ impl ChartFrame<'_> {
         self.render_chart(title, traces, y, area, buf);
     }
 
-    /// " name ━ a ━ b ┆ model change " with each entry in its color.
+    /// " name ━ a ━ b " with each entry in its color.
     fn title(&self, name: &str, entries: Vec<(String, Color)>) -> Line<'static> {
         let mut spans = vec![TextSpan::from(format!(" {name} ")).bold()];
         for (label, color) in entries {
             spans.push(TextSpan::styled(
                 format!("{label} "),
                 Style::new().fg(color),
-            ));
-        }
-        if self.has_change() {
-            spans.push(TextSpan::styled(
-                format!("{CHANGE_SYMBOL} model change "),
-                Style::new().fg(CHANGE_COLOR),
             ));
         }
         Line::from(spans)
@@ -242,11 +240,19 @@ impl ChartFrame<'_> {
         let span = &self.span;
         let x_labels = [span.start_s, (span.start_s + span.end_s) / 2.0, span.end_s]
             .map(|t| format!("{t:.1}"));
-        let x_labels = [
-            x_labels[0].clone(),
-            x_labels[1].clone(),
-            format!("{} s", x_labels[2]),
-        ];
+        // Rows and columns of the plot inside the borders, the axes and their labels.
+        let rows = area.height.saturating_sub(4);
+        let y_label_width = y.labels.iter().map(String::len).max().unwrap_or(0) as u16;
+        let columns = area.width.saturating_sub(3 + y_label_width);
+        let x_labels = if columns >= 24 {
+            vec![
+                x_labels[0].clone(),
+                x_labels[1].clone(),
+                format!("{} s", x_labels[2]),
+            ]
+        } else {
+            vec![x_labels[0].clone(), x_labels[2].clone()]
+        };
         let axis_style = Style::new().fg(Color::Gray);
         Chart::new(datasets)
             .block(block)
@@ -259,11 +265,25 @@ impl ChartFrame<'_> {
             .y_axis(
                 Axis::default()
                     .bounds(y.bounds)
-                    .labels(y.labels)
+                    .labels(fit_labels(y.labels, rows))
                     .style(axis_style),
             )
             .legend_position(None)
             .render(area, buf);
+    }
+}
+
+/// Evenly spaced labels, as many as fit in `room` slots: all of them, every other one, or the
+/// two ends.
+fn fit_labels(labels: Vec<String>, room: u16) -> Vec<String> {
+    let room = usize::from(room);
+    let n = labels.len();
+    if n <= room.max(2) {
+        labels
+    } else if n % 2 == 1 && n.div_ceil(2) <= room {
+        labels.into_iter().step_by(2).collect()
+    } else {
+        vec![labels[0].clone(), labels[n - 1].clone()]
     }
 }
 
@@ -275,11 +295,12 @@ fn lines(names: &[(&str, Color)]) -> Vec<(String, Color)> {
         .collect()
 }
 
-/// A 1-2-5 step at or above `value` (at least 1e-3).
+/// A round step (1, 1.5, 2, 3, 4, 5, 6 or 8 times a power of ten) at or above `value` (at least
+/// 1e-3).
 fn nice_ceiling(value: f64) -> f64 {
     let value = value.max(1e-3);
     let decade = 10f64.powf(value.log10().floor());
-    [1.0, 2.0, 5.0, 10.0]
+    [1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0]
         .into_iter()
         .map(|step| step * decade)
         .find(|&limit| limit >= value * (1.0 - 1e-12))
@@ -293,7 +314,9 @@ fn symmetric_axis(traces: &[Trace]) -> YAxis {
         .flat_map(|t| t.points.iter().map(|p| p.1.abs()))
         .fold(0.0, f64::max);
     let limit = nice_ceiling(largest);
-    let decimals = (-limit.log10().floor()).max(0.0) as usize;
+    let decade = limit.log10().floor();
+    let step = limit / 10f64.powf(decade);
+    let decimals = (-decade).max(0.0) as usize + usize::from((step - step.round()).abs() > 1e-9);
     YAxis {
         bounds: [-limit, limit],
         labels: vec![
@@ -369,14 +392,32 @@ mod tests {
     }
 
     #[test]
+    fn labels_are_thinned_to_the_room_there_is() {
+        let labels = |n: usize| (0..n).map(|i| i.to_string()).collect::<Vec<_>>();
+        assert_eq!(fit_labels(labels(5), 5), labels(5));
+        assert_eq!(fit_labels(labels(5), 3), ["0", "2", "4"]);
+        assert_eq!(fit_labels(labels(4), 3), ["0", "3"]);
+        assert_eq!(fit_labels(labels(3), 1), ["0", "2"]);
+    }
+
+    #[test]
     fn axes_hold_the_data_on_round_values() {
-        assert_eq!(nice_ceiling(0.37), 0.5);
+        assert_eq!(nice_ceiling(0.37), 0.4);
+        assert_eq!(nice_ceiling(2.7), 3.0);
         assert_eq!(nice_ceiling(0.5), 0.5);
-        assert_eq!(nice_ceiling(1.2), 2.0);
+        assert_eq!(nice_ceiling(1.2), 1.5);
+        assert_eq!(
+            symmetric_axis(&[trace(&[1.2])]).labels,
+            ["-1.5", "0", "+1.5"]
+        );
+        assert_eq!(
+            symmetric_axis(&[trace(&[0.12])]).labels,
+            ["-0.15", "0", "+0.15"]
+        );
         assert_eq!(nice_ceiling(0.0), 0.001);
         let e = symmetric_axis(&[trace(&[0.01, -0.03]), trace(&[0.004])]);
-        assert_eq!(e.bounds, [-0.05, 0.05]);
-        assert_eq!(e.labels, ["-0.05", "0", "+0.05"]);
+        assert_eq!(e.bounds, [-0.03, 0.03]);
+        assert_eq!(e.labels, ["-0.03", "0", "+0.03"]);
         // 30 µs .. 250 µs with a 10 ms deadline: 10 µs to 100 ms.
         let timing = decade_axis(
             &[trace(&[30f64.log10(), 250f64.log10()])],

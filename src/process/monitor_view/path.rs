@@ -70,11 +70,11 @@ fn split(ring: &Ring<PathPoint>, recent_from: u64) -> (Coords, Coords) {
 pub fn render(view: &RunView, area: Rect, buf: &mut Buffer) {
     let history = view.history();
     let title = Line::from(vec![
-        " path x-y ".bold(),
+        " path ".bold(),
         Span::styled("━ robot ", Style::new().fg(ROBOT_COLOR)),
-        Span::styled("━ reference ", Style::new().fg(REFERENCE_COLOR)),
+        Span::styled("━ ref ", Style::new().fg(REFERENCE_COLOR)),
         Span::styled(
-            format!("(last {RECENT_S:.0} s bright) "),
+            format!("({RECENT_S:.0} s bright) "),
             Style::new().fg(Color::Gray),
         ),
     ]);
