@@ -128,10 +128,15 @@ pub fn ending_message(run: &str, state: &RunState) -> String {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
-    fn state(state: u32, last_tick: u64, misses: u64) -> RunState {
+    /// A run state of a 400-tick run (shared with the state's tests).
+    pub(in crate::process::monitor_view) fn state(
+        state: u32,
+        last_tick: u64,
+        misses: u64,
+    ) -> RunState {
         RunState {
             last_tick,
             ticks_planned: 400,

@@ -259,6 +259,7 @@ fn percentiles_text(percentiles: Option<Percentiles>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::process::monitor_view::health::tests::state;
     use crate::wire::samples::RUN_FINISHED;
 
     const MS: u64 = 1_000_000;
@@ -273,16 +274,6 @@ mod tests {
             command_latency_ns: latency_us * 1000,
             deadline_misses: misses,
             ..Pose::default()
-        }
-    }
-
-    fn state(state: u32, last_tick: u64, misses: u64) -> RunState {
-        RunState {
-            last_tick,
-            ticks_planned: 400,
-            deadline_misses: misses,
-            state,
-            ..RunState::default()
         }
     }
 
