@@ -1,4 +1,5 @@
-//! `sim`: the paper's closed loop in one process. One run, or a Monte-Carlo sweep over seeds.
+//! `sim`: the paper's closed loop in one process. One run, or a Monte-Carlo study over seeds
+//! and a grid of scenario fields (`--set`), compact, resumable and in shards (`sim merge`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -7,43 +8,72 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use neuroadaptive::config::Scenario;
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario};
-use neuroadaptive::run::figure;
 use neuroadaptive::run::run_folder;
-use neuroadaptive::run::sim::{self, RunOutcome};
+use neuroadaptive::run::sim;
 use neuroadaptive::run::summary::Summary;
+use neuroadaptive::run::sweep::folder::{self, SweepError};
+use neuroadaptive::run::sweep::plan::{self, Axis, Keep, Plan, Shard};
+use neuroadaptive::say;
 
 /// Runs a scenario in one process and writes its run folder (trace.csv, summary.json,
-/// scenario.toml, weights.csv, figure.png, run.mcap).
+/// scenario.toml, weights.csv, figure.png, run.mcap); or a Monte-Carlo study over seeds and a
+/// grid of scenario fields, compact (sweep.csv, sweep.png, a few run folders), resumable and
+/// in shards (`sim merge` combines them).
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
 struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
     /// Scenario file, e.g. configs/paper.toml.
-    config: PathBuf,
+    #[arg(required = true)]
+    config: Option<PathBuf>,
     /// Seed of every random draw (default: the scenario's `seed`).
     #[arg(long, conflicts_with = "seeds")]
     seed: Option<u64>,
     /// Monte-Carlo sweep over an inclusive range of seeds, e.g. 0-19.
-    #[arg(long, value_parser = parse_seed_range)]
+    #[arg(long, value_parser = plan::parse_seed_range)]
     seeds: Option<(u64, u64)>,
+    /// Sweep a scenario field over values, by its dotted path, e.g.
+    /// `plant.model_changes[0].period_scale=1.25,1.5,2` (repeatable: the cartesian grid).
+    #[arg(long = "set", value_name = "FIELD=V1,V2,...", requires = "seeds")]
+    set: Vec<String>,
+    /// Run folders a sweep writes: the first seeds (half) and the worst runs by post-change error.
+    #[arg(
+        long,
+        default_value_t = 4,
+        requires = "seeds",
+        conflicts_with = "keep_all"
+    )]
+    keep: u64,
+    /// Write every run's folder (about 1.9 MB each).
+    #[arg(long, requires = "seeds")]
+    keep_all: bool,
+    /// Run only share I of N of the study (0 <= I < N); `sim merge` combines the N folders.
+    #[arg(long, value_parser = Shard::parse, requires = "seeds")]
+    shard: Option<Shard>,
+    /// Continue the sweep in --out: run only what is missing.
+    #[arg(long, requires = "seeds")]
+    resume: bool,
     /// Run folder (default: runs/<timestamp>-sim-<config>).
     #[arg(long)]
     out: Option<PathBuf>,
 }
 
-fn parse_seed_range(text: &str) -> Result<(u64, u64), String> {
-    let (a, b) = text
-        .split_once('-')
-        .ok_or_else(|| format!("`{text}` is not a range A-B"))?;
-    let parse = |s: &str| {
-        s.trim()
-            .parse::<u64>()
-            .map_err(|e| format!("`{s}` in `{text}`: {e}"))
-    };
-    let (a, b) = (parse(a)?, parse(b)?);
-    if a > b {
-        return Err(format!("`{text}`: the first seed is larger than the last"));
-    }
-    Ok((a, b))
+#[derive(clap::Subcommand, Debug)]
+enum Command {
+    /// Combines the shard folders of one study into what one machine would have written.
+    Merge {
+        /// The shard folders (all N of them, in any order).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// The merged sweep folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn fmt3(v: Option<[f64; 3]>) -> String {
@@ -82,119 +112,82 @@ fn config_stem(path: &Path) -> String {
 fn single(scenario: &Scenario, seed: u64, out: PathBuf) -> Result<(), Failure> {
     let outcome = sim::run(scenario, seed);
     run_folder::write_run(&out, scenario, &outcome)?;
-    println!("{}", describe(&outcome.summary));
-    println!("run folder: {}", out.display());
+    say!("{}", describe(&outcome.summary));
+    say!("run folder: {}", out.display());
     Ok(())
 }
 
-fn median(mut values: Vec<f64>) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    Some(if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
-    })
-}
-
-fn print_sweep_table(summaries: &[&Summary]) {
-    let n = summaries.len();
-    let count = |f: &dyn Fn(&Summary) -> bool| summaries.iter().filter(|s| f(s)).count();
-    println!("seeds: {n}");
-    println!("bounded:  {}/{n}", count(&|s| s.bounded));
-    println!("diverged: {}/{n}", count(&|s| s.diverged_at_s.is_some()));
-    let diverged_at: Vec<f64> = summaries.iter().filter_map(|s| s.diverged_at_s).collect();
-    if let (Some(lo), Some(hi)) = (
-        diverged_at.iter().copied().reduce(f64::min),
-        diverged_at.iter().copied().reduce(f64::max),
-    ) {
-        println!(
-            "diverged at: median {:.2} s, range [{lo:.2}, {hi:.2}] s",
-            median(diverged_at.clone()).unwrap_or(f64::NAN)
-        );
-    }
-    let column = |pick: &dyn Fn(&Summary) -> Option<f64>| {
-        median(summaries.iter().filter_map(|s| pick(s)).collect())
-    };
-    let show = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.5}"));
-    println!("median                  e1        e2        e3");
-    for (label, pick) in [
-        (
-            "rms before change",
-            (|s: &Summary| s.rms_e_before_change) as fn(&Summary) -> Option<[f64; 3]>,
-        ),
-        ("rms after change", |s: &Summary| s.rms_e_after_change),
-        ("max |e| after 2 s", |s: &Summary| s.max_abs_e_after_2s),
-    ] {
-        let cells: Vec<String> = (0..3)
-            .map(|i| show(column(&|s| pick(s).map(|v| v[i]))))
-            .collect();
-        println!("{label:<20} {}", cells.join("   "));
-    }
-    let extreme = |pick: fn(&Summary) -> Option<f64>, f: fn(f64, f64) -> f64| {
-        summaries.iter().filter_map(|s| pick(s)).reduce(f)
-    };
-    if let (Some(lo), Some(hi)) = (
-        extreme(|s| s.weights_min, f64::min),
-        extreme(|s| s.weights_max, f64::max),
-    ) {
-        println!("weights over all seeds: [{lo:.3}, {hi:.3}]");
-        println!(
-            "mean diag(P): first {} -> last median {}",
-            show(column(&|s| s.p_mean_diag_first)),
-            show(column(&|s| s.p_mean_diag_last))
-        );
+fn sweep_failure(e: SweepError) -> Failure {
+    match e {
+        SweepError::Refused(message) => Failure::bad_input(message),
+        SweepError::Io(e) => Failure::runtime(e.to_string()),
     }
 }
 
-/// Seeds done, with the time left, on stderr (drawn only when stderr is a terminal).
-fn progress_bar(seeds: u64) -> ProgressBar {
-    let bar = ProgressBar::with_draw_target(Some(seeds), ProgressDrawTarget::stderr());
+/// Runs done, with the time left, on stderr (drawn only when stderr is a terminal).
+fn progress_bar(runs: u64) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(runs), ProgressDrawTarget::stderr());
     let style =
-        ProgressStyle::with_template("{bar:40} {pos}/{len} seeds, {elapsed} elapsed, ETA {eta}")
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar());
     bar.set_style(style);
     bar
 }
 
-fn sweep(scenario: &Scenario, (first, last): (u64, u64), out: PathBuf) -> Result<(), Failure> {
-    run_folder::create(&out)?;
-    let seeds: Vec<u64> = (first..=last).collect();
-    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
-    let failures = std::sync::Mutex::new(Vec::new());
-    let progress = progress_bar(seeds.len() as u64);
-    let outcomes: Vec<RunOutcome> = sim::sweep(scenario, &seeds, threads, |seed, outcome| {
-        let dir = out.join(format!("seed-{seed}"));
-        if let Err(e) = run_folder::write_run(&dir, scenario, outcome) {
-            failures
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .push(e.to_string());
-        }
-        progress.inc(1);
-    });
-    progress.finish_and_clear();
-    if let Some(first_error) = failures
-        .into_inner()
-        .unwrap_or_else(|p| p.into_inner())
-        .into_iter()
-        .next()
-    {
-        return Err(Failure::runtime(first_error));
-    }
-    let summaries: Vec<&Summary> = outcomes.iter().map(|o| &o.summary).collect();
-    run_folder::write_sweep(&out, &summaries)?;
-    figure::write_sweep_figure(&out.join(run_folder::SWEEP_FIGURE_FILE), &summaries)?;
-    print_sweep_table(&summaries);
-    println!(
-        "sweep folder: {} (sweep.csv, {}, seed-N/)",
+fn threads() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+/// Finishes a sweep folder whose rows are all written and prints its table.
+fn finish(plan: &Plan, out: &Path) -> Result<(), Failure> {
+    let report = folder::finish(plan, out, threads()).map_err(sweep_failure)?;
+    say!("{}", report.table(plan).trim_end());
+    let kept: Vec<String> = folder::kept_runs(plan, &report)
+        .iter()
+        .map(|run| plan.folder_name(*run))
+        .collect();
+    let names = if kept.len() <= 8 {
+        kept.join(", ")
+    } else {
+        format!("{}, ...", kept[..8].join(", "))
+    };
+    say!(
+        "sweep folder: {} (sweep.csv, {}, {} run folders: {names})",
         out.display(),
-        run_folder::SWEEP_FIGURE_FILE
+        run_folder::SWEEP_FIGURE_FILE,
+        kept.len()
     );
     Ok(())
+}
+
+fn sweep(plan: &Plan, out: &Path, resume: bool) -> Result<(), Failure> {
+    let opened = folder::open(plan, out, resume).map_err(sweep_failure)?;
+    let progress = progress_bar(plan.share() - opened.done);
+    folder::run_share(plan, out, opened, threads(), || progress.inc(1)).map_err(sweep_failure)?;
+    progress.finish_and_clear();
+    finish(plan, out)
+}
+
+fn study(args: &Args, config: &Path, seeds: (u64, u64)) -> Result<(), Failure> {
+    let scenario = load_scenario(config)?;
+    let axes = args
+        .set
+        .iter()
+        .map(|s| Axis::parse(s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(Failure::bad_input)?;
+    let keep = if args.keep_all {
+        Keep::All
+    } else {
+        Keep::Count(args.keep)
+    };
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
+    let plan = Plan::new(scenario, config, axes, seeds, shard, keep).map_err(Failure::bad_input)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| run_folder::default_run_dir(&format!("sweep-{}", config_stem(config))));
+    sweep(&plan, &out, args.resume)
 }
 
 fn main() -> ExitCode {
@@ -202,24 +195,21 @@ fn main() -> ExitCode {
     exit_with(
         "sim",
         (|| {
-            let scenario = load_scenario(&args.config)?;
-            let stem = config_stem(&args.config);
-            match args.seeds {
-                Some(range) => {
-                    let out = args
-                        .out
-                        .clone()
-                        .unwrap_or_else(|| run_folder::default_run_dir(&format!("sweep-{stem}")));
-                    sweep(&scenario, range, out)
-                }
-                None => {
-                    let seed = args.seed.unwrap_or(scenario.seed);
-                    let out = args.out.clone().unwrap_or_else(|| {
-                        run_folder::default_run_dir(&format!("sim-{stem}-seed{seed}"))
-                    });
-                    single(&scenario, seed, out)
-                }
+            if let Some(Command::Merge { shards, out }) = &args.command {
+                let plan = folder::merge(shards, out).map_err(sweep_failure)?;
+                return finish(&plan, out);
             }
+            let config = args.config.as_deref().expect("clap requires CONFIG");
+            if let Some(seeds) = args.seeds {
+                return study(&args, config, seeds);
+            }
+            let scenario = load_scenario(config)?;
+            let seed = args.seed.unwrap_or(scenario.seed);
+            let out = args.out.clone().unwrap_or_else(|| {
+                let stem = config_stem(config);
+                run_folder::default_run_dir(&format!("sim-{stem}-seed{seed}"))
+            });
+            single(&scenario, seed, out)
         })(),
     )
 }

@@ -1,7 +1,8 @@
 //! One run and its record, free of transport: the loop in one process, and the run folder every
 //! experiment writes (the README's contract).
 //!
-//! - [`sim`]: the whole loop in one process; sweeps
+//! - [`sim`]: the whole loop in one process
+//! - [`sweep`]: Monte-Carlo studies over seeds and parameter grids, in shards
 //! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder
 //! - [`record`]: rows from received samples (the logger's side)
 //! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
@@ -14,4 +15,5 @@ pub mod run_folder;
 pub mod sim;
 pub mod stats;
 pub mod summary;
+pub mod sweep;
 pub mod trace;

@@ -1,7 +1,8 @@
 //! The run folder every experiment writes: `trace.csv`, `summary.json`, `scenario.toml` (the
 //! scenario as run, seed included), `weights.csv` (three weights over time), `figure.png` (the
 //! paper's Figure 1 from this run), `run.mcap` (every sample, for Foxglove and PlotJuggler), and
-//! for a sweep `sweep.csv` and `sweep.png`. Files are only ever added.
+//! for a sweep `sweep.csv`, `sweep.png` and `sweep.toml` (see [`crate::run::sweep`]). Files are
+//! only ever added.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -22,6 +23,7 @@ pub const WEIGHTS_FILE: &str = "weights.csv";
 pub const FIGURE_FILE: &str = "figure.png";
 pub const MCAP_FILE: &str = "run.mcap";
 pub const SWEEP_FIGURE_FILE: &str = "sweep.png";
+pub const STUDY_FILE: &str = "sweep.toml";
 
 /// Header of `weights.csv`: the three weights of Figure 1 (d) after each tick's update.
 pub const WEIGHTS_HEADER: &str = "tick,w_f_1_1,s_f_1_1,w_g_11";
@@ -201,29 +203,23 @@ rms_e1_after_change,rms_e2_after_change,rms_e3_after_change,\
 max_abs_e1_after_2s,max_abs_e2_after_2s,max_abs_e3_after_2s,\
 weights_min,weights_max,p_mean_diag_first,p_mean_diag_last";
 
-/// Writes `sweep.csv`, one row per seed.
-pub fn write_sweep(dir: &Path, summaries: &[&Summary]) -> io::Result<()> {
-    let path = dir.join(SWEEP_FILE);
-    let mut out = BufWriter::new(File::create(&path).map_err(|e| with_path(&path, e))?);
-    writeln!(out, "{SWEEP_HEADER}")?;
-    for s in summaries {
-        writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            s.seed,
-            s.controller,
-            s.ticks,
-            s.completed,
-            s.bounded,
-            csv_option(s.diverged_at_s),
-            csv_triple(s.rms_e_before_change),
-            csv_triple(s.rms_e_after_change),
-            csv_triple(s.max_abs_e_after_2s),
-            csv_option(s.weights_min),
-            csv_option(s.weights_max),
-            csv_option(s.p_mean_diag_first),
-            csv_option(s.p_mean_diag_last),
-        )?;
-    }
-    out.flush().map_err(|e| with_path(&path, e))
+/// One row of `sweep.csv` for a run's summary (without the line end; a grid sweep appends the
+/// swept fields' values).
+pub fn sweep_row(s: &Summary) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        s.seed,
+        s.controller,
+        s.ticks,
+        s.completed,
+        s.bounded,
+        csv_option(s.diverged_at_s),
+        csv_triple(s.rms_e_before_change),
+        csv_triple(s.rms_e_after_change),
+        csv_triple(s.max_abs_e_after_2s),
+        csv_option(s.weights_min),
+        csv_option(s.weights_max),
+        csv_option(s.p_mean_diag_first),
+        csv_option(s.p_mean_diag_last),
+    )
 }

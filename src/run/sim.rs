@@ -27,18 +27,41 @@ pub fn plant_flags(plant: &Plant) -> u32 {
     }
 }
 
-/// Runs the scenario's loop: at each tick k the controller sees pose q_k and reference sample k,
-/// commands u_k, and the plant applies u_k over [k, k+1). Stops early on divergence.
+/// Runs the scenario's loop and keeps every row (for a run folder).
 pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
+    let ticks = scenario.ticks() as usize;
+    let mut rows = Vec::with_capacity(ticks);
+    let mut tracked_weights = Vec::with_capacity(ticks);
+    let summary = run_with(scenario, seed, |row, weights| {
+        rows.push(*row);
+        tracked_weights.push(*weights);
+    });
+    RunOutcome {
+        rows,
+        tracked_weights,
+        summary,
+    }
+}
+
+/// Runs the scenario's loop and keeps only its summary (a compact sweep's row).
+pub fn summarize(scenario: &Scenario, seed: u64) -> Summary {
+    run_with(scenario, seed, |_, _| {})
+}
+
+/// The loop: at each tick k the controller sees pose q_k and reference sample k, commands u_k,
+/// and the plant applies u_k over [k, k+1). Stops early on divergence. Each row goes to
+/// `record` with the three tracked weights after its update.
+fn run_with(
+    scenario: &Scenario,
+    seed: u64,
+    mut record: impl FnMut(&TraceRow, &[f64; 3]),
+) -> Summary {
     let period = scenario.timing.period_s;
     let mut plant = Plant::new(scenario, seed);
     let mut reference = ReferenceGenerator::new(&scenario.reference, period);
     let mut controller = Controller::new(scenario, seed);
     let mut summary = SummaryBuilder::new(scenario, seed);
-    let ticks = scenario.ticks();
-    let mut rows = Vec::with_capacity(ticks as usize);
-    let mut tracked_weights = Vec::with_capacity(ticks as usize);
-    for tick in 0..ticks {
+    for tick in 0..scenario.ticks() {
         let pose = plant.pose();
         let sample = reference.next_sample();
         let out = controller.step(&pose, &sample);
@@ -56,49 +79,12 @@ pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
             flags: out.flags | plant_flags(&plant) | if stop { flags::DIVERGED } else { 0 },
         };
         summary.push(&row, Some((out.weight_min, out.weight_max)));
-        rows.push(row);
-        tracked_weights.push(out.tracked_weights);
+        record(&row, &out.tracked_weights);
         if stop {
             break;
         }
         plant.step(out.command);
         controller.finish_tick();
     }
-    RunOutcome {
-        rows,
-        tracked_weights,
-        summary: summary.finish(),
-    }
-}
-
-/// Runs `seeds` on up to `threads` threads; results in seed order.
-pub fn sweep(
-    scenario: &Scenario,
-    seeds: &[u64],
-    threads: usize,
-    on_done: impl Fn(u64, &RunOutcome) + Sync,
-) -> Vec<RunOutcome> {
-    use std::sync::Mutex;
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<RunOutcome>>> = Mutex::new(vec![None; seeds.len()]);
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1).min(seeds.len().max(1)) {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&seed) = seeds.get(i) else { break };
-                    let outcome = run(scenario, seed);
-                    on_done(seed, &outcome);
-                    results.lock().unwrap_or_else(|p| p.into_inner())[i] = Some(outcome);
-                }
-            });
-        }
-    });
-    results
-        .into_inner()
-        .unwrap_or_else(|p| p.into_inner())
-        .into_iter()
-        .map(|r| r.expect("every seed ran"))
-        .collect()
+    summary.finish()
 }

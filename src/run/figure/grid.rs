@@ -1,0 +1,177 @@
+//! `sweep.png` of a parameter grid: the sweep's figures against a swept field, one curve per
+//! combination of the other swept fields (e.g. per controller kind): the share of bounded and
+//! of diverged runs, the median divergence time, and the median RMS e1 and e2 after the change.
+
+use std::io;
+use std::path::Path;
+
+use plotters::style::RGBColor;
+
+use super::canvas::Stroke;
+use super::canvas::{self, Area, Axes, BLUE, Curve, DrawResult, GREEN, GREY, ORANGE, PURPLE, RED};
+
+/// The figures of one grid point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridStat {
+    /// The swept field's value (or the grid point's number when no field is numeric).
+    pub x: f64,
+    pub runs: u64,
+    pub bounded: u64,
+    pub diverged: u64,
+    pub median_diverged_at_s: Option<f64>,
+    pub median_rms_after: [Option<f64>; 3],
+}
+
+/// The grid points that share the values of the other swept fields.
+#[derive(Debug, Clone)]
+pub struct GridSeries {
+    /// Those values, e.g. `controller.kind=nominal` (empty when one field is swept).
+    pub label: String,
+    pub points: Vec<GridStat>,
+}
+
+/// A grid sweep: the field on the x axis and the series.
+#[derive(Debug, Clone)]
+pub struct GridSpread<'a> {
+    pub x_field: &'a str,
+    pub points: usize,
+    pub seeds: u64,
+    pub series: &'a [GridSeries],
+}
+
+const COLORS: [RGBColor; 6] = [BLUE, ORANGE, GREEN, RED, PURPLE, GREY];
+
+/// Writes `sweep.png` for a grid sweep.
+pub fn write_grid_figure(path: &Path, spread: &GridSpread) -> io::Result<()> {
+    canvas::write_png(path, super::sweep::SIZE, |root| draw(root, spread))
+}
+
+fn draw(root: &Area, spread: &GridSpread) -> DrawResult {
+    let (header, body) = root.split_vertically(64);
+    let headline = format!(
+        "Sweep over {} grid points x {} seeds, against {}",
+        spread.points, spread.seeds, spread.x_field
+    );
+    header.draw_text(&headline, &canvas::bold(24.0), (24, 18))?;
+    let panels = body.split_evenly((2, 2));
+    let share = |n: fn(&GridStat) -> u64| {
+        move |s: &GridStat| (s.runs > 0).then(|| n(s) as f64 / s.runs as f64)
+    };
+    let bounded = share(|s| s.bounded);
+    let diverged = share(|s| s.diverged);
+    line_panel(
+        &panels[0],
+        spread,
+        "share of runs bounded",
+        "bounded / runs",
+        &bounded,
+    )?;
+    line_panel(
+        &panels[1],
+        spread,
+        "share of runs diverged",
+        "diverged / runs",
+        &diverged,
+    )?;
+    line_panel(
+        &panels[2],
+        spread,
+        "median time of divergence (diverged runs)",
+        "t [s]",
+        &|s| s.median_diverged_at_s,
+    )?;
+    line_panel(
+        &panels[3],
+        spread,
+        "median RMS e1 after the model change",
+        "RMS e1 [m]",
+        &|s| s.median_rms_after[0],
+    )
+}
+
+fn line_panel(
+    area: &Area,
+    spread: &GridSpread,
+    title: &str,
+    y_desc: &str,
+    pick: &dyn Fn(&GridStat) -> Option<f64>,
+) -> DrawResult {
+    let mut curves = Vec::new();
+    for (series, color) in spread.series.iter().zip(COLORS.iter().cycle()) {
+        let points: Vec<(f64, f64)> = series
+            .points
+            .iter()
+            .filter_map(|s| pick(s).map(|y| (s.x, y)))
+            .collect();
+        let stroke = if points.len() > 1 {
+            Stroke::Solid
+        } else {
+            Stroke::Dots
+        };
+        curves.push(Curve::new(series.label.clone(), *color, stroke, points));
+    }
+    let xs = spread
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.x));
+    let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1));
+    let (Some(x), Some(y)) = (canvas::span(xs), canvas::span(ys)) else {
+        return canvas::note_panel(area, title, "n/a: no run has this figure");
+    };
+    let axes = Axes {
+        title,
+        x_desc: spread.x_field,
+        y_desc,
+    };
+    let y = canvas::headroom(y, area, &curves);
+    canvas::panel(
+        area,
+        &axes,
+        canvas::padded(x),
+        canvas::padded(y),
+        None,
+        &curves,
+        &[],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_a_grid_with_two_series() {
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("sweep.png");
+        let stat = |x: f64, bounded| GridStat {
+            x,
+            runs: 4,
+            bounded,
+            diverged: 4 - bounded,
+            median_diverged_at_s: (bounded < 4).then_some(13.0),
+            median_rms_after: [Some(0.01 * x), None, None],
+        };
+        let series = [
+            GridSeries {
+                label: "controller.kind=adaptive".into(),
+                points: vec![stat(1.5, 4), stat(2.0, 3)],
+            },
+            GridSeries {
+                label: "controller.kind=nominal".into(),
+                points: vec![stat(1.5, 0), stat(2.0, 0)],
+            },
+        ];
+        let spread = GridSpread {
+            x_field: "plant.model_changes[0].period_scale",
+            points: 4,
+            seeds: 4,
+            series: &series,
+        };
+        write_grid_figure(&path, &spread).expect("draws");
+        assert!(
+            std::fs::read(&path)
+                .expect("written")
+                .starts_with(b"\x89PNG")
+        );
+    }
+}

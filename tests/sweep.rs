@@ -1,0 +1,311 @@
+//! Monte-Carlo studies with the real `sim`: shards merged equal one machine's sweep byte for
+//! byte, a SIGKILLed sweep resumes to the same folder, `--set` is validated before any run,
+//! a large sweep stays compact, and `sim` survives a closed stdout.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::{binary, run_bounded, send_signal, text, wait_bounded, wait_until};
+
+const LIMIT: Duration = Duration::from_secs(600);
+
+/// Every file under `dir` by its relative path, with its bytes.
+fn contents(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(folder) = stack.pop() {
+        for entry in std::fs::read_dir(&folder).expect("a readable folder") {
+            let path = entry.expect("an entry").path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                let relative = path.strip_prefix(dir).unwrap().to_path_buf();
+                files.insert(relative, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    files
+}
+
+fn assert_same_folder(a: &Path, b: &Path) {
+    let (a_files, b_files) = (contents(a), contents(b));
+    let names = |m: &BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(names(&a_files), names(&b_files), "the same files");
+    for (name, bytes) in &a_files {
+        assert!(bytes == &b_files[name], "{} differs", name.display());
+    }
+}
+
+/// `sim ARGS --out OUT`, to its end; returns (exit code, stdout, stderr).
+fn sim(args: &[&str], out: &Path) -> (Option<i32>, String, String) {
+    let output = run_bounded(binary("sim").args(args).arg("--out").arg(out), LIMIT);
+    (
+        output.status.code(),
+        text(&output.stdout),
+        text(&output.stderr),
+    )
+}
+
+/// The printed table, without the last line (which names the folder).
+fn table(stdout: &str) -> String {
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert!(
+        lines.last().is_some_and(|l| l.starts_with("sweep folder:")),
+        "{stdout}"
+    );
+    lines[..lines.len() - 1].join("\n")
+}
+
+fn run_folders(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+const GRID: [&str; 6] = [
+    "configs/nominal.toml",
+    "--seeds",
+    "0-9",
+    "--set",
+    "plant.model_changes[0].period_scale=1.25,2",
+    "--keep",
+];
+
+#[test]
+fn three_shards_merged_equal_the_unsharded_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole");
+    let args: Vec<&str> = GRID.iter().copied().chain(["4"]).collect();
+    let (status, whole_stdout, stderr) = sim(&args, &whole);
+    assert_eq!(status, Some(0), "{stderr}");
+    let csv = std::fs::read_to_string(whole.join("sweep.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.ends_with(",p_mean_diag_last,plant.model_changes[0].period_scale"),
+        "{header}"
+    );
+    assert_eq!(csv.lines().count(), 1 + 20);
+    assert!(whole_stdout.contains("point 1: plant.model_changes[0].period_scale=2"));
+    // 2 first runs (the first seed of each point) and the 2 worst: 4 run folders.
+    assert_eq!(run_folders(&whole).len(), 4, "{:?}", run_folders(&whole));
+    assert!(whole.join("point-0-seed-0/trace.csv").exists());
+    assert!(whole.join("point-1-seed-0/trace.csv").exists());
+
+    let shards: Vec<PathBuf> = (0..3)
+        .map(|i| dir.path().join(format!("shard{i}")))
+        .collect();
+    for (i, shard) in shards.iter().enumerate() {
+        let index = format!("{i}/3");
+        let args: Vec<&str> = GRID
+            .iter()
+            .copied()
+            .chain(["4", "--shard", &index])
+            .collect();
+        let (status, _, stderr) = sim(&args, shard);
+        assert_eq!(status, Some(0), "shard {i}: {stderr}");
+    }
+    let rows = |d: &Path| {
+        std::fs::read_to_string(d.join("sweep.csv"))
+            .unwrap()
+            .lines()
+            .count()
+            - 1
+    };
+    assert_eq!(
+        shards.iter().map(|s| rows(s)).collect::<Vec<_>>(),
+        [7, 7, 6]
+    );
+    let merged = dir.path().join("merged");
+    // The shards in any order.
+    let output = run_bounded(
+        binary("sim")
+            .arg("merge")
+            .args([&shards[2], &shards[0], &shards[1]])
+            .arg("--out")
+            .arg(&merged),
+        LIMIT,
+    );
+    assert_eq!(output.status.code(), Some(0), "{}", text(&output.stderr));
+    assert_same_folder(&whole, &merged);
+    assert_eq!(table(&whole_stdout), table(&text(&output.stdout)));
+
+    // Two shards of three are not the study.
+    let output = run_bounded(
+        binary("sim")
+            .arg("merge")
+            .args([&shards[0], &shards[1]])
+            .arg("--out")
+            .arg(dir.path().join("partial")),
+        LIMIT,
+    );
+    assert_eq!(output.status.code(), Some(2), "{}", text(&output.stderr));
+    assert!(
+        text(&output.stderr).contains("shard"),
+        "{}",
+        text(&output.stderr)
+    );
+}
+
+fn data_rows(csv: &Path) -> usize {
+    std::fs::read_to_string(csv)
+        .map(|t| t.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_sweep_killed_mid_way_and_resumed_equals_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["configs/paper.toml", "--seeds", "0-59"];
+    let whole = dir.path().join("whole");
+    let (status, whole_stdout, stderr) = sim(&args, &whole);
+    assert_eq!(status, Some(0), "{stderr}");
+
+    let killed = dir.path().join("killed");
+    let mut child = binary("sim")
+        .args(args)
+        .arg("--out")
+        .arg(&killed)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("sim starts");
+    let csv = killed.join("sweep.csv");
+    wait_until(LIMIT, "the first rows", || data_rows(&csv) >= 3);
+    send_signal(child.id(), libc::SIGKILL);
+    wait_bounded(&mut child, LIMIT, "the killed sim");
+    let done = data_rows(&csv);
+    assert!((3..60).contains(&done), "killed mid-way: {done} of 60 rows");
+    assert!(!killed.join("sweep.png").exists(), "killed before the end");
+
+    // The same folder without --resume is refused; another study is refused.
+    let (status, _, stderr) = sim(&args, &killed);
+    assert_eq!(status, Some(2), "{stderr}");
+    assert!(stderr.contains("--resume"), "{stderr}");
+    let (status, _, stderr) = sim(
+        &["configs/paper.toml", "--seeds", "0-58", "--resume"],
+        &killed,
+    );
+    assert_eq!(status, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("another study") && stderr.contains("0-58"),
+        "{stderr}"
+    );
+
+    let resumed: Vec<&str> = args.iter().copied().chain(["--resume"]).collect();
+    let (status, stdout, stderr) = sim(&resumed, &killed);
+    assert_eq!(status, Some(0), "{stderr}");
+    assert_same_folder(&whole, &killed);
+    assert_eq!(table(&whole_stdout), table(&stdout));
+}
+
+#[test]
+fn an_invalid_set_value_fails_before_any_run_naming_field_and_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    for (set, field, value) in [
+        ("controller.poles[0]=-0.4,1.5", "controller.poles[0]", "1.5"),
+        (
+            "plant.model_changes[0].period_scale=1.5,0",
+            "plant.model_changes[0].period_scale",
+            "0",
+        ),
+        ("controller.ekf.p0=5,five", "controller.ekf.p0", "five"),
+        ("controller.kind=adaptive,fuzzy", "controller.kind", "fuzzy"),
+        ("controller.polez=1", "polez", "polez"),
+        (
+            "plant.model_changes[4].at_s=1",
+            "plant.model_changes[4]",
+            "no such element",
+        ),
+    ] {
+        let (status, stdout, stderr) = sim(
+            &["configs/paper.toml", "--seeds", "0-99", "--set", set],
+            &out,
+        );
+        assert_eq!(status, Some(2), "--set {set}: {stderr}");
+        assert!(
+            stderr.contains(field) && stderr.contains(value),
+            "--set {set} does not name `{field}` and {value}: {stderr}"
+        );
+        assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+        assert!(
+            stdout.is_empty() && !out.exists(),
+            "--set {set}: nothing ran"
+        );
+    }
+}
+
+#[test]
+fn a_1000_seed_sweep_writes_at_most_keep_run_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let (status, stdout, stderr) = sim(
+        &["configs/nominal.toml", "--seeds", "0-999", "--keep", "3"],
+        &out,
+    );
+    assert_eq!(status, Some(0), "{stderr}");
+    assert_eq!(data_rows(&out.join("sweep.csv")), 1000);
+    let folders = run_folders(&out);
+    assert_eq!(folders.len(), 3, "{folders:?}");
+    // The first two seeds, and the run that diverged first.
+    assert!(folders.contains(&"seed-0".to_string()) && folders.contains(&"seed-1".to_string()));
+    assert!(stdout.contains("diverged: 1000/1000"), "{stdout}");
+    assert!(out.join("sweep.png").exists());
+}
+
+#[test]
+fn a_sweep_that_would_not_fit_on_the_disk_is_refused_before_it_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let (status, _, stderr) = sim(
+        &["configs/paper.toml", "--seeds", "0-999999999", "--keep-all"],
+        &out,
+    );
+    assert_eq!(status, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("would write about") && stderr.contains("free"),
+        "{stderr}"
+    );
+    assert!(!out.exists());
+}
+
+/// Runs `sim` with its stdout a pipe whose reader is gone (as in `sim ... | head -1`).
+fn with_closed_stdout(command: &mut Command) -> (Option<i32>, String) {
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("sim starts");
+    drop(child.stdout.take());
+    let status = wait_bounded(&mut child, LIMIT, "sim with a closed stdout");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (status.code(), stderr)
+}
+
+#[test]
+fn sim_does_not_panic_on_a_closed_stdout() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [
+        vec!["configs/nominal.toml", "--seeds", "0-3"],
+        vec!["configs/nominal.toml"],
+    ] {
+        let (status, stderr) = with_closed_stdout(
+            binary("sim")
+                .args(&args)
+                .arg("--out")
+                .arg(dir.path().join(args.len().to_string())),
+        );
+        assert_eq!(status, Some(0), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}
