@@ -80,7 +80,7 @@ fn draw(root: &Area, spread: &GridSpread) -> DrawResult {
         "t [s]",
         &|s| s.median_diverged_at_s,
     )?;
-    line_panel(
+    log_panel(
         &panels[3],
         spread,
         "median RMS e1 after the model change",
@@ -89,13 +89,9 @@ fn draw(root: &Area, spread: &GridSpread) -> DrawResult {
     )
 }
 
-fn line_panel(
-    area: &Area,
-    spread: &GridSpread,
-    title: &str,
-    y_desc: &str,
-    pick: &dyn Fn(&GridStat) -> Option<f64>,
-) -> DrawResult {
+type Pick<'p> = &'p dyn Fn(&GridStat) -> Option<f64>;
+
+fn curves(spread: &GridSpread, pick: Pick) -> Vec<Curve> {
     let mut curves = Vec::new();
     for (series, color) in spread.series.iter().zip(COLORS.iter().cycle()) {
         let points: Vec<(f64, f64)> = series
@@ -110,12 +106,28 @@ fn line_panel(
         };
         curves.push(Curve::new(series.label.clone(), *color, stroke, points));
     }
-    let xs = spread
-        .series
-        .iter()
-        .flat_map(|s| s.points.iter().map(|p| p.x));
+    curves
+}
+
+fn x_span(spread: &GridSpread) -> Option<(f64, f64)> {
+    canvas::span(
+        spread
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.x)),
+    )
+}
+
+fn line_panel(
+    area: &Area,
+    spread: &GridSpread,
+    title: &str,
+    y_desc: &str,
+    pick: Pick,
+) -> DrawResult {
+    let curves = curves(spread, pick);
     let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1));
-    let (Some(x), Some(y)) = (canvas::span(xs), canvas::span(ys)) else {
+    let (Some(x), Some(y)) = (x_span(spread), canvas::span(ys)) else {
         return canvas::note_panel(area, title, "n/a: no run has this figure");
     };
     let axes = Axes {
@@ -133,6 +145,31 @@ fn line_panel(
         &curves,
         &[],
     )
+}
+
+/// A panel with a log y axis (errors that span decades between bounded and diverged runs).
+fn log_panel(
+    area: &Area,
+    spread: &GridSpread,
+    title: &str,
+    y_desc: &str,
+    pick: Pick,
+) -> DrawResult {
+    let positive = |s: &GridStat| pick(s).filter(|v| *v > 0.0);
+    let curves = curves(spread, &positive);
+    let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1));
+    let (Some(x), Some((lo, hi))) = (x_span(spread), canvas::span(ys)) else {
+        return canvas::note_panel(area, title, "n/a: no run has this figure");
+    };
+    let y_desc = format!("{y_desc}  (log scale)");
+    let axes = Axes {
+        title,
+        x_desc: spread.x_field,
+        y_desc: &y_desc,
+    };
+    let y = canvas::log_axis(lo, hi);
+    let format = Some(canvas::log_label as fn(&f64) -> String);
+    canvas::panel(area, &axes, canvas::padded(x), y, format, &curves, &[])
 }
 
 #[cfg(test)]
