@@ -146,16 +146,15 @@ fn finish(plan: &Plan, out: &Path) -> Result<(), Failure> {
         .iter()
         .map(|run| plan.folder_name(*run))
         .collect();
-    let names = if kept.len() <= 8 {
-        kept.join(", ")
-    } else {
-        format!("{}, ...", kept[..8].join(", "))
+    let folders = match kept.len() {
+        0 => "no run folders".to_string(),
+        n @ 1..=8 => format!("{n} run folders: {}", kept.join(", ")),
+        n => format!("{n} run folders: {}, ...", kept[..8].join(", ")),
     };
     say!(
-        "sweep folder: {} (sweep.csv, {}, {} run folders: {names})",
+        "sweep folder: {} (sweep.csv, {}, {folders})",
         out.display(),
         run_folder::SWEEP_FIGURE_FILE,
-        kept.len()
     );
     Ok(())
 }
