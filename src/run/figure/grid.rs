@@ -59,34 +59,18 @@ fn draw(root: &Area, spread: &GridSpread) -> DrawResult {
     };
     let bounded = share(|s| s.bounded);
     let diverged = share(|s| s.diverged);
-    line_panel(
-        &panels[0],
-        spread,
-        "share of runs bounded",
-        "bounded / runs",
-        &bounded,
-    )?;
-    line_panel(
-        &panels[1],
-        spread,
-        "share of runs diverged",
-        "diverged / runs",
-        &diverged,
-    )?;
-    line_panel(
-        &panels[2],
-        spread,
-        "median time of divergence (diverged runs)",
-        "t [s]",
-        &|s| s.median_diverged_at_s,
-    )?;
-    log_panel(
-        &panels[3],
-        spread,
-        "median RMS e1 after the model change",
-        "RMS e1 [m]",
-        &|s| s.median_rms_after[0],
-    )
+    let titles = [
+        ("share of runs bounded", "bounded / runs"),
+        ("share of runs diverged", "diverged / runs"),
+        ("median time of divergence (diverged runs)", "t [s]"),
+        ("median RMS e1 after the model change", "RMS e1 [m]"),
+    ];
+    figure_panel(&panels[0], spread, titles[0], &bounded, false)?;
+    figure_panel(&panels[1], spread, titles[1], &diverged, false)?;
+    let diverged_at = |s: &GridStat| s.median_diverged_at_s;
+    figure_panel(&panels[2], spread, titles[2], &diverged_at, false)?;
+    let rms_e1 = |s: &GridStat| s.median_rms_after[0];
+    figure_panel(&panels[3], spread, titles[3], &rms_e1, true)
 }
 
 type Pick<'p> = &'p dyn Fn(&GridStat) -> Option<f64>;
@@ -118,58 +102,40 @@ fn x_span(spread: &GridSpread) -> Option<(f64, f64)> {
     )
 }
 
-fn line_panel(
+/// The figure `pick` against the swept field, one curve per series; on a log y axis when
+/// `log` (errors that span decades between bounded and diverged runs).
+fn figure_panel(
     area: &Area,
     spread: &GridSpread,
-    title: &str,
-    y_desc: &str,
+    (title, y_desc): (&str, &str),
     pick: Pick,
+    log: bool,
 ) -> DrawResult {
-    let curves = curves(spread, pick);
+    let shown = |s: &GridStat| pick(s).filter(|v| !log || *v > 0.0);
+    let curves = curves(spread, &shown);
     let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1));
     let (Some(x), Some(y)) = (x_span(spread), canvas::span(ys)) else {
         return canvas::note_panel(area, title, "n/a: no run has this figure");
     };
-    let axes = Axes {
-        title,
-        x_desc: spread.x_field,
-        y_desc,
+    let y_desc = if log {
+        format!("{y_desc}  (log scale)")
+    } else {
+        y_desc.to_string()
     };
-    let y = canvas::headroom(y, area, &curves);
-    canvas::panel(
-        area,
-        &axes,
-        canvas::padded(x),
-        canvas::padded(y),
-        None,
-        &curves,
-        &[],
-    )
-}
-
-/// A panel with a log y axis (errors that span decades between bounded and diverged runs).
-fn log_panel(
-    area: &Area,
-    spread: &GridSpread,
-    title: &str,
-    y_desc: &str,
-    pick: Pick,
-) -> DrawResult {
-    let positive = |s: &GridStat| pick(s).filter(|v| *v > 0.0);
-    let curves = curves(spread, &positive);
-    let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1));
-    let (Some(x), Some((lo, hi))) = (x_span(spread), canvas::span(ys)) else {
-        return canvas::note_panel(area, title, "n/a: no run has this figure");
-    };
-    let y_desc = format!("{y_desc}  (log scale)");
     let axes = Axes {
         title,
         x_desc: spread.x_field,
         y_desc: &y_desc,
     };
-    let y = canvas::log_axis(lo, hi);
-    let format = Some(canvas::log_label as fn(&f64) -> String);
-    canvas::panel(area, &axes, canvas::padded(x), y, format, &curves, &[])
+    let x = canvas::padded(x);
+    if log {
+        let format = Some(canvas::log_label as fn(&f64) -> String);
+        let y = canvas::log_axis(y.0, y.1);
+        canvas::panel(area, &axes, x, y, format, &curves, &[])
+    } else {
+        let y = canvas::padded(canvas::headroom(y, area, &curves));
+        canvas::panel(area, &axes, x, y, None, &curves, &[])
+    }
 }
 
 #[cfg(test)]
