@@ -489,7 +489,7 @@ mod tests {
         assert!(e.contains("model_changes[3]"), "{e}");
         let e = plan(&["controller.ekf.p0=five"]).unwrap_err();
         assert!(e.contains("controller.ekf.p0") && e.contains("five"), "{e}");
-        assert!(Axis::parse("controller.poles=[1,2]").is_err());
+        assert!(plan(&["controller.poles=[1,2]"]).is_err());
     }
 
     #[test]
