@@ -126,6 +126,7 @@ fn run(args: Args) -> Result<(), Failure> {
         )
     } else {
         run_folder::write_scenario(&out, &scenario, setup.seed)?;
+        bus::write_tool_config(&setup.run, &out)?;
         (
             run_folder::trace_writer(&out)?,
             run_folder::weights_writer(&out)?,

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use neuroadaptive::config::{MAX_TICKS, run_ticks};
-use neuroadaptive::process::bus::{self, RunName, Subscriber};
+use neuroadaptive::process::bus::{self, RunDescription, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::supervision::checkpoints::CheckpointKeeper;
 use neuroadaptive::process::supervision::report::{add_supervisor_fields, print_human_summary};
@@ -47,6 +47,15 @@ const EXIT_INTERRUPTED: u8 = 130;
 /// At the end, how long attached monitors get to leave before the run's files are removed.
 const MONITOR_GRACE: Duration = Duration::from_millis(1500);
 
+/// "plant (pid 12), logger (pid 13)".
+fn describe_nodes(nodes: &[(String, u32)]) -> String {
+    let named: Vec<String> = nodes
+        .iter()
+        .map(|(name, pid)| format!("{name} (pid {pid})"))
+        .collect();
+    named.join(", ")
+}
+
 /// Monitors leave by themselves once the run has ended; give them a moment before the run's
 /// files are removed from under them.
 fn wait_for_monitors_to_leave(run: &RunName) {
@@ -70,19 +79,20 @@ fn run(args: Args) -> Result<u8, Failure> {
         }
         scenario.timing.duration_s = duration;
     }
-    let alive = bus::alive_nodes(&run)?;
-    if !alive.is_empty() {
-        let who: Vec<String> = alive
-            .iter()
-            .map(|(name, pid)| format!("{name} (pid {pid})"))
-            .collect();
+    // Only the run's own processes count: a tool or a script that attached early does not.
+    let running = bus::run_process_nodes(&run)?;
+    if !running.is_empty() {
         return Err(Failure::runtime(format!(
             "run `{run}` is already running: {}; pick another --run",
-            who.join(", ")
+            describe_nodes(&running)
         )));
     }
-    // A previous run of this name may have been killed: clear what it left.
-    let stale = bus::cleanup_dead_nodes(&run)? + bus::remove_run_files(&run)?;
+    // A previous run of this name may have been killed: clear what it left. Files are removed
+    // wholesale only when no program at all is attached (another one's files stay its own).
+    let mut stale = bus::cleanup_dead_nodes(&run)?;
+    if bus::alive_nodes(&run)?.is_empty() {
+        stale += bus::remove_run_files(&run)?;
+    }
     if stale > 0 {
         eprintln!("supervisor: removed {stale} stale resource(s) of an earlier run `{run}`");
     }
@@ -96,7 +106,17 @@ fn run(args: Args) -> Result<u8, Failure> {
     let config = out.join(run_folder::SCENARIO_FILE);
 
     let node = bus::node(&run, "supervisor")?;
-    let services = bus::create_services(&node)?;
+    let services = bus::create_services(
+        &node,
+        &RunDescription {
+            run: run.to_string(),
+            scenario: args.config.display().to_string(),
+            seed: scenario.seed,
+            period_s: scenario.timing.period_s,
+            lockstep: args.lockstep,
+            controller: scenario.controller.kind.as_str(),
+        },
+    )?;
     let statuses = Subscriber::open(&node, &bus::STATUS)?;
     let mode = if args.lockstep {
         "lockstep"
@@ -137,7 +157,16 @@ fn run(args: Args) -> Result<u8, Failure> {
     drop((statuses, services, node));
     wait_for_monitors_to_leave(&run);
     let _ = bus::cleanup_dead_nodes(&run);
-    bus::remove_run_files(&run)?;
+    let still_attached = bus::alive_nodes(&run)?;
+    if still_attached.is_empty() {
+        bus::remove_run_files(&run)?;
+    } else {
+        // Their files are theirs; iceoryx2 removes the services when the last of them leaves.
+        eprintln!(
+            "supervisor: {} still attached to run `{run}`; leaving its files to them",
+            describe_nodes(&still_attached)
+        );
+    }
     let summary = add_supervisor_fields(&out, &set, &restarts)?;
     let elapsed = started.elapsed().as_secs_f64();
     match ending? {

@@ -16,6 +16,9 @@ pub const MAX_TICKS: u64 = 10_000_000;
 pub const MAX_PERIOD_S: f64 = 60.0;
 /// Longest lockstep timeout accepted, in seconds.
 pub const MAX_LOCKSTEP_TIMEOUT_S: f64 = 3600.0;
+/// Largest covariance P the EKF may hold (64 MiB: a ≤ 2896 weights, e.g. hidden_f ≤ 412 with
+/// hidden_g = 1). Larger networks are refused by the config instead of exhausting memory.
+pub const MAX_COVARIANCE_BYTES: usize = 64 << 20;
 
 /// The ticks of a run of `duration_s` at `period_s`, if that is a valid run length: finite, at
 /// least one period and at most [`MAX_TICKS`] periods.
@@ -207,6 +210,19 @@ pub struct NetworkConfig {
     pub initial_weight_sigma: f64,
 }
 
+impl NetworkConfig {
+    /// a, the number of estimated weights: 7 per sigmoid of NN_f, 9 per sigmoid of NN_G
+    /// (eq 18; `paper::networks::ErrorModelNetworks::weight_count` computes the same, tested).
+    pub fn weight_count(&self) -> usize {
+        7 * self.hidden_f + 9 * self.hidden_g
+    }
+
+    /// Bytes of the EKF's covariance P (a × a f64).
+    pub fn covariance_bytes(&self) -> usize {
+        self.weight_count().pow(2) * std::mem::size_of::<f64>()
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EkfConfig {
@@ -376,6 +392,19 @@ impl Scenario {
         let n = &c.network;
         check_count("controller.network.hidden_f", n.hidden_f)?;
         check_count("controller.network.hidden_g", n.hidden_g)?;
+        let p_bytes = n.covariance_bytes();
+        check(
+            "controller.network.hidden_f",
+            n.hidden_f,
+            p_bytes <= MAX_COVARIANCE_BYTES,
+            &format!(
+                "with hidden_g = {} the EKF's P would take {} MiB (a = 7 hidden_f + 9 hidden_g = {} weights, P is a × a f64); at most {} MiB",
+                n.hidden_g,
+                p_bytes >> 20,
+                n.weight_count(),
+                MAX_COVARIANCE_BYTES >> 20
+            ),
+        )?;
         non_negative(
             "controller.network.initial_weight_sigma",
             n.initial_weight_sigma,

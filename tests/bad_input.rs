@@ -639,3 +639,38 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
     let exit = common::wait_bounded(&mut controller, TIMEOUT, "controller");
     assert!(exit.success(), "{:?}", test.log("controller"));
 }
+
+#[test]
+fn networks_whose_covariance_would_exceed_the_bound_are_refused_with_the_field_named() {
+    // a = 7·412 + 9·1 = 2893 weights: P takes 63.9 MiB, just within the bound.
+    let largest = PAPER_TEXT.replace("hidden_f = 18", "hidden_f = 412");
+    assert!(Scenario::from_toml(&largest, Path::new("big.toml")).is_ok());
+    // a = 7·1000 + 9·1 = 7009: P would take 374 MiB.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("huge.toml");
+    std::fs::write(
+        &config,
+        PAPER_TEXT.replace("hidden_f = 18", "hidden_f = 1000"),
+    )
+    .unwrap();
+    let out = run_bounded(
+        binary("sim")
+            .arg(&config)
+            .arg("--out")
+            .arg(dir.path().join("run")),
+        TIMEOUT,
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    for expected in [
+        "huge.toml",
+        "controller.network.hidden_f",
+        "1000",
+        "374 MiB",
+        "at most 64 MiB",
+    ] {
+        assert!(stderr.contains(expected), "{expected} missing: {stderr}");
+    }
+    assert!(!dir.path().join("run").exists(), "nothing was run");
+}

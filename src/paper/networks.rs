@@ -122,6 +122,21 @@ impl ModelEstimate {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_config_counts_the_weights_as_the_networks_do() {
+        for (hidden_f, hidden_g) in [(18, 1), (1, 1), (412, 3)] {
+            let config = crate::config::NetworkConfig {
+                hidden_f,
+                hidden_g,
+                initial_weight_sigma: 0.01,
+            };
+            assert_eq!(
+                config.weight_count(),
+                ErrorModelNetworks::new(hidden_f, hidden_g).weight_count()
+            );
+        }
+    }
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -16,6 +16,9 @@ use iceoryx2::prelude::*;
 
 use crate::wire::samples;
 
+mod attributes;
+pub use attributes::{RunDescription, ServiceInfo};
+
 /// The run name `--run` defaults to.
 pub const DEFAULT_RUN: &str = "main";
 
@@ -27,6 +30,8 @@ pub const MAX_NODES: usize = 24;
 /// Samples a subscriber can hold before the oldest is overwritten: 10 s of ticks in real time;
 /// in lockstep the plant keeps within half of it of the logger (`LOGGER_PROGRESS`).
 pub const SUBSCRIBER_BUFFER: usize = 1024;
+/// The shortest timeout a listener wait can take (the socket's resolution).
+const SHORTEST_WAIT: Duration = Duration::from_micros(1);
 /// How many ticks a lockstep plant may run ahead of the logger's progress.
 pub const LOGGER_WINDOW: u64 = SUBSCRIBER_BUFFER as u64 / 2;
 
@@ -88,6 +93,35 @@ pub fn config(run: &RunName) -> Result<Config, BusError> {
     Ok(config)
 }
 
+/// Where the transport's own tools (the `iox2` command line) look for their configuration,
+/// relative to the directory they run in: a run folder holds its run's, so that
+/// `cd RUNFOLDER && iox2 service list` shows that run.
+pub const TOOL_CONFIG_FILE: &str = "config/iceoryx2.toml";
+
+/// The run's iceoryx2 configuration as a config file, whole (prefix, root path and every other
+/// setting exactly as the processes use them).
+pub fn tool_config_text(run: &RunName) -> Result<String, BusError> {
+    let settings =
+        toml::to_string(&config(run)?).map_err(|e| bus_error(format!("config of run {run}"), e))?;
+    Ok(format!(
+        "# iceoryx2 configuration of run `{run}`, written when the run started. Tools of iceoryx2\n\
+         # run in this folder use it: `iox2 service list`, `iox2 service details SERVICE`,\n\
+         # `iox2 service hz SERVICE`, `iox2 service subscribe SERVICE`, `iox2 node list`.\n\n{settings}"
+    ))
+}
+
+/// Writes [`TOOL_CONFIG_FILE`] into the run folder `dir`.
+pub fn write_tool_config(run: &RunName, dir: &std::path::Path) -> std::io::Result<()> {
+    let path = dir.join(TOOL_CONFIG_FILE);
+    let text = tool_config_text(run).map_err(std::io::Error::other)?;
+    let in_path =
+        |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
+    if let Some(folder) = path.parent() {
+        std::fs::create_dir_all(folder).map_err(in_path)?;
+    }
+    std::fs::write(&path, text).map_err(in_path)
+}
+
 /// A node of the run. Signal handling is left to the process (ctrlc), see `../shared/notes`.
 pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
     // iceoryx2 warns on stderr when it cleans up after a dead node, which a supervised restart
@@ -121,40 +155,88 @@ pub fn wait_for_wakeup(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Re
         .map_err(|e| bus_error("waiting on a waitset", e))
 }
 
-/// One topic: its service name, payload type and how many may publish.
+/// One topic: its service name, payload type, how many may publish, and what it says about
+/// itself to the transport's tools (`iox2 service details`).
 pub struct Topic<T> {
     pub name: &'static str,
     pub max_publishers: usize,
+    /// What the samples are, who sends them and who reads them.
+    pub about: &'static str,
+    /// The payload's fields in memory order with types and units (a test checks the sizes).
+    pub layout: &'static str,
     _payload: std::marker::PhantomData<T>,
 }
 
-impl<T> Topic<T> {
-    const fn new(name: &'static str, max_publishers: usize) -> Self {
+impl<T: ZeroCopySend> Topic<T> {
+    const fn new(
+        name: &'static str,
+        max_publishers: usize,
+        about: &'static str,
+        layout: &'static str,
+    ) -> Self {
         Topic {
             name,
             max_publishers,
+            about,
+            layout,
             _payload: std::marker::PhantomData,
         }
+    }
+
+    fn info(&self) -> ServiceInfo {
+        ServiceInfo::samples::<T>(self.about, self.layout)
     }
 }
 
 /// q_k from the plant.
-pub const POSE: Topic<samples::Pose> = Topic::new("neuroadaptive/pose", 1);
+pub const POSE: Topic<samples::Pose> = Topic::new(
+    "neuroadaptive/pose",
+    1,
+    "pose q_k of the simulated unicycle (wheeled robot) at the start of tick k; sent by the plant once per tick; read by controller, reference, logger, monitors",
+    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m]; y f64 [m]; theta f64 [rad]; command_latency_ns u64 (previous tick's round trip); deadline_misses u64 (so far); flags u32; _pad u32",
+);
 /// Reference sample k, one tick ahead, from the reference generator.
-pub const REFERENCE: Topic<samples::Reference> = Topic::new("neuroadaptive/reference", 1);
+pub const REFERENCE: Topic<samples::Reference> = Topic::new(
+    "neuroadaptive/reference",
+    1,
+    "reference sample k of the figure-of-eight to track, eq (37); sent by the reference generator one tick ahead (on pose k-1); read by controller, logger, monitors",
+    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m]; y f64 [m]; theta f64 [rad]; v f64 [m/s]; w f64 [rad/s]",
+);
 /// u_k to the plant: exactly one publisher may command it.
-pub const COMMAND: Topic<samples::Command> = Topic::new("neuroadaptive/command", 1);
+pub const COMMAND: Topic<samples::Command> = Topic::new(
+    "neuroadaptive/command",
+    1,
+    "command u_k = (v, w) for the robot over [k, k+1); sent by the controller on pose k (exactly one publisher may command the plant); read by plant and logger",
+    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); v f64 [m/s]; w f64 [rad/s]; flags u32 (bit 5: diverged, the run stops); _pad u32",
+);
 /// The controller's report of each tick.
-pub const STATUS: Topic<samples::Status> = Topic::new("neuroadaptive/status", 1);
+pub const STATUS: Topic<samples::Status> = Topic::new(
+    "neuroadaptive/status",
+    1,
+    "what the controller computed on tick k: tracking errors, command, EKF state, timings; sent by the controller after each command; read by logger, supervisor, monitors",
+    "tick u64; stamp_ns u64; pose_stamp_ns u64; e [f64; 3] (m, m, rad); v f64; w f64; p_mean_diag f64; weight_min f64; weight_max f64; tracked_weights [f64; 3]; compute_ns u64; deferred_ns u64; rejected_inputs u64; flags u32; _pad u32",
+);
 /// Where the run is (running, finished, ...), from the plant.
-pub const RUN_STATE: Topic<samples::RunState> = Topic::new("neuroadaptive/run_state", 1);
+pub const RUN_STATE: Topic<samples::RunState> = Topic::new(
+    "neuroadaptive/run_state",
+    1,
+    "where the run is: sent by the plant at the start, once a second and at the end; everyone reads it to know when to stop",
+    "stamp_ns u64; last_tick u64; ticks_planned u64; deadline_misses u64; state u32 (1 running, 2 finished, 3 diverged, 4 interrupted, 5 failed); _pad u32",
+);
 
 /// The logger's progress, which paces a lockstep plant.
-pub const LOGGER_PROGRESS: Topic<samples::LoggerProgress> =
-    Topic::new("neuroadaptive/logger_progress", 1);
+pub const LOGGER_PROGRESS: Topic<samples::LoggerProgress> = Topic::new(
+    "neuroadaptive/logger_progress",
+    1,
+    "the newest tick the logger has taken in; a lockstep plant keeps within 512 ticks of it so the logger loses no sample",
+    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending)",
+);
 
 /// Estimator checkpoints from the controller; the supervisor keeps the latest for a restart.
 pub const CHECKPOINT: &str = "neuroadaptive/checkpoint";
+/// What the checkpoint service says about itself.
+const CHECKPOINT_ABOUT: &str = "estimator checkpoint: the adaptive controller's network weights z and covariance P, every supervision.checkpoint_every_ticks ticks; the supervisor keeps the latest and hands it to a restarted controller";
+const CHECKPOINT_LAYOUT: &str = "user header: tick u64; stamp_ns u64; v f64; w f64 (the command sent on that tick). payload: [f64]: the weights z, then P's upper triangle row by row";
 
 type PubSub<T> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
@@ -170,58 +252,45 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
         .map_err(|e| bus_error(format!("service name {name}"), e))
 }
 
-fn open_pubsub<T: Debug + Copy + ZeroCopySend + 'static>(
+type PubSubBuilder<T> = iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>;
+type EventBuilder = iceoryx2::service::builder::event::Builder<ipc::Service>;
+type CheckpointBuilder = iceoryx2::service::builder::publish_subscribe::Builder<
+    [f64],
+    samples::CheckpointHeader,
+    ipc::Service,
+>;
+
+/// The settings of a topic's publish-subscribe service (on open, they must match).
+fn pubsub_builder<T: Debug + Copy + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     topic: &Topic<T>,
-) -> Result<PubSub<T>, BusError> {
-    node.service_builder(&service_name(topic.name)?)
+) -> Result<PubSubBuilder<T>, BusError> {
+    Ok(node
+        .service_builder(&service_name(topic.name)?)
         .publish_subscribe::<T>()
         .max_publishers(topic.max_publishers)
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(MAX_NODES)
         .history_size(1)
         .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| bus_error(format!("opening service {}", topic.name), e))
+        .enable_safe_overflow(true))
 }
 
-fn open_event<T>(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<EventService, BusError> {
-    node.service_builder(&service_name(topic.name)?)
+/// The settings of a topic's event service.
+fn event_builder<T>(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<EventBuilder, BusError> {
+    Ok(node
+        .service_builder(&service_name(topic.name)?)
         .event()
         .max_notifiers(topic.max_publishers + 1)
         .max_listeners(MAX_SUBSCRIBERS)
-        .max_nodes(MAX_NODES)
-        .open_or_create()
-        .map_err(|e| bus_error(format!("opening event service {}", topic.name), e))
-}
-
-/// Creates (or opens) every service of the run with its limits: what the supervisor does first.
-pub fn create_services(node: &Node<ipc::Service>) -> Result<ServiceHandles, BusError> {
-    Ok(ServiceHandles {
-        _pose: (open_pubsub(node, &POSE)?, open_event(node, &POSE)?),
-        _reference: (
-            open_pubsub(node, &REFERENCE)?,
-            open_event(node, &REFERENCE)?,
-        ),
-        _command: (open_pubsub(node, &COMMAND)?, open_event(node, &COMMAND)?),
-        _status: (open_pubsub(node, &STATUS)?, open_event(node, &STATUS)?),
-        _run_state: (
-            open_pubsub(node, &RUN_STATE)?,
-            open_event(node, &RUN_STATE)?,
-        ),
-        _checkpoint: open_checkpoint_service(node)?,
-        _logger_progress: (
-            open_pubsub(node, &LOGGER_PROGRESS)?,
-            open_event(node, &LOGGER_PROGRESS)?,
-        ),
-    })
+        .max_nodes(MAX_NODES))
 }
 
 /// Checkpoints: the controller and the supervisor (re-publishing the latest to a restarted
 /// controller) may publish; history 1, so a new subscriber gets the latest at once.
-fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointService, BusError> {
-    node.service_builder(&service_name(CHECKPOINT)?)
+fn checkpoint_builder(node: &Node<ipc::Service>) -> Result<CheckpointBuilder, BusError> {
+    Ok(node
+        .service_builder(&service_name(CHECKPOINT)?)
         .publish_subscribe::<[f64]>()
         .user_header::<samples::CheckpointHeader>()
         .max_publishers(2)
@@ -229,9 +298,108 @@ fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointServic
         .max_nodes(MAX_NODES)
         .history_size(1)
         .subscriber_max_buffer_size(1)
-        .enable_safe_overflow(true)
+        .enable_safe_overflow(true))
+}
+
+fn open_pubsub<T: Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    topic: &Topic<T>,
+) -> Result<PubSub<T>, BusError> {
+    pubsub_builder(node, topic)?
+        .open_or_create()
+        .map_err(|e| bus_error(format!("opening service {}", topic.name), e))
+}
+
+fn open_event<T>(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<EventService, BusError> {
+    event_builder(node, topic)?
+        .open_or_create()
+        .map_err(|e| bus_error(format!("opening event service {}", topic.name), e))
+}
+
+fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointService, BusError> {
+    checkpoint_builder(node)?
         .open_or_create()
         .map_err(|e| bus_error(format!("opening service {CHECKPOINT}"), e))
+}
+
+/// A service just created with the run's attributes, or, when some other program created it
+/// before the run (a tool waiting for it), the existing one opened as it is, without them.
+fn created_or_existing<S, E: Debug>(
+    name: &str,
+    created: Result<S, E>,
+    already_exists: impl FnOnce(&E) -> bool,
+    open: impl FnOnce() -> Result<S, BusError>,
+) -> Result<S, BusError> {
+    match created {
+        Ok(service) => Ok(service),
+        Err(e) if already_exists(&e) => {
+            eprintln!(
+                "supervisor: service {name} was created before the run by another program; it carries no description"
+            );
+            open()
+        }
+        Err(e) => Err(bus_error(format!("creating service {name}"), e)),
+    }
+}
+
+/// A topic's publish-subscribe and event services, created with the run's attributes.
+fn create_topic<T: Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    topic: &Topic<T>,
+    run: &RunDescription,
+) -> Result<(PubSub<T>, EventService), BusError> {
+    use iceoryx2::service::builder::event::EventCreateError;
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
+    let pubsub = created_or_existing(
+        topic.name,
+        pubsub_builder(node, topic)?.create_with_attributes(&run.attributes(&topic.info())?),
+        |e| matches!(e, PublishSubscribeCreateError::AlreadyExists),
+        || open_pubsub(node, topic),
+    )?;
+    let event = created_or_existing(
+        topic.name,
+        event_builder(node, topic)?
+            .create_with_attributes(&run.attributes(&ServiceInfo::wake_up(topic.name))?),
+        |e| matches!(e, EventCreateError::AlreadyExists),
+        || open_event(node, topic),
+    )?;
+    Ok((pubsub, event))
+}
+
+fn create_checkpoint_service(
+    node: &Node<ipc::Service>,
+    run: &RunDescription,
+) -> Result<CheckpointService, BusError> {
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
+    let info = ServiceInfo {
+        about: CHECKPOINT_ABOUT.to_string(),
+        sample_type: "[f64] slice with user header neuroadaptive.CheckpointHeader.v1 (32 bytes)"
+            .to_string(),
+        layout: CHECKPOINT_LAYOUT.to_string(),
+    };
+    created_or_existing(
+        CHECKPOINT,
+        checkpoint_builder(node)?.create_with_attributes(&run.attributes(&info)?),
+        |e| matches!(e, PublishSubscribeCreateError::AlreadyExists),
+        || open_checkpoint_service(node),
+    )
+}
+
+/// Creates every service of the run with its limits and its description: what the supervisor
+/// does first.
+pub fn create_services(
+    node: &Node<ipc::Service>,
+    run: &RunDescription,
+) -> Result<ServiceHandles, BusError> {
+    Ok(ServiceHandles {
+        _pose: create_topic(node, &POSE, run)?,
+        _reference: create_topic(node, &REFERENCE, run)?,
+        _command: create_topic(node, &COMMAND, run)?,
+        _status: create_topic(node, &STATUS, run)?,
+        _run_state: create_topic(node, &RUN_STATE, run)?,
+        _checkpoint: create_checkpoint_service(node, run)?,
+        _logger_progress: create_topic(node, &LOGGER_PROGRESS, run)?,
+    })
 }
 
 /// Publishes estimator checkpoints of a fixed length.
@@ -414,8 +582,14 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
     }
 
     /// Blocks until a wake-up arrives, `timeout` passes or a signal interrupts the wait,
-    /// consuming the wake-ups.
+    /// consuming the wake-ups. A timeout under a microsecond only polls: iceoryx2 hands it to the
+    /// socket in whole microseconds, where 0 means "no timeout" — a monitor or a plant whose
+    /// next deadline was a few ns away slept until the next sample, forever when none came,
+    /// deaf to SIGTERM (the signal restarts the receive).
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
+        if timeout < SHORTEST_WAIT {
+            return self.drain_events();
+        }
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
             Err(e) => Err(bus_error(format!("waiting on {}", self.name), e)),
@@ -448,6 +622,18 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
         CallbackProgression::Continue
     })
     .map_err(|e| bus_error(format!("listing the nodes of run {run}"), e))?;
+    Ok(alive)
+}
+
+/// Node names of a run's own processes. Only these make a run "running": a monitor, an `iox2`
+/// tool or some other program attached under the run's prefix does not.
+pub const RUN_PROCESS_NODES: [&str; 5] =
+    ["supervisor", "plant", "reference", "controller", "logger"];
+
+/// The run's own processes that are alive right now, as (name, pid).
+pub fn run_process_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
+    let mut alive = alive_nodes(run)?;
+    alive.retain(|(name, _)| RUN_PROCESS_NODES.contains(&name.as_str()));
     Ok(alive)
 }
 
@@ -535,6 +721,15 @@ mod tests {
             let error = RunName::new(bad).unwrap_err();
             assert!(error.contains("not valid"), "{error}");
         }
+    }
+
+    #[test]
+    fn the_tool_config_file_is_the_runs_own_configuration() {
+        let run = RunName::new("tools-7").unwrap();
+        let text = tool_config_text(&run).unwrap();
+        assert!(text.contains("prefix = \"na_tools-7_\""), "{text}");
+        let parsed: Config = toml::from_str(&text).expect("iceoryx2 reads it back");
+        assert_eq!(parsed, config(&run).unwrap());
     }
 
     #[test]

@@ -1,0 +1,121 @@
+//! What every service of a run says about itself: iceoryx2 attributes, stored in the service's
+//! static config when the supervisor creates it and shown by `iox2 service details`, so that
+//! someone who has never seen this project can tell what a service carries and which run it
+//! belongs to. iceoryx2 allows 8 attributes per service, values of up to 256 bytes.
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
+
+use super::{BusError, bus_error};
+
+/// The run a service belongs to, as the supervisor starts it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunDescription {
+    pub run: String,
+    /// The scenario file as given on the supervisor's command line.
+    pub scenario: String,
+    pub seed: u64,
+    pub period_s: f64,
+    pub lockstep: bool,
+    /// `adaptive` or `nominal`.
+    pub controller: &'static str,
+}
+
+/// What one service carries: what it is for, its payload type and the payload's fields.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceInfo {
+    pub about: String,
+    /// The payload's type name (with its layout version) and size.
+    pub sample_type: String,
+    /// The payload's fields in memory order, with types and units.
+    pub layout: String,
+}
+
+/// The attribute keys, in the order `iox2 service details` lists them.
+pub const KEYS: [&str; 8] = [
+    "about",
+    "sample_type",
+    "layout",
+    "run",
+    "scenario",
+    "seed",
+    "period",
+    "controller",
+];
+
+impl RunDescription {
+    /// The attributes of a service carrying `info` in this run.
+    pub fn attributes(&self, info: &ServiceInfo) -> Result<AttributeSpecifier, BusError> {
+        let controller = match self.controller {
+            "adaptive" => {
+                "adaptive: two MLPs learn the robot's kinematics on line, tuned by an EKF (Bugeja & Fabri 2005)"
+            }
+            "nominal" => {
+                "nominal: the same control law with the true nominal model, no learning (the baseline)"
+            }
+            other => other,
+        };
+        let period = if self.lockstep {
+            format!(
+                "{} s simulated per tick; lockstep: the loop runs as fast as it can",
+                self.period_s
+            )
+        } else {
+            format!("{} s per tick, real time", self.period_s)
+        };
+        let values = [
+            info.about.clone(),
+            info.sample_type.clone(),
+            info.layout.clone(),
+            format!(
+                "{} (iceoryx2 prefix na_{}_; a run of the neuroadaptive unicycle controller)",
+                self.run, self.run
+            ),
+            self.scenario.clone(),
+            self.seed.to_string(),
+            period,
+            controller.to_string(),
+        ];
+        let mut specifier = AttributeSpecifier::new();
+        for (key, value) in KEYS.iter().zip(values) {
+            let attribute_key: AttributeKey = (*key)
+                .try_into()
+                .map_err(|e| bus_error(format!("attribute key {key}"), e))?;
+            let attribute_value: AttributeValue = value
+                .as_str()
+                .try_into()
+                .map_err(|e| bus_error(format!("attribute {key} = {value:?}"), e))?;
+            specifier = specifier
+                .define(&attribute_key, &attribute_value)
+                .map_err(|e| bus_error(format!("attribute {key}"), e))?;
+        }
+        Ok(specifier)
+    }
+}
+
+impl ServiceInfo {
+    /// A publish-subscribe service of payload `T`.
+    pub fn samples<T: ZeroCopySend>(about: &str, layout: &str) -> Self {
+        // SAFETY: only reads the name; the derive in `wire::samples` upholds the trait's contract.
+        let type_name = unsafe { <T as ZeroCopySend>::type_name() };
+        ServiceInfo {
+            about: about.to_string(),
+            sample_type: format!(
+                "{type_name}: #[repr(C)] struct, {} bytes, native (x86-64: little-endian) byte order",
+                std::mem::size_of::<T>()
+            ),
+            layout: layout.to_string(),
+        }
+    }
+
+    /// The event service that wakes the subscribers of the publish-subscribe service `name`.
+    pub fn wake_up(name: &str) -> Self {
+        ServiceInfo {
+            about: format!(
+                "wake-up for {name}: its publisher notifies after each sample, so subscribers sleep instead of polling"
+            ),
+            sample_type: "none: an event service (no payload)".to_string(),
+            layout: format!("event id 0: a sample was published on {name}"),
+        }
+    }
+}
