@@ -242,3 +242,48 @@ pub fn send_signal(pid: u32, signal: i32) {
     let result = unsafe { libc::kill(pid as libc::pid_t, signal) };
     assert_eq!(result, 0, "kill({pid}, {signal}) failed");
 }
+
+/// The version of the upstream iceoryx2 command line the tests use (the transport's own).
+pub const IOX2_CLI_VERSION: &str = "0.10.0";
+
+/// The upstream iceoryx2 command line (`iox2`, crate iceoryx2-cli) in `target/tools/bin`,
+/// installed there on first use exactly as `.ci/install-tools` does (`IOX2` overrides the path).
+/// Panics, saying how to install it, when it is absent and cannot be installed: a test of the
+/// transport's tools must not pass without them.
+pub fn iox2() -> Command {
+    let path = std::env::var_os("IOX2")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_file("target/tools/bin/iox2"));
+    if !path.is_file() && std::env::var_os("IOX2").is_none() {
+        install_iox2();
+    }
+    assert!(
+        path.is_file(),
+        "{} not found: install the iceoryx2 command line with \
+         `cargo install --locked --root target/tools iceoryx2-cli --version {IOX2_CLI_VERSION}` \
+         (what .ci/install-tools does), or point IOX2 at an iox2 binary",
+        path.display()
+    );
+    let mut command = Command::new(&path);
+    // `iox2 service` runs the `iox2-service` next to it.
+    if let Some(dir) = path.parent() {
+        let search = std::env::var_os("PATH").unwrap_or_default();
+        let mut dirs = vec![dir.to_path_buf()];
+        dirs.extend(std::env::split_paths(&search));
+        command.env("PATH", std::env::join_paths(dirs).expect("a PATH"));
+    }
+    command
+}
+
+/// `cargo install --locked --root target/tools iceoryx2-cli --version IOX2_CLI_VERSION`
+/// (about 4 minutes once; its output goes to the test's stderr).
+fn install_iox2() {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["install", "--locked", "--root"])
+        .arg(repo_file("target/tools"))
+        .args(["iceoryx2-cli", "--version", IOX2_CLI_VERSION])
+        .stdout(Stdio::null())
+        .status();
+    eprintln!("installing iceoryx2-cli {IOX2_CLI_VERSION} into target/tools: {status:?}");
+}
