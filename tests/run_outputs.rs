@@ -91,6 +91,67 @@ fn assert_same(json: &serde_json::Value, expected: f64, what: &str) {
     }
 }
 
+/// `json[name]` is Foxglove's `{sec, nsec}` of `ns`, each part exact in JavaScript (< 2^53),
+/// and `json[name_ns]` the same instant as an integer.
+fn assert_exact_stamp(json: &serde_json::Value, name: &str, ns: u64) {
+    const JS_EXACT: u64 = 1 << 53;
+    let (sec, nsec) = (&json[name]["sec"], &json[name]["nsec"]);
+    let (sec, nsec) = (
+        sec.as_u64()
+            .unwrap_or_else(|| panic!("{name}.sec in {json}")),
+        nsec.as_u64()
+            .unwrap_or_else(|| panic!("{name}.nsec in {json}")),
+    );
+    assert!(sec < JS_EXACT && nsec < 1_000_000_000, "{json}");
+    assert_eq!(sec * 1_000_000_000 + nsec, ns, "{name} of {json}");
+    assert_eq!(json[format!("{name}_ns")].as_u64(), Some(ns), "{json}");
+}
+
+/// Stamps past 2^53 ns (CLOCK_MONOTONIC after about 104 days of uptime) come back exactly as
+/// `{sec, nsec}`; as a bare JSON number a JavaScript tool would round them.
+#[test]
+fn run_mcap_stamps_are_exact_past_two_to_the_53() {
+    use neuroadaptive::run::mcap_log::{McapLog, Stamps};
+    use neuroadaptive::wire::samples::{Pose, RunState, Status};
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = neuroadaptive::config::Scenario::load(&repo_file("configs/paper.toml")).unwrap();
+    let far = (1u64 << 53) + 987_654_321;
+    assert_ne!(far as f64 as u64, far, "a double cannot hold this stamp");
+    let mut log = McapLog::create(
+        &dir.path().join("run.mcap"),
+        &scenario,
+        0,
+        Stamps::Monotonic,
+    )
+    .unwrap();
+    log.write(&Pose {
+        tick: 1,
+        stamp_ns: far,
+        ..Pose::default()
+    })
+    .unwrap();
+    log.write(&Status {
+        tick: 1,
+        stamp_ns: far + 3,
+        pose_stamp_ns: far,
+        ..Status::default()
+    })
+    .unwrap();
+    log.write(&RunState {
+        stamp_ns: u64::MAX,
+        ..RunState::default()
+    })
+    .unwrap();
+    log.finish().unwrap();
+    let messages = mcap_messages(dir.path());
+    let times: Vec<u64> = messages.iter().map(|m| m.log_time).collect();
+    assert_eq!(times, [far, far + 3, u64::MAX]);
+    for m in &messages {
+        assert_exact_stamp(&m.json, "stamp", m.log_time);
+    }
+    assert_exact_stamp(&messages[1].json, "pose_stamp", far);
+}
+
 /// Every row of trace.csv is in run.mcap as one message per channel, with the same numbers.
 fn assert_mcap_matches_trace(dir: &Path, final_state: &str) {
     let rows = trace(dir);
@@ -100,6 +161,7 @@ fn assert_mcap_matches_trace(dir: &Path, final_state: &str) {
         assert_eq!(m.schema_encoding, "jsonschema");
         assert_eq!(m.message_encoding, "json");
         assert_eq!(m.log_time, m.publish_time);
+        assert_exact_stamp(&m.json, "stamp", m.log_time);
         by_topic.entry(m.topic.as_str()).or_default().push(m);
     }
     let counts: BTreeMap<&str, usize> = by_topic.iter().map(|(t, m)| (*t, m.len())).collect();

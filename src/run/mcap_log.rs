@@ -7,6 +7,9 @@
 //! padding; arrays are split into named fields (`e1`, `e2`, `e3`; the tracked weights under
 //! the names of `weights.csv`). Non-finite numbers (NaN for the nominal controller's estimator
 //! fields) are JSON `null`. Log and publish time of a message are the sample's `stamp_ns`.
+//! Every ns stamp is written twice: as the integer `stamp_ns` (exact for Rust, Python, C++;
+//! kept for compatibility) and as `stamp: {sec, nsec}`, Foxglove's time type, exact in
+//! JavaScript tools too (a JSON number past 2^53 loses its last digits there).
 //!
 //! [`McapLog`] takes samples one at a time as they arrive (the logger process) and keeps no
 //! more than the chunk mcap is filling. [`write_run`] writes an in-process run of `sim`, whose
@@ -34,6 +37,15 @@ pub enum Value {
     Count(u64),
     Number(f64),
     Text(&'static str),
+    /// A CLOCK_MONOTONIC (or simulated) instant in ns, written as Foxglove's time type
+    /// `{"sec": u32-range integer, "nsec": 0..1e9}`: both parts stay below 2^53, so JavaScript
+    /// tools read it exactly (a bare ns count past 2^53 ≈ 104 days of uptime would be rounded).
+    Time(u64),
+}
+
+/// Splits a ns instant into Foxglove's `{sec, nsec}`.
+pub fn sec_nsec(ns: u64) -> (u64, u64) {
+    (ns / 1_000_000_000, ns % 1_000_000_000)
 }
 
 /// A sample that can be logged: its channel and its fields, in the order of the struct.
@@ -57,6 +69,7 @@ impl LogSample for Pose {
         vec![
             ("tick", Count(self.tick)),
             ("stamp_ns", Count(self.stamp_ns)),
+            ("stamp", Time(self.stamp_ns)),
             ("x", Number(self.x)),
             ("y", Number(self.y)),
             ("theta", Number(self.theta)),
@@ -79,6 +92,7 @@ impl LogSample for Reference {
         vec![
             ("tick", Count(self.tick)),
             ("stamp_ns", Count(self.stamp_ns)),
+            ("stamp", Time(self.stamp_ns)),
             ("x", Number(self.x)),
             ("y", Number(self.y)),
             ("theta", Number(self.theta)),
@@ -100,6 +114,7 @@ impl LogSample for Command {
         vec![
             ("tick", Count(self.tick)),
             ("stamp_ns", Count(self.stamp_ns)),
+            ("stamp", Time(self.stamp_ns)),
             ("v", Number(self.v)),
             ("w", Number(self.w)),
             ("flags", Count(self.flags.into())),
@@ -121,7 +136,9 @@ impl LogSample for Status {
         vec![
             ("tick", Count(self.tick)),
             ("stamp_ns", Count(self.stamp_ns)),
+            ("stamp", Time(self.stamp_ns)),
             ("pose_stamp_ns", Count(self.pose_stamp_ns)),
+            ("pose_stamp", Time(self.pose_stamp_ns)),
             ("e1", Number(self.e[0])),
             ("e2", Number(self.e[1])),
             ("e3", Number(self.e[2])),
@@ -153,6 +170,7 @@ impl LogSample for RunState {
         use Value::*;
         vec![
             ("stamp_ns", Count(self.stamp_ns)),
+            ("stamp", Time(self.stamp_ns)),
             ("last_tick", Count(self.last_tick)),
             ("ticks_planned", Count(self.ticks_planned)),
             ("deadline_misses", Count(self.deadline_misses)),
@@ -183,6 +201,16 @@ fn schema<S: LogSample>() -> serde_json::Value {
                     "description": "null when not a finite number (NaN)"
                 }),
                 Value::Text(_) => serde_json::json!({ "type": "string" }),
+                Value::Time(_) => serde_json::json!({
+                    "type": "object",
+                    "title": "time",
+                    "description": "the ns stamp as Foxglove's time: sec * 1e9 + nsec, exact in JavaScript",
+                    "properties": {
+                        "sec": { "type": "integer", "minimum": 0 },
+                        "nsec": { "type": "integer", "minimum": 0, "maximum": 999_999_999 },
+                    },
+                    "required": ["sec", "nsec"],
+                }),
             };
             (name.to_string(), kind)
         })
@@ -208,6 +236,10 @@ impl Serialize for Message<'_> {
                 Value::Count(n) => map.serialize_entry(name, n)?,
                 Value::Number(x) => map.serialize_entry(name, x)?,
                 Value::Text(s) => map.serialize_entry(name, s)?,
+                Value::Time(ns) => {
+                    let (sec, nsec) = sec_nsec(*ns);
+                    map.serialize_entry(name, &serde_json::json!({ "sec": sec, "nsec": nsec }))?
+                }
             }
         }
         map.end()
@@ -455,9 +487,13 @@ mod tests {
             ("x", Value::Number(0.1)),
             ("p", Value::Number(f64::NAN)),
             ("s", Value::Text("finished")),
+            ("t", Value::Time((1 << 53) + 1)),
         ];
         let text = serde_json::to_string(&Message(&fields)).expect("serialises");
-        assert_eq!(text, r#"{"tick":3,"x":0.1,"p":null,"s":"finished"}"#);
+        assert_eq!(
+            text,
+            r#"{"tick":3,"x":0.1,"p":null,"s":"finished","t":{"sec":9007199,"nsec":254740993}}"#
+        );
     }
 
     #[test]
