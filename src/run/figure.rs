@@ -5,6 +5,7 @@
 //! plotters' pure-Rust `ab_glyph` path from DejaVu Sans embedded in the binary
 //! (`assets/fonts/`), so a figure renders the same on a machine without any system font.
 
+mod band;
 mod canvas;
 mod run;
 mod sweep;

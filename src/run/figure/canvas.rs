@@ -16,7 +16,12 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
-pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+use super::band::Band;
+
+/// Rows drawn at a time (the figure is drawn once per band: a small buffer, not the whole picture).
+const BAND_ROWS: u32 = 320;
+
+pub type Area<'a> = DrawingArea<Band<'a>, Shift>;
 pub type DrawResult = Result<(), Box<dyn Error>>;
 /// A point of the bitmap, x right and y down.
 type Pixel = (i32, i32);
@@ -63,21 +68,15 @@ pub fn bold(size: f64) -> TextStyle<'static> {
     TextStyle::from((FAMILY, size, FontStyle::Bold).into_font()).color(&INK)
 }
 
-/// Draws a `width` × `height` picture with `draw` on white and writes it to `path` as an RGB PNG.
+/// Draws a `width` × `height` picture with `draw` on white and writes it to `path` as an RGB PNG,
+/// band by band ([`BAND_ROWS`] rows each, `draw` is called once per band).
 pub fn write_png(
     path: &Path,
     (width, height): (u32, u32),
-    draw: impl FnOnce(&Area) -> DrawResult,
+    draw: impl Fn(&Area) -> DrawResult,
 ) -> io::Result<()> {
     register_fonts()?;
     let drawing_failed = |e: Box<dyn Error>| io::Error::other(format!("drawing failed: {e}"));
-    let mut pixels = vec![0u8; width as usize * height as usize * 3];
-    {
-        let root = BitMapBackend::with_buffer(&mut pixels, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| drawing_failed(e.into()))?;
-        draw(&root).map_err(drawing_failed)?;
-        root.present().map_err(|e| drawing_failed(e.into()))?;
-    }
     let in_path = |e: png::EncodingError| io::Error::other(format!("{}: {e}", path.display()));
     let file = File::create(path)
         .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
@@ -89,8 +88,26 @@ pub fn write_png(
     encoder.set_deflate_compression(png::DeflateCompression::Level(3));
     encoder.set_filter(png::Filter::Adaptive);
     let mut writer = encoder.write_header().map_err(in_path)?;
-    writer.write_image_data(&pixels).map_err(in_path)?;
-    writer.finish().map_err(in_path)
+    let mut stream = writer.stream_writer().map_err(in_path)?;
+    let mut pixels = Vec::new();
+    for top in (0..height).step_by(BAND_ROWS as usize) {
+        let rows = BAND_ROWS.min(height - top);
+        pixels.clear();
+        pixels.resize(width as usize * rows as usize * 3, 0u8);
+        {
+            let band = Band {
+                inner: BitMapBackend::with_buffer(&mut pixels, (width, rows)),
+                top: top as i32,
+                size: (width, height),
+            };
+            let root = band.into_drawing_area();
+            root.fill(&WHITE).map_err(|e| drawing_failed(e.into()))?;
+            draw(&root).map_err(drawing_failed)?;
+            root.present().map_err(|e| drawing_failed(e.into()))?;
+        }
+        io::Write::write_all(&mut stream, &pixels)?;
+    }
+    stream.finish().map_err(in_path)
 }
 
 /// How a curve is drawn.
