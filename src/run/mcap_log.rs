@@ -255,6 +255,9 @@ pub enum Stamps {
     Simulated,
 }
 
+/// Uncompressed bytes of one MCAP chunk.
+const CHUNK_BYTES: u64 = 256 * 1024;
+
 struct Channel {
     id: u16,
     sequence: u32,
@@ -277,7 +280,11 @@ impl McapLog {
         let options = mcap::WriteOptions::new()
             .library(concat!("neuroadaptive ", env!("CARGO_PKG_VERSION")))
             // Compress in the calling thread: sweeps already run one log per core.
-            .compression_threads(0);
+            .compression_threads(0)
+            // Memory: 256 KiB chunks (mcap's default is 1 MiB, held uncompressed) and zstd
+            // level 1 (a 512 KiB window, not level 3's 2 MiB): about 3 MiB less in the logger.
+            .chunk_size(Some(CHUNK_BYTES))
+            .compression_level(1);
         let writer = options
             .create(BufWriter::new(file))
             .map_err(|e| in_file(path, e))?;
