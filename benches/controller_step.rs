@@ -1,7 +1,11 @@
-//! One adaptive controller step (EKF update + networks + law, a = 135) on realistic, changing
-//! inputs, and a whole 25 s in-process run of the paper's scenario.
+//! One adaptive controller step (estimator update + networks + law, a = 135) on realistic,
+//! changing inputs, split into its critical path (`Controller::step`: pose in, command out) and
+//! its deferred work (`Controller::finish_tick`: the EKF's pass over P, or the UKF's sigma points),
+//! for the paper's EKF, the EKF with process noise and the square-root UKF; and a whole 25 s
+//! in-process run of the paper's scenario.
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use neuroadaptive::config::Scenario;
@@ -10,12 +14,13 @@ use neuroadaptive::paper::plant::Plant;
 use neuroadaptive::paper::reference::ReferenceGenerator;
 use neuroadaptive::run::sim;
 
-fn paper() -> Scenario {
-    Scenario::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/configs/paper.toml"
-    )))
-    .expect("configs/paper.toml")
+fn scenario(file: &str) -> Scenario {
+    Scenario::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs")
+            .join(file),
+    )
+    .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A closed loop whose state the benchmark advances tick by tick, so each measured step sees new
@@ -39,23 +44,27 @@ impl Loop {
         l
     }
 
-    fn tick(&mut self) -> f64 {
-        let out = self
-            .controller
-            .step(&self.plant.pose(), &self.reference.next_sample());
+    /// One tick; returns the time of the critical path and of the deferred work.
+    fn tick(&mut self) -> (Duration, Duration) {
+        let (pose, sample) = (self.plant.pose(), self.reference.next_sample());
+        let start = Instant::now();
+        let out = std::hint::black_box(self.controller.step(&pose, &sample));
+        let critical = start.elapsed();
         self.plant.step(out.command);
+        let start = Instant::now();
         self.controller.finish_tick();
-        out.command.v
+        (critical, start.elapsed())
     }
 }
 
-fn controller_step(c: &mut Criterion) {
-    let scenario = paper();
+/// Times one part of the step (0: critical path, 1: deferred work, 2: both).
+fn bench_part(c: &mut Criterion, name: &str, file: &str, part: usize) {
+    let scenario = scenario(file);
     let mut looped = Loop::warmed_up(&scenario, 300);
     let mut ticks_on_trajectory = 0;
-    c.bench_function("adaptive_step_a135", |b| {
+    c.bench_function(name, |b| {
         b.iter_custom(|iters| {
-            let mut elapsed = std::time::Duration::ZERO;
+            let mut elapsed = Duration::ZERO;
             for _ in 0..iters {
                 // Restart (untimed) well before the trajectory ends, to stay in the normal regime.
                 if ticks_on_trajectory == 2000 {
@@ -63,17 +72,28 @@ fn controller_step(c: &mut Criterion) {
                     ticks_on_trajectory = 0;
                 }
                 ticks_on_trajectory += 1;
-                let start = std::time::Instant::now();
-                std::hint::black_box(looped.tick());
-                elapsed += start.elapsed();
+                let (critical, deferred) = looped.tick();
+                elapsed += [critical, deferred, critical + deferred][part];
             }
             elapsed
         })
     });
 }
 
+fn controller_step(c: &mut Criterion) {
+    bench_part(c, "adaptive_step_a135", "paper.toml", 2);
+    for (label, file) in [
+        ("ekf", "paper.toml"),
+        ("ekf_q", "paper-q.toml"),
+        ("ukf", "ukf.toml"),
+    ] {
+        bench_part(c, &format!("{label}_critical_path"), file, 0);
+        bench_part(c, &format!("{label}_deferred_work"), file, 1);
+    }
+}
+
 fn whole_run(c: &mut Criterion) {
-    let scenario = paper();
+    let scenario = scenario("paper.toml");
     c.bench_function("paper_run_2500_ticks", |b| {
         b.iter(|| sim::run(&scenario, 0).summary.bounded)
     });

@@ -77,6 +77,7 @@ fn echo_output(reference: &samples::Reference) -> ControlOutput {
         weight_min: f64::NAN,
         weight_max: f64::NAN,
         tracked_weights: [f64::NAN; 3],
+        t_hat_over_t: [f64::NAN; 2],
         flags: 0,
     }
 }
@@ -176,6 +177,7 @@ fn run(args: Args) -> Result<(), Failure> {
                 weight_min: out.weight_min,
                 weight_max: out.weight_max,
                 tracked_weights: out.tracked_weights,
+                t_hat_over_t: out.t_hat_over_t,
                 compute_ns: sent - started,
                 deferred_ns,
                 rejected_inputs: rejected,

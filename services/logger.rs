@@ -80,6 +80,7 @@ impl Recorder {
             &tick.row,
             Some((tick.status.weight_min, tick.status.weight_max)),
         );
+        self.summary.push_t_hat(tick.status.t_hat_over_t);
         self.compute.record_ns(tick.status.compute_ns);
         if let (Some(previous), false) = (self.last_pose_stamp, self.lockstep) {
             let deviation =

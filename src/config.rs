@@ -192,8 +192,69 @@ pub struct ControllerConfig {
     /// Closed-loop eigenvalues λ1, λ2, λ3 of eq (36), each strictly inside the unit circle.
     pub poles: [f64; 3],
     pub network: NetworkConfig,
+    /// Which filter tunes the weights (default: the paper's EKF).
+    #[serde(default)]
+    pub estimator: EstimatorKind,
     pub ekf: EkfConfig,
+    /// The unscented filter's tuning (used when `estimator = "ukf"`; optional, defaults below).
+    #[serde(default)]
+    pub ukf: UkfConfig,
     pub t_hat_guard: THatGuard,
+}
+
+/// The weight estimator of the adaptive controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    /// The paper's extended Kalman filter, eqs (28)-(32).
+    #[default]
+    Ekf,
+    /// A square-root unscented Kalman filter (van der Merwe & Wan 2001), the paper's future work.
+    Ukf,
+}
+
+impl EstimatorKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EstimatorKind::Ekf => "ekf",
+            EstimatorKind::Ukf => "ukf",
+        }
+    }
+}
+
+/// Square-root UKF for the weights: sigma-point spread and weights, P0, R and Q.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UkfConfig {
+    /// α, spread of the 2a+1 sigma points (default 1e-3).
+    pub alpha: f64,
+    /// β, weight of the mean's second-order term in P_yy (default 2, optimal for a Gaussian).
+    pub beta: f64,
+    /// κ, secondary scaling (default 0).
+    pub kappa: f64,
+    /// `P0 = p0 · I_a` (default 5, the paper's EKF value).
+    pub p0: f64,
+    /// The filter's R (default 1e-5).
+    pub measurement_noise_variance: f64,
+    /// Q = process_noise · I on the weights between updates (default 0).
+    pub process_noise: f64,
+    /// The innovation is taken about the sigma-point mean (true, the textbook) or about the
+    /// network's plain prediction that the control law acts on (false). Default true.
+    pub innovation_about_sigma_mean: bool,
+}
+
+impl Default for UkfConfig {
+    fn default() -> Self {
+        UkfConfig {
+            alpha: 1e-3,
+            beta: 2.0,
+            kappa: 0.0,
+            p0: 5.0,
+            measurement_noise_variance: 1e-5,
+            process_noise: 0.0,
+            innovation_about_sigma_mean: true,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -214,6 +275,9 @@ pub struct EkfConfig {
     pub p0: f64,
     /// The filter's measurement noise `R = measurement_noise_variance · I3` in eq (31).
     pub measurement_noise_variance: f64,
+    /// Q = process_noise · I added to P between updates (default 0: the paper's z_{k+1} = z_k).
+    #[serde(default)]
+    pub process_noise: f64,
 }
 
 /// Clamp of the estimated input gains `T̂_v = −ĝ11`, `T̂_w = −ĝ32` to `[min_factor·T, max_factor·T]`.
@@ -385,6 +449,27 @@ impl Scenario {
             "controller.ekf.measurement_noise_variance",
             c.ekf.measurement_noise_variance,
         )?;
+        non_negative("controller.ekf.process_noise", c.ekf.process_noise)?;
+        let u = &c.ukf;
+        check(
+            "controller.ukf.alpha",
+            u.alpha,
+            u.alpha.is_finite() && u.alpha > 0.0 && u.alpha <= 1.0,
+            "must be in (0, 1]",
+        )?;
+        non_negative("controller.ukf.beta", u.beta)?;
+        check(
+            "controller.ukf.kappa",
+            u.kappa,
+            u.kappa.is_finite() && u.alpha * u.alpha * (a_of(n) + u.kappa) > 0.0,
+            "must be finite with α²(a + κ) > 0 (a = the number of weights)",
+        )?;
+        positive("controller.ukf.p0", u.p0)?;
+        positive(
+            "controller.ukf.measurement_noise_variance",
+            u.measurement_noise_variance,
+        )?;
+        non_negative("controller.ukf.process_noise", u.process_noise)?;
         let g = &c.t_hat_guard;
         check(
             "controller.t_hat_guard.min_factor",
@@ -473,6 +558,11 @@ fn non_negative(field: &str, value: f64) -> Result<(), Invalid> {
         value.is_finite() && value >= 0.0,
         "must be a finite number >= 0",
     )
+}
+
+/// a, the number of weights of networks of these sizes (eq 18: 7 L_f + 9 L_G).
+fn a_of(n: &NetworkConfig) -> f64 {
+    (7 * n.hidden_f + 9 * n.hidden_g) as f64
 }
 
 fn check_count(field: &str, value: usize) -> Result<(), Invalid> {

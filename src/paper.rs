@@ -5,13 +5,15 @@
 //! - [`robot`]: kinematics and the discrete error model (eqs 1-7)
 //! - [`reference`](mod@reference): the figure of eight (eq 37), one step ahead
 //! - [`mlp`], [`networks`]: the sigmoidal MLPs and their Jacobians (eqs 8-27)
-//! - [`ekf`]: the weight estimator (eqs 28-32)
+//! - [`ekf`]: the weight estimator (eqs 28-32); [`ukf`]: the square-root UKF beyond the paper;
+//!   [`estimator`]: the choice between them
 //! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`streams`]: the seeded random streams; [`flags`]: the per-tick flag bits
 
 pub mod control;
 pub mod ekf;
+pub mod estimator;
 pub mod flags;
 pub mod mlp;
 pub mod networks;
@@ -19,3 +21,4 @@ pub mod plant;
 pub mod reference;
 pub mod robot;
 pub mod streams;
+pub mod ukf;

@@ -1,11 +1,13 @@
 //! The trajectory-tracking law (eqs 33-36), the paper's adaptive controller built on it by
-//! certainty equivalence (MLPs + EKF), and the non-adaptive baseline (Corradini et al. 2003).
+//! certainty equivalence (MLPs + EKF, or the UKF of [`crate::paper::ukf`]), and the non-adaptive
+//! baseline (Corradini et al. 2003).
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector3;
 use rand_distr::{Distribution, Normal};
 
 use crate::config::{ControllerKind, Scenario};
-use crate::paper::ekf::{EkfFault, WeightEkf};
+use crate::paper::ekf::EkfFault;
+use crate::paper::estimator::{ModelInputs, WeightEstimator};
 use crate::paper::flags;
 use crate::paper::networks::{Activations, ErrorModelNetworks, ModelEstimate};
 use crate::paper::reference::ReferenceSample;
@@ -99,6 +101,10 @@ pub struct ControlOutput {
     pub weight_max: f64,
     /// Three weights followed over time (the paper's Figure 1 (d)); NaN for the nominal controller.
     pub tracked_weights: [f64; 3],
+    /// The estimated input gains over T, [T̂_v/T, T̂_w/T] = [−ĝ11/T, −ĝ32/T] at x_k after this
+    /// tick's update, before the guard's clamp (1 for the exact nominal model; NaN for the
+    /// nominal controller).
+    pub t_hat_over_t: [f64; 2],
     /// Bits of [`crate::paper::flags`].
     pub flags: u32,
 }
@@ -130,20 +136,24 @@ impl NominalController {
 }
 
 /// The paper's controller: NN_f and NN_G estimate the error model on line, their weights tuned by
-/// the EKF every tick, and the law uses the estimates by certainty equivalence.
+/// the EKF (or the UKF) every tick, and the law uses the estimates by certainty equivalence.
 #[derive(Debug, Clone)]
 pub struct AdaptiveController {
     networks: ErrorModelNetworks,
-    ekf: WeightEkf,
+    estimator: WeightEstimator,
     gains: PoleGains,
     period: f64,
     t_hat_range: (f64, f64),
     /// Activations at this tick's inputs x_k, with the weights after this tick's update.
     activations: Activations,
+    /// Activations at the UKF's sigma points (the deferred work's own buffer).
+    sigma_activations: Activations,
     /// h(x_k, u_k, ẑ_{k+1}): the model's prediction of e_{k+1}, whose error is the next innovation.
     prediction: Option<Vector3<f64>>,
-    /// u_k, while the Jacobian for the next update has not been prepared yet.
-    unprepared_command: Option<Vector2<f64>>,
+    /// x_k and u_k, while the next update has not been prepared yet.
+    unprepared: Option<ModelInputs>,
+    /// [T̂_v/T, T̂_w/T] of the last step, before the clamp.
+    t_hat_over_t: [f64; 2],
 }
 
 impl AdaptiveController {
@@ -160,7 +170,7 @@ impl AdaptiveController {
         let period = scenario.timing.period_s;
         AdaptiveController {
             networks,
-            ekf: WeightEkf::new(z0, c.ekf.p0, c.ekf.measurement_noise_variance),
+            estimator: WeightEstimator::new(z0, c),
             gains: PoleGains::from_poles(c.poles),
             period,
             t_hat_range: (
@@ -168,28 +178,30 @@ impl AdaptiveController {
                 c.t_hat_guard.max_factor * period,
             ),
             activations: networks.activations_buffer(),
+            sigma_activations: networks.activations_buffer(),
             prediction: None,
-            unprepared_command: None,
+            unprepared: None,
+            t_hat_over_t: [f64::NAN; 2],
         }
     }
 
-    pub fn ekf(&self) -> &WeightEkf {
-        &self.ekf
+    pub fn estimator(&self) -> &WeightEstimator {
+        &self.estimator
     }
 
     fn step(&mut self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> (Command, u32) {
         self.finish_tick();
         let mut tick_flags = 0;
-        // EKF update with this tick's measurement e_k, eqs (29)-(32).
+        // EKF (or UKF) update with this tick's measurement e_k, eqs (29)-(32).
         if let Some(prediction) = self.prediction.take() {
-            match self.ekf.update(&(e - prediction)) {
+            match self.estimator.update(&(e - prediction)) {
                 Ok(()) | Err(EkfFault::NotPrepared) => {}
                 Err(EkfFault::NonFiniteInnovation) => tick_flags |= flags::EKF_SKIPPED,
                 Err(EkfFault::Reset) => tick_flags |= flags::EKF_RESET,
             }
         }
         // Estimates at x_k from the updated weights, then the certainty-equivalence law.
-        let z = self.ekf.weights();
+        let z = self.estimator.weights();
         self.networks
             .activate(z, e, v_r, w_r, &mut self.activations);
         let estimate = self.networks.estimate(z, &self.activations);
@@ -197,13 +209,14 @@ impl AdaptiveController {
         let command = control_law(e, v_r, self.period, &self.gains, &terms);
         let u = command.as_vector();
         self.prediction = Some(estimate.predict(e, &u));
-        self.unprepared_command = Some(u);
+        self.unprepared = Some(ModelInputs { e: *e, v_r, w_r, u });
         (command, tick_flags | clamp_flags)
     }
 
     /// Law terms from the estimates (34), with T̂_v = −ĝ11 and T̂_w = −ĝ32 clamped to the guard.
-    fn guarded_terms(&self, estimate: &ModelEstimate) -> (LawTerms, u32) {
+    fn guarded_terms(&mut self, estimate: &ModelEstimate) -> (LawTerms, u32) {
         let mut terms = LawTerms::from_model(&estimate.f_increment, &estimate.g);
+        self.t_hat_over_t = [terms.t_v / self.period, terms.t_w / self.period];
         let (lo, hi) = self.t_hat_range;
         let mut clamp_flags = 0;
         if !(lo..=hi).contains(&terms.t_v) {
@@ -217,26 +230,30 @@ impl AdaptiveController {
         (terms, clamp_flags)
     }
 
-    /// Prepares the next update: ∇_{k+1} at (x_k, u_k, ẑ_{k+1}) and the pass over P. Runs at the
-    /// start of the next step if not called earlier; call it after the command has been sent.
+    /// Prepares the next update at (x_k, u_k, ẑ_{k+1}): the EKF's ∇_{k+1} and pass over P, or
+    /// the UKF's sigma points. Runs at the start of the next step if not called earlier; call it
+    /// after the command has been sent.
     fn finish_tick(&mut self) {
-        if let Some(u) = self.unprepared_command.take() {
-            let (networks, activations) = (&self.networks, &self.activations);
-            self.ekf
-                .prepare(|z, jacobian| networks.jacobian(z, activations, &u, jacobian));
+        if let Some(inputs) = self.unprepared.take() {
+            self.estimator.prepare(
+                &self.networks,
+                &self.activations,
+                &mut self.sigma_activations,
+                &inputs,
+            );
         }
     }
 
     /// The weights of Figure 1 (d): w_1,1 of NN_f (first output, first sigmoid), the first entry
     /// of s_f,1 (NN_f's first sigmoid), and w_11 of NN_G.
     pub fn tracked_weights(&self) -> [f64; 3] {
-        let z = self.ekf.weights();
+        let z = self.estimator.weights();
         let f = &self.networks.f;
         [z[0], z[f.outputs * f.hidden], z[f.weight_count()]]
     }
 
     fn weight_extremes(&self) -> (f64, f64) {
-        self.ekf
+        self.estimator
             .weights()
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &w| {
@@ -297,13 +314,15 @@ impl Controller {
             }
         };
         self.last_command = command;
-        let (p_mean_diag, (weight_min, weight_max), tracked_weights) = match &self.law {
+        let (p_mean_diag, (weight_min, weight_max), tracked_weights, t_hat_over_t) = match &self.law
+        {
             Law::Adaptive(adaptive) => (
-                adaptive.ekf.mean_diag(),
+                adaptive.estimator.mean_diag(),
                 adaptive.weight_extremes(),
                 adaptive.tracked_weights(),
+                adaptive.t_hat_over_t,
             ),
-            Law::Nominal(_) => (f64::NAN, (f64::NAN, f64::NAN), [f64::NAN; 3]),
+            Law::Nominal(_) => (f64::NAN, (f64::NAN, f64::NAN), [f64::NAN; 3], [f64::NAN; 2]),
         };
         ControlOutput {
             e,
@@ -312,19 +331,21 @@ impl Controller {
             weight_min,
             weight_max,
             tracked_weights,
+            t_hat_over_t,
             flags: tick_flags,
         }
     }
 
     /// Length of [`Self::write_checkpoint`]'s output (0 for the nominal controller: no state).
     pub fn checkpoint_len(&self) -> usize {
-        self.adaptive().map_or(0, |a| a.ekf.checkpoint_len())
+        self.adaptive().map_or(0, |a| a.estimator.checkpoint_len())
     }
 
-    /// Writes the estimator's state (weights and P after the last update) for a restart.
-    pub fn write_checkpoint(&self, out: &mut [f64]) {
-        if let Some(adaptive) = self.adaptive() {
-            adaptive.ekf.write_checkpoint(out);
+    /// Writes the estimator's state (weights and P, or the UKF's S, after the last update) for
+    /// a restart.
+    pub fn write_checkpoint(&mut self, out: &mut [f64]) {
+        if let Law::Adaptive(adaptive) = &mut self.law {
+            adaptive.estimator.write_checkpoint(out);
         }
     }
 
@@ -336,15 +357,16 @@ impl Controller {
         last_command: Command,
     ) -> Result<(), String> {
         if let Law::Adaptive(adaptive) = &mut self.law {
-            adaptive.ekf.restore_checkpoint(data)?;
+            adaptive.estimator.restore_checkpoint(data)?;
             adaptive.prediction = None;
-            adaptive.unprepared_command = None;
+            adaptive.unprepared = None;
         }
         self.last_command = last_command;
         Ok(())
     }
 
-    /// The work of the step that can wait until its command is out (the pass over P).
+    /// The work of the step that can wait until its command is out (the pass over P, or the
+    /// UKF's sigma points).
     pub fn finish_tick(&mut self) {
         if let Law::Adaptive(adaptive) = &mut self.law {
             adaptive.finish_tick();
@@ -452,7 +474,7 @@ mod tests {
         let fresh = Controller::new(&scenario, 99).step(&pose, &sample);
         let first = resumed.step(&pose, &sample);
         // No update on the first tick after a restore: P and the weights are the checkpoint's.
-        let a = resumed.adaptive().unwrap().ekf().weight_count();
+        let a = resumed.adaptive().unwrap().estimator().weight_count();
         let (weights, _) = data.split_at(a);
         let max_abs = weights.iter().fold(0.0f64, |m, w| m.max(w.abs()));
         assert_eq!(first.weight_max_abs(), max_abs);
@@ -575,7 +597,7 @@ mod tests {
             );
             // P is the twin's: both did the previous tick's deferred pass over P, which rounds
             // differently from the pending form `before` was reported in.
-            let twin_p = untouched.adaptive().unwrap().ekf().mean_diag();
+            let twin_p = untouched.adaptive().unwrap().estimator().mean_diag();
             assert_eq!(rejected.p_mean_diag, twin_p);
             assert_eq!(rejected.tracked_weights, before.tracked_weights);
             // Then the loop goes on: every later output equals the run that never saw it.

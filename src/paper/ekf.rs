@@ -1,5 +1,6 @@
 //! Extended Kalman filter for the network weights, eqs (28)-(32), with a 3-dimensional
-//! measurement (the error vector) and no process noise (z_{k+1} = z_k).
+//! measurement (the error vector) and, as in the paper, no process noise (z_{k+1} = z_k) unless
+//! one is asked for: with Q = q·I, P grows by Q between updates ([`WeightEkf::with_process_noise`]).
 //!
 //! The covariance update is where the time goes (P is a×a, a = 135), and it is bound by passes
 //! over P's memory, not by arithmetic (`../shared/notes/ekf-cost.md`). So:
@@ -29,6 +30,8 @@ pub struct WeightEkf {
     a: usize,
     p0: f64,
     r: Matrix3<f64>,
+    /// q of Q = q·I, added to P between updates (0: the paper).
+    q: f64,
     z: Vec<f64>,
     /// P, row-major a×a, exactly symmetric, *before* the pending downdate.
     p: Vec<f64>,
@@ -50,6 +53,7 @@ impl WeightEkf {
             a,
             p0,
             r: Matrix3::identity() * r_variance,
+            q: 0.0,
             z: z0,
             p: vec![0.0; a * a],
             jacobian: vec![0.0; ERROR_DIM * a],
@@ -60,6 +64,12 @@ impl WeightEkf {
         };
         filter.reset_covariance();
         filter
+    }
+
+    /// The same filter with process noise Q = q·I: z_{k+1} = z_k + w_k, w_k ~ N(0, Q).
+    pub fn with_process_noise(mut self, q: f64) -> Self {
+        self.q = q;
+        self
     }
 
     pub fn weights(&self) -> &[f64] {
@@ -92,10 +102,16 @@ impl WeightEkf {
     }
 
     /// Sets ∇ for the next update: `fill(z, ∇)` writes the 3×a row-major Jacobian at the
-    /// current weights. Then one pass over P applies the pending downdate and forms M = ∇P.
+    /// current weights. Then the time update P ← P + Q and one pass over P that applies the
+    /// pending downdate and forms M = ∇P.
     pub fn prepare(&mut self, fill: impl FnOnce(&[f64], &mut [f64])) {
         fill(&self.z, &mut self.jacobian);
         let a = self.a;
+        if self.q > 0.0 {
+            for i in 0..a {
+                self.p[i * a + i] += self.q;
+            }
+        }
         self.projected.fill(0.0);
         let (m0, rest) = self.projected.split_at_mut(a);
         let (m1, m2) = rest.split_at_mut(a);
@@ -353,6 +369,36 @@ mod tests {
         }
         let mean_diag = (0..a).map(|i| p[(i, i)]).sum::<f64>() / a as f64;
         assert!((ekf.mean_diag() - mean_diag).abs() < 1e-10);
+    }
+
+    #[test]
+    fn with_process_noise_p_grows_by_q_between_updates() {
+        let q = 0.02;
+        let mut ekf = WeightEkf::new(vec![0.1, -0.2, 0.3, 0.4], 5.0, 1e-4).with_process_noise(q);
+        let mut still = WeightEkf::new(vec![0.1, -0.2, 0.3, 0.4], 5.0, 1e-4);
+        for x in [0.3, -1.2, 0.8] {
+            for filter in [&mut ekf, &mut still] {
+                filter.prepare(|z, jac| model_jacobian(z, x, jac));
+                let innovation = model(&[0.7, -1.3, 2.1, 0.8], x) - model(filter.weights(), x);
+                filter.update(&innovation).unwrap();
+            }
+        }
+        for (filter, added) in [(&mut ekf, q), (&mut still, 0.0)] {
+            let before = filter.covariance();
+            filter.prepare(|z, jac| model_jacobian(z, 0.5, jac));
+            let after = filter.covariance();
+            for r in 0..4 {
+                for c in 0..4 {
+                    let expected = before[r * 4 + c] + if r == c { added } else { 0.0 };
+                    assert!(
+                        (after[r * 4 + c] - expected).abs() < 1e-12,
+                        "q {added}: P[{r},{c}] {} -> {}",
+                        before[r * 4 + c],
+                        after[r * 4 + c]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -111,13 +111,15 @@ impl LogSample for Status {
     const TOPIC: &'static str = "/status";
     const DESCRIPTION: &'static str = "Controller: what it computed on tick k. e1, e2 [m], \
         e3 [rad] (eq 2), the command, mean diag(P) and weight extremes after the EKF update \
-        (null for the nominal controller), the three weights of Figure 1 (d), timings [ns].";
+        (null for the nominal controller), the three weights of Figure 1 (d), the estimated \
+        input gains T̂_v/T and T̂_w/T, timings [ns].";
     fn stamp_ns(&self) -> u64 {
         self.stamp_ns
     }
     fn fields(&self) -> Vec<(&'static str, Value)> {
         use Value::*;
         let [w0, w1, w2] = self.tracked_weights;
+        let [t_v, t_w] = self.t_hat_over_t;
         vec![
             ("tick", Count(self.tick)),
             ("stamp_ns", Count(self.stamp_ns)),
@@ -134,6 +136,8 @@ impl LogSample for Status {
             ("w_f_1_1", Number(w0)),
             ("s_f_1_1", Number(w1)),
             ("w_g_11", Number(w2)),
+            ("t_hat_v_over_t", Number(t_v)),
+            ("t_hat_w_over_t", Number(t_w)),
             ("compute_ns", Count(self.compute_ns)),
             ("deferred_ns", Count(self.deferred_ns)),
             ("rejected_inputs", Count(self.rejected_inputs)),
@@ -372,6 +376,7 @@ fn tick_samples(
         weight_min: f64::NAN,
         weight_max: f64::NAN,
         tracked_weights,
+        t_hat_over_t: [f64::NAN; 2],
         rejected_inputs: rejected,
         flags: controller_flags,
         ..Status::default()

@@ -56,6 +56,7 @@ pub fn run(scenario: &Scenario, seed: u64) -> RunOutcome {
             flags: out.flags | plant_flags(&plant) | if stop { flags::DIVERGED } else { 0 },
         };
         summary.push(&row, Some((out.weight_min, out.weight_max)));
+        summary.push_t_hat(out.t_hat_over_t);
         rows.push(row);
         tracked_weights.push(out.tracked_weights);
         if stop {

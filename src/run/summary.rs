@@ -44,6 +44,15 @@ pub struct Summary {
     pub p_mean_diag_last: Option<f64>,
     /// Ticks on which each flag of `trace.csv` was set, by name.
     pub flag_counts: std::collections::BTreeMap<&'static str, u64>,
+    /// The weight estimator, "ekf" or "ukf" (adaptive only).
+    pub estimator: Option<&'static str>,
+    /// Its tuning: p0, measurement_noise_variance, process_noise, and for the UKF alpha, beta,
+    /// kappa, innovation_about_sigma_mean (1 or 0) (adaptive only).
+    pub estimator_parameters: Option<std::collections::BTreeMap<&'static str, f64>>,
+    /// T̂_v/T = −ĝ11/T and T̂_w/T = −ĝ32/T at the last tick, before the guard's clamp (the truth
+    /// is the model change's period_scale; adaptive only).
+    pub t_hat_v_over_t_final: Option<f64>,
+    pub t_hat_w_over_t_final: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -84,6 +93,8 @@ pub struct SummaryBuilder {
     p_mean_diag: Option<(f64, f64)>,
     diverged_at_s: Option<f64>,
     flag_counts: [u64; crate::paper::flags::ALL.len()],
+    estimator: Option<(&'static str, std::collections::BTreeMap<&'static str, f64>)>,
+    t_hat_over_t: Option<[f64; 2]>,
 }
 
 impl SummaryBuilder {
@@ -108,6 +119,16 @@ impl SummaryBuilder {
             p_mean_diag: None,
             diverged_at_s: None,
             flag_counts: [0; crate::paper::flags::ALL.len()],
+            estimator: (scenario.controller.kind == ControllerKind::Adaptive)
+                .then(|| crate::paper::estimator::describe(&scenario.controller)),
+            t_hat_over_t: None,
+        }
+    }
+
+    /// Notes the controller's [T̂_v/T, T̂_w/T] of the latest row (NaN: none, ignored).
+    pub fn push_t_hat(&mut self, t_hat_over_t: [f64; 2]) {
+        if t_hat_over_t.iter().all(|t| t.is_finite()) {
+            self.t_hat_over_t = Some(t_hat_over_t);
         }
     }
 
@@ -178,6 +199,10 @@ impl SummaryBuilder {
                 .zip(self.flag_counts)
                 .map(|((_, name), count)| (*name, count))
                 .collect(),
+            estimator: self.estimator.as_ref().map(|e| e.0),
+            estimator_parameters: self.estimator.as_ref().map(|e| e.1.clone()),
+            t_hat_v_over_t_final: self.t_hat_over_t.map(|t| t[0]),
+            t_hat_w_over_t_final: self.t_hat_over_t.map(|t| t[1]),
         }
     }
 }

@@ -73,6 +73,8 @@ pub struct Status {
     pub weight_max: f64,
     /// The three weights of Figure 1 (d), see `AdaptiveController::tracked_weights`.
     pub tracked_weights: [f64; 3],
+    /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal controller).
+    pub t_hat_over_t: [f64; 2],
     /// Time from having both inputs to the command being ready (EKF update, networks, law).
     pub compute_ns: u64,
     /// Time of the previous tick's deferred work (the pass over P), done after its command went out.

@@ -11,7 +11,7 @@ use std::path::Path;
 use super::canvas::{
     self, Area, Axes, Curve, DrawResult, ERROR_COLORS, GREY, INK, Mark, PURPLE, RED, Stroke,
 };
-use crate::config::{ControllerKind, Scenario, seconds_to_tick};
+use crate::config::{ControllerKind, EstimatorKind, Scenario, seconds_to_tick};
 use crate::paper::flags;
 use crate::run::sim;
 use crate::run::summary::{Summary, SummaryBuilder};
@@ -115,9 +115,34 @@ fn draw(root: &Area, run: &Run) -> DrawResult {
     commands_panel(&panels[8], run)
 }
 
+/// The weight estimator and its tuning, as the figure's title names it.
+fn estimator_title(c: &crate::config::ControllerConfig) -> String {
+    let noise = |q: f64| {
+        if q > 0.0 {
+            format!(", Q = {q:e}·I")
+        } else {
+            String::new()
+        }
+    };
+    match c.estimator {
+        EstimatorKind::Ekf => format!("EKF, P0 = {}·I{}", c.ekf.p0, noise(c.ekf.process_noise)),
+        EstimatorKind::Ukf => format!(
+            "square-root UKF, α = {}, β = {}, κ = {}, P0 = {}·I{}",
+            c.ukf.alpha,
+            c.ukf.beta,
+            c.ukf.kappa,
+            c.ukf.p0,
+            noise(c.ukf.process_noise)
+        ),
+    }
+}
+
 fn draw_header(area: &Area, run: &Run) -> DrawResult {
     let s = run.scenario;
-    let kind = super::controller_name(s.controller.kind.as_str());
+    let kind = match s.controller.kind {
+        ControllerKind::Adaptive => format!("adaptive ({})", estimator_title(&s.controller)),
+        ControllerKind::Nominal => super::controller_name(s.controller.kind.as_str()).to_string(),
+    };
     area.draw_text(
         &format!(
             "Bugeja & Fabri (2005), Figure 1, from this run: {kind} controller, seed {}",

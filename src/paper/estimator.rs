@@ -1,0 +1,160 @@
+//! The adaptive controller's weight estimator: the paper's EKF ([`crate::paper::ekf`]) or the
+//! square-root UKF ([`crate::paper::ukf`]), chosen by `controller.estimator`. Both take the same
+//! innovation (e_k minus the networks' plain prediction), report the same faults, and split their
+//! work the same way: [`WeightEstimator::prepare`] after the command has gone out, a short
+//! [`WeightEstimator::update`] when e_k arrives.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Vector2, Vector3};
+
+use crate::config::{ControllerConfig, EstimatorKind};
+use crate::paper::ekf::{EkfFault, WeightEkf};
+use crate::paper::networks::{Activations, ErrorModelNetworks};
+use crate::paper::ukf::{UkfTuning, WeightUkf};
+
+/// The inputs of the coming update's measurement model h(x_k, u_k, z): e_k, v_r, w_r and u_k.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelInputs {
+    pub e: Vector3<f64>,
+    pub v_r: f64,
+    pub w_r: f64,
+    pub u: Vector2<f64>,
+}
+
+#[derive(Debug, Clone)]
+pub enum WeightEstimator {
+    Ekf(WeightEkf),
+    Ukf(Box<WeightUkf>),
+}
+
+impl WeightEstimator {
+    /// The estimator `config` asks for, starting from the weights `z0`.
+    pub fn new(z0: Vec<f64>, config: &ControllerConfig) -> Self {
+        match config.estimator {
+            EstimatorKind::Ekf => {
+                let e = &config.ekf;
+                WeightEstimator::Ekf(
+                    WeightEkf::new(z0, e.p0, e.measurement_noise_variance)
+                        .with_process_noise(e.process_noise),
+                )
+            }
+            EstimatorKind::Ukf => {
+                let u = &config.ukf;
+                WeightEstimator::Ukf(Box::new(WeightUkf::new(
+                    z0,
+                    UkfTuning {
+                        alpha: u.alpha,
+                        beta: u.beta,
+                        kappa: u.kappa,
+                        p0: u.p0,
+                        measurement_noise_variance: u.measurement_noise_variance,
+                        process_noise: u.process_noise,
+                        innovation_about_sigma_mean: u.innovation_about_sigma_mean,
+                    },
+                )))
+            }
+        }
+    }
+
+    pub fn weights(&self) -> &[f64] {
+        match self {
+            WeightEstimator::Ekf(f) => f.weights(),
+            WeightEstimator::Ukf(f) => f.weights(),
+        }
+    }
+
+    pub fn weight_count(&self) -> usize {
+        self.weights().len()
+    }
+
+    /// Mean of diag(P) after the last update.
+    pub fn mean_diag(&self) -> f64 {
+        match self {
+            WeightEstimator::Ekf(f) => f.mean_diag(),
+            WeightEstimator::Ukf(f) => f.mean_diag(),
+        }
+    }
+
+    /// The deferred work for the next update, whose model is h(x_k, u_k, ·): the EKF's Jacobian
+    /// and pass over P, or the UKF's sigma points (`scratch` holds their activations).
+    pub fn prepare(
+        &mut self,
+        networks: &ErrorModelNetworks,
+        activations: &Activations,
+        scratch: &mut Activations,
+        inputs: &ModelInputs,
+    ) {
+        match self {
+            WeightEstimator::Ekf(ekf) => {
+                ekf.prepare(|z, jacobian| networks.jacobian(z, activations, &inputs.u, jacobian))
+            }
+            WeightEstimator::Ukf(ukf) => ukf.prepare(|z| {
+                networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, scratch);
+                networks.estimate(z, scratch).predict(&inputs.e, &inputs.u)
+            }),
+        }
+    }
+
+    /// The measurement update with `plain_innovation` = e_k − h(x_{k−1}, u_{k−1}, ẑ_k).
+    pub fn update(&mut self, plain_innovation: &Vector3<f64>) -> Result<(), EkfFault> {
+        match self {
+            WeightEstimator::Ekf(f) => f.update(plain_innovation),
+            WeightEstimator::Ukf(f) => f.update(plain_innovation),
+        }
+    }
+
+    /// Length of a checkpoint: the weights, then P's upper triangle (EKF) or S's lower
+    /// triangle column by column (UKF); the same length for both.
+    pub fn checkpoint_len(&self) -> usize {
+        match self {
+            WeightEstimator::Ekf(f) => f.checkpoint_len(),
+            WeightEstimator::Ukf(f) => f.checkpoint_len(),
+        }
+    }
+
+    pub fn write_checkpoint(&mut self, out: &mut [f64]) {
+        match self {
+            WeightEstimator::Ekf(f) => f.write_checkpoint(out),
+            WeightEstimator::Ukf(f) => f.write_checkpoint(out),
+        }
+    }
+
+    pub fn restore_checkpoint(&mut self, data: &[f64]) -> Result<(), String> {
+        match self {
+            WeightEstimator::Ekf(f) => f.restore_checkpoint(data),
+            WeightEstimator::Ukf(f) => f.restore_checkpoint(data),
+        }
+    }
+}
+
+/// The estimator's name and tuning as `summary.json` reports them.
+pub fn describe(config: &ControllerConfig) -> (&'static str, BTreeMap<&'static str, f64>) {
+    let kind = config.estimator;
+    let parameters = match kind {
+        EstimatorKind::Ekf => {
+            let e = &config.ekf;
+            BTreeMap::from([
+                ("p0", e.p0),
+                ("measurement_noise_variance", e.measurement_noise_variance),
+                ("process_noise", e.process_noise),
+            ])
+        }
+        EstimatorKind::Ukf => {
+            let u = &config.ukf;
+            BTreeMap::from([
+                ("alpha", u.alpha),
+                ("beta", u.beta),
+                ("kappa", u.kappa),
+                ("p0", u.p0),
+                ("measurement_noise_variance", u.measurement_noise_variance),
+                ("process_noise", u.process_noise),
+                (
+                    "innovation_about_sigma_mean",
+                    f64::from(u8::from(u.innovation_about_sigma_mean)),
+                ),
+            ])
+        }
+    };
+    (kind.as_str(), parameters)
+}
