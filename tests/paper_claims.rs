@@ -12,9 +12,41 @@ fn paper() -> Scenario {
 
 #[test]
 fn adaptive_controller_stays_bounded_through_the_model_change() {
-    let scenario = paper();
+    adaptive_survives(&paper());
+}
+
+/// The same claim with the estimators beyond the paper: the EKF with process noise and the
+/// square-root UKF (`configs/paper-q.toml`, `configs/ukf.toml`), which also re-learn T̂_v.
+#[test]
+fn each_estimator_survives_the_model_change_and_relearns_t_hat() {
+    for file in ["paper-q.toml", "ukf.toml"] {
+        let scenario = Scenario::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("configs")
+                .join(file),
+        )
+        .unwrap();
+        adaptive_survives(&scenario);
+        let mut nominal = scenario.clone();
+        nominal.controller.kind = ControllerKind::Nominal;
+        for seed in [0, 1, 2] {
+            let s = sim::run(&scenario, seed).summary;
+            let t_v = s.t_hat_v_over_t_final.unwrap();
+            assert!(
+                (1.3..1.7).contains(&t_v),
+                "{file} seed {seed}: T̂_v/T = {t_v}"
+            );
+            assert!(
+                sim::run(&nominal, seed).summary.diverged_at_s.is_some(),
+                "{file} seed {seed}: the nominal controller should diverge"
+            );
+        }
+    }
+}
+
+fn adaptive_survives(scenario: &Scenario) {
     for seed in [0, 1, 2] {
-        let s = sim::run(&scenario, seed).summary;
+        let s = sim::run(scenario, seed).summary;
         assert!(s.bounded && s.completed, "seed {seed}: {s:?}");
         let after = s.max_abs_e_after_2s.unwrap();
         assert!(
@@ -25,6 +57,7 @@ fn adaptive_controller_stays_bounded_through_the_model_change() {
             s.p_mean_diag_last.unwrap() < 0.2 * s.p_mean_diag_first.unwrap(),
             "seed {seed}: P did not shrink"
         );
+        assert_eq!(s.flag_counts["ekf_reset"], 0, "seed {seed}");
         assert!(
             s.weights_min.unwrap() > -30.0 && s.weights_max.unwrap() < 30.0,
             "seed {seed}: weights {s:?}"

@@ -32,7 +32,12 @@ fn summary(test: &TestRun) -> serde_json::Value {
 
 #[test]
 fn lockstep_across_processes_equals_the_in_process_loop() {
-    for (config, seed) in [("configs/paper.toml", "0"), ("configs/nominal.toml", "3")] {
+    for (config, seed) in [
+        ("configs/paper.toml", "0"),
+        ("configs/nominal.toml", "3"),
+        ("configs/paper-q.toml", "1"),
+        ("configs/ukf.toml", "2"),
+    ] {
         let test = TestRun::new("lockstep");
         let out = run(&mut supervisor(
             &test,

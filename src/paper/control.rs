@@ -444,10 +444,17 @@ mod tests {
 
     #[test]
     fn a_restored_controller_continues_with_the_checkpointed_estimates() {
-        let scenario = crate::config::Scenario::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/configs/paper.toml"
-        )))
+        for file in ["paper.toml", "ukf.toml"] {
+            restored_controller_continues(file);
+        }
+    }
+
+    fn restored_controller_continues(file: &str) {
+        let scenario = crate::config::Scenario::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("configs")
+                .join(file),
+        )
         .unwrap();
         let mut plant = crate::paper::plant::Plant::new(&scenario, 1);
         let mut reference = crate::paper::reference::ReferenceGenerator::new(
@@ -487,7 +494,11 @@ mod tests {
         resumed.finish_tick();
         for _ in 0..300 {
             let out = resumed.step(&plant.pose(), &reference.next_sample());
-            assert!(out.e.x.abs() < 0.1 && out.e.y.abs() < 0.1, "{:?}", out.e);
+            assert!(
+                out.e.x.abs() < 0.1 && out.e.y.abs() < 0.1,
+                "{file}: {:?}",
+                out.e
+            );
             plant.step(out.command);
             resumed.finish_tick();
         }
