@@ -287,14 +287,14 @@ fn apply_downdate(p: &mut [f64], n: &[f64], a: usize) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal, Uniform};
 
     /// A small model, nonlinear in its weights: y = [z0 + z1·x, z2·sin(x), tanh(z3·x)].
-    fn model(z: &[f64], x: f64) -> Vector3<f64> {
+    pub(crate) fn model(z: &[f64], x: f64) -> Vector3<f64> {
         Vector3::new(z[0] + z[1] * x, z[2] * x.sin(), (z[3] * x).tanh())
     }
 

@@ -11,7 +11,7 @@ use nalgebra::{Vector2, Vector3};
 use crate::config::{ControllerConfig, EstimatorKind};
 use crate::paper::ekf::{EkfFault, WeightEkf};
 use crate::paper::networks::{Activations, ErrorModelNetworks};
-use crate::paper::ukf::{UkfTuning, WeightUkf};
+use crate::paper::ukf::WeightUkf;
 
 /// The inputs of the coming update's measurement model h(x_k, u_k, z): e_k, v_r, w_r and u_k.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,19 +40,7 @@ impl WeightEstimator {
                 )
             }
             EstimatorKind::Ukf => {
-                let u = &config.ukf;
-                WeightEstimator::Ukf(Box::new(WeightUkf::new(
-                    z0,
-                    UkfTuning {
-                        alpha: u.alpha,
-                        beta: u.beta,
-                        kappa: u.kappa,
-                        p0: u.p0,
-                        measurement_noise_variance: u.measurement_noise_variance,
-                        process_noise: u.process_noise,
-                        innovation_about_sigma_mean: u.innovation_about_sigma_mean,
-                    },
-                )))
+                WeightEstimator::Ukf(Box::new(WeightUkf::new(z0, config.ukf.clone())))
             }
         }
     }

@@ -19,6 +19,10 @@
 //! The downdate itself is applied at the start of the next `prepare` (an update skipped for a
 //! non-finite innovation then leaves S as it was).
 //!
+//! `innovation_about_sigma_mean = false` takes the innovation about Y_0 = h(ẑ), the plain
+//! prediction the certainty-equivalence law acts on, instead of ŷ, with P_yy the sigma points'
+//! second moment about Y_0 (W Σ_j d dᵀ + R): robust from t = 0 where the textbook ŷ is far from Y_0.
+//!
 //! Process noise Q = q·I (z_{k+1} = z_k + noise) uses van der Merwe & Wan's time update for
 //! parameter estimation, S ← S + D with D = −diag(S) + √(diag(S)² + q): diag(P) grows by exactly
 //! q, and S stays triangular with a positive diagonal (an exact P + qI would need an O(a³)
@@ -26,33 +30,14 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::config::UkfConfig;
 use crate::paper::ekf::EkfFault;
 use crate::paper::networks::ERROR_DIM;
-
-/// The filter's tuning (scenario `controller.ukf`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct UkfTuning {
-    /// Spread of the sigma points around ẑ (van der Merwe: 1e-4 ≤ α ≤ 1).
-    pub alpha: f64,
-    /// Prior knowledge of the distribution's kurtosis (2 is optimal for a Gaussian).
-    pub beta: f64,
-    /// Secondary scaling (usually 0 or 3 − a).
-    pub kappa: f64,
-    /// P0 = p0·I.
-    pub p0: f64,
-    /// R = measurement_noise_variance·I3.
-    pub measurement_noise_variance: f64,
-    /// Q = process_noise·I, added between updates.
-    pub process_noise: f64,
-    /// The innovation is taken about the sigma-point mean ŷ (true, the textbook) or about the
-    /// network's plain prediction Y_0 = h(ẑ) that the control law acts on (false).
-    pub innovation_about_sigma_mean: bool,
-}
 
 #[derive(Debug, Clone)]
 pub struct WeightUkf {
     a: usize,
-    tuning: UkfTuning,
+    tuning: UkfConfig,
     gamma: f64,
     r: Matrix3<f64>,
     z: Vec<f64>,
@@ -79,8 +64,8 @@ pub struct WeightUkf {
 }
 
 impl WeightUkf {
-    /// Filter with initial weights `z0`.
-    pub fn new(z0: Vec<f64>, tuning: UkfTuning) -> Self {
+    /// Filter with initial weights `z0` and the scenario's tuning (`controller.ukf`).
+    pub fn new(z0: Vec<f64>, tuning: UkfConfig) -> Self {
         let a = z0.len();
         let n = a as f64;
         let lambda = tuning.alpha * tuning.alpha * (n + tuning.kappa) - n;
@@ -113,10 +98,6 @@ impl WeightUkf {
 
     pub fn weight_count(&self) -> usize {
         self.a
-    }
-
-    pub fn tuning(&self) -> &UkfTuning {
-        &self.tuning
     }
 
     /// Mean of diag(P) after the last update.
@@ -384,20 +365,19 @@ impl WeightUkf {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::paper::ekf::tests::model;
     use nalgebra::{DMatrix, DVector};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal, Uniform};
 
-    fn tuning(p0: f64, r: f64, q: f64) -> UkfTuning {
-        UkfTuning {
-            alpha: 1e-3,
-            beta: 2.0,
-            kappa: 0.0,
+    /// The textbook tuning (α = 1e-3, β = 2, κ = 0) with these P0, R and Q.
+    fn tuning(p0: f64, r: f64, q: f64) -> UkfConfig {
+        UkfConfig {
             p0,
             measurement_noise_variance: r,
             process_noise: q,
-            innovation_about_sigma_mean: true,
+            ..UkfConfig::default()
         }
     }
 
@@ -410,7 +390,7 @@ mod tests {
         let normal = Normal::new(0.0, 1.0).unwrap();
         let z0: Vec<f64> = (0..a).map(|_| normal.sample(&mut rng)).collect();
         for (alpha, beta, kappa) in [(1e-3, 2.0, 0.0), (0.5, 0.0, 1.0), (1.0, 2.0, 3.0 - 7.0)] {
-            let t = UkfTuning {
+            let t = UkfConfig {
                 alpha,
                 beta,
                 kappa,
@@ -486,11 +466,6 @@ mod tests {
         let before = still.covariance();
         still.prepare(model);
         assert_eq!(still.covariance(), before);
-    }
-
-    /// A small model, nonlinear in its weights (as in the EKF's test).
-    fn model(z: &[f64], x: f64) -> Vector3<f64> {
-        Vector3::new(z[0] + z[1] * x, z[2] * x.sin(), (z[3] * x).tanh())
     }
 
     #[test]

@@ -442,7 +442,7 @@ mod tests {
     #[test]
     fn schemas_name_every_field_with_its_json_type() {
         let status = schema::<Status>();
-        assert_eq!(status["title"], "neuroadaptive.Status.v1");
+        assert_eq!(status["title"], "neuroadaptive.Status.v2");
         assert_eq!(status["properties"]["e1"]["type"], "number");
         assert_eq!(status["properties"]["tick"]["type"], "integer");
         let required = status["required"].as_array().expect("a list");

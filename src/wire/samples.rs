@@ -58,7 +58,7 @@ pub struct Command {
 
 /// Controller -> logger, monitors: what the controller computed on tick k.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("neuroadaptive.Status.v1")]
+#[type_name("neuroadaptive.Status.v2")]
 #[repr(C)]
 pub struct Status {
     pub tick: u64,
@@ -73,8 +73,6 @@ pub struct Status {
     pub weight_max: f64,
     /// The three weights of Figure 1 (d), see `AdaptiveController::tracked_weights`.
     pub tracked_weights: [f64; 3],
-    /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal controller).
-    pub t_hat_over_t: [f64; 2],
     /// Time from having both inputs to the command being ready (EKF update, networks, law).
     pub compute_ns: u64,
     /// Time of the previous tick's deferred work (the pass over P), done after its command went out.
@@ -83,6 +81,9 @@ pub struct Status {
     pub rejected_inputs: u64,
     pub flags: u32,
     pub _pad: u32,
+    /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal controller).
+    /// Added in v2, at the end: the v1 fields keep their offsets.
+    pub t_hat_over_t: [f64; 2],
 }
 
 /// Plant -> everyone: where the run is. Published on start, at the end, and once a second.
@@ -235,7 +236,7 @@ mod tests {
             ],
             [16, 24, 32]
         );
-        assert_eq!(size_of::<Status>(), 144);
+        assert_eq!(size_of::<Status>(), 160);
         assert_eq!(
             [
                 offset_of!(Status, pose_stamp_ns),
@@ -247,8 +248,9 @@ mod tests {
                 offset_of!(Status, compute_ns),
                 offset_of!(Status, rejected_inputs),
                 offset_of!(Status, flags),
+                offset_of!(Status, t_hat_over_t),
             ],
-            [16, 24, 48, 64, 80, 88, 112, 128, 136]
+            [16, 24, 48, 64, 80, 88, 112, 128, 136, 144]
         );
         assert_eq!(size_of::<RunState>(), 40);
         assert_eq!(size_of::<CheckpointHeader>(), 32);
