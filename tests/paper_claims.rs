@@ -16,9 +16,26 @@ fn adaptive_controller_stays_bounded_through_the_model_change() {
 }
 
 /// The same claim with the estimators beyond the paper: the EKF with process noise and the
-/// square-root UKF (`configs/paper-q.toml`, `configs/ukf.toml`), which also re-learn T̂_v.
+/// square-root UKF (`configs/paper-q.toml`, `configs/ukf.toml`). Both also re-learn T̂_v: the
+/// paper's filter ends near 1.25 T on average (P has collapsed), these near the truth 1.5 T (one
+/// seed's final value scatters by ±0.3, so the mean over five seeds is judged).
 #[test]
 fn each_estimator_survives_the_model_change_and_relearns_t_hat() {
+    let mean_t_hat_v = |scenario: &Scenario| {
+        let finals: Vec<f64> = (0..5)
+            .map(|seed| {
+                let s = sim::run(scenario, seed).summary;
+                assert!(s.bounded, "seed {seed}: {s:?}");
+                s.t_hat_v_over_t_final.unwrap()
+            })
+            .collect();
+        finals.iter().sum::<f64>() / finals.len() as f64
+    };
+    let paper_mean = mean_t_hat_v(&paper());
+    assert!(
+        paper_mean < 1.35,
+        "the paper's filter: mean T̂_v/T {paper_mean}"
+    );
     for file in ["paper-q.toml", "ukf.toml"] {
         let scenario = Scenario::load(
             &Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -27,15 +44,11 @@ fn each_estimator_survives_the_model_change_and_relearns_t_hat() {
         )
         .unwrap();
         adaptive_survives(&scenario);
+        let mean = mean_t_hat_v(&scenario);
+        assert!((1.4..1.7).contains(&mean), "{file}: mean T̂_v/T {mean}");
         let mut nominal = scenario.clone();
         nominal.controller.kind = ControllerKind::Nominal;
         for seed in [0, 1, 2] {
-            let s = sim::run(&scenario, seed).summary;
-            let t_v = s.t_hat_v_over_t_final.unwrap();
-            assert!(
-                (1.3..1.7).contains(&t_v),
-                "{file} seed {seed}: T̂_v/T = {t_v}"
-            );
             assert!(
                 sim::run(&nominal, seed).summary.diverged_at_s.is_some(),
                 "{file} seed {seed}: the nominal controller should diverge"

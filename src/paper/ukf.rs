@@ -69,11 +69,12 @@ impl WeightUkf {
         let a = z0.len();
         let n = a as f64;
         let lambda = tuning.alpha * tuning.alpha * (n + tuning.kappa) - n;
+        let r = Matrix3::identity() * tuning.measurement_noise_variance;
         let mut filter = WeightUkf {
             a,
             tuning,
             gamma: (n + lambda).sqrt(),
-            r: Matrix3::identity() * tuning.measurement_noise_variance,
+            r,
             z: z0,
             s: vec![0.0; a * a],
             gain_root: vec![0.0; ERROR_DIM * a],
