@@ -25,7 +25,7 @@ pub struct ModelInputs {
 #[derive(Debug, Clone)]
 pub enum WeightEstimator {
     Ekf(WeightEkf),
-    Ukf(Box<WeightUkf>),
+    Ukf(WeightUkf),
 }
 
 impl WeightEstimator {
@@ -39,9 +39,7 @@ impl WeightEstimator {
                         .with_process_noise(e.process_noise),
                 )
             }
-            EstimatorKind::Ukf => {
-                WeightEstimator::Ukf(Box::new(WeightUkf::new(z0, config.ukf.clone())))
-            }
+            EstimatorKind::Ukf => WeightEstimator::Ukf(WeightUkf::new(z0, config.ukf.clone())),
         }
     }
 
