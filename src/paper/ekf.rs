@@ -321,16 +321,20 @@ pub(crate) mod tests {
             let innovation = measured - model(ekf.weights(), x);
             ekf.update(&innovation).unwrap();
         }
-        for (estimate, truth) in ekf.weights().iter().zip(truth) {
+        assert_recovered(ekf.weights(), &truth, 0.02, ekf.mean_diag());
+    }
+
+    /// Every weight within `tolerance` of the truth, and P shrunk well below its start.
+    pub(crate) fn assert_recovered(weights: &[f64], truth: &[f64], tolerance: f64, mean_diag: f64) {
+        for (i, (estimate, truth)) in weights.iter().zip(truth).enumerate() {
             assert!(
-                (estimate - truth).abs() < 0.02,
-                "estimate {estimate} vs truth {truth}"
+                (estimate - truth).abs() < tolerance,
+                "weight {i}: estimate {estimate} vs truth {truth}"
             );
         }
         assert!(
-            ekf.mean_diag() < 1e-3,
-            "P should have shrunk from 5, is {}",
-            ekf.mean_diag()
+            mean_diag < 1e-3,
+            "P should have shrunk, mean diag is {mean_diag}"
         );
     }
 

@@ -366,7 +366,7 @@ impl WeightUkf {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::paper::ekf::tests::model;
+    use crate::paper::ekf::tests::{assert_recovered, model};
     use nalgebra::{DMatrix, DVector};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -501,17 +501,7 @@ mod tests {
             let plain = measured - output(ukf.weights(), x);
             ukf.update(&plain).unwrap();
         }
-        for (i, (estimate, truth)) in ukf.weights().iter().zip(truth).enumerate() {
-            assert!(
-                (estimate - truth).abs() < 0.05,
-                "weight {i}: estimate {estimate} vs truth {truth}"
-            );
-        }
-        assert!(
-            ukf.mean_diag() < 1e-3,
-            "P should have shrunk, is {}",
-            ukf.mean_diag()
-        );
+        assert_recovered(ukf.weights(), &truth, 0.05, ukf.mean_diag());
     }
 
     #[test]
