@@ -231,16 +231,7 @@ impl WeightEkf {
     /// Restores a state written by [`Self::write_checkpoint`]; refuses one of the wrong length
     /// or with non-finite numbers, leaving the filter as it was.
     pub fn restore_checkpoint(&mut self, data: &[f64]) -> Result<(), String> {
-        if data.len() != self.checkpoint_len() {
-            return Err(format!(
-                "checkpoint has {} numbers, this filter needs {}",
-                data.len(),
-                self.checkpoint_len()
-            ));
-        }
-        if !data.iter().all(|v| v.is_finite()) {
-            return Err("checkpoint holds non-finite numbers".to_string());
-        }
+        check_checkpoint(data, self.checkpoint_len())?;
         let a = self.a;
         let (weights, triangle) = data.split_at(a);
         self.z.copy_from_slice(weights);
@@ -269,6 +260,20 @@ impl WeightEkf {
         self.downdate_pending = false;
         self.prepared = false;
     }
+}
+
+/// A checkpoint's length and numbers, as either filter's `restore_checkpoint` checks them.
+pub(crate) fn check_checkpoint(data: &[f64], expected_len: usize) -> Result<(), String> {
+    if data.len() != expected_len {
+        return Err(format!(
+            "checkpoint has {} numbers, this filter needs {expected_len}",
+            data.len()
+        ));
+    }
+    if !data.iter().all(|v| v.is_finite()) {
+        return Err("checkpoint holds non-finite numbers".to_string());
+    }
+    Ok(())
 }
 
 fn rows3(matrix: &[f64], a: usize) -> (&[f64], &[f64], &[f64]) {

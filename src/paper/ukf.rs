@@ -31,7 +31,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::UkfConfig;
-use crate::paper::ekf::EkfFault;
+use crate::paper::ekf::{EkfFault, check_checkpoint};
 use crate::paper::networks::ERROR_DIM;
 
 #[derive(Debug, Clone)]
@@ -314,16 +314,7 @@ impl WeightUkf {
     /// Restores a state written by [`Self::write_checkpoint`]; refuses one of the wrong length,
     /// with non-finite numbers or a non-positive diagonal of S, leaving the filter as it was.
     pub fn restore_checkpoint(&mut self, data: &[f64]) -> Result<(), String> {
-        if data.len() != self.checkpoint_len() {
-            return Err(format!(
-                "checkpoint has {} numbers, this filter needs {}",
-                data.len(),
-                self.checkpoint_len()
-            ));
-        }
-        if !data.iter().all(|v| v.is_finite()) {
-            return Err("checkpoint holds non-finite numbers".to_string());
-        }
+        check_checkpoint(data, self.checkpoint_len())?;
         let a = self.a;
         let (weights, triangle) = data.split_at(a);
         let mut i = 0;
