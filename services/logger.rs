@@ -86,6 +86,7 @@ impl Recorder {
         self.summary
             .push(&tick.row, tick.status.map(|s| (s.weight_min, s.weight_max)));
         if let Some(status) = &tick.status {
+            self.summary.push_t_hat(status.t_hat_over_t);
             self.compute.record_ns(status.compute_ns);
         }
         if let (Some(previous), false) = (self.last_pose_stamp, self.lockstep) {

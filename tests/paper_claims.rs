@@ -12,9 +12,54 @@ fn paper() -> Scenario {
 
 #[test]
 fn adaptive_controller_stays_bounded_through_the_model_change() {
-    let scenario = paper();
+    adaptive_survives(&paper());
+}
+
+/// The same claim with the estimators beyond the paper: the EKF with process noise and the
+/// square-root UKF (`configs/paper-q.toml`, `configs/ukf.toml`). Both also re-learn T̂_v: the
+/// paper's filter ends near 1.25 T on average (P has collapsed), these near the truth 1.5 T (one
+/// seed's final value scatters by ±0.3, so the mean over five seeds is judged).
+#[test]
+fn each_estimator_survives_the_model_change_and_relearns_t_hat() {
+    let mean_t_hat_v = |scenario: &Scenario| {
+        let finals: Vec<f64> = (0..5)
+            .map(|seed| {
+                let s = sim::run(scenario, seed).summary;
+                assert!(s.bounded, "seed {seed}: {s:?}");
+                s.t_hat_v_over_t_final.unwrap()
+            })
+            .collect();
+        finals.iter().sum::<f64>() / finals.len() as f64
+    };
+    let paper_mean = mean_t_hat_v(&paper());
+    assert!(
+        paper_mean < 1.35,
+        "the paper's filter: mean T̂_v/T {paper_mean}"
+    );
+    for file in ["paper-q.toml", "ukf.toml"] {
+        let scenario = Scenario::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("configs")
+                .join(file),
+        )
+        .unwrap();
+        adaptive_survives(&scenario);
+        let mean = mean_t_hat_v(&scenario);
+        assert!((1.4..1.7).contains(&mean), "{file}: mean T̂_v/T {mean}");
+        let mut nominal = scenario.clone();
+        nominal.controller.kind = ControllerKind::Nominal;
+        for seed in [0, 1, 2] {
+            assert!(
+                sim::run(&nominal, seed).summary.diverged_at_s.is_some(),
+                "{file} seed {seed}: the nominal controller should diverge"
+            );
+        }
+    }
+}
+
+fn adaptive_survives(scenario: &Scenario) {
     for seed in [0, 1, 2] {
-        let s = sim::run(&scenario, seed).summary;
+        let s = sim::run(scenario, seed).summary;
         assert!(s.bounded && s.completed, "seed {seed}: {s:?}");
         let after = s.max_abs_e_after_2s.unwrap();
         assert!(
@@ -25,6 +70,7 @@ fn adaptive_controller_stays_bounded_through_the_model_change() {
             s.p_mean_diag_last.unwrap() < 0.2 * s.p_mean_diag_first.unwrap(),
             "seed {seed}: P did not shrink"
         );
+        assert_eq!(s.flag_counts["ekf_reset"], 0, "seed {seed}");
         assert!(
             s.weights_min.unwrap() > -30.0 && s.weights_max.unwrap() < 30.0,
             "seed {seed}: weights {s:?}"

@@ -19,7 +19,12 @@ fn supervisor(test: &TestRun, config: &str, extra: &[&str]) -> std::process::Com
 
 #[test]
 fn lockstep_across_processes_equals_the_in_process_loop() {
-    for (config, seed) in [("configs/paper.toml", "0"), ("configs/nominal.toml", "3")] {
+    for (config, seed) in [
+        ("configs/paper.toml", "0"),
+        ("configs/nominal.toml", "3"),
+        ("configs/paper-q.toml", "1"),
+        ("configs/ukf.toml", "2"),
+    ] {
         let test = TestRun::new("lockstep");
         let out = run(&mut supervisor(
             &test,

@@ -8,7 +8,7 @@ use std::mem::{offset_of, size_of, size_of_val};
 use common::protocol::{DocumentedPayload, documented_payloads};
 use iceoryx2::prelude::ZeroCopySend;
 use neuroadaptive::wire::samples::{
-    CheckpointHeader, Command, LoggerProgress, Pose, Reference, RunState, Status,
+    Applied, CheckpointHeader, Command, LoggerProgress, Pose, Reference, RunState, Status,
 };
 
 /// (offset, name, type, size) of a field of a Rust payload.
@@ -70,6 +70,15 @@ fn rust_payloads() -> Vec<(&'static str, usize, Vec<Field>)> {
             compute_ns: "u64",
             deferred_ns: "u64",
             rejected_inputs: "u64",
+            flags: "u32",
+            _pad: "u32",
+            t_hat_over_t: "[f64; 2]"
+        }),
+        layout!(Applied {
+            tick: "u64",
+            stamp_ns: "u64",
+            v: "f64",
+            w: "f64",
             flags: "u32",
             _pad: "u32"
         }),

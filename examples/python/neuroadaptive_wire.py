@@ -79,7 +79,7 @@ class Command(_Payload):
 
 
 class Status(_Payload):
-    TYPE_NAME = "neuroadaptive.Status.v1"
+    TYPE_NAME = "neuroadaptive.Status.v2"
     _fields_ = _TICK_AND_STAMP + [
         ("pose_stamp_ns", ctypes.c_uint64),
         ("e", ctypes.c_double * 3),
@@ -92,7 +92,9 @@ class Status(_Payload):
         ("compute_ns", ctypes.c_uint64),
         ("deferred_ns", ctypes.c_uint64),
         ("rejected_inputs", ctypes.c_uint64),
-    ] + _FLAGS_AND_PAD
+    ] + _FLAGS_AND_PAD + [
+        ("t_hat_over_t", ctypes.c_double * 2),
+    ]
 
 
 class RunState(_Payload):

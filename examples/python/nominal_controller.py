@@ -185,6 +185,8 @@ def parse_args(argv):
     parser.add_argument("--seed", type=int, help="ignored: the nominal law draws nothing")
     parser.add_argument("--resume", action="store_true",
                         help="a restart mid-run; the nominal law has no state to restore")
+    parser.add_argument("--realtime", action="store_true",
+                        help="a real-time run; this controller applies no real-time profile")
     return parser.parse_args(argv)
 
 
@@ -269,7 +271,7 @@ def main(argv) -> int:
                 p_mean_diag=math.nan, weight_min=math.nan, weight_max=math.nan,
                 tracked_weights=(ctypes.c_double * 3)(math.nan, math.nan, math.nan),
                 compute_ns=sent - started, deferred_ns=0, rejected_inputs=rejected,
-                flags=tick_flags))
+                flags=tick_flags, t_hat_over_t=(ctypes.c_double * 2)(math.nan, math.nan)))
         while (state := states.receive()) is not None:
             if state.state != wire.RUN_RUNNING:
                 return 0

@@ -79,6 +79,7 @@ fn run_with(
             flags: out.flags | plant_flags(&plant) | if stop { flags::DIVERGED } else { 0 },
         };
         summary.push(&row, Some((out.weight_min, out.weight_max)));
+        summary.push_t_hat(out.t_hat_over_t);
         record(&row, &out.tracked_weights);
         if stop {
             break;

@@ -58,7 +58,7 @@ pub struct Command {
 
 /// Controller -> logger, monitors: what the controller computed on tick k.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("neuroadaptive.Status.v1")]
+#[type_name("neuroadaptive.Status.v2")]
 #[repr(C)]
 pub struct Status {
     pub tick: u64,
@@ -82,6 +82,9 @@ pub struct Status {
     pub rejected_inputs: u64,
     pub flags: u32,
     pub _pad: u32,
+    /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal controller).
+    /// Added in v2, at the end: the v1 fields keep their offsets.
+    pub t_hat_over_t: [f64; 2],
 }
 
 /// Plant -> logger, monitors: the command the plant actually applied over [k, k+1), known once
@@ -251,7 +254,7 @@ mod tests {
             ],
             [16, 24, 32]
         );
-        assert_eq!(size_of::<Status>(), 144);
+        assert_eq!(size_of::<Status>(), 160);
         assert_eq!(
             [
                 offset_of!(Status, pose_stamp_ns),
@@ -263,8 +266,9 @@ mod tests {
                 offset_of!(Status, compute_ns),
                 offset_of!(Status, rejected_inputs),
                 offset_of!(Status, flags),
+                offset_of!(Status, t_hat_over_t),
             ],
-            [16, 24, 48, 64, 80, 88, 112, 128, 136]
+            [16, 24, 48, 64, 80, 88, 112, 128, 136, 144]
         );
         assert_eq!(size_of::<Applied>(), 40);
         assert_eq!(

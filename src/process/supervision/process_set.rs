@@ -246,7 +246,7 @@ mod tests {
         let [_, (_, controller_args), ..] = plan.processes();
         assert_eq!(
             args(&controller_args),
-            ["runs/x/scenario.toml", "--run", "x"]
+            ["runs/x/scenario.toml", "--run", "x", "--realtime"]
         );
         for name in ["logger", "reference", "plant"] {
             if let Ok(other) = plan.program(name) {
