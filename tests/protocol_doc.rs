@@ -138,8 +138,10 @@ fn the_documented_payloads_are_the_rust_layouts() {
 #[test]
 fn every_type_name_carries_its_layout_version() {
     for DocumentedPayload { type_name, .. } in documented_payloads() {
+        let version = type_name.rsplit_once(".v").map(|(_, v)| v);
         assert!(
-            type_name.starts_with("neuroadaptive.") && type_name.ends_with(".v1"),
+            type_name.starts_with("neuroadaptive.")
+                && version.is_some_and(|v| v.parse::<u32>().is_ok_and(|n| n >= 1)),
             "{type_name}"
         );
     }
