@@ -168,11 +168,13 @@ fn run(args: Args) -> Result<(), Failure> {
             })?;
             // The status goes out after the deferred work: whoever it wakes then does not
             // compete with the plant (woken by the command) or with that work for a CPU.
-            let deferred_start = monotonic_ns();
-            if !args.echo {
+            let deferred_ns = if args.echo {
+                0
+            } else {
+                let deferred_start = monotonic_ns();
                 controller.finish_tick();
-            }
-            let deferred_ns = monotonic_ns() - deferred_start;
+                monotonic_ns() - deferred_start
+            };
             statuses.send(samples::Status {
                 tick: pose.tick,
                 stamp_ns: monotonic_ns(),

@@ -111,16 +111,27 @@ impl LogSample for Command {
         self.stamp_ns
     }
     fn fields(&self) -> Vec<(&'static str, Value)> {
-        use Value::*;
-        vec![
-            ("tick", Count(self.tick)),
-            ("stamp_ns", Count(self.stamp_ns)),
-            ("stamp", Time(self.stamp_ns)),
-            ("v", Number(self.v)),
-            ("w", Number(self.w)),
-            ("flags", Count(self.flags.into())),
-        ]
+        velocity_fields(self.tick, self.stamp_ns, self.v, self.w, self.flags)
     }
+}
+
+/// The fields of a command-like sample (`/command`, `/applied`: the same layout).
+fn velocity_fields(
+    tick: u64,
+    stamp_ns: u64,
+    v: f64,
+    w: f64,
+    flags: u32,
+) -> Vec<(&'static str, Value)> {
+    use Value::*;
+    vec![
+        ("tick", Count(tick)),
+        ("stamp_ns", Count(stamp_ns)),
+        ("stamp", Time(stamp_ns)),
+        ("v", Number(v)),
+        ("w", Number(w)),
+        ("flags", Count(flags.into())),
+    ]
 }
 
 impl LogSample for Applied {
@@ -131,15 +142,7 @@ impl LogSample for Applied {
         self.stamp_ns
     }
     fn fields(&self) -> Vec<(&'static str, Value)> {
-        use Value::*;
-        vec![
-            ("tick", Count(self.tick)),
-            ("stamp_ns", Count(self.stamp_ns)),
-            ("stamp", Time(self.stamp_ns)),
-            ("v", Number(self.v)),
-            ("w", Number(self.w)),
-            ("flags", Count(self.flags.into())),
-        ]
+        velocity_fields(self.tick, self.stamp_ns, self.v, self.w, self.flags)
     }
 }
 
