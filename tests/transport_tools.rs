@@ -33,6 +33,9 @@ fn iox2_service(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
 
 #[test]
 fn iox2_in_a_run_folder_lists_and_explains_that_runs_services() {
+    // Installed (on a fresh machine) before the run starts, so the run is still going when it is
+    // asked about its services.
+    let _ = iox2();
     let test = TestRun::new("iox2");
     let mut supervisor = test.spawn_logged(
         binary("supervisor")
