@@ -1,31 +1,33 @@
-//! `monitor`: a live view of a running set, attached at any moment and left at any moment.
+//! `monitor`: a live view of a running set, attached at any moment and left at any moment, on
+//! the run's machine or, with `--remote`, from another one through the run's bridge over Zenoh.
 //!
-//! It is read-only: it opens only [`Subscriber`]s (pose, reference, status, run state) and never
-//! a publisher, so it can never command the plant or take a publisher slot of the run. It does
-//! not slow the loop either: with safe overflow a publisher never waits for a subscriber, and
-//! the monitor sleeps on the run-state listener alone (woken once a second and at the end, so it
-//! leaves before the supervisor clears the run). The other listeners are never drained: after
-//! their first wake-up iceoryx2 sees the notification pending and sends no more, so a monitor
-//! costs the plant and the controller an atomic check per sample, not a syscall.
+//! It is read-only: locally it opens only subscribers (pose, reference, status, run state) and
+//! never a publisher, so it can never command the plant or take a publisher slot of the run. It
+//! does not slow the loop either: with safe overflow a publisher never waits for a subscriber,
+//! and the pose, reference and status are polled, so their publishers notify nobody here; only
+//! the run state (once a second and at the end) wakes the monitor, so it leaves before the
+//! supervisor clears the run. Remotely it only subscribes to the run's keys.
 //!
 //! It ends with the run: exit 0 on the plant's final state, 1 when there is no such run or when
-//! the run's processes vanish without one. The view logic is in [`neuroadaptive::process::monitor_view`].
+//! the run's processes vanish without one. A remote monitor waits for a lost link to come back.
+//! The sources are [`neuroadaptive::process::monitor_source`], the view
+//! [`neuroadaptive::process::monitor_view`].
 
-use std::fmt::Debug;
 use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
-use neuroadaptive::process::bus::{self, RunName, Subscriber};
+use neuroadaptive::process::bus::{self, RunName};
 use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
+use neuroadaptive::process::clock::monotonic_ns;
+use neuroadaptive::process::monitor_source::{Delivery, LocalSource, SampleSource};
 use neuroadaptive::process::monitor_view::{
-    Health, NODE_NAME, Presence, RunView, ViewOptions, ending_message, judge, no_run_message,
-    render, vanished_message,
+    Health, PoseAges, RunView, ViewOptions, ending_message, no_run_message, render,
+    vanished_message,
 };
-use neuroadaptive::wire::samples;
 use ratatui::crossterm::cursor::Show;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::crossterm::execute;
@@ -43,6 +45,14 @@ struct Args {
     /// Tick period of the run's scenario (timing.period_s), for the simulated time shown.
     #[arg(long, default_value_t = 0.01)]
     period: f64,
+    /// Watch from another machine: the Zenoh endpoint of the run's bridge
+    /// (`supervisor --remote`), e.g. tcp/robot.local:7447. Needs no iceoryx2 here.
+    #[arg(long, value_name = "ENDPOINT")]
+    remote: Option<String>,
+    /// Zenoh's own configuration file (JSON5) for --remote, passed through unchanged: TLS,
+    /// access control, ... (docs/remote.md). The endpoint of --remote is set over it.
+    #[arg(long, value_name = "FILE", requires = "remote")]
+    zenoh_config: Option<PathBuf>,
 }
 
 /// How often the view is refreshed.
@@ -52,52 +62,13 @@ const PLAIN_EVERY: Duration = Duration::from_secs(1);
 /// Longest single wait, so that a stop request or a key is seen promptly.
 const SLICE: Duration = Duration::from_millis(100);
 
-/// The monitor's subscriptions to one run.
-struct Feeds {
-    poses: Subscriber<samples::Pose>,
-    references: Subscriber<samples::Reference>,
-    statuses: Subscriber<samples::Status>,
-    states: Subscriber<samples::RunState>,
-}
-
-impl Feeds {
-    fn open(node: &Node<ipc::Service>) -> Result<Self, Failure> {
-        Ok(Feeds {
-            // Polled: the loop's publishers spend nothing on a monitor. Only the run state (once
-            // a second, and at the end) wakes it.
-            poses: Subscriber::open_polled(node, &bus::POSE)?,
-            references: Subscriber::open_polled(node, &bus::REFERENCE)?,
-            statuses: Subscriber::open_polled(node, &bus::STATUS)?,
-            states: Subscriber::open(node, &bus::RUN_STATE)?,
-        })
-    }
-
-    /// Moves every pending sample into the view; true when any arrived.
-    fn pump(&self, view: &mut RunView) -> Result<bool, Failure> {
-        let poses = take_all(&self.poses, |s| view.push_pose(s))?;
-        let references = take_all(&self.references, |s| view.push_reference(s))?;
-        let statuses = take_all(&self.statuses, |s| view.push_status(s))?;
-        let states = take_all(&self.states, |s| view.push_run_state(s))?;
-        Ok(poses || references || statuses || states)
-    }
-}
-
-/// Hands every pending sample of one topic to `push`; true when there was any.
-fn take_all<T: Debug + Copy + ZeroCopySend + 'static>(
-    subscriber: &Subscriber<T>,
-    mut push: impl FnMut(T),
-) -> Result<bool, Failure> {
-    let mut any = false;
-    while let Some(sample) = subscriber.receive()? {
-        push(sample);
-        any = true;
-    }
-    Ok(any)
-}
-
 /// Where the view goes: a line a second on stdout, or the full screen.
 trait Display {
     fn show(&mut self, view: &RunView, health: &Health) -> Result<(), Failure>;
+    /// Something that happened (the link lost or back), said at once.
+    fn event(&mut self, _message: &str) -> Result<(), Failure> {
+        Ok(())
+    }
     /// Whether the user asked to quit (never blocks).
     fn quit_requested(&mut self) -> Result<bool, Failure>;
 }
@@ -116,6 +87,13 @@ impl Display for Plain {
             writeln!(out, "{}", view.plain_line(health))?;
             out.flush()?;
         }
+        Ok(())
+    }
+
+    fn event(&mut self, message: &str) -> Result<(), Failure> {
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "monitor: {message}")?;
+        out.flush()?;
         Ok(())
     }
 
@@ -194,39 +172,53 @@ impl Display for Screen {
     }
 }
 
-fn presence(run: &RunName) -> Result<Presence, Failure> {
-    let nodes = bus::alive_nodes(run)?;
-    Ok(Presence::of(nodes.iter().map(|(name, _)| name.as_str())))
-}
-
 /// How following a run ended, when it did not fail.
 enum Ending {
     RunEnded(String),
     Stopped,
 }
 
-/// Follows the run until it ends, the user quits, or it vanishes (an error).
+/// Says when the link of a remote monitor is lost and when it is back (nothing for a local one).
+fn link_change(before: &Health, now: &Health, run: &RunName) -> Option<String> {
+    let lost = |h: &Health| matches!(h, Health::LinkLost(_));
+    match (lost(before), lost(now)) {
+        (false, true) => Some(format!(
+            "link to run `{run}` lost: its bridge is not reachable (waiting for it to come back)"
+        )),
+        (true, false) => Some(format!("link to run `{run}` back")),
+        _ => None,
+    }
+}
+
+/// Follows the run until it ends, the user quits, or it vanishes (an error); the poses' ages go
+/// to `ages`.
 fn follow(
     run: &RunName,
-    feeds: &Feeds,
+    source: &mut dyn SampleSource,
     display: &mut dyn Display,
     stop: &AtomicBool,
     period_s: f64,
+    ages: &mut PoseAges,
 ) -> Result<Ending, Failure> {
     let mut view = RunView::new(run.as_str(), period_s);
     let (mut last_sample, mut received_any) = (Instant::now(), false);
     let mut next_refresh = Instant::now();
+    let mut health = Health::Starting;
     loop {
         if stop.load(Ordering::SeqCst) || display.quit_requested()? {
             return Ok(Ending::Stopped);
         }
         // Wakes on a run-state sample (so the end is seen at once), else at the next refresh.
-        feeds.states.wait(
+        source.wait(
             next_refresh
                 .saturating_duration_since(Instant::now())
                 .min(SLICE),
         )?;
-        if feeds.pump(&mut view)? {
+        let mut delivery = Delivery {
+            view: &mut view,
+            ages: &mut *ages,
+        };
+        if source.pump(&mut delivery)? {
             (last_sample, received_any) = (Instant::now(), true);
         }
         if let Some(state) = view.ended() {
@@ -236,7 +228,11 @@ fn follow(
             continue;
         }
         next_refresh = Instant::now() + REFRESH;
-        let health = judge(last_sample.elapsed(), received_any, || presence(run))?;
+        let now = source.health(last_sample.elapsed(), received_any)?;
+        if let Some(message) = link_change(&health, &now, run) {
+            display.event(&message)?;
+        }
+        health = now;
         match health {
             Health::NoRun => return Err(Failure::runtime(no_run_message(run.as_str()))),
             Health::Vanished(silent) => {
@@ -246,8 +242,32 @@ fn follow(
                     view.last_tick(),
                 )));
             }
-            _ => display.show(&view, &health)?,
+            _ => {
+                display.show(&view, &health)?;
+                if let Some(pose) = view.pose() {
+                    ages.record_display(pose.stamp_ns, monotonic_ns());
+                }
+            }
         }
+    }
+}
+
+/// The source `args` ask for: the run's topics here, or its bridge over Zenoh.
+fn open_source(run: &RunName, args: &Args) -> Result<Box<dyn SampleSource>, Failure> {
+    match &args.remote {
+        None => Ok(Box::new(LocalSource::open(run)?)),
+        #[cfg(feature = "remote")]
+        Some(endpoint) => Ok(Box::new(
+            neuroadaptive::process::remote::source::RemoteSource::open(
+                run,
+                endpoint,
+                args.zenoh_config.as_deref(),
+            )?,
+        )),
+        #[cfg(not(feature = "remote"))]
+        Some(_) => Err(Failure::bad_input(
+            "--remote: this build has no remote monitors (build with the cargo feature `remote`)",
+        )),
     }
 }
 
@@ -260,24 +280,36 @@ fn run(args: Args) -> Result<(), Failure> {
         )));
     }
     let stop = stop_flag()?;
-    // Look before opening anything: opening a service of a run that is not there would create it.
-    if presence(&run)? == Presence::Absent {
-        return Err(Failure::runtime(no_run_message(run.as_str())));
-    }
-    let node = bus::node(&run, NODE_NAME)?;
-    let feeds = Feeds::open(&node)?;
+    let mut source = open_source(&run, &args)?;
+    let mut ages = PoseAges::default();
     let ending = if args.plain {
-        println!("monitor: attached to run `{run}` (read-only)");
-        follow(&run, &feeds, &mut Plain::default(), &stop, args.period)
+        println!("monitor: {}", source.attached_line());
+        let mut plain = Plain::default();
+        follow(
+            &run,
+            source.as_mut(),
+            &mut plain,
+            &stop,
+            args.period,
+            &mut ages,
+        )
     } else {
         // The screen is dropped (the terminal restored) before anything is printed.
-        follow(&run, &feeds, &mut Screen::open()?, &stop, args.period)
-    }?;
-    if let Ending::RunEnded(message) = ending {
-        // The supervisor clears the run's files once its own processes are gone; a monitor
-        // leaving at that moment finds some already removed, which is no cause for a warning.
-        set_log_level(LogLevel::Error);
-        drop((feeds, node));
+        let mut screen = Screen::open()?;
+        follow(
+            &run,
+            source.as_mut(),
+            &mut screen,
+            &stop,
+            args.period,
+            &mut ages,
+        )
+    };
+    if let Some(line) = ages.report() {
+        println!("monitor: {line}");
+    }
+    if let Ending::RunEnded(message) = ending? {
+        source.leave();
         println!("monitor: {message}");
     }
     Ok(())

@@ -4,7 +4,7 @@
 //! in order. Leaves no process and no iceoryx2 file of the run behind. The supervision itself is
 //! `neuroadaptive::process::supervision`; this is its main: flags, the run's set-up and exit codes.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -17,7 +17,7 @@ use neuroadaptive::process::supervision::checkpoints::CheckpointKeeper;
 use neuroadaptive::process::supervision::report::{
     RealtimeSummary, add_supervisor_fields, print_human_summary,
 };
-use neuroadaptive::process::supervision::{Ending, LaunchPlan, ProcessSet, Watch};
+use neuroadaptive::process::supervision::{Ending, LaunchPlan, ProcessSet, RemoteLink, Watch};
 use neuroadaptive::run::run_folder;
 use neuroadaptive::say;
 
@@ -43,6 +43,14 @@ struct Args {
     /// Run length in seconds (default: the scenario's timing.duration_s).
     #[arg(long)]
     duration: Option<f64>,
+    /// Let other machines watch the run: start its bridge, listening on this Zenoh endpoint,
+    /// e.g. tcp/0.0.0.0:7447 (then `monitor --run NAME --remote tcp/HOST:7447` there).
+    #[arg(long, value_name = "ENDPOINT")]
+    remote: Option<String>,
+    /// Zenoh's own configuration file (JSON5) for the bridge, passed through unchanged (TLS,
+    /// access control, ...; docs/remote.md).
+    #[arg(long, value_name = "FILE", requires = "remote")]
+    zenoh_config: Option<PathBuf>,
 }
 
 /// Exit status after Ctrl-C / SIGTERM (128 + SIGINT, the shell's convention).
@@ -70,8 +78,38 @@ fn wait_for_monitors_to_leave(run: &RunName) {
     }
 }
 
+/// The bridge's endpoint and Zenoh file, checked before anything of the run exists. The bridge
+/// gets the file by an absolute path: its working folder need not be ours.
+#[cfg(feature = "remote")]
+fn remote_link(endpoint: &str, zenoh_config: Option<&Path>) -> Result<RemoteLink, Failure> {
+    use neuroadaptive::process::remote::session::{self, Side};
+    let zenoh_config = zenoh_config
+        .map(|file| {
+            std::fs::canonicalize(file)
+                .map_err(|e| Failure::bad_input(format!("--zenoh-config {}: {e}", file.display())))
+        })
+        .transpose()?;
+    session::config(Side::Bridge, endpoint, zenoh_config.as_deref()).map_err(Failure::bad_input)?;
+    Ok(RemoteLink {
+        endpoint: endpoint.to_string(),
+        zenoh_config,
+    })
+}
+
+#[cfg(not(feature = "remote"))]
+fn remote_link(_: &str, _: Option<&Path>) -> Result<RemoteLink, Failure> {
+    Err(Failure::bad_input(
+        "--remote: this build has no bridge (build with the cargo feature `remote`)",
+    ))
+}
+
 fn run(args: Args) -> Result<u8, Failure> {
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
+    let remote = args
+        .remote
+        .as_ref()
+        .map(|endpoint| remote_link(endpoint, args.zenoh_config.as_deref()))
+        .transpose()?;
     let mut scenario = load_scenario(&args.config)?;
     scenario.seed = args.seed.unwrap_or(scenario.seed);
     if let Some(duration) = args.duration {
@@ -146,6 +184,7 @@ fn run(args: Args) -> Result<u8, Failure> {
         out: out.clone(),
         lockstep: args.lockstep,
         controller_command: scenario.supervision.controller.command.clone(),
+        remote,
     })?;
     let dma_report = dma_hold.as_ref().map(|h| h.report.clone());
     let realtime = |set: &ProcessSet| match args.lockstep {

@@ -58,6 +58,9 @@ pub enum FailureAction {
     Restart,
     /// Stop the whole run.
     Stop,
+    /// Bridge only: the run goes on without it.
+    #[serde(rename = "let_go")]
+    LetGo,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -86,6 +89,9 @@ pub struct SupervisionConfig {
     pub plant: FailurePolicy,
     /// A restarted logger continues the run folder and records the ticks it missed.
     pub logger: FailurePolicy,
+    /// The bridge of remote monitors (`supervisor --remote`): restarted, or let go; the run
+    /// goes on either way unless this says `stop`.
+    pub bridge: FailurePolicy,
 }
 
 impl Default for SupervisionConfig {
@@ -109,6 +115,11 @@ impl Default for SupervisionConfig {
                 max_restarts: 3,
                 command: None,
             },
+            bridge: FailurePolicy {
+                action: FailureAction::Restart,
+                max_restarts: 3,
+                command: None,
+            },
         }
     }
 }
@@ -120,6 +131,7 @@ impl SupervisionConfig {
             "controller" => self.controller.clone(),
             "reference" => self.reference.clone(),
             "plant" => self.plant.clone(),
+            "bridge" => self.bridge.clone(),
             _ => self.logger.clone(),
         }
     }
@@ -146,6 +158,8 @@ pub struct RealtimeConfig {
     pub controller: ProcessProfile,
     pub reference: ProcessProfile,
     pub logger: ProcessProfile,
+    /// The bridge of remote monitors (only with `supervisor --remote`).
+    pub bridge: ProcessProfile,
 }
 
 impl Default for RealtimeConfig {
@@ -160,6 +174,7 @@ impl Default for RealtimeConfig {
             controller: ProcessProfile::default(),
             reference: ProcessProfile::default(),
             logger: ProcessProfile::default(),
+            bridge: ProcessProfile::default(),
         }
     }
 }
@@ -172,6 +187,7 @@ impl RealtimeConfig {
             "controller" => Some(&self.controller),
             "reference" => Some(&self.reference),
             "logger" => Some(&self.logger),
+            "bridge" => Some(&self.bridge),
             _ => None,
         }
     }
@@ -199,7 +215,7 @@ impl RealtimeConfig {
                 && f64::from(self.deadline_spin_us) * 1e-6 < period_s,
             &format!("must be at most {MAX_DEADLINE_SPIN_US} µs and shorter than timing.period_s"),
         )?;
-        for name in ["plant", "controller", "reference", "logger"] {
+        for name in ["plant", "controller", "reference", "logger", "bridge"] {
             if let Some(profile) = self.profile(name) {
                 profile
                     .check(name)
@@ -631,12 +647,26 @@ impl Scenario {
             ("reference", &sup.reference),
             ("plant", &sup.plant),
             ("logger", &sup.logger),
+            ("bridge", &sup.bridge),
         ] {
             check(
                 &format!("supervision.{name}.command"),
                 format!("{:?}", policy.command.as_deref().unwrap_or_default()),
                 policy.command.is_none(),
                 "only the controller slot takes a program of your own",
+            )?;
+        }
+        for (name, policy) in [
+            ("controller", &sup.controller),
+            ("reference", &sup.reference),
+            ("plant", &sup.plant),
+            ("logger", &sup.logger),
+        ] {
+            check(
+                &format!("supervision.{name}.action"),
+                "\"let_go\"",
+                policy.action != FailureAction::LetGo,
+                "only the bridge may be let go: the loop cannot go on without this process",
             )?;
         }
         if let Some(command) = &sup.controller.command {

@@ -1,10 +1,12 @@
-//! The process set over iceoryx2: the only layer that knows about processes, clocks and transport.
+//! The process set over iceoryx2 (and Zenoh beyond the machine): the only layer that knows about
+//! processes, clocks and transport.
 //!
 //! - [`bus`]: the topology (services, limits, per-run prefix) and its open helpers
 //! - [`clock`], [`pacing`]: monotonic stamps, absolute deadlines, command pacing
 //! - [`pairing`]: pose k with reference k, stale and repeated ticks rejected
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes
-//! - [`monitor_view`]: what the `monitor` program shows
+//! - [`monitor_view`]: what the `monitor` program shows; [`monitor_source`]: where it gets it
+//! - `remote` (cargo feature `remote`): the run over Zenoh, for monitors on other machines
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect
 //! - [`supervision`]: starting, watching, restarting and stopping the set (the `supervisor`)
 
@@ -12,8 +14,11 @@ pub mod bus;
 pub mod cli;
 pub mod clock;
 pub mod launch;
+pub mod monitor_source;
 pub mod monitor_view;
 pub mod pacing;
 pub mod pairing;
 pub mod realtime;
+#[cfg(feature = "remote")]
+pub mod remote;
 pub mod supervision;

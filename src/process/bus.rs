@@ -681,8 +681,14 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
 
 /// Node names of a run's own processes. Only these make a run "running": a monitor, an `iox2`
 /// tool or some other program attached under the run's prefix does not.
-pub const RUN_PROCESS_NODES: [&str; 5] =
-    ["supervisor", "plant", "reference", "controller", "logger"];
+pub const RUN_PROCESS_NODES: [&str; 6] = [
+    "supervisor",
+    "plant",
+    "reference",
+    "controller",
+    "logger",
+    "bridge",
+];
 
 /// The run's own processes that are alive right now, as (name, pid).
 pub fn run_process_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {

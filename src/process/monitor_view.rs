@@ -1,5 +1,6 @@
 //! What the `monitor` shows, with no transport in it. Samples go in ([`RunView`]'s `push_*`, from
-//! whatever source: the iceoryx2 subscribers of `services/monitor.rs` today), the state keeps the
+//! whatever source: iceoryx2 on the run's machine, Zenoh from another, see
+//! [`crate::process::monitor_source`]), the state keeps the
 //! latest numbers and the charts' bounded [`history`], and [`screen::render`] draws the
 //! full-screen view into any ratatui buffer (a terminal, or a test's buffer).
 //!
@@ -10,6 +11,7 @@
 //! - [`layout`]: where each panel goes for the terminal's size
 //! - [`numbers`], [`charts`], [`path`]: the panels
 //! - [`screen`]: the whole view, and what the keys change
+//! - [`staleness`]: how old the poses are on arrival and on display
 
 pub mod charts;
 pub mod health;
@@ -20,6 +22,7 @@ pub mod numbers;
 pub mod path;
 pub mod screen;
 pub mod series;
+pub mod staleness;
 
 pub use health::{
     Health, NODE_NAME, Presence, SILENCE_LIMIT, STARTUP_LIMIT, ending_message, judge,
@@ -27,3 +30,4 @@ pub use health::{
 };
 pub use latest::{RecentDurations, RunView, WINDOW_NS};
 pub use screen::{ViewOptions, render};
+pub use staleness::PoseAges;

@@ -1,4 +1,4 @@
-//! Supervising the process set: starting the four processes in order, watching and reaping them,
+//! Supervising the process set: starting the four processes (and a bridge for remote monitors) in order, watching and reaping them,
 //! restarting or stopping per the scenario's `[supervision]` policy, keeping the controller's
 //! latest checkpoint, and adding what only the supervisor knows to `summary.json`. The `supervisor`
 //! program is the thin main around it.
@@ -16,5 +16,5 @@ pub mod report;
 pub mod watch;
 
 pub use decision::Ending;
-pub use process_set::{LaunchPlan, ProcessSet};
+pub use process_set::{LaunchPlan, ProcessSet, RemoteLink};
 pub use watch::Watch;

@@ -210,9 +210,7 @@ impl LogSample for RunState {
 
 /// The schema name of a sample: its iceoryx2 type name, e.g. `neuroadaptive.Pose.v1`.
 fn schema_name<S: LogSample>() -> &'static str {
-    // SAFETY: only reads the name. The trait's safety contract is on implementing it (a
-    // uniform layout), which the derive in `samples` does.
-    unsafe { <S as ZeroCopySend>::type_name() }
+    samples::type_name::<S>()
 }
 
 /// The JSON Schema of `S`'s messages, from the fields of a default sample.

@@ -3,13 +3,14 @@
 //! Layouts are pinned by a test: a change must be deliberate (and bump the type name's version).
 //! All fields are 8-byte values or explicit padding, so no byte of a sample is uninitialised.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::paper::reference::ReferenceSample;
 use crate::paper::robot;
 
 /// Plant -> everyone: the robot's pose q_k at the start of tick k.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.Pose.v1")]
 #[repr(C)]
 pub struct Pose {
@@ -29,7 +30,7 @@ pub struct Pose {
 }
 
 /// Reference -> controller, logger, monitors: reference sample k, published one tick ahead.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.Reference.v1")]
 #[repr(C)]
 pub struct Reference {
@@ -43,7 +44,7 @@ pub struct Reference {
 }
 
 /// Controller -> plant: the command u_k for the interval [k, k+1). Exactly one publisher.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.Command.v1")]
 #[repr(C)]
 pub struct Command {
@@ -57,7 +58,7 @@ pub struct Command {
 }
 
 /// Controller -> logger, monitors: what the controller computed on tick k.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.Status.v2")]
 #[repr(C)]
 pub struct Status {
@@ -90,7 +91,7 @@ pub struct Status {
 /// Plant -> logger, monitors: the command the plant actually applied over [k, k+1), known once
 /// tick k's deadline has passed (or, in lockstep, its command has arrived). It is command k when
 /// that arrived in time, otherwise the one held or the braking step (flags say which).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.Applied.v1")]
 #[repr(C)]
 pub struct Applied {
@@ -105,7 +106,7 @@ pub struct Applied {
 }
 
 /// Plant -> everyone: where the run is. Published on start, at the end, and once a second.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.RunState.v1")]
 #[repr(C)]
 pub struct RunState {
@@ -121,7 +122,7 @@ pub struct RunState {
 
 /// Controller -> supervisor (and a restarted controller): the header of an estimator checkpoint,
 /// whose payload is a slice of f64: the weights, then P's upper triangle row by row.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.CheckpointHeader.v1")]
 #[repr(C)]
 pub struct CheckpointHeader {
@@ -135,7 +136,7 @@ pub struct CheckpointHeader {
 
 /// Logger -> plant (lockstep): the newest tick whose samples the logger has taken in, so that a
 /// plant running as fast as it can never outruns the logger's buffers.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("neuroadaptive.LoggerProgress.v1")]
 #[repr(C)]
 pub struct LoggerProgress {
@@ -211,10 +212,53 @@ impl Command {
     }
 }
 
+/// The type name a sample carries (`neuroadaptive.Pose.v1`, ...): its iceoryx2 type name, the
+/// schema of its MCAP channel and of its Zenoh key (docs/protocol.md).
+pub fn type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: only reads the name. The trait's safety contract is on implementing it (a uniform
+    // layout), which the derives above do.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+/// A sample as the bytes of its fixed layout (native byte order), as remote readers get it.
+pub fn to_bytes<T: Pod>(sample: &T) -> &[u8] {
+    bytemuck::bytes_of(sample)
+}
+
+/// A sample back from the bytes of its layout; None when there are not exactly that many.
+/// Every bit pattern is a valid sample (integers and floats only), so no other check is needed.
+pub fn from_bytes<T: Pod>(bytes: &[u8]) -> Option<T> {
+    bytemuck::try_pod_read_unaligned(bytes).ok()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::mem::{offset_of, size_of};
+
+    #[test]
+    fn samples_round_trip_through_their_bytes() {
+        let pose = Pose {
+            tick: 7,
+            stamp_ns: 123,
+            x: -0.5,
+            theta: f64::NAN,
+            flags: 3,
+            ..Pose::default()
+        };
+        let bytes = to_bytes(&pose);
+        assert_eq!(bytes.len(), 64);
+        assert_eq!(&bytes[..8], 7u64.to_ne_bytes());
+        let back: Pose = from_bytes(bytes).unwrap();
+        assert_eq!((back.tick, back.x, back.flags), (7, -0.5, 3));
+        assert!(back.theta.is_nan());
+        // A byte short or long is not a pose; an unaligned copy still is.
+        assert!(from_bytes::<Pose>(&bytes[1..]).is_none());
+        assert!(from_bytes::<Pose>(&[bytes, &[0]].concat()).is_none());
+        let shifted = [&[0u8][..], bytes].concat();
+        assert_eq!(from_bytes::<Pose>(&shifted[1..]).unwrap().tick, 7);
+        assert_eq!(type_name::<Status>(), "neuroadaptive.Status.v2");
+    }
 
     #[test]
     fn layouts_are_pinned() {

@@ -96,8 +96,7 @@ impl RunDescription {
 impl ServiceInfo {
     /// A publish-subscribe service of payload `T`.
     pub fn samples<T: ZeroCopySend>(about: &str, layout: &str) -> Self {
-        // SAFETY: only reads the name; the derive in `wire::samples` upholds the trait's contract.
-        let type_name = unsafe { <T as ZeroCopySend>::type_name() };
+        let type_name = crate::wire::samples::type_name::<T>();
         ServiceInfo {
             about: about.to_string(),
             sample_type: format!(

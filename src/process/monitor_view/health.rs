@@ -52,6 +52,10 @@ pub enum Health {
     Vanished(Duration),
     /// There is no run of this name.
     NoRun,
+    /// Remote: the run's bridge has not been reached yet, for this long.
+    Connecting(Duration),
+    /// Remote: the link to the run's bridge went this long ago (the monitor waits for it).
+    LinkLost(Duration),
 }
 
 impl Health {
@@ -72,6 +76,14 @@ impl Health {
                 format!("gone: no sample for {:.1} s", silent.as_secs_f64())
             }
             Health::NoRun => "no such run".into(),
+            Health::Connecting(waited) => format!(
+                "connecting: the run's bridge not reached yet ({:.1} s)",
+                waited.as_secs_f64()
+            ),
+            Health::LinkLost(since) => format!(
+                "link lost {:.1} s ago: waiting for the run's bridge to come back",
+                since.as_secs_f64()
+            ),
         }
     }
 }
@@ -195,6 +207,12 @@ pub(super) mod tests {
         );
         assert!(Health::NoRun.is_fatal() && Health::Vanished(long).is_fatal());
         assert!(!Health::Stalled(long).is_fatal() && !Health::Starting.is_fatal());
+        assert!(!Health::LinkLost(long).is_fatal() && !Health::Connecting(long).is_fatal());
+        assert!(
+            Health::LinkLost(long)
+                .describe()
+                .starts_with("link lost 3.0 s ago")
+        );
         assert_eq!(judge(long, true, || Err("io")), Err("io"));
     }
 

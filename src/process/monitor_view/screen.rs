@@ -45,6 +45,7 @@ impl ViewOptions {
 fn title(view: &RunView, health: &Health, span: &TimeSpan) -> Line<'static> {
     let state = match health {
         Health::Live => Style::new().fg(Color::LightGreen).bold(),
+        Health::LinkLost(_) => Style::new().fg(Color::LightRed).bold(),
         _ => Style::new().fg(Color::LightYellow).bold(),
     };
     let separator = || Span::styled(" · ", Style::new().fg(Color::DarkGray));

@@ -25,6 +25,9 @@ pub enum OnExit {
     Restart { resume: bool },
     /// The run must stop.
     Stop,
+    /// The run goes on without it (the bridge of remote monitors, by its policy or once its
+    /// restarts are spent: remote watchers are never worth the run).
+    LetGo,
 }
 
 /// What the supervisor knows about the run's end when a child has exited.
@@ -51,11 +54,13 @@ pub fn on_exit(
     if success && (name == "plant" || run_over) {
         return OnExit::Expected;
     }
-    if policy.action != FailureAction::Restart || restarts >= policy.max_restarts {
-        return OnExit::Stop;
-    }
-    OnExit::Restart {
-        resume: matches!(name, "controller" | "logger"),
+    let spent = restarts >= policy.max_restarts;
+    match policy.action {
+        FailureAction::Restart if !spent => OnExit::Restart {
+            resume: matches!(name, "controller" | "logger"),
+        },
+        FailureAction::Restart | FailureAction::LetGo if name == "bridge" => OnExit::LetGo,
+        _ => OnExit::Stop,
     }
 }
 
@@ -122,6 +127,34 @@ mod tests {
     fn a_stop_policy_stops_the_run() {
         assert_eq!(on_exit("plant", false, RUNNING, STOP, 0), OnExit::Stop);
         assert_eq!(on_exit("reference", false, RUNNING, STOP, 0), OnExit::Stop);
+    }
+
+    #[test]
+    fn a_failed_bridge_is_restarted_then_let_go() {
+        assert_eq!(
+            on_exit("bridge", false, RUNNING, RESTART_3, 0),
+            OnExit::Restart { resume: false }
+        );
+        assert_eq!(
+            on_exit("bridge", false, RUNNING, RESTART_3, 3),
+            OnExit::LetGo
+        );
+        let let_go = FailurePolicy {
+            action: FailureAction::LetGo,
+            ..STOP
+        };
+        assert_eq!(on_exit("bridge", false, RUNNING, let_go, 0), OnExit::LetGo);
+        // Asked for: a run that must be watched stops with its bridge.
+        assert_eq!(on_exit("bridge", false, RUNNING, STOP, 0), OnExit::Stop);
+        // Its own exit after the run's end is the normal one.
+        let over = RunProgress {
+            plant_succeeded: false,
+            final_state_seen: true,
+        };
+        assert_eq!(
+            on_exit("bridge", true, over, RESTART_3, 0),
+            OnExit::Expected
+        );
     }
 
     #[test]

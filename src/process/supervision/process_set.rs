@@ -1,5 +1,5 @@
-//! The run's children: the start plan (logger → controller → reference → plant, each ready before
-//! the next starts), the running instances, their memory, and stopping them.
+//! The run's children: the start plan ([bridge →] logger → controller → reference → plant, each
+//! ready before the next starts), the running instances, their memory, and stopping them.
 
 use std::ffi::OsString;
 use std::path::PathBuf;
@@ -20,6 +20,15 @@ pub struct LaunchPlan {
     pub lockstep: bool,
     /// The scenario's program for the controller slot (`supervision.controller.command`).
     pub controller_command: Option<Vec<String>>,
+    /// `supervisor --remote`: the bridge of remote monitors, and where it listens.
+    pub remote: Option<RemoteLink>,
+}
+
+/// Where a run's bridge listens for remote monitors, and Zenoh's configuration file if any.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RemoteLink {
+    pub endpoint: String,
+    pub zenoh_config: Option<PathBuf>,
 }
 
 impl LaunchPlan {
@@ -35,8 +44,9 @@ impl LaunchPlan {
 
     /// Each process with its arguments, in start order. In lockstep the plant, the reference and
     /// the logger follow the commands; in real time every process applies the scenario's
-    /// real-time profile (`--realtime`).
-    pub fn processes(&self) -> [(&'static str, Vec<OsString>); 4] {
+    /// real-time profile (`--realtime`). The bridge, when there is one, starts first, so that a
+    /// remote monitor can see the run from its first tick.
+    pub fn processes(&self) -> Vec<(&'static str, Vec<OsString>)> {
         let mut common: Vec<OsString> = vec![
             self.scenario.clone().into(),
             "--run".into(),
@@ -54,7 +64,14 @@ impl LaunchPlan {
         };
         let out_text = self.out.to_string_lossy().into_owned();
         let lockstep: &[&str] = if self.lockstep { &["--lockstep"] } else { &[] };
-        [
+        let bridge = self.remote.as_ref().map(|link| {
+            let mut args = with(&["--listen", link.endpoint.as_str()]);
+            if let Some(file) = &link.zenoh_config {
+                args.extend(["--zenoh-config".into(), file.clone().into()]);
+            }
+            ("bridge", args)
+        });
+        let set = [
             (
                 "logger",
                 with(&[&["--out", out_text.as_str()], lockstep].concat()),
@@ -69,7 +86,8 @@ impl LaunchPlan {
                     &[]
                 }),
             ),
-        ]
+        ];
+        bridge.into_iter().chain(set).collect()
     }
 }
 
@@ -85,6 +103,8 @@ pub struct Slot {
     /// Resident set size at the first and the latest progress report (memory flat over a run?).
     pub rss_first_kib: Option<u64>,
     pub rss_last_kib: Option<u64>,
+    /// It ended and the run goes on without it (a bridge let go).
+    pub let_go: bool,
 }
 
 /// Starts `program` in slot `name` and waits for its `ready`.
@@ -119,6 +139,7 @@ impl ProcessSet {
                     peak_rss_kib: 0,
                     rss_first_kib: None,
                     rss_last_kib: None,
+                    let_go: false,
                 }),
                 Err(failure) => {
                     set.stop_all();
@@ -190,6 +211,7 @@ mod tests {
             out: "runs/x".into(),
             lockstep,
             controller_command: None,
+            remote: None,
         }
     }
 
@@ -199,8 +221,42 @@ mod tests {
 
     #[test]
     fn the_logger_starts_first_and_the_plant_last() {
-        let names: Vec<_> = plan(false).processes().map(|(n, _)| n).into();
+        let names: Vec<_> = plan(false)
+            .processes()
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
         assert_eq!(names, ["logger", "controller", "reference", "plant"]);
+    }
+
+    #[test]
+    fn a_remote_run_starts_its_bridge_first() {
+        let plan = LaunchPlan {
+            remote: Some(RemoteLink {
+                endpoint: "tcp/127.0.0.1:7447".into(),
+                zenoh_config: Some("tls.json5".into()),
+            }),
+            ..plan(false)
+        };
+        let processes = plan.processes();
+        let names: Vec<_> = processes.iter().map(|(n, _)| *n).collect();
+        assert_eq!(
+            names,
+            ["bridge", "logger", "controller", "reference", "plant"]
+        );
+        assert_eq!(
+            args(&processes[0].1),
+            [
+                "runs/x/scenario.toml",
+                "--run",
+                "x",
+                "--realtime",
+                "--listen",
+                "tcp/127.0.0.1:7447",
+                "--zenoh-config",
+                "tls.json5"
+            ]
+        );
     }
 
     #[test]
@@ -222,12 +278,15 @@ mod tests {
 
     #[test]
     fn lockstep_reaches_the_logger_reference_and_plant() {
-        let [logger, controller, reference, plant] = plan(true).processes();
+        let [logger, controller, reference, plant] = &plan(true).processes()[..] else {
+            panic!("four processes")
+        };
         assert_eq!(args(&logger.1)[3..], ["--out", "runs/x", "--lockstep"]);
         assert_eq!(args(&controller.1).len(), 3);
         assert_eq!(args(&reference.1)[3..], ["--lockstep"]);
         assert_eq!(args(&plant.1)[3..], ["--lockstep", "--paced-by-logger"]);
-        let [_, controller, _, plant] = plan(false).processes();
+        let processes = plan(false).processes();
+        let (controller, plant) = (&processes[1], &processes[3]);
         assert_eq!(args(&plant.1)[3..], ["--realtime"]);
         assert_eq!(args(&controller.1)[3..], ["--realtime"]);
     }
@@ -243,9 +302,9 @@ mod tests {
         assert_eq!(program.leading_args, [OsString::from("--fast")]);
         assert_eq!(program.ready_timeout, COMMAND_READY_TIMEOUT);
         // The appended arguments are the ones the project's controller gets.
-        let [_, (_, controller_args), ..] = plan.processes();
+        let processes = plan.processes();
         assert_eq!(
-            args(&controller_args),
+            args(&processes[1].1),
             ["runs/x/scenario.toml", "--run", "x", "--realtime"]
         );
         for name in ["logger", "reference", "plant"] {

@@ -148,7 +148,7 @@ impl Watch<'_> {
             };
             for index in 0..set.slots.len() {
                 let slot = &set.slots[index];
-                let Some(exit) = slot.child.exit() else {
+                let Some(exit) = slot.child.exit().filter(|_| !slot.let_go) else {
                     continue;
                 };
                 let policy = self.supervision.policy(slot.name);
@@ -162,6 +162,13 @@ impl Watch<'_> {
                     OnExit::Expected => {}
                     OnExit::Stop => {
                         return Ok(Ending::ChildFailed(Self::failure_message(set, index)));
+                    }
+                    OnExit::LetGo => {
+                        eprintln!(
+                            "supervisor: {}; the run goes on without it",
+                            Self::failure_message(set, index)
+                        );
+                        set.slots[index].let_go = true;
                     }
                     OnExit::Restart { resume } => {
                         if let Err(message) =

@@ -1,0 +1,138 @@
+//! Where a monitor's samples come from: the run's own iceoryx2 topics on its machine
+//! ([`LocalSource`]) or, from another machine, the run's bridge over Zenoh
+//! (`remote::source::RemoteSource`, cargo feature `remote`). Both fill the same
+//! [`RunView`], so a remote monitor shows exactly what a local one does.
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
+
+use crate::process::bus::{self, RunName, Subscriber};
+use crate::process::cli::Failure;
+use crate::process::monitor_view::{
+    Health, NODE_NAME, PoseAges, Presence, RunView, judge, no_run_message,
+};
+use crate::wire::samples::{Pose, Reference, RunState, Status};
+
+/// Where the samples a source takes in go: the view, and the poses' ages on arrival.
+pub struct Delivery<'a> {
+    pub view: &'a mut RunView,
+    pub ages: &'a mut PoseAges,
+}
+
+impl Delivery<'_> {
+    pub fn pose(&mut self, pose: Pose) {
+        self.view.push_pose(pose);
+    }
+
+    /// A pose the transport handed over at `arrived_ns` (CLOCK_MONOTONIC), whose age then counts.
+    pub fn pose_arrived(&mut self, pose: Pose, arrived_ns: u64) {
+        self.ages.record_arrival(pose.stamp_ns, arrived_ns);
+        self.view.push_pose(pose);
+    }
+
+    pub fn reference(&mut self, reference: Reference) {
+        self.view.push_reference(reference);
+    }
+
+    pub fn status(&mut self, status: Status) {
+        self.view.push_status(status);
+    }
+
+    pub fn run_state(&mut self, state: RunState) {
+        self.view.push_run_state(state);
+    }
+}
+
+/// A monitor's feed of one run.
+pub trait SampleSource {
+    /// What the monitor says once attached.
+    fn attached_line(&self) -> String;
+    /// Moves every pending sample into `into`; true when any arrived.
+    fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure>;
+    /// Waits up to `timeout`, less when the run state changes (or a signal comes).
+    fn wait(&mut self, timeout: Duration) -> Result<(), Failure>;
+    /// What a silence of `silent` means (`received_any`: whether a sample ever came).
+    fn health(&mut self, silent: Duration, received_any: bool) -> Result<Health, Failure>;
+    /// Leaves the run once it has ended, quietly.
+    fn leave(self: Box<Self>);
+}
+
+/// The run's topics on this machine, read without taking anything from the loop: polled
+/// subscribers (publishers spend nothing on them) and the run state's listener alone, woken once
+/// a second and at the end.
+pub struct LocalSource {
+    run: RunName,
+    poses: Subscriber<Pose>,
+    references: Subscriber<Reference>,
+    statuses: Subscriber<Status>,
+    states: Subscriber<RunState>,
+    _node: Node<ipc::Service>,
+}
+
+fn presence(run: &RunName) -> Result<Presence, Failure> {
+    let nodes = bus::alive_nodes(run)?;
+    Ok(Presence::of(nodes.iter().map(|(name, _)| name.as_str())))
+}
+
+impl LocalSource {
+    /// Attaches to `run`; an error when no such run is going.
+    pub fn open(run: &RunName) -> Result<Self, Failure> {
+        // Look before opening anything: opening a service of a run that is not there creates it.
+        if presence(run)? == Presence::Absent {
+            return Err(Failure::runtime(no_run_message(run.as_str())));
+        }
+        let node = bus::node(run, NODE_NAME)?;
+        Ok(LocalSource {
+            run: run.clone(),
+            poses: Subscriber::open_polled(&node, &bus::POSE)?,
+            references: Subscriber::open_polled(&node, &bus::REFERENCE)?,
+            statuses: Subscriber::open_polled(&node, &bus::STATUS)?,
+            states: Subscriber::open(&node, &bus::RUN_STATE)?,
+            _node: node,
+        })
+    }
+}
+
+/// Hands every pending sample of one topic to `push`; true when there was any.
+fn take_all<T: Debug + Copy + ZeroCopySend + 'static>(
+    subscriber: &Subscriber<T>,
+    mut push: impl FnMut(T),
+) -> Result<bool, Failure> {
+    let mut any = false;
+    while let Some(sample) = subscriber.receive()? {
+        push(sample);
+        any = true;
+    }
+    Ok(any)
+}
+
+impl SampleSource for LocalSource {
+    fn attached_line(&self) -> String {
+        format!("attached to run `{}` (read-only)", self.run)
+    }
+
+    fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {
+        let poses = take_all(&self.poses, |s| into.pose(s))?;
+        let references = take_all(&self.references, |s| into.reference(s))?;
+        let statuses = take_all(&self.statuses, |s| into.status(s))?;
+        let states = take_all(&self.states, |s| into.run_state(s))?;
+        Ok(poses || references || statuses || states)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), Failure> {
+        Ok(self.states.wait(timeout)?)
+    }
+
+    fn health(&mut self, silent: Duration, received_any: bool) -> Result<Health, Failure> {
+        judge(silent, received_any, || presence(&self.run))
+    }
+
+    fn leave(self: Box<Self>) {
+        // The supervisor clears the run's files once its own processes are gone; a monitor
+        // leaving at that moment finds some already removed, which is no cause for a warning.
+        set_log_level(LogLevel::Error);
+        drop(self);
+    }
+}

@@ -1,0 +1,20 @@
+//! Watching a run from another machine over Zenoh (cargo feature `remote`; docs/remote.md).
+//!
+//! The `bridge` process of a run is one more *polled* subscriber of its read-only topics (pose,
+//! reference, status, run state): it puts each sample, as the bytes of its documented layout, on
+//! the Zenoh key `neuroadaptive/<run>/<topic>` with its type name as the encoding's schema. It
+//! opens no iceoryx2 publisher and declares no Zenoh subscriber or queryable, so nothing that
+//! arrives over the network can reach the run. `monitor --remote` reads those keys into the same
+//! view a local monitor shows.
+//!
+//! - [`keys`]: the key of each topic, the bridge's liveliness token, the encodings
+//! - [`session`]: the Zenoh configuration of either side (a file passes through unchanged)
+//! - [`drop_oldest`]: the bounded queue between the iceoryx2 side and the network
+//! - [`forwarder`]: the bridge's sending half (publishers on a thread of their own)
+//! - [`source`]: the remote monitor's [`crate::process::monitor_source::SampleSource`]
+
+pub mod drop_oldest;
+pub mod forwarder;
+pub mod keys;
+pub mod session;
+pub mod source;

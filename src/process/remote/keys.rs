@@ -1,0 +1,118 @@
+//! The Zenoh side of a run: which key carries which topic, in which encoding, and the token that
+//! says the run's bridge is reachable (docs/protocol.md, "Reading a run over Zenoh").
+
+use std::mem::size_of;
+
+use zenoh::bytes::Encoding;
+
+use crate::process::bus::RunName;
+use crate::wire::samples::{self, Pose, Reference, RunState, Status};
+
+/// First chunk of every key of the project.
+pub const ROOT: &str = "neuroadaptive";
+
+/// The read-only topics a bridge forwards (never command, applied, checkpoints).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RemoteTopic {
+    Pose,
+    Reference,
+    Status,
+    RunState,
+}
+
+impl RemoteTopic {
+    pub const ALL: [RemoteTopic; 4] = [
+        RemoteTopic::Pose,
+        RemoteTopic::Reference,
+        RemoteTopic::Status,
+        RemoteTopic::RunState,
+    ];
+
+    /// The last chunk of the topic's key (also the iceoryx2 service's last name part).
+    pub fn suffix(self) -> &'static str {
+        match self {
+            RemoteTopic::Pose => "pose",
+            RemoteTopic::Reference => "reference",
+            RemoteTopic::Status => "status",
+            RemoteTopic::RunState => "run_state",
+        }
+    }
+
+    /// The sample type's name, carried as the encoding's schema.
+    pub fn type_name(self) -> &'static str {
+        match self {
+            RemoteTopic::Pose => samples::type_name::<Pose>(),
+            RemoteTopic::Reference => samples::type_name::<Reference>(),
+            RemoteTopic::Status => samples::type_name::<Status>(),
+            RemoteTopic::RunState => samples::type_name::<RunState>(),
+        }
+    }
+
+    /// Bytes of one sample.
+    pub fn size(self) -> usize {
+        match self {
+            RemoteTopic::Pose => size_of::<Pose>(),
+            RemoteTopic::Reference => size_of::<Reference>(),
+            RemoteTopic::Status => size_of::<Status>(),
+            RemoteTopic::RunState => size_of::<RunState>(),
+        }
+    }
+
+    /// `neuroadaptive/<run>/<topic>`.
+    pub fn key(self, run: &RunName) -> String {
+        format!("{ROOT}/{run}/{}", self.suffix())
+    }
+
+    /// `application/octet-stream` with the type name as schema, e.g.
+    /// `application/octet-stream;neuroadaptive.Pose.v1`: a reader checks it before decoding.
+    pub fn encoding(self) -> Encoding {
+        Encoding::APPLICATION_OCTET_STREAM.with_schema(self.type_name())
+    }
+}
+
+/// The liveliness token a run's bridge holds while it runs: remote monitors see it come and go
+/// with the link.
+pub fn bridge_token(run: &RunName) -> String {
+    format!("{ROOT}/{run}/bridge")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_name_the_run_and_the_topic() {
+        let run = RunName::new("lab-3").unwrap();
+        let keys: Vec<String> = RemoteTopic::ALL.iter().map(|t| t.key(&run)).collect();
+        assert_eq!(
+            keys,
+            [
+                "neuroadaptive/lab-3/pose",
+                "neuroadaptive/lab-3/reference",
+                "neuroadaptive/lab-3/status",
+                "neuroadaptive/lab-3/run_state"
+            ]
+        );
+        assert_eq!(bridge_token(&run), "neuroadaptive/lab-3/bridge");
+        for topic in RemoteTopic::ALL {
+            assert!(zenoh::key_expr::KeyExpr::try_from(topic.key(&run)).is_ok());
+        }
+    }
+
+    #[test]
+    fn encodings_carry_the_versioned_type_name() {
+        assert_eq!(
+            RemoteTopic::Status.encoding().to_string(),
+            "application/octet-stream;neuroadaptive.Status.v2"
+        );
+        assert_eq!(
+            RemoteTopic::ALL.map(RemoteTopic::size),
+            [64, 56, 160, 40],
+            "the layouts of docs/protocol.md"
+        );
+        assert_ne!(
+            RemoteTopic::Pose.encoding(),
+            RemoteTopic::Reference.encoding()
+        );
+    }
+}

@@ -1,0 +1,139 @@
+//! Zenoh configuration for either side of a remote link. Without a file, each side gets a
+//! configuration that talks only to the given endpoint: multicast and gossip scouting off, the
+//! monitor listening nowhere. With `--zenoh-config FILE` the file is Zenoh's own configuration,
+//! passed through unchanged (TLS, access control, ...), and the endpoint of the command line is
+//! the only key set over it.
+
+use std::path::Path;
+
+use zenoh::{Config, Wait};
+
+use crate::process::cli::Failure;
+
+/// Which side of the link a session is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The run's bridge: listens on the endpoint.
+    Bridge,
+    /// A remote monitor: connects to the endpoint, and keeps trying when the link goes.
+    Monitor,
+}
+
+/// How long a monitor waits before trying the endpoint again, first and at most.
+const RETRY_FIRST_MS: u32 = 250;
+const RETRY_MAX_MS: u32 = 1000;
+
+/// The settings of a side when no file is given, as Zenoh configuration keys and JSON5 values.
+fn defaults(side: Side) -> Vec<(&'static str, String)> {
+    let mut keys = vec![
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+    ];
+    if side == Side::Monitor {
+        keys.extend([
+            ("listen/endpoints", "[]".to_string()),
+            // No time limit and no exit on failure: Zenoh keeps trying in the background (a
+            // limit of 0 would try once), and again whenever the link goes.
+            ("connect/timeout_ms", "-1".into()),
+            ("connect/exit_on_failure", "false".into()),
+            (
+                "connect/retry",
+                format!("{{ period_init_ms: {RETRY_FIRST_MS}, period_max_ms: {RETRY_MAX_MS}, period_increase_factor: 2 }}"),
+            ),
+        ]);
+    }
+    keys
+}
+
+/// The configuration of `side` for `endpoint` (e.g. `tcp/127.0.0.1:7447`), from `file` when
+/// given. Errors name the file, the endpoint or the key that was wrong.
+pub fn config(side: Side, endpoint: &str, file: Option<&Path>) -> Result<Config, String> {
+    let mut config = match file {
+        Some(path) => Config::from_file(path)
+            .map_err(|e| format!("--zenoh-config {}: {e}", path.display()))?,
+        None => {
+            let mut config = Config::default();
+            for (key, value) in defaults(side) {
+                config
+                    .insert_json5(key, &value)
+                    .map_err(|e| format!("zenoh configuration {key} = {value}: {e}"))?;
+            }
+            config
+        }
+    };
+    let key = match side {
+        Side::Bridge => "listen/endpoints",
+        Side::Monitor => "connect/endpoints",
+    };
+    let list = serde_json::to_string(&[endpoint]).unwrap_or_default();
+    config
+        .insert_json5(key, &list)
+        .map_err(|e| format!("endpoint `{endpoint}`: {e} (e.g. tcp/127.0.0.1:7447)"))?;
+    Ok(config)
+}
+
+/// Opens a session of `side` on `endpoint`: a bad configuration is bad input, an endpoint that
+/// cannot be listened on (in use, no such address) a failure.
+pub fn open(side: Side, endpoint: &str, file: Option<&Path>) -> Result<zenoh::Session, Failure> {
+    let config = config(side, endpoint, file).map_err(Failure::bad_input)?;
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| Failure::runtime(format!("opening a Zenoh session on {endpoint}: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn value(config: &Config, key: &str) -> String {
+        config.get_json(key).unwrap()
+    }
+
+    #[test]
+    fn without_a_file_only_the_endpoint_is_used() {
+        let bridge = config(Side::Bridge, "tcp/127.0.0.1:7447", None).unwrap();
+        assert_eq!(
+            value(&bridge, "listen/endpoints"),
+            r#"["tcp/127.0.0.1:7447"]"#
+        );
+        assert_eq!(value(&bridge, "scouting/multicast/enabled"), "false");
+        let monitor = config(Side::Monitor, "tcp/10.0.0.2:7447", None).unwrap();
+        assert_eq!(
+            value(&monitor, "connect/endpoints"),
+            r#"["tcp/10.0.0.2:7447"]"#
+        );
+        assert_eq!(value(&monitor, "listen/endpoints"), "[]");
+        assert_eq!(value(&monitor, "scouting/gossip/enabled"), "false");
+    }
+
+    #[test]
+    fn a_file_passes_through_with_the_endpoint_set() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("z.json5");
+        std::fs::write(
+            &path,
+            r#"{ mode: "client", scouting: { multicast: { enabled: false } } }"#,
+        )
+        .unwrap();
+        let monitor = config(Side::Monitor, "tcp/127.0.0.1:9", Some(&path)).unwrap();
+        assert_eq!(value(&monitor, "mode"), r#""client""#);
+        assert_eq!(
+            value(&monitor, "connect/endpoints"),
+            r#"["tcp/127.0.0.1:9"]"#
+        );
+    }
+
+    #[test]
+    fn bad_files_and_endpoints_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.json5");
+        std::fs::write(&path, "{ mode: ").unwrap();
+        let error = config(Side::Bridge, "tcp/127.0.0.1:7447", Some(&path)).unwrap_err();
+        assert!(error.contains("bad.json5"), "{error}");
+        let missing = config(Side::Bridge, "tcp/x:1", Some(&dir.path().join("none"))).unwrap_err();
+        assert!(missing.contains("none"), "{missing}");
+        let error = config(Side::Monitor, "nonsense", None).unwrap_err();
+        assert!(error.contains("nonsense"), "{error}");
+    }
+}

@@ -1,0 +1,202 @@
+//! A remote monitor's feed: the run's keys over Zenoh, from its bridge. Each sample's encoding
+//! and length are checked before it is decoded (a peer may put anything on a key); the bridge's
+//! liveliness token tells when the link is there, lost, and back.
+
+use std::collections::HashSet;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use zenoh::Wait;
+use zenoh::handlers::{RingChannel, RingChannelHandler};
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::{Sample, SampleKind};
+
+use super::drop_oldest::DropOldest;
+use super::keys::{RemoteTopic, bridge_token};
+use super::session::{self, Side};
+use crate::process::bus::RunName;
+use crate::process::cli::Failure;
+use crate::process::clock::monotonic_ns;
+use crate::process::monitor_source::{Delivery, SampleSource};
+use crate::process::monitor_view::{Health, Presence, judge};
+use crate::wire::samples::{Pose, Reference, RunState, Status, from_bytes};
+
+/// Samples kept between two looks (oldest dropped first): 40 s of a 100 Hz run's four topics,
+/// and the monitor looks every 100 ms.
+const QUEUE: usize = 16_384;
+
+/// A sample as Zenoh handed it over, and when (CLOCK_MONOTONIC ns).
+struct Arrival {
+    topic: RemoteTopic,
+    at_ns: u64,
+    sample: Sample,
+}
+
+/// Whether the run's bridge is reachable, and since when that is so.
+struct Link {
+    up: bool,
+    ever_up: bool,
+    since: Instant,
+}
+
+pub struct RemoteSource {
+    run: RunName,
+    endpoint: String,
+    session: zenoh::Session,
+    arrivals: Arc<DropOldest<Arrival>>,
+    _feeds: Vec<Subscriber<()>>,
+    bridge: Subscriber<RingChannelHandler<Sample>>,
+    link: Link,
+    /// Topics a sample was refused on already (each is reported once).
+    refused_on: HashSet<RemoteTopic>,
+    refused: u64,
+}
+
+impl RemoteSource {
+    /// Subscribes to `run`'s keys through `endpoint` (returns at once: the link may come later).
+    pub fn open(
+        run: &RunName,
+        endpoint: &str,
+        zenoh_config: Option<&Path>,
+    ) -> Result<Self, Failure> {
+        let session = session::open(Side::Monitor, endpoint, zenoh_config)?;
+        let arrivals = Arc::new(DropOldest::new(QUEUE));
+        let mut feeds = Vec::new();
+        for topic in RemoteTopic::ALL {
+            let key = topic.key(run);
+            let queue = arrivals.clone();
+            // Stamped in Zenoh's own thread, as it hands the sample over: the age on arrival.
+            let subscriber = session
+                .declare_subscriber(key.clone())
+                .callback(move |sample| {
+                    queue.push(Arrival {
+                        topic,
+                        at_ns: monotonic_ns(),
+                        sample,
+                    })
+                })
+                .wait()
+                .map_err(|e| Failure::runtime(format!("subscribing to {key}: {e}")))?;
+            feeds.push(subscriber);
+        }
+        let token = bridge_token(run);
+        let bridge = session
+            .liveliness()
+            .declare_subscriber(token.clone())
+            .history(true)
+            .with(RingChannel::new(64))
+            .wait()
+            .map_err(|e| Failure::runtime(format!("watching {token}: {e}")))?;
+        Ok(RemoteSource {
+            run: run.clone(),
+            endpoint: endpoint.to_string(),
+            session,
+            arrivals,
+            _feeds: feeds,
+            bridge,
+            link: Link {
+                up: false,
+                ever_up: false,
+                since: Instant::now(),
+            },
+            refused_on: HashSet::new(),
+            refused: 0,
+        })
+    }
+
+    fn follow_the_link(&mut self) -> Result<(), Failure> {
+        while let Some(event) = self.bridge.try_recv().map_err(receive_error)? {
+            let up = event.kind() == SampleKind::Put;
+            if up != self.link.up {
+                self.link = Link {
+                    up,
+                    ever_up: self.link.ever_up || up,
+                    since: Instant::now(),
+                };
+            }
+        }
+        Ok(())
+    }
+
+    /// Decodes one sample of `topic` into `into`; false (and a one-time warning) when it is not
+    /// a sample of that topic.
+    fn deliver(&mut self, arrival: &Arrival, into: &mut Delivery) -> bool {
+        let (topic, sample) = (arrival.topic, &arrival.sample);
+        let bytes = sample.payload().to_bytes();
+        let delivered = *sample.encoding() == topic.encoding()
+            && match topic {
+                RemoteTopic::Pose => {
+                    from_bytes::<Pose>(&bytes).map(|s| into.pose_arrived(s, arrival.at_ns))
+                }
+                RemoteTopic::Reference => {
+                    from_bytes::<Reference>(&bytes).map(|s| into.reference(s))
+                }
+                RemoteTopic::Status => from_bytes::<Status>(&bytes).map(|s| into.status(s)),
+                RemoteTopic::RunState => from_bytes::<RunState>(&bytes).map(|s| into.run_state(s)),
+            }
+            .is_some();
+        if !delivered {
+            self.refused += 1;
+            if self.refused_on.insert(topic) {
+                eprintln!(
+                    "monitor: ignored a sample on {}: encoding {}, {} byte(s) (expected {}, {} bytes); further ones are counted",
+                    sample.key_expr(),
+                    sample.encoding(),
+                    bytes.len(),
+                    topic.encoding(),
+                    topic.size()
+                );
+            }
+        }
+        delivered
+    }
+}
+
+fn receive_error(e: zenoh::Error) -> Failure {
+    Failure::runtime(format!("receiving over Zenoh: {e}"))
+}
+
+impl SampleSource for RemoteSource {
+    fn attached_line(&self) -> String {
+        format!(
+            "watching run `{}` through its bridge at {} over Zenoh (read-only)",
+            self.run, self.endpoint
+        )
+    }
+
+    fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {
+        self.follow_the_link()?;
+        let mut any = false;
+        for arrival in self.arrivals.take_ready() {
+            any |= self.deliver(&arrival, into);
+        }
+        Ok(any)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), Failure> {
+        std::thread::sleep(timeout);
+        Ok(())
+    }
+
+    fn health(&mut self, silent: Duration, received_any: bool) -> Result<Health, Failure> {
+        Ok(match (self.link.up, self.link.ever_up) {
+            (false, false) => Health::Connecting(self.link.since.elapsed()),
+            (false, true) => Health::LinkLost(self.link.since.elapsed()),
+            // The bridge is one of the run's processes: while it is there, so is the run.
+            (true, _) => judge(silent, received_any, || {
+                Ok::<_, Failure>(Presence::PlantAlive)
+            })?,
+        })
+    }
+
+    fn leave(self: Box<Self>) {
+        if self.refused > 0 {
+            eprintln!(
+                "monitor: {} sample(s) ignored that were not of their key's type",
+                self.refused
+            );
+        }
+        let _ = self.session.close().wait();
+    }
+}

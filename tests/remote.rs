@@ -1,0 +1,566 @@
+//! Remote monitors over Zenoh, two machines on one host: the run on side A (this namespace), the
+//! remote monitor on side B in a mount namespace of its own with a private /dev/shm (no iceoryx2
+//! there), Zenoh over loopback only. B sees A's trace; a peer putting on the run's keys changes
+//! nothing; killing the bridge leaves the run alone and B says the link is lost (and back when the
+//! supervisor restarts it); a controller killed while the bridge runs is still restarted.
+#![cfg(feature = "remote")]
+
+mod common;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use common::{TestRun, binary, repo_file, run_bounded, send_signal, sim_trace, text, wait_until};
+use neuroadaptive::process::bus::RunName;
+use neuroadaptive::process::remote::keys::{RemoteTopic, bridge_token};
+use neuroadaptive::process::remote::session::{self, Side};
+use neuroadaptive::wire::samples::{self, Command as CommandSample, Pose, RUN_FINISHED, RunState};
+use zenoh::Wait;
+
+const PAPER: &str = "configs/paper.toml";
+const RUN_LIMIT: Duration = Duration::from_secs(90);
+
+/// A loopback endpoint on a port free right now.
+fn free_endpoint() -> String {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    format!("tcp/127.0.0.1:{}", listener.local_addr().unwrap().port())
+}
+
+/// `supervisor` of the test's run with its bridge on `endpoint`; output to `supervisor.*`.
+fn start_run(test: &TestRun, config: &Path, endpoint: &str, extra: &[&str]) -> Child {
+    test.spawn_logged(
+        binary("supervisor")
+            .arg(config)
+            .args(["--run", &test.name, "--remote", endpoint, "--out"])
+            .arg(test.out())
+            .args(extra),
+        "supervisor",
+    )
+}
+
+/// Side B: `monitor --plain --remote` in a mount namespace of its own, with a private, empty
+/// /dev/shm. The script fails (exit 97) unless that /dev/shm is still empty after the monitor.
+fn start_side_b(test: &TestRun, endpoint: &str) -> Child {
+    let script = r#"mount -t tmpfs none /dev/shm || exit 98
+"$@"; status=$?
+[ -z "$(ls -A /dev/shm)" ] || { echo "side B /dev/shm: $(ls -A /dev/shm)" >&2; exit 97; }
+exit $status"#;
+    let mut command = Command::new("unshare");
+    // As root a mount namespace is enough; otherwise map the user to root in a user namespace.
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        command.arg("--map-root-user");
+    }
+    command
+        .args([
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+            script,
+            "side-b",
+        ])
+        .arg(binary("monitor").get_program())
+        .args(["--plain", "--run", &test.name, "--remote", endpoint]);
+    test.spawn_logged(&mut command, "side-b")
+}
+
+fn wait_for_line(test: &TestRun, label: &str, wanted: &str, timeout: Duration) {
+    wait_until(timeout, &format!("{label} says `{wanted}`"), || {
+        test.log(label).0.contains(wanted)
+    });
+}
+
+/// trace.csv as rows of named values, by tick.
+fn trace_rows(test: &TestRun) -> HashMap<u64, HashMap<String, f64>> {
+    let trace = test.read("trace.csv");
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|line| {
+            let row: HashMap<String, f64> = header
+                .iter()
+                .zip(line.split(','))
+                .map(|(name, value)| (name.to_string(), value.parse().unwrap()))
+                .collect();
+            (row["tick"] as u64, row)
+        })
+        .collect()
+}
+
+/// A Zenoh peer on side B's network position (loopback, scouting off), as another tool would be.
+fn peer(endpoint: &str) -> zenoh::Session {
+    let config = session::config(Side::Monitor, endpoint, None).unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
+#[test]
+fn a_remote_monitor_sees_exactly_what_the_run_logged() {
+    let test = TestRun::new("remote-view");
+    let endpoint = free_endpoint();
+    let run = RunName::new(&test.name).unwrap();
+    // A reader of the documented layouts, as zenoh-python or a browser would be.
+    let reader = peer(&endpoint);
+    let poses = reader
+        .declare_subscriber(RemoteTopic::Pose.key(&run))
+        .with(zenoh::handlers::FifoChannel::new(1024))
+        .wait()
+        .unwrap();
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "4"]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    let mut side_b = start_side_b(&test, &endpoint);
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let b_status = common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
+    let (b_out, b_err) = test.log("side-b");
+    assert!(b_status.success(), "side B: {b_status:?}\n{b_out}\n{b_err}");
+
+    let trace = trace_rows(&test);
+    assert_eq!(trace.len(), 400);
+    // The reader: every pose from the first it got to the last, bit for bit the logged one.
+    let mut received: Vec<Pose> = Vec::new();
+    while let Ok(Some(sample)) = poses.try_recv() {
+        assert_eq!(*sample.encoding(), RemoteTopic::Pose.encoding());
+        received.push(samples::from_bytes(&sample.payload().to_bytes()).expect("a Pose.v1"));
+    }
+    let first = received.first().expect("poses arrived").tick;
+    let ticks: Vec<u64> = received.iter().map(|p| p.tick).collect();
+    assert_eq!(
+        ticks,
+        (first..400).collect::<Vec<_>>(),
+        "none lost, none repeated"
+    );
+    assert!(first < 200, "the reader was connected from tick {first} on");
+    for pose in &received {
+        let row = &trace[&pose.tick];
+        assert_eq!(
+            [pose.x, pose.y, pose.theta].map(f64::to_bits),
+            [row["x"], row["y"], row["theta"]].map(f64::to_bits),
+            "tick {}",
+            pose.tick
+        );
+    }
+    // Side B shows the same numbers as a local monitor would, from the same ticks.
+    let lines: Vec<&str> = b_out.lines().filter(|l| l.contains("| tick ")).collect();
+    assert!(lines.len() >= 2, "{b_out}");
+    for line in &lines {
+        let tick: u64 = line
+            .split("| tick ")
+            .nth(1)
+            .unwrap()
+            .split(['/', ' '])
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        let row = &trace[&tick];
+        let pose = format!(
+            "pose x {:+.4} y {:+.4} θ {:+.4}",
+            row["x"], row["y"], row["theta"]
+        );
+        assert!(line.contains(&pose), "tick {tick}: `{pose}` not in {line}");
+        let error = format!(
+            "error e1 {:+.4} e2 {:+.4} e3 {:+.4}",
+            row["e1"], row["e2"], row["e3"]
+        );
+        assert!(
+            line.contains(&error),
+            "tick {tick}: `{error}` not in {line}"
+        );
+    }
+    assert!(
+        b_out.contains("through its bridge at tcp/127.0.0.1:"),
+        "{b_out}"
+    );
+    assert!(
+        b_out.contains(&format!("run `{}` finished at tick 399 of 400", test.name)),
+        "{b_out}"
+    );
+    assert!(
+        b_out.contains("pose age from the plant's stamp: on arrival p50"),
+        "{b_out}"
+    );
+    let (sup_out, _) = test.log("supervisor");
+    assert!(sup_out.contains("[bridge] bridge: forwarded"), "{sup_out}");
+    assert!(sup_out.contains("0 dropped"), "{sup_out}");
+    test.assert_left_nothing();
+}
+
+/// Waits until `session` sees the run's bridge (its liveliness token): the link is up.
+fn wait_for_bridge(session: &zenoh::Session, run: &RunName) {
+    let started = Instant::now();
+    loop {
+        let replies = session
+            .liveliness()
+            .get(bridge_token(run))
+            .timeout(Duration::from_millis(500))
+            .wait()
+            .unwrap();
+        if replies.recv().is_ok() {
+            return;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "no link to the bridge"
+        );
+    }
+}
+
+#[test]
+fn puts_from_a_remote_peer_reach_nothing_in_the_run() {
+    let test = TestRun::new("remote-puts");
+    let endpoint = free_endpoint();
+    let run = RunName::new(&test.name).unwrap();
+    let mut supervisor = start_run(
+        &test,
+        &repo_file(PAPER),
+        &endpoint,
+        &["--lockstep", "--seed", "0"],
+    );
+    // A lockstep run takes half a second: hold its logger (started right after the bridge)
+    // before its first tick while the peer connects and starts putting.
+    test.wait_for_processes(&["bridge", "logger"], Duration::from_secs(20));
+    let logger = test.process("logger").unwrap();
+    send_signal(logger, libc::SIGSTOP);
+    let attacker = peer(&endpoint);
+    wait_for_bridge(&attacker, &run);
+    // Well-formed samples that would steer or end the run if anything took them in, and garbage.
+    let command = CommandSample {
+        tick: 5,
+        v: 3.0,
+        w: -3.0,
+        ..CommandSample::default()
+    };
+    let finished = RunState {
+        state: RUN_FINISHED,
+        ..RunState::default()
+    };
+    let key = |suffix: &str| format!("neuroadaptive/{}/{suffix}", test.name);
+    let puts = [
+        (key("command"), samples::to_bytes(&command).to_vec()),
+        (key("applied"), samples::to_bytes(&command).to_vec()),
+        (key("checkpoint"), vec![0xff; 64]),
+        (
+            RemoteTopic::RunState.key(&run),
+            samples::to_bytes(&finished).to_vec(),
+        ),
+        (RemoteTopic::Pose.key(&run), vec![1, 2, 3]),
+    ];
+    let put_all = || {
+        for (key, bytes) in &puts {
+            attacker.put(key, bytes.clone()).wait().unwrap();
+        }
+    };
+    for _ in 0..50 {
+        put_all();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    send_signal(logger, libc::SIGCONT);
+    let started = Instant::now();
+    while supervisor.try_wait().unwrap().is_none() {
+        assert!(started.elapsed() < RUN_LIMIT, "the run did not end");
+        put_all();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(
+        supervisor.wait().unwrap().success(),
+        "{:?}",
+        test.log("supervisor")
+    );
+    // Nothing reached the loop: the lockstep trace is `sim`'s, bit for bit.
+    assert!(
+        test.read("trace.csv") == sim_trace(PAPER, "0"),
+        "the trace differs from sim's"
+    );
+    test.assert_left_nothing();
+}
+
+/// `configs/paper.toml` with the bridge's supervision policy replaced by `policy`.
+fn paper_with_bridge_policy(dir: &Path, policy: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
+    let default = "bridge = { action = \"restart\", max_restarts = 3 }";
+    assert!(
+        text.contains(default),
+        "paper.toml states the bridge's policy"
+    );
+    let path = dir.join("bridge-policy.toml");
+    std::fs::write(&path, text.replace(default, &format!("bridge = {policy}"))).unwrap();
+    path
+}
+
+/// The run was not disturbed by what happened to its bridge: it finished, every tick is in the
+/// log, and the plant never had to brake.
+fn assert_run_undisturbed(test: &TestRun, planned: u64) -> serde_json::Value {
+    let summary = test.summary();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    assert_eq!(summary["ticks"], planned, "{summary}");
+    assert_eq!(summary["missing_ticks"], 0, "{summary}");
+    assert_eq!(summary["flag_counts"]["braking"], 0, "{summary}");
+    summary
+}
+
+#[test]
+fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
+    let test = TestRun::new("remote-letgo");
+    let endpoint = free_endpoint();
+    let config = paper_with_bridge_policy(test.dir.path(), "{ action = \"let_go\" }");
+    let mut supervisor = start_run(&test, &config, &endpoint, &["--duration", "4"]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    let mut side_b = start_side_b(&test, &endpoint);
+    wait_for_line(&test, "side-b", "state live", Duration::from_secs(20));
+    send_signal(test.process("bridge").unwrap(), libc::SIGKILL);
+    wait_for_line(&test, "side-b", "link to run", Duration::from_secs(10));
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    let (sup_out, sup_err) = test.log("supervisor");
+    assert!(status.success(), "{sup_out}\n{sup_err}");
+    assert!(
+        sup_err.contains("bridge (pid") && sup_err.contains("the run goes on without it"),
+        "{sup_err}"
+    );
+    let summary = assert_run_undisturbed(&test, 400);
+    assert_eq!(
+        summary["restarts"].as_array().map(Vec::len),
+        Some(0),
+        "{summary}"
+    );
+    // B waits for the link; it leaves on SIGTERM, having said the link was lost.
+    send_signal(test.process("monitor").unwrap(), libc::SIGTERM);
+    common::wait_bounded(&mut side_b, Duration::from_secs(10), "side B");
+    let (b_out, _) = test.log("side-b");
+    assert!(
+        b_out.contains(&format!("link to run `{}` lost", test.name)),
+        "{b_out}"
+    );
+    assert!(
+        b_out.contains("state link lost"),
+        "the line says so too: {b_out}"
+    );
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_restarted_bridge_brings_the_link_back() {
+    let test = TestRun::new("remote-back");
+    let endpoint = free_endpoint();
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "5"]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    let mut side_b = start_side_b(&test, &endpoint);
+    wait_for_line(&test, "side-b", "state live", Duration::from_secs(20));
+    send_signal(test.process("bridge").unwrap(), libc::SIGKILL);
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let b_status = common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
+    let (b_out, b_err) = test.log("side-b");
+    assert!(b_status.success(), "{b_out}\n{b_err}");
+    let lost = b_out.find("lost: its bridge is not reachable");
+    let back = b_out.find(&format!("link to run `{}` back", test.name));
+    let finished = b_out.find("finished at tick 499 of 500");
+    assert!(lost.is_some() && lost < back && back < finished, "{b_out}");
+    let summary = assert_run_undisturbed(&test, 500);
+    assert_eq!(summary["restarts"][0]["process"], "bridge", "{summary}");
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_controller_killed_while_the_bridge_runs_is_restarted() {
+    // What iceoryx2's own tunnel broke: it took the freed publisher slot of the controller.
+    let test = TestRun::new("remote-ctl");
+    let endpoint = free_endpoint();
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "4"]);
+    test.wait_for_processes(&["bridge", "plant"], Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(1000));
+    send_signal(test.process("controller").unwrap(), libc::SIGKILL);
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let summary = test.summary();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    assert_eq!(summary["restarts"][0]["process"], "controller", "{summary}");
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_bad_endpoint_or_zenoh_file_is_refused_before_the_run_starts() {
+    let test = TestRun::new("remote-bad");
+    let out = run_bounded(
+        binary("supervisor")
+            .args([PAPER, "--run", &test.name, "--remote", "nonsense", "--out"])
+            .arg(test.out()),
+        RUN_LIMIT,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("nonsense"),
+        "{}",
+        text(&out.stderr)
+    );
+    let missing = test.dir.path().join("no-such.json5");
+    let out = run_bounded(
+        binary("supervisor")
+            .args([
+                PAPER,
+                "--run",
+                &test.name,
+                "--remote",
+                "tcp/127.0.0.1:1",
+                "--zenoh-config",
+            ])
+            .arg(&missing),
+        RUN_LIMIT,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("no-such.json5"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = run_bounded(
+        binary("monitor").args(["--plain", "--run", &test.name, "--remote", "nonsense"]),
+        RUN_LIMIT,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("nonsense"),
+        "{}",
+        text(&out.stderr)
+    );
+    test.assert_left_nothing();
+}
+
+/// Runs openssl with `args` in `dir`; panics with its stderr when it fails.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out = common::run(Command::new("openssl").current_dir(dir).args(args));
+    assert!(
+        out.status.success(),
+        "openssl {args:?}: {}",
+        text(&out.stderr)
+    );
+}
+
+/// A CA, a bridge certificate for `localhost` and a monitor (client) certificate, made as
+/// docs/remote.md says, in `dir`.
+fn make_certificates(dir: &Path) {
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+    ];
+    openssl(
+        dir,
+        &[
+            &["req", "-x509"][..],
+            &ec,
+            &[
+                "-days",
+                "2",
+                "-keyout",
+                "ca-key.pem",
+                "-out",
+                "ca.pem",
+                "-subj",
+                "/CN=test-ca",
+            ],
+        ]
+        .concat(),
+    );
+    for who in ["bridge", "monitor"] {
+        let (key, csr, subject) = (
+            format!("{who}-key.pem"),
+            format!("{who}.csr"),
+            format!("/CN={who}"),
+        );
+        openssl(
+            dir,
+            &[
+                &["req"][..],
+                &ec,
+                &["-keyout", &key, "-out", &csr, "-subj", &subject],
+            ]
+            .concat(),
+        );
+    }
+    std::fs::write(dir.join("bridge.ext"), "subjectAltName=DNS:localhost\n").unwrap();
+    let sign = |who: &str, ext: &[&str]| {
+        let (csr, pem) = (format!("{who}.csr"), format!("{who}.pem"));
+        let base = [
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca-key.pem",
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-out",
+            &pem,
+        ];
+        openssl(dir, &[&base[..], ext].concat());
+    };
+    sign("bridge", &["-extfile", "bridge.ext"]);
+    sign("monitor", &[]);
+}
+
+/// One of docs/zenoh's example files with its `certs/` paths pointing into `dir`.
+fn example_zenoh_config(dir: &Path, name: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo_file(&format!("docs/zenoh/{name}"))).unwrap();
+    let certs = format!("{}/", dir.join("certs").display());
+    let path = dir.join(name);
+    std::fs::write(&path, text.replace("\"certs/", &format!("\"{certs}"))).unwrap();
+    path
+}
+
+#[test]
+fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
+    let test = TestRun::new("remote-tls");
+    let certs = test.dir.path().join("certs");
+    std::fs::create_dir(&certs).unwrap();
+    make_certificates(&certs);
+    let bridge_config = example_zenoh_config(test.dir.path(), "bridge-tls.json5");
+    let monitor_config = example_zenoh_config(test.dir.path(), "monitor-tls.json5");
+    let port = free_endpoint().rsplit(':').next().unwrap().to_string();
+    let run = RunName::new(&test.name).unwrap();
+    // A peer with no certificate, on the same endpoint.
+    let stranger = peer(&format!("tls/localhost:{port}"));
+    let overheard = stranger
+        .declare_subscriber(RemoteTopic::Pose.key(&run))
+        .wait()
+        .unwrap();
+    let mut supervisor = start_run(
+        &test,
+        &repo_file(PAPER),
+        &format!("tls/127.0.0.1:{port}"),
+        &[
+            "--duration",
+            "3",
+            "--zenoh-config",
+            bridge_config.to_str().unwrap(),
+        ],
+    );
+    let mut monitor = test.spawn_logged(
+        binary("monitor")
+            .args(["--plain", "--run", &test.name, "--remote"])
+            .arg(format!("tls/localhost:{port}"))
+            .arg("--zenoh-config")
+            .arg(&monitor_config),
+        "monitor",
+    );
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let monitor_status = common::wait_bounded(&mut monitor, Duration::from_secs(20), "monitor");
+    let (out, err) = test.log("monitor");
+    assert!(monitor_status.success(), "{out}\n{err}");
+    assert!(out.contains("finished at tick 299 of 300"), "{out}");
+    assert!(out.contains("| state live |"), "{out}");
+    assert!(
+        overheard.try_recv().unwrap().is_none(),
+        "a peer without a certificate got a pose"
+    );
+    test.assert_left_nothing();
+}
