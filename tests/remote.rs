@@ -483,10 +483,21 @@ fn make_certificates(dir: &Path) {
             .concat(),
         );
     }
-    std::fs::write(dir.join("bridge.ext"), "subjectAltName=DNS:localhost\n").unwrap();
-    let sign = |who: &str, ext: &[&str]| {
-        let (csr, pem) = (format!("{who}.csr"), format!("{who}.pem"));
-        let base = [
+    let extensions = [
+        (
+            "bridge",
+            "subjectAltName=DNS:localhost,IP:127.0.0.1\nextendedKeyUsage=serverAuth\n",
+        ),
+        ("monitor", "extendedKeyUsage=clientAuth\n"),
+    ];
+    for (who, text) in extensions {
+        let (csr, pem, ext) = (
+            format!("{who}.csr"),
+            format!("{who}.pem"),
+            format!("{who}.ext"),
+        );
+        std::fs::write(dir.join(&ext), text).unwrap();
+        let sign = [
             "x509",
             "-req",
             "-in",
@@ -495,16 +506,18 @@ fn make_certificates(dir: &Path) {
             "ca.pem",
             "-CAkey",
             "ca-key.pem",
+        ];
+        let rest = [
             "-CAcreateserial",
             "-days",
             "2",
+            "-extfile",
+            &ext,
             "-out",
             &pem,
         ];
-        openssl(dir, &[&base[..], ext].concat());
-    };
-    sign("bridge", &["-extfile", "bridge.ext"]);
-    sign("monitor", &[]);
+        openssl(dir, &[&sign[..], &rest].concat());
+    }
 }
 
 /// One of docs/zenoh's example files with its `certs/` paths pointing into `dir`.
@@ -527,7 +540,7 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
     let port = free_endpoint().rsplit(':').next().unwrap().to_string();
     let run = RunName::new(&test.name).unwrap();
     // A peer with no certificate, on the same endpoint.
-    let stranger = peer(&format!("tls/localhost:{port}"));
+    let stranger = peer(&format!("tls/127.0.0.1:{port}"));
     let overheard = stranger
         .declare_subscriber(RemoteTopic::Pose.key(&run))
         .wait()
@@ -546,7 +559,7 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
     let mut monitor = test.spawn_logged(
         binary("monitor")
             .args(["--plain", "--run", &test.name, "--remote"])
-            .arg(format!("tls/localhost:{port}"))
+            .arg(format!("tls/127.0.0.1:{port}"))
             .arg("--zenoh-config")
             .arg(&monitor_config),
         "monitor",

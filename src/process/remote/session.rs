@@ -74,9 +74,12 @@ pub fn config(side: Side, endpoint: &str, file: Option<&Path>) -> Result<Config,
 }
 
 /// Opens a session of `side` on `endpoint`: a bad configuration is bad input, an endpoint that
-/// cannot be listened on (in use, no such address) a failure.
+/// cannot be listened on (in use, no such address) a failure. `RUST_LOG` (e.g. `zenoh=debug`)
+/// turns Zenoh's own log on, on stderr.
 pub fn open(side: Side, endpoint: &str, file: Option<&Path>) -> Result<zenoh::Session, Failure> {
     let config = config(side, endpoint, file).map_err(Failure::bad_input)?;
+    // Zenoh's own log on stderr when asked for, e.g. RUST_LOG=zenoh=debug (silent otherwise).
+    zenoh::try_init_log_from_env();
     zenoh::open(config)
         .wait()
         .map_err(|e| Failure::runtime(format!("opening a Zenoh session on {endpoint}: {e}")))
