@@ -25,7 +25,7 @@ use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
 use neuroadaptive::process::clock::monotonic_ns;
 use neuroadaptive::process::monitor_source::{Delivery, LocalSource, SampleSource};
 use neuroadaptive::process::monitor_view::{
-    Health, PoseAges, RunView, ViewOptions, ending_message, no_run_message, render,
+    Health, PoseAges, RunView, SILENCE_LIMIT, ViewOptions, ending_message, no_run_message, render,
     vanished_message,
 };
 use ratatui::crossterm::cursor::Show;
@@ -64,7 +64,8 @@ const SLICE: Duration = Duration::from_millis(100);
 
 /// Where the view goes: a line a second on stdout, or the full screen.
 trait Display {
-    fn show(&mut self, view: &RunView, health: &Health) -> Result<(), Failure>;
+    /// Shows the view if it is time to; true when it was drawn (or printed).
+    fn show(&mut self, view: &RunView, health: &Health) -> Result<bool, Failure>;
     /// Something that happened (the link lost or back), said at once.
     fn event(&mut self, _message: &str) -> Result<(), Failure> {
         Ok(())
@@ -79,15 +80,16 @@ struct Plain {
 }
 
 impl Display for Plain {
-    fn show(&mut self, view: &RunView, health: &Health) -> Result<(), Failure> {
+    fn show(&mut self, view: &RunView, health: &Health) -> Result<bool, Failure> {
         let due = self.last_line.is_none_or(|t| t.elapsed() >= PLAIN_EVERY);
-        if due && view.last_tick().is_some() {
-            self.last_line = Some(Instant::now());
-            let mut out = std::io::stdout().lock();
-            writeln!(out, "{}", view.plain_line(health))?;
-            out.flush()?;
+        if !(due && view.last_tick().is_some()) {
+            return Ok(false);
         }
-        Ok(())
+        self.last_line = Some(Instant::now());
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "{}", view.plain_line(health))?;
+        out.flush()?;
+        Ok(true)
     }
 
     fn event(&mut self, message: &str) -> Result<(), Failure> {
@@ -142,13 +144,13 @@ impl Drop for Screen {
 }
 
 impl Display for Screen {
-    fn show(&mut self, view: &RunView, health: &Health) -> Result<(), Failure> {
+    fn show(&mut self, view: &RunView, health: &Health) -> Result<bool, Failure> {
         let options = self.options;
         self.terminal.draw(|frame| {
             let area = frame.area();
             render(view, health, &options, area, frame.buffer_mut());
         })?;
-        Ok(())
+        Ok(true)
     }
 
     fn quit_requested(&mut self) -> Result<bool, Failure> {
@@ -178,14 +180,20 @@ enum Ending {
     Stopped,
 }
 
-/// Says when the link of a remote monitor is lost and when it is back (nothing for a local one).
+/// Says when the link of a remote monitor is lost, when it is back, and when it has not come up
+/// for a while at the start (nothing for a local monitor).
 fn link_change(before: &Health, now: &Health, run: &RunName) -> Option<String> {
     let lost = |h: &Health| matches!(h, Health::LinkLost(_));
+    let long_unreached =
+        |h: &Health| matches!(h, Health::Connecting(waited) if *waited >= SILENCE_LIMIT);
     match (lost(before), lost(now)) {
         (false, true) => Some(format!(
             "link to run `{run}` lost: its bridge is not reachable (waiting for it to come back)"
         )),
         (true, false) => Some(format!("link to run `{run}` back")),
+        _ if long_unreached(now) && !long_unreached(before) => Some(format!(
+            "run `{run}`'s bridge not reached yet: still trying (is the run started with --remote?)"
+        )),
         _ => None,
     }
 }
@@ -208,7 +216,8 @@ fn follow(
         if stop.load(Ordering::SeqCst) || display.quit_requested()? {
             return Ok(Ending::Stopped);
         }
-        // Wakes on a run-state sample (so the end is seen at once), else at the next refresh.
+        // Wakes on a run-state sample (locally: so the end is seen at once), else at the next
+        // refresh.
         source.wait(
             next_refresh
                 .saturating_duration_since(Instant::now())
@@ -243,8 +252,9 @@ fn follow(
                 )));
             }
             _ => {
-                display.show(&view, &health)?;
-                if let Some(pose) = view.pose() {
+                if display.show(&view, &health)?
+                    && let Some(pose) = view.pose()
+                {
                     ages.record_display(pose.stamp_ns, monotonic_ns());
                 }
             }

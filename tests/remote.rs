@@ -577,3 +577,23 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
     );
     test.assert_left_nothing();
 }
+
+#[test]
+fn a_remote_monitor_without_a_bridge_says_so_and_keeps_trying() {
+    let test = TestRun::new("remote-none");
+    let mut monitor = test.spawn_logged(
+        binary("monitor").args(["--plain", "--run", &test.name, "--remote", &free_endpoint()]),
+        "monitor",
+    );
+    wait_for_line(
+        &test,
+        "monitor",
+        "bridge not reached yet: still trying",
+        Duration::from_secs(20),
+    );
+    assert!(monitor.try_wait().unwrap().is_none(), "it keeps trying");
+    send_signal(monitor.id(), libc::SIGTERM);
+    let status = common::wait_bounded(&mut monitor, Duration::from_secs(10), "monitor");
+    assert!(status.success(), "{:?}", test.log("monitor"));
+    test.assert_left_nothing();
+}
