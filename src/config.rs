@@ -861,6 +861,34 @@ mod tests {
     }
 
     #[test]
+    fn only_the_bridge_may_be_let_go() {
+        let paper = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml"),
+        )
+        .unwrap();
+        let default = "bridge = { action = \"restart\", max_restarts = 3 }";
+        assert!(paper.contains(default));
+        let let_go = paper.replace(default, "bridge = { action = \"let_go\" }");
+        let scenario = Scenario::from_toml(&let_go, Path::new("x.toml")).unwrap();
+        assert_eq!(scenario.supervision.bridge.action, FailureAction::LetGo);
+        assert_eq!(
+            scenario.supervision.policy("bridge").action,
+            FailureAction::LetGo
+        );
+        let bad = paper.replace(
+            "logger = { action = \"restart\", max_restarts = 3 }",
+            "logger = { action = \"let_go\" }",
+        );
+        let error = Scenario::from_toml(&bad, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "supervision.logger.action", "{error}");
+        assert!(error.to_string().contains("only the bridge"), "{error}");
+        // The bridge's profile is checked like the others'.
+        let profile = paper.replace("nice = 10 }", "nice = 40 }");
+        let error = Scenario::from_toml(&profile, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "realtime.bridge.nice", "{error}");
+    }
+
+    #[test]
     fn only_the_controller_slot_takes_a_command() {
         let nominal = std::fs::read_to_string(
             Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/nominal.toml"),

@@ -7,30 +7,17 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::protocol::documented_payloads;
-use common::{TestRun, binary, repo_file, run, run_bounded, sim_trace, text, wait_until};
+use common::{
+    TestRun, binary, repo_file, run, run_bounded, sim_trace, text, venv_python, wait_until,
+};
 
 const CONFIG: &str = "configs/nominal-python.toml";
 /// The same scenario with the project's own controller.
 const NOMINAL: &str = "configs/nominal.toml";
-
-/// The virtual environment's python, created on first use (network to PyPI the first time).
-fn venv_python() -> PathBuf {
-    let out = run_bounded(
-        Command::new("python3").arg(repo_file("examples/python/ensure_venv.py")),
-        Duration::from_secs(900),
-    );
-    assert!(
-        out.status.success(),
-        "creating the Python environment: {}",
-        text(&out.stderr)
-    );
-    PathBuf::from(text(&out.stdout).trim())
-}
 
 fn supervisor(test: &TestRun, extra: &[&str]) -> Command {
     venv_python();

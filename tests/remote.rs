@@ -302,16 +302,23 @@ fn assert_run_undisturbed(test: &TestRun, planned: u64) -> serde_json::Value {
     summary
 }
 
+/// Starts a real-time run of `config` for `duration` s with its bridge, watches it from side B,
+/// and SIGKILLs the bridge once B shows the run live; returns the supervisor and side B.
+fn kill_the_bridge_while_watched(test: &TestRun, config: &Path, duration: &str) -> (Child, Child) {
+    let endpoint = free_endpoint();
+    let supervisor = start_run(test, config, &endpoint, &["--duration", duration]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    let side_b = start_side_b(test, &endpoint);
+    wait_for_line(test, "side-b", "state live", Duration::from_secs(20));
+    send_signal(test.process("bridge").unwrap(), libc::SIGKILL);
+    (supervisor, side_b)
+}
+
 #[test]
 fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
     let test = TestRun::new("remote-letgo");
-    let endpoint = free_endpoint();
     let config = paper_with_bridge_policy(test.dir.path(), "{ action = \"let_go\" }");
-    let mut supervisor = start_run(&test, &config, &endpoint, &["--duration", "4"]);
-    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
-    let mut side_b = start_side_b(&test, &endpoint);
-    wait_for_line(&test, "side-b", "state live", Duration::from_secs(20));
-    send_signal(test.process("bridge").unwrap(), libc::SIGKILL);
+    let (mut supervisor, mut side_b) = kill_the_bridge_while_watched(&test, &config, "4");
     wait_for_line(&test, "side-b", "link to run", Duration::from_secs(10));
     let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
     let (sup_out, sup_err) = test.log("supervisor");
@@ -344,12 +351,7 @@ fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
 #[test]
 fn a_restarted_bridge_brings_the_link_back() {
     let test = TestRun::new("remote-back");
-    let endpoint = free_endpoint();
-    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "5"]);
-    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
-    let mut side_b = start_side_b(&test, &endpoint);
-    wait_for_line(&test, "side-b", "state live", Duration::from_secs(20));
-    send_signal(test.process("bridge").unwrap(), libc::SIGKILL);
+    let (mut supervisor, mut side_b) = kill_the_bridge_while_watched(&test, &repo_file(PAPER), "5");
     let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
     assert!(status.success(), "{:?}", test.log("supervisor"));
     let b_status = common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
@@ -595,5 +597,55 @@ fn a_remote_monitor_without_a_bridge_says_so_and_keeps_trying() {
     send_signal(monitor.id(), libc::SIGTERM);
     let status = common::wait_bounded(&mut monitor, Duration::from_secs(10), "monitor");
     assert!(status.success(), "{:?}", test.log("monitor"));
+    test.assert_left_nothing();
+}
+
+#[test]
+fn zenoh_python_reads_the_documented_layouts() {
+    // examples/python/remote_reader.py: another tool, on the layouts of docs/protocol.md alone.
+    let python = common::venv_python();
+    let test = TestRun::new("remote-py");
+    let endpoint = free_endpoint();
+    let mut reader = test.spawn_logged(
+        Command::new(python)
+            .arg(repo_file("examples/python/remote_reader.py"))
+            .args([
+                "--run",
+                &test.name,
+                "--connect",
+                &endpoint,
+                "--timeout",
+                "60",
+            ]),
+        "reader",
+    );
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "3"]);
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let reader_status = common::wait_bounded(&mut reader, Duration::from_secs(30), "the reader");
+    let (out, err) = test.log("reader");
+    assert!(reader_status.success(), "{out}\n{err}");
+    let trace = trace_rows(&test);
+    let rows: Vec<Vec<f64>> = out
+        .lines()
+        .map(|line| line.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let first = rows.first().expect("poses read")[0] as u64;
+    let ticks: Vec<u64> = rows.iter().map(|r| r[0] as u64).collect();
+    assert_eq!(
+        ticks,
+        (first..300).collect::<Vec<_>>(),
+        "none lost, none repeated"
+    );
+    assert!(first < 150, "read from tick {first} on");
+    for row in &rows {
+        let logged = &trace[&(row[0] as u64)];
+        assert_eq!(
+            [row[1], row[2], row[3]].map(f64::to_bits),
+            [logged["x"], logged["y"], logged["theta"]].map(f64::to_bits),
+            "tick {}",
+            row[0]
+        );
+    }
     test.assert_left_nothing();
 }

@@ -200,6 +200,20 @@ pub fn sim_trace(config: &str, seed: &str) -> String {
     std::fs::read_to_string(dir.path().join("trace.csv")).unwrap()
 }
 
+/// The virtual environment's python, created on first use (network to PyPI the first time).
+pub fn venv_python() -> PathBuf {
+    let out = run_bounded(
+        Command::new("python3").arg(repo_file("examples/python/ensure_venv.py")),
+        Duration::from_secs(900),
+    );
+    assert!(
+        out.status.success(),
+        "creating the Python environment: {}",
+        text(&out.stderr)
+    );
+    PathBuf::from(text(&out.stdout).trim())
+}
+
 /// Polls `condition` every 20 ms; panics with `what` if it is not true within `timeout`.
 pub fn wait_until(timeout: Duration, what: &str, mut condition: impl FnMut() -> bool) {
     let started = Instant::now();
