@@ -63,6 +63,17 @@ pub enum FailureAction {
     LetGo,
 }
 
+impl FailureAction {
+    /// The name the scenario file uses.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureAction::Restart => "restart",
+            FailureAction::Stop => "stop",
+            FailureAction::LetGo => "let_go",
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FailurePolicy {
@@ -637,37 +648,39 @@ impl Scenario {
             sup.checkpoint_every_ticks >= 1,
             "must be at least 1",
         )?;
-        check(
-            "supervision.plant.action",
-            "\"restart\"",
-            sup.plant.action == FailureAction::Stop,
-            "only \"stop\" is supported: the plant is the robot, a new one would start over",
-        )?;
-        for (name, policy) in [
-            ("reference", &sup.reference),
-            ("plant", &sup.plant),
-            ("logger", &sup.logger),
-            ("bridge", &sup.bridge),
-        ] {
-            check(
-                &format!("supervision.{name}.command"),
-                format!("{:?}", policy.command.as_deref().unwrap_or_default()),
-                policy.command.is_none(),
-                "only the controller slot takes a program of your own",
-            )?;
-        }
         for (name, policy) in [
             ("controller", &sup.controller),
             ("reference", &sup.reference),
             ("plant", &sup.plant),
             ("logger", &sup.logger),
+            ("bridge", &sup.bridge),
         ] {
-            check(
-                &format!("supervision.{name}.action"),
-                "\"let_go\"",
-                policy.action != FailureAction::LetGo,
-                "only the bridge may be let go: the loop cannot go on without this process",
-            )?;
+            let action = format!("\"{}\"", policy.action.as_str());
+            let field = format!("supervision.{name}.action");
+            if name == "plant" {
+                check(
+                    &field,
+                    &action,
+                    policy.action == FailureAction::Stop,
+                    "only \"stop\" is supported: the plant is the robot, a new one would start over",
+                )?;
+            }
+            if name != "bridge" {
+                check(
+                    &field,
+                    &action,
+                    policy.action != FailureAction::LetGo,
+                    "only the bridge may be let go: the loop cannot go on without this process",
+                )?;
+            }
+            if name != "controller" {
+                check(
+                    &format!("supervision.{name}.command"),
+                    format!("{:?}", policy.command.as_deref().unwrap_or_default()),
+                    policy.command.is_none(),
+                    "only the controller slot takes a program of your own",
+                )?;
+            }
         }
         if let Some(command) = &sup.controller.command {
             check(

@@ -74,6 +74,11 @@ fn wait_for_line(test: &TestRun, label: &str, wanted: &str, timeout: Duration) {
     });
 }
 
+/// Asserts that a process's output `text` says `wanted` (showing all of it when not).
+fn assert_says(text: &str, wanted: &str) {
+    assert!(text.contains(wanted), "`{wanted}` not in:\n{text}");
+}
+
 /// trace.csv as rows of named values, by tick.
 fn trace_rows(test: &TestRun) -> HashMap<u64, HashMap<String, f64>> {
     let trace = test.read("trace.csv");
@@ -89,6 +94,28 @@ fn trace_rows(test: &TestRun) -> HashMap<u64, HashMap<String, f64>> {
             (row["tick"] as u64, row)
         })
         .collect()
+}
+
+/// Poses read remotely, as (tick, [x, y, θ]): every tick from the first read to `last` is there
+/// once, each bit for bit the pose in trace.csv, and reading began in the first half of the run.
+fn assert_logged_poses(test: &TestRun, read: &[(u64, [f64; 3])], last: u64) {
+    let trace = trace_rows(test);
+    let first = read.first().expect("poses were read").0;
+    let ticks: Vec<u64> = read.iter().map(|(tick, _)| *tick).collect();
+    assert_eq!(
+        ticks,
+        (first..=last).collect::<Vec<_>>(),
+        "none lost, none repeated"
+    );
+    assert!(first <= last / 2, "read from tick {first} on");
+    for (tick, pose) in read {
+        let row = &trace[tick];
+        assert_eq!(
+            pose.map(f64::to_bits),
+            [row["x"], row["y"], row["theta"]].map(f64::to_bits),
+            "tick {tick}"
+        );
+    }
 }
 
 /// A Zenoh peer on side B's network position (loopback, scouting off), as another tool would be.
@@ -121,28 +148,13 @@ fn a_remote_monitor_sees_exactly_what_the_run_logged() {
     let trace = trace_rows(&test);
     assert_eq!(trace.len(), 400);
     // The reader: every pose from the first it got to the last, bit for bit the logged one.
-    let mut received: Vec<Pose> = Vec::new();
+    let mut received = Vec::new();
     while let Ok(Some(sample)) = poses.try_recv() {
         assert_eq!(*sample.encoding(), RemoteTopic::Pose.encoding());
-        received.push(samples::from_bytes(&sample.payload().to_bytes()).expect("a Pose.v1"));
+        let pose: Pose = samples::from_bytes(&sample.payload().to_bytes()).expect("a Pose.v1");
+        received.push((pose.tick, [pose.x, pose.y, pose.theta]));
     }
-    let first = received.first().expect("poses arrived").tick;
-    let ticks: Vec<u64> = received.iter().map(|p| p.tick).collect();
-    assert_eq!(
-        ticks,
-        (first..400).collect::<Vec<_>>(),
-        "none lost, none repeated"
-    );
-    assert!(first < 200, "the reader was connected from tick {first} on");
-    for pose in &received {
-        let row = &trace[&pose.tick];
-        assert_eq!(
-            [pose.x, pose.y, pose.theta].map(f64::to_bits),
-            [row["x"], row["y"], row["theta"]].map(f64::to_bits),
-            "tick {}",
-            pose.tick
-        );
-    }
+    assert_logged_poses(&test, &received, 399);
     // Side B shows the same numbers as a local monitor would, from the same ticks.
     let lines: Vec<&str> = b_out.lines().filter(|l| l.contains("| tick ")).collect();
     assert!(lines.len() >= 2, "{b_out}");
@@ -171,21 +183,15 @@ fn a_remote_monitor_sees_exactly_what_the_run_logged() {
             "tick {tick}: `{error}` not in {line}"
         );
     }
-    assert!(
-        b_out.contains("through its bridge at tcp/127.0.0.1:"),
-        "{b_out}"
+    assert_says(&b_out, "through its bridge at tcp/127.0.0.1:");
+    assert_says(
+        &b_out,
+        &format!("run `{}` finished at tick 399 of 400", test.name),
     );
-    assert!(
-        b_out.contains(&format!("run `{}` finished at tick 399 of 400", test.name)),
-        "{b_out}"
-    );
-    assert!(
-        b_out.contains("pose age from the plant's stamp: on arrival p50"),
-        "{b_out}"
-    );
+    assert_says(&b_out, "pose age from the plant's stamp: on arrival p50");
     let (sup_out, _) = test.log("supervisor");
-    assert!(sup_out.contains("[bridge] bridge: forwarded"), "{sup_out}");
-    assert!(sup_out.contains("0 dropped"), "{sup_out}");
+    assert_says(&sup_out, "[bridge] bridge: forwarded");
+    assert_says(&sup_out, "0 dropped");
     test.assert_left_nothing();
 }
 
@@ -323,10 +329,8 @@ fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
     let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
     let (sup_out, sup_err) = test.log("supervisor");
     assert!(status.success(), "{sup_out}\n{sup_err}");
-    assert!(
-        sup_err.contains("bridge (pid") && sup_err.contains("the run goes on without it"),
-        "{sup_err}"
-    );
+    assert_says(&sup_err, "bridge (pid");
+    assert_says(&sup_err, "the run goes on without it");
     let summary = assert_run_undisturbed(&test, 400);
     assert_eq!(
         summary["restarts"].as_array().map(Vec::len),
@@ -337,10 +341,7 @@ fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
     send_signal(test.process("monitor").unwrap(), libc::SIGTERM);
     common::wait_bounded(&mut side_b, Duration::from_secs(10), "side B");
     let (b_out, _) = test.log("side-b");
-    assert!(
-        b_out.contains(&format!("link to run `{}` lost", test.name)),
-        "{b_out}"
-    );
+    assert_says(&b_out, &format!("link to run `{}` lost", test.name));
     assert!(
         b_out.contains("state link lost"),
         "the line says so too: {b_out}"
@@ -383,50 +384,35 @@ fn a_controller_killed_while_the_bridge_runs_is_restarted() {
     test.assert_left_nothing();
 }
 
+/// Runs `command` and asserts it refused its input (exit 2) with a message naming `named`.
+fn assert_refused(command: &mut Command, named: &str) {
+    let out = run_bounded(command, RUN_LIMIT);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_says(&stderr, named);
+}
+
 #[test]
 fn a_bad_endpoint_or_zenoh_file_is_refused_before_the_run_starts() {
     let test = TestRun::new("remote-bad");
-    let out = run_bounded(
-        binary("supervisor")
-            .args([PAPER, "--run", &test.name, "--remote", "nonsense", "--out"])
-            .arg(test.out()),
-        RUN_LIMIT,
-    );
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("nonsense"),
-        "{}",
-        text(&out.stderr)
-    );
+    let supervisor = || {
+        let mut command = binary("supervisor");
+        command
+            .args([PAPER, "--run", &test.name, "--out"])
+            .arg(test.out());
+        command
+    };
+    assert_refused(supervisor().args(["--remote", "nonsense"]), "nonsense");
     let missing = test.dir.path().join("no-such.json5");
-    let out = run_bounded(
-        binary("supervisor")
-            .args([
-                PAPER,
-                "--run",
-                &test.name,
-                "--remote",
-                "tcp/127.0.0.1:1",
-                "--zenoh-config",
-            ])
+    assert_refused(
+        supervisor()
+            .args(["--remote", "tcp/127.0.0.1:1", "--zenoh-config"])
             .arg(&missing),
-        RUN_LIMIT,
+        "no-such.json5",
     );
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("no-such.json5"),
-        "{}",
-        text(&out.stderr)
-    );
-    let out = run_bounded(
+    assert_refused(
         binary("monitor").args(["--plain", "--run", &test.name, "--remote", "nonsense"]),
-        RUN_LIMIT,
-    );
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("nonsense"),
-        "{}",
-        text(&out.stderr)
+        "nonsense",
     );
     test.assert_left_nothing();
 }
@@ -571,8 +557,8 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
     let monitor_status = common::wait_bounded(&mut monitor, Duration::from_secs(20), "monitor");
     let (out, err) = test.log("monitor");
     assert!(monitor_status.success(), "{out}\n{err}");
-    assert!(out.contains("finished at tick 299 of 300"), "{out}");
-    assert!(out.contains("| state live |"), "{out}");
+    assert_says(&out, "finished at tick 299 of 300");
+    assert_says(&out, "| state live |");
     assert!(
         overheard.try_recv().unwrap().is_none(),
         "a peer without a certificate got a pose"
@@ -625,27 +611,13 @@ fn zenoh_python_reads_the_documented_layouts() {
     let reader_status = common::wait_bounded(&mut reader, Duration::from_secs(30), "the reader");
     let (out, err) = test.log("reader");
     assert!(reader_status.success(), "{out}\n{err}");
-    let trace = trace_rows(&test);
-    let rows: Vec<Vec<f64>> = out
+    let read: Vec<(u64, [f64; 3])> = out
         .lines()
-        .map(|line| line.split(',').map(|v| v.parse().unwrap()).collect())
+        .map(|line| {
+            let v: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+            (v[0] as u64, [v[1], v[2], v[3]])
+        })
         .collect();
-    let first = rows.first().expect("poses read")[0] as u64;
-    let ticks: Vec<u64> = rows.iter().map(|r| r[0] as u64).collect();
-    assert_eq!(
-        ticks,
-        (first..300).collect::<Vec<_>>(),
-        "none lost, none repeated"
-    );
-    assert!(first < 150, "read from tick {first} on");
-    for row in &rows {
-        let logged = &trace[&(row[0] as u64)];
-        assert_eq!(
-            [row[1], row[2], row[3]].map(f64::to_bits),
-            [logged["x"], logged["y"], logged["theta"]].map(f64::to_bits),
-            "tick {}",
-            row[0]
-        );
-    }
+    assert_logged_poses(&test, &read, 299);
     test.assert_left_nothing();
 }
