@@ -20,6 +20,7 @@ use neuroadaptive::process::pacing::{Pacing, await_command};
 use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
 use neuroadaptive::process::supervision::report::RealtimeSummary;
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
+use neuroadaptive::say;
 use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
 use serde::Serialize;
 
@@ -89,11 +90,16 @@ fn cpu_features() -> &'static str {
 
 fn print_row(label: &str, p: &Option<Percentiles>) {
     match p {
-        Some(p) => println!(
+        Some(p) => say!(
             "{label:<24} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}   (n = {})",
-            p.p50, p.p90, p.p99, p.p999, p.max, p.count
+            p.p50,
+            p.p90,
+            p.p99,
+            p.p999,
+            p.max,
+            p.count
         ),
-        None => println!("{label:<24} no samples"),
+        None => say!("{label:<24} no samples"),
     }
 }
 
@@ -175,7 +181,7 @@ fn run(args: Args) -> Result<(), Failure> {
         ),
     };
     if realtime {
-        println!("{}", realtime_summary.line());
+        say!("{}", realtime_summary.line());
     }
 
     let mut plant = Plant::new(&scenario, seed);
@@ -285,23 +291,29 @@ fn run(args: Args) -> Result<(), Failure> {
         realtime: realtime_summary,
     };
     drop(dma_hold);
-    println!(
+    say!(
         "controller latency, {} ticks at {} ms{} ({}); microseconds:",
         report.ticks,
         report.period_ms,
         if report.echo { ", --echo" } else { "" },
         report.cpu_features
     );
-    println!(
+    say!(
         "{:<24} {:>9} {:>9} {:>9} {:>9} {:>9}",
-        "", "p50", "p90", "p99", "p99.9", "max"
+        "",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max"
     );
     print_row("round trip", &report.round_trip_us);
     print_row("controller compute", &report.controller_compute_us);
     print_row("controller deferred", &report.controller_deferred_us);
-    println!(
+    say!(
         "deadline misses: {}   unanswered ticks: {}",
-        report.deadline_misses, report.unanswered_ticks
+        report.deadline_misses,
+        report.unanswered_ticks
     );
     if let Some(path) = &args.json {
         let text =

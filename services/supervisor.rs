@@ -78,6 +78,24 @@ fn wait_for_monitors_to_leave(run: &RunName) {
     }
 }
 
+/// Once the supervisor's own ports are closed: lets attached monitors leave, then removes the
+/// run's files, unless someone is still attached (then the files are theirs: iceoryx2 removes the
+/// services when the last of them leaves).
+fn release_run(run: &RunName) -> Result<(), Failure> {
+    wait_for_monitors_to_leave(run);
+    let _ = bus::cleanup_dead_nodes(run);
+    let still_attached = bus::alive_nodes(run)?;
+    if still_attached.is_empty() {
+        bus::remove_run_files(run)?;
+    } else {
+        eprintln!(
+            "supervisor: {} still attached to run `{run}`; leaving its files to them",
+            describe_nodes(&still_attached)
+        );
+    }
+    Ok(())
+}
+
 /// The bridge's endpoint and Zenoh file, checked before anything of the run exists. The bridge
 /// gets the file by an absolute path: its working folder need not be ours.
 #[cfg(feature = "remote")]
@@ -178,14 +196,23 @@ fn run(args: Args) -> Result<u8, Failure> {
         .filter(|_| !args.lockstep)
         .map(|us| DmaLatencyHold::hold(us, "supervisor"));
     let started = Instant::now();
-    let mut set = ProcessSet::start(&LaunchPlan {
+    let started_set = ProcessSet::start(&LaunchPlan {
         scenario: config,
         run: args.run.clone(),
         out: out.clone(),
         lockstep: args.lockstep,
         controller_command: scenario.supervision.controller.command.clone(),
         remote,
-    })?;
+    });
+    let mut set = match started_set {
+        Ok(set) => set,
+        Err(failure) => {
+            // What was started is stopped already; the run's files go too.
+            drop((statuses, services, node));
+            release_run(&run)?;
+            return Err(failure);
+        }
+    };
     let dma_report = dma_hold.as_ref().map(|h| h.report.clone());
     let realtime = |set: &ProcessSet| match args.lockstep {
         true => RealtimeSummary::off(),
@@ -210,18 +237,7 @@ fn run(args: Args) -> Result<u8, Failure> {
     let restarts = std::mem::take(&mut watch.restarts);
     drop(watch);
     drop((statuses, services, node));
-    wait_for_monitors_to_leave(&run);
-    let _ = bus::cleanup_dead_nodes(&run);
-    let still_attached = bus::alive_nodes(&run)?;
-    if still_attached.is_empty() {
-        bus::remove_run_files(&run)?;
-    } else {
-        // Their files are theirs; iceoryx2 removes the services when the last of them leaves.
-        eprintln!(
-            "supervisor: {} still attached to run `{run}`; leaving its files to them",
-            describe_nodes(&still_attached)
-        );
-    }
+    release_run(&run)?;
     drop(dma_hold);
     let summary = add_supervisor_fields(&out, &set, &restarts, &realtime(&set))?;
     let elapsed = started.elapsed().as_secs_f64();

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{TestRun, binary, run, text};
+use common::{TestRun, binary, run, text, with_closed_stdout};
 
 fn harness(test: &TestRun, extra: &[&str]) -> serde_json::Value {
     let json = test.dir.path().join("latency.json");
@@ -74,4 +74,17 @@ fn bad_period_is_rejected() {
         "{}",
         text(&out.stderr)
     );
+}
+
+#[test]
+fn latency_does_not_panic_on_a_closed_stdout() {
+    // `latency | head -1`: the reader goes away; the measurement still ends cleanly.
+    let test = TestRun::new("lat-pipe");
+    let (status, stderr) = with_closed_stdout(
+        binary("latency").args(["--ticks", "200", "--run", &test.name]),
+        std::time::Duration::from_secs(120),
+    );
+    assert_eq!(status, Some(0), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    test.assert_left_nothing();
 }

@@ -621,3 +621,21 @@ fn zenoh_python_reads_the_documented_layouts() {
     assert_logged_poses(&test, &read, 299);
     test.assert_left_nothing();
 }
+
+#[test]
+fn an_endpoint_in_use_stops_the_start_and_leaves_nothing() {
+    let test = TestRun::new("remote-busy");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", taken.local_addr().unwrap().port());
+    let out = run_bounded(
+        binary("supervisor")
+            .args([PAPER, "--run", &test.name, "--remote", &endpoint, "--out"])
+            .arg(test.out()),
+        RUN_LIMIT,
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_says(&stderr, "bridge");
+    assert_says(&stderr, &endpoint);
+    test.assert_left_nothing();
+}

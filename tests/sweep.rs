@@ -6,10 +6,12 @@ mod common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
-use common::{binary, run_bounded, send_signal, text, wait_bounded, wait_until};
+use common::{
+    binary, run_bounded, send_signal, text, wait_bounded, wait_until, with_closed_stdout,
+};
 
 const LIMIT: Duration = Duration::from_secs(600);
 
@@ -278,20 +280,6 @@ fn a_sweep_that_would_not_fit_on_the_disk_is_refused_before_it_starts() {
     assert!(!out.exists());
 }
 
-/// Runs `sim` with its stdout a pipe whose reader is gone (as in `sim ... | head -1`).
-fn with_closed_stdout(command: &mut Command) -> (Option<i32>, String) {
-    let mut child = command
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("sim starts");
-    drop(child.stdout.take());
-    let status = wait_bounded(&mut child, LIMIT, "sim with a closed stdout");
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
-    (status.code(), stderr)
-}
-
 #[test]
 fn sim_does_not_panic_on_a_closed_stdout() {
     let dir = tempfile::tempdir().unwrap();
@@ -304,6 +292,7 @@ fn sim_does_not_panic_on_a_closed_stdout() {
                 .args(&args)
                 .arg("--out")
                 .arg(dir.path().join(args.len().to_string())),
+            LIMIT,
         );
         assert_eq!(status, Some(0), "{args:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");

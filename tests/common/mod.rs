@@ -214,6 +214,21 @@ pub fn venv_python() -> PathBuf {
     PathBuf::from(text(&out.stdout).trim())
 }
 
+/// Runs `command` with its stdout a pipe whose reader is gone (as in `... | head -1`), at most
+/// `limit`; its exit code and stderr.
+pub fn with_closed_stdout(command: &mut Command, limit: Duration) -> (Option<i32>, String) {
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    drop(child.stdout.take());
+    let status = wait_bounded(&mut child, limit, "a program with a closed stdout");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (status.code(), stderr)
+}
+
 /// Polls `condition` every 20 ms; panics with `what` if it is not true within `timeout`.
 pub fn wait_until(timeout: Duration, what: &str, mut condition: impl FnMut() -> bool) {
     let started = Instant::now();
