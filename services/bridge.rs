@@ -42,7 +42,8 @@ struct Args {
 
 /// Longest sleep, so that SIGTERM is seen promptly whatever the tick period.
 const LONGEST_SLEEP_NS: u64 = 100_000_000;
-/// After the final state, how long the link gets to carry the last samples before it closes.
+/// At the end, how long the link gets to take what is queued, and then to carry the last samples
+/// out before the session closes (well inside the supervisor's 3 s between SIGTERM and SIGKILL).
 const LINGER: Duration = Duration::from_millis(200);
 
 /// The run's read-only topics, polled.
@@ -102,7 +103,7 @@ fn run(args: Args) -> Result<(), Failure> {
         let wake = next_mid_phase_ns(anchor, period_ns, now + 1);
         sleep_until_ns(wake.min(now + LONGEST_SLEEP_NS));
     }
-    let totals = forwarder.finish();
+    let totals = forwarder.finish(LINGER);
     std::thread::sleep(LINGER);
     drop(token);
     let _ = session.close().wait();

@@ -639,3 +639,34 @@ fn an_endpoint_in_use_stops_the_start_and_leaves_nothing() {
     assert_says(&stderr, &endpoint);
     test.assert_left_nothing();
 }
+
+#[test]
+fn a_stalled_link_costs_samples_oldest_first_never_the_loop() {
+    // Side B stops reading (SIGSTOP) behind tiny socket buffers: the bridge's put blocks, its
+    // queue drops the oldest samples, and the loop does not notice.
+    let test = TestRun::new("remote-stall");
+    let port = free_endpoint().rsplit(':').next().unwrap().to_string();
+    let listen = format!("tcp/127.0.0.1:{port}#so_sndbuf=4096");
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &listen, &["--duration", "15"]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    let mut side_b = start_side_b(&test, &format!("tcp/127.0.0.1:{port}#so_rcvbuf=4096"));
+    wait_for_line(&test, "side-b", "state live", Duration::from_secs(20));
+    let monitor = test.process("monitor").unwrap();
+    send_signal(monitor, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(11));
+    send_signal(monitor, libc::SIGCONT);
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    let (sup_out, sup_err) = test.log("supervisor");
+    assert!(status.success(), "{sup_out}\n{sup_err}");
+    let dropped: u64 = sup_out
+        .split("[bridge] bridge: forwarded ")
+        .nth(1)
+        .and_then(|rest| rest.split("; ").nth(1))
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("the bridge's closing line: {sup_out}"));
+    assert!(dropped > 0, "nothing dropped: {sup_out}");
+    assert_run_undisturbed(&test, 1500);
+    common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
+    test.assert_left_nothing();
+}

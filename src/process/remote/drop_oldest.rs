@@ -53,9 +53,9 @@ impl<T> DropOldest<T> {
         self.ready.notify_one();
     }
 
-    /// Takes everything queued, oldest first, waiting until there is something; None once the
-    /// queue is closed and empty.
-    pub fn take_all(&self) -> Option<Vec<T>> {
+    /// Takes the oldest item, waiting until there is one; None once the queue is closed and
+    /// empty. The rest stay queued (and droppable) meanwhile.
+    pub fn next(&self) -> Option<T> {
         let mut state = self.lock();
         while state.items.is_empty() && !state.closed {
             state = self
@@ -63,10 +63,7 @@ impl<T> DropOldest<T> {
                 .wait(state)
                 .unwrap_or_else(|poisoned| poisoned.into_inner());
         }
-        if state.items.is_empty() {
-            return None;
-        }
-        Some(state.items.drain(..).collect())
+        state.items.pop_front()
     }
 
     /// Takes everything queued, oldest first, without waiting (empty when nothing is).
@@ -78,6 +75,15 @@ impl<T> DropOldest<T> {
     pub fn close(&self) {
         self.lock().closed = true;
         self.ready.notify_all();
+    }
+
+    /// Items waiting.
+    pub fn len(&self) -> usize {
+        self.lock().items.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
     /// Items dropped so far to make room.
@@ -97,17 +103,14 @@ mod tests {
         for i in 0..5 {
             queue.push(i);
         }
-        assert_eq!(queue.dropped(), 2);
-        assert_eq!(queue.take_all(), Some(vec![2, 3, 4]));
-        assert!(queue.take_ready().is_empty());
+        assert_eq!((queue.dropped(), queue.len()), (2, 3));
+        assert_eq!(queue.next(), Some(2));
+        assert_eq!(queue.take_ready(), vec![3, 4]);
+        assert!(queue.is_empty() && queue.take_ready().is_empty());
         queue.push(9);
         queue.close();
-        assert_eq!(
-            queue.take_all(),
-            Some(vec![9]),
-            "what is left is still delivered"
-        );
-        assert_eq!(queue.take_all(), None);
+        assert_eq!(queue.next(), Some(9), "what is left is still delivered");
+        assert_eq!(queue.next(), None);
     }
 
     #[test]
@@ -117,8 +120,8 @@ mod tests {
             let queue = queue.clone();
             std::thread::spawn(move || {
                 let mut got = Vec::new();
-                while let Some(batch) = queue.take_all() {
-                    got.extend(batch);
+                while let Some(item) = queue.next() {
+                    got.push(item);
                 }
                 got
             })

@@ -4,7 +4,9 @@
 
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
@@ -32,21 +34,32 @@ pub struct Totals {
     pub dropped: u64,
     /// Puts Zenoh refused.
     pub failed: u64,
+    /// Still queued when the bridge ended (the link was blocked).
+    pub unsent: u64,
 }
 
 impl Totals {
     pub fn line(&self) -> String {
         format!(
-            "forwarded {} sample(s), {} payload byte(s); {} dropped (network too slow), {} failed",
-            self.samples, self.bytes, self.dropped, self.failed
+            "forwarded {} sample(s), {} payload byte(s); {} dropped (network too slow), {} failed, {} unsent at the end",
+            self.samples, self.bytes, self.dropped, self.failed, self.unsent
         )
     }
+}
+
+/// What the sending thread has done so far.
+#[derive(Default)]
+struct Sent {
+    samples: AtomicU64,
+    bytes: AtomicU64,
+    failed: AtomicU64,
 }
 
 /// The sending half; [`Forwarder::finish`] sends what is queued and returns the totals.
 pub struct Forwarder {
     queue: Arc<DropOldest<Outgoing>>,
-    sender: JoinHandle<Totals>,
+    sent: Arc<Sent>,
+    sender: JoinHandle<()>,
 }
 
 impl Forwarder {
@@ -66,14 +79,19 @@ impl Forwarder {
             publishers.insert(topic, publisher);
         }
         let queue = Arc::new(DropOldest::new(QUEUE_CAPACITY));
+        let sent = Arc::new(Sent::default());
         let sender = {
-            let queue = queue.clone();
+            let (queue, sent) = (queue.clone(), sent.clone());
             std::thread::Builder::new()
                 .name("zenoh-sender".into())
-                .spawn(move || send_until_closed(&queue, &publishers))
+                .spawn(move || send_until_closed(&queue, &publishers, &sent))
                 .map_err(|e| format!("starting the sending thread: {e}"))?
         };
-        Ok(Forwarder { queue, sender })
+        Ok(Forwarder {
+            queue,
+            sent,
+            sender,
+        })
     }
 
     /// Queues one sample's bytes for sending; never waits for the network.
@@ -84,30 +102,45 @@ impl Forwarder {
         });
     }
 
-    /// Sends what is still queued, ends the thread and returns what was sent.
-    pub fn finish(self) -> Totals {
+    /// Sends what is still queued, giving the link at most `limit` (a blocked one gets no
+    /// more: the process is ending), and returns the totals.
+    pub fn finish(self, limit: Duration) -> Totals {
         self.queue.close();
-        let mut totals = self.sender.join().unwrap_or_default();
-        totals.dropped = self.queue.dropped();
-        totals
+        let until = Instant::now() + limit;
+        while !self.sender.is_finished() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if self.sender.is_finished() {
+            let _ = self.sender.join();
+        }
+        let count = |counter: &AtomicU64| counter.load(Ordering::Relaxed);
+        Totals {
+            samples: count(&self.sent.samples),
+            bytes: count(&self.sent.bytes),
+            dropped: self.queue.dropped(),
+            failed: count(&self.sent.failed),
+            unsent: self.queue.len() as u64,
+        }
     }
 }
 
+/// Puts the queued samples one by one, oldest first: while a put waits for a slow link, the rest
+/// stay in the queue, where the oldest give way to new ones.
 fn send_until_closed(
     queue: &DropOldest<Outgoing>,
     publishers: &HashMap<RemoteTopic, Publisher<'static>>,
-) -> Totals {
-    let mut totals = Totals::default();
-    while let Some(batch) = queue.take_all() {
-        for item in batch {
-            match publishers[&item.topic].put(item.bytes.as_slice()).wait() {
-                Ok(()) => {
-                    totals.samples += 1;
-                    totals.bytes += item.bytes.len() as u64;
-                }
-                Err(_) => totals.failed += 1,
+    sent: &Sent,
+) {
+    while let Some(item) = queue.next() {
+        match publishers[&item.topic].put(item.bytes.as_slice()).wait() {
+            Ok(()) => {
+                sent.samples.fetch_add(1, Ordering::Relaxed);
+                sent.bytes
+                    .fetch_add(item.bytes.len() as u64, Ordering::Relaxed);
+            }
+            Err(_) => {
+                sent.failed.fetch_add(1, Ordering::Relaxed);
             }
         }
     }
-    totals
 }
