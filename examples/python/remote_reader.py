@@ -36,7 +36,8 @@ def decoded(sample, layout: struct.Struct, type_name: str):
 
 
 def config(endpoint: str) -> zenoh.Config:
-    """Talk to the bridge alone: no discovery, listen nowhere, keep trying to connect."""
+    """Talk to the bridge alone: no discovery, listen nowhere, keep trying to connect (every
+    0.25-1 s, as the project's monitor does)."""
     conf = zenoh.Config()
     for key, value in [
         ("mode", '"peer"'),
@@ -46,6 +47,7 @@ def config(endpoint: str) -> zenoh.Config:
         ("scouting/gossip/enabled", "false"),
         ("connect/timeout_ms", "-1"),
         ("connect/exit_on_failure", "false"),
+        ("connect/retry", "{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }"),
     ]:
         conf.insert_json5(key, value)
     return conf
