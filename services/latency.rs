@@ -125,6 +125,7 @@ fn run(args: Args) -> Result<(), Failure> {
         .any(|(name, _)| name == "controller");
     let mut controller = None;
     if !attached {
+        neuroadaptive::process::cargo_run::build_siblings("latency").map_err(Failure::runtime)?;
         let _ = bus::cleanup_dead_nodes(&run);
         let mut child_args = vec![
             args.config.clone().into_os_string(),

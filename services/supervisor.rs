@@ -138,6 +138,7 @@ fn run(args: Args) -> Result<u8, Failure> {
         }
         scenario.timing.duration_s = duration;
     }
+    neuroadaptive::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
     // Only the run's own processes count: a tool or a script that attached early does not.
     let running = bus::run_process_nodes(&run)?;
     if !running.is_empty() {

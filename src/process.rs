@@ -4,13 +4,15 @@
 //! - [`bus`]: the topology (services, limits, per-run prefix) and its open helpers
 //! - [`clock`], [`pacing`]: monotonic stamps, absolute deadlines, command pacing
 //! - [`pairing`]: pose k with reference k, stale and repeated ticks rejected
-//! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes
+//! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
+//!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
 //! - [`monitor_view`]: what the `monitor` program shows; [`monitor_source`]: where it gets it
 //! - `remote` (cargo feature `remote`): the run over Zenoh, for monitors on other machines
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect
 //! - [`supervision`]: starting, watching, restarting and stopping the set (the `supervisor`)
 
 pub mod bus;
+pub mod cargo_run;
 pub mod cli;
 pub mod clock;
 pub mod launch;
