@@ -13,6 +13,8 @@ use std::process::Command;
 pub struct CargoRun {
     cargo: PathBuf,
     manifest: PathBuf,
+    /// The variables `cargo run` set for us, by name.
+    added_by_cargo_run: Vec<OsString>,
 }
 
 /// Where a cargo build puts its programs: `<target dir>[/<triple>]/<profile folder>`.
@@ -44,6 +46,11 @@ impl CargoRun {
         Some(CargoRun {
             cargo: PathBuf::from(var("CARGO")?),
             manifest: PathBuf::from(var("CARGO_MANIFEST_PATH")?),
+            added_by_cargo_run: names
+                .iter()
+                .filter(|name| set_by_cargo_run(&name.to_string_lossy()))
+                .cloned()
+                .collect(),
         })
     }
 
@@ -72,8 +79,24 @@ impl CargoRun {
         if !features.is_empty() {
             command.args(["--features", &features.join(",")]);
         }
+        // Without what `cargo run` added to our environment: build scripts that watch those
+        // variables (ring's watches CARGO_PKG_NAME, CARGO_MANIFEST_DIR, ...) would otherwise see
+        // them change and rebuild their crate and everything above it, here and again in the
+        // user's next cargo command.
+        for name in &self.added_by_cargo_run {
+            command.env_remove(name);
+        }
         Ok(command)
     }
+}
+
+/// Whether `cargo run` sets the variable `name` for the program it runs (the package's
+/// metadata and the cargo that ran it; the user's own environment has none of them).
+fn set_by_cargo_run(name: &str) -> bool {
+    name == "CARGO"
+        || name == "CARGO_MANIFEST_DIR"
+        || name == "CARGO_MANIFEST_PATH"
+        || name.starts_with("CARGO_PKG_")
 }
 
 /// The cargo features this build was made with (the nested build must match, or it rebuilds).
@@ -188,12 +211,24 @@ mod tests {
 
     #[test]
     fn cargo_run_of_this_package_is_detected() {
+        let mut env = CARGO_RUN.to_vec();
+        env.extend([("CARGO_PKG_VERSION_MAJOR", "0"), ("HOME", "/root")]);
+        let found = detect(&env).unwrap();
+        assert_eq!(found.cargo, PathBuf::from("/toolchain/bin/cargo"));
         assert_eq!(
-            detect(&CARGO_RUN),
-            Some(CargoRun {
-                cargo: "/toolchain/bin/cargo".into(),
-                manifest: "/src/neuroadaptive/Cargo.toml".into(),
-            })
+            found.manifest,
+            PathBuf::from("/src/neuroadaptive/Cargo.toml")
+        );
+        let mut added: Vec<_> = found.added_by_cargo_run.clone();
+        added.sort();
+        assert_eq!(
+            added,
+            [
+                "CARGO",
+                "CARGO_MANIFEST_PATH",
+                "CARGO_PKG_NAME",
+                "CARGO_PKG_VERSION_MAJOR"
+            ]
         );
     }
 
@@ -263,6 +298,14 @@ mod tests {
             expected.extend(["--features".into(), "remote".into()]);
         }
         assert_eq!(args, expected);
+        // What cargo run set is taken out of the nested build's environment.
+        let removed: Vec<_> = command
+            .get_envs()
+            .filter(|(_, value)| value.is_none())
+            .map(|(name, _)| name.to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(removed.len(), 3, "{removed:?}");
+        assert!(removed.iter().all(|name| name.starts_with("CARGO")));
         assert!(describe(&command).starts_with("cargo build --bins --profile release"));
     }
 }
