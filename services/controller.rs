@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use neuroadaptive::paper::control::{ControlOutput, Controller};
+use neuroadaptive::paper::control::{ControlOutput, Controller, TickInput};
 use neuroadaptive::process::bus::{
     self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber,
 };
@@ -48,9 +48,11 @@ fn resume(
                 v: header.v,
                 w: header.w,
             };
-            controller.restore_checkpoint(&state, last).map_err(|e| {
-                Failure::runtime(format!("checkpoint of tick {}: {e}", header.tick))
-            })?;
+            controller
+                .restore_checkpoint(&state, header.tick, last)
+                .map_err(|e| {
+                    Failure::runtime(format!("checkpoint of tick {}: {e}", header.tick))
+                })?;
             eprintln!(
                 "controller: resumed from the checkpoint of tick {}",
                 header.tick
@@ -97,6 +99,10 @@ fn run(args: Args) -> Result<(), Failure> {
     let poses = Subscriber::open(&node, &bus::POSE)?;
     let references = Subscriber::open(&node, &bus::REFERENCE)?;
     let states = Subscriber::open(&node, &bus::RUN_STATE)?;
+    // What the plant applied over each interval (sent before the next pose, waking nobody):
+    // the estimator learns from a tick only when it is the command sent (see `TickInput`).
+    let applied = Subscriber::open(&node, &bus::APPLIED)?;
+    let mut latest_applied: Option<samples::Applied> = None;
     let waitset = bus::waitset()?;
     let _pose_guard = poses.attach_to(&waitset)?;
     let _reference_guard = references.attach_to(&waitset)?;
@@ -141,12 +147,25 @@ fn run(args: Args) -> Result<(), Failure> {
         while let Some(pose) = poses.receive()? {
             rejected += u64::from(pairer.offer_pose(pose, now).is_err());
         }
+        // After the poses: the plant sent Applied of tick k−1 before pose k.
+        while let Some(sample) = applied.receive()? {
+            if latest_applied.is_none_or(|latest| sample.tick > latest.tick) {
+                latest_applied = Some(sample);
+            }
+        }
         while let Some((pose, reference)) = pairer.take_pair() {
             let started = monotonic_ns();
             let out = if args.echo {
                 echo_output(&reference)
             } else {
-                controller.step(&pose.pose(), &reference.sample())
+                controller.step_at(&TickInput {
+                    tick: pose.tick,
+                    pose: pose.pose(),
+                    reference: reference.sample(),
+                    applied_before: latest_applied
+                        .filter(|a| a.tick.checked_add(1) == Some(pose.tick))
+                        .map(|a| a.command()),
+                })
             };
             // A non-finite pose or reference: the step held the last command.
             rejected += u64::from(out.flags & flags::INPUT_REJECTED != 0);

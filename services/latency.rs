@@ -16,7 +16,7 @@ use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
 use neuroadaptive::process::launch::Program;
-use neuroadaptive::process::pacing::{Pacing, await_command};
+use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
 use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
 use neuroadaptive::process::supervision::report::RealtimeSummary;
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
@@ -166,6 +166,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let poses = Publisher::open(&node, &bus::POSE)?;
     let references = Publisher::open(&node, &bus::REFERENCE)?;
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
+    let applied_commands = Publisher::open(&node, &bus::APPLIED)?;
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
     let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
     // The harness plays the plant: it takes the plant's profile.
@@ -254,7 +255,9 @@ fn run(args: Args) -> Result<(), Failure> {
                 deferred.record_ns(status.deferred_ns);
             }
         }
-        let (applied, _) = hold.resolve(arrival.map(|a| a.command.command()));
+        // The controller learns from tick k only knowing what was applied over [k−1, k).
+        let (applied, _, applied_sample) = resolve_applied(&mut hold, tick, arrival.as_ref());
+        applied_commands.send_quietly(applied_sample)?;
         plant.step(applied);
     }
     states.send(run_state(
@@ -267,7 +270,15 @@ fn run(args: Args) -> Result<(), Failure> {
     {
         child.stop(Duration::from_secs(2));
     }
-    drop((poses, references, states, commands, statuses, node));
+    drop((
+        poses,
+        references,
+        states,
+        applied_commands,
+        commands,
+        statuses,
+        node,
+    ));
     if !attached {
         let _ = bus::cleanup_dead_nodes(&run);
         bus::remove_run_files(&run)?;

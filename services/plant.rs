@@ -11,7 +11,7 @@ use neuroadaptive::paper::plant::{CommandHold, Plant};
 use neuroadaptive::process::bus::{self, Publisher, Subscriber};
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
-use neuroadaptive::process::pacing::{Pacing, await_command};
+use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
 use neuroadaptive::wire::samples::{
     self, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING,
 };
@@ -154,20 +154,8 @@ fn run(args: Args) -> Result<(), Failure> {
             };
             break;
         }
-        let (applied, bits) = hold.resolve(arrival.as_ref().map(|a| a.command.command()));
-        let late = if arrival.is_none() {
-            flags::COMMAND_LATE
-        } else {
-            0
-        };
-        applied_commands.send_quietly(samples::Applied {
-            tick,
-            stamp_ns: monotonic_ns(),
-            v: applied.v,
-            w: applied.w,
-            flags: late | bits,
-            _pad: 0,
-        })?;
+        let (applied, bits, applied_sample) = resolve_applied(&mut hold, tick, arrival.as_ref());
+        applied_commands.send_quietly(applied_sample)?;
         if arrival
             .as_ref()
             .is_some_and(|a| a.command.flags & flags::DIVERGED != 0)

@@ -1,7 +1,7 @@
 //! Scenario files (`configs/*.toml`): the serde types and their validation.
 //!
-//! Every number of the paper's experiment (and of `../shared/paper/NOTES.md`, which reads the
-//! OCR-damaged parts) is a field here. Unknown keys and invalid values are rejected with a
+//! Every number of the paper's experiment (and of the readings of its OCR-damaged parts, in the
+//! README's "The model") is a field here. Unknown keys and invalid values are rejected with a
 //! [`ConfigError`] that names the file, the field and the offending value.
 
 use std::fmt;
@@ -312,6 +312,19 @@ pub struct ControllerConfig {
     #[serde(default)]
     pub ukf: UkfConfig,
     pub t_hat_guard: THatGuard,
+    /// What the robot can do: each command component is saturated to ±its limit before it is
+    /// sent, and the estimator learns from the saturated command (the one applied). Off by
+    /// default (the paper has none); a real robot has them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits: Option<CommandLimits>,
+}
+
+/// `[controller.limits]`: |v| ≤ `v` [m/s] and |w| ≤ `w` [rad/s] for every command sent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandLimits {
+    pub v: f64,
+    pub w: f64,
 }
 
 /// The weight estimator of the adaptive controller.
@@ -631,6 +644,10 @@ impl Scenario {
             g.max_factor.is_finite() && g.max_factor >= 1.0,
             "must be finite and at least 1",
         )?;
+        if let Some(limits) = &c.limits {
+            positive("controller.limits.v", limits.v)?;
+            positive("controller.limits.w", limits.w)?;
+        }
         let e = &self.evaluation;
         non_negative("evaluation.bounded_after_s", e.bounded_after_s)?;
         positive("evaluation.bounded_limit_m", e.bounded_limit_m)?;

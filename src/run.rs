@@ -3,6 +3,7 @@
 //!
 //! - [`sim`]: the whole loop in one process
 //! - [`sweep`]: Monte-Carlo studies over seeds and parameter grids, in shards
+//! - [`stall`]: a controller stall (frozen or restarted) scripted in one process
 //! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder
 //! - [`record`]: rows from received samples (the logger's side)
 //! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
@@ -13,6 +14,7 @@ pub mod mcap_log;
 pub mod record;
 pub mod run_folder;
 pub mod sim;
+pub mod stall;
 pub mod stats;
 pub mod summary;
 pub mod sweep;

@@ -15,6 +15,8 @@ const RUN_TIMEOUT: Duration = Duration::from_secs(60);
 const CONTROLLER_SILENT: u64 = 1 << 10;
 const COMMAND_LATE: u64 = 1 << 9;
 const BRAKING: u64 = 1 << 8;
+const LEARNING_SKIPPED: u64 = 1 << 11;
+const COMMAND_LIMITED: u64 = 1 << 12;
 
 /// trace.csv as rows of named numbers.
 fn rows(test: &TestRun) -> Vec<std::collections::HashMap<String, f64>> {
@@ -103,6 +105,66 @@ fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
     );
     assert!(summary["deadline_misses"].as_u64().unwrap() >= silent.len() as u64);
     assert_eq!(summary["bounded"], true, "{summary}");
+    // The estimator skipped exactly the ticks that were no measurement of its one-step model:
+    // those after a tick the controller did not answer or whose command came late (the first
+    // one after the freeze among them); every other tick was learnt from.
+    for k in 1..rows.len() {
+        if flags(&rows[k]) & CONTROLLER_SILENT != 0 {
+            continue;
+        }
+        let stale_pair = flags(&rows[k - 1]) & (CONTROLLER_SILENT | COMMAND_LATE) != 0;
+        let skipped = flags(&rows[k]) & LEARNING_SKIPPED != 0;
+        assert_eq!(
+            skipped,
+            stale_pair,
+            "tick {k}: {:?} after {:?}",
+            rows[k],
+            rows[k - 1]
+        );
+    }
+    assert_ne!(flags(&rows[last_silent + 1]) & LEARNING_SKIPPED, 0);
+    test.assert_left_nothing();
+}
+
+/// The first commands after a freeze answer the error that grew while nothing steered; with
+/// `[controller.limits]` they stay inside them, and so does every other command of the run.
+#[test]
+fn a_frozen_controller_with_limits_comes_back_inside_them() {
+    let test = TestRun::new("freeze-limits");
+    let config = paper_with(test.dir.path(), "[controller.limits]\nv = 3.0\nw = 3.0\n");
+    let mut supervisor = test.spawn_logged(
+        binary("supervisor")
+            .arg(&config)
+            .args(["--run", &test.name, "--duration", "5", "--out"])
+            .arg(test.out()),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(2500));
+    let controller = test.process("controller").expect("controller running");
+    send_signal(controller, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(600));
+    send_signal(controller, libc::SIGCONT);
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let rows = rows(&test);
+    assert_eq!(rows.len(), 500, "every planned tick has its row");
+    let silent: Vec<usize> = (0..rows.len())
+        .filter(|&i| flags(&rows[i]) & CONTROLLER_SILENT != 0)
+        .collect();
+    assert!(silent.len() >= 40, "{} silent ticks", silent.len());
+    for row in &rows {
+        assert!(row["v"].abs() <= 3.0 && row["w"].abs() <= 3.0, "{row:?}");
+    }
+    let thawed = &rows[*silent.last().unwrap() + 1];
+    assert_ne!(flags(thawed) & LEARNING_SKIPPED, 0, "{thawed:?}");
+    // The robot stood still for 0.6 s: the way back is at the limit.
+    assert!(
+        rows.iter().any(|r| flags(r) & COMMAND_LIMITED != 0),
+        "no command reached the limits"
+    );
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
     test.assert_left_nothing();
 }
 

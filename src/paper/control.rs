@@ -5,7 +5,7 @@
 use nalgebra::Vector3;
 use rand_distr::{Distribution, Normal};
 
-use crate::config::{ControllerKind, Scenario};
+use crate::config::{CommandLimits, ControllerKind, Scenario};
 use crate::paper::ekf::EkfFault;
 use crate::paper::estimator::{ModelInputs, WeightEstimator};
 use crate::paper::flags;
@@ -74,18 +74,54 @@ impl LawTerms {
     }
 }
 
+/// `controller.limits` as the law applies them: |v| ≤ v, |w| ≤ w (unbounded without limits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Saturation {
+    v: f64,
+    w: f64,
+}
+
+impl Saturation {
+    pub fn new(limits: Option<CommandLimits>) -> Self {
+        limits.map_or(
+            Saturation {
+                v: f64::INFINITY,
+                w: f64::INFINITY,
+            },
+            |l| Saturation { v: l.v, w: l.w },
+        )
+    }
+
+    /// `value` clamped to ±`limit`, and whether the clamp changed it (an unbounded clamp
+    /// returns every finite value unchanged, bit for bit).
+    fn clamp(value: f64, limit: f64) -> (f64, u32) {
+        let clamped = value.clamp(-limit, limit);
+        let hit = if clamped != value {
+            flags::COMMAND_LIMITED
+        } else {
+            0
+        };
+        (clamped, hit)
+    }
+}
+
 /// Eq (35), solved for the model of (33) so that the linearised loop has the poles of `gains`:
-/// w = (h3 + k2 e2 + k3 e3) / t_w, then v = (k1 e1 + h1 w + h4) / t_v.
+/// w = (h3 + k2 e2 + k3 e3) / t_w, then v = (k1 e1 + h1 w + h4) / t_v. With limits, w is
+/// saturated first and v is computed for the w that will be applied (its h1·w term), then
+/// saturated itself; the flags say whether either was.
 pub fn control_law(
     e: &Vector3<f64>,
     v_r: f64,
     period: f64,
     gains: &PoleGains,
     terms: &LawTerms,
-) -> Command {
+    saturation: &Saturation,
+) -> (Command, u32) {
     let w = (terms.h3 + gains.k2(period, v_r) * e.y + gains.k3 * e.z) / terms.t_w;
+    let (w, w_hit) = Saturation::clamp(w, saturation.w);
     let v = (gains.k1 * e.x + terms.h1 * w + terms.h4) / terms.t_v;
-    Command { v, w }
+    let (v, v_hit) = Saturation::clamp(v, saturation.v);
+    (Command { v, w }, w_hit | v_hit)
 }
 
 /// What the controller reports about one tick.
@@ -120,10 +156,11 @@ impl ControlOutput {
 pub struct NominalController {
     gains: PoleGains,
     period: f64,
+    saturation: Saturation,
 }
 
 impl NominalController {
-    fn step(&self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> Command {
+    fn step(&self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> (Command, u32) {
         let (f, g) = error_model(e, v_r, w_r, self.period);
         control_law(
             e,
@@ -131,7 +168,30 @@ impl NominalController {
             self.period,
             &self.gains,
             &LawTerms::from_model(&(f - e), &g),
+            &self.saturation,
         )
+    }
+}
+
+/// The model's prediction of e_{k+1}, made on tick k: what the next update learns from, and
+/// the one pair it is a measurement of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Prediction {
+    /// Tick k it was made on.
+    tick: u64,
+    /// u_k it assumes the plant applies over [k, k+1).
+    command: Command,
+    /// h(x_k, u_k, ẑ_{k+1}).
+    e_next: Vector3<f64>,
+}
+
+impl Prediction {
+    /// Eq (25) is a one-step model, e_k = h(x_{k−1}, u_{k−1}, z) + ε_k: e_k measures h only
+    /// on the tick right after the prediction's, and only when the plant applied over
+    /// [k−1, k) the command the prediction assumed. Any other pair (a gap, a restart, a
+    /// command late, held or replaced by braking) is no measurement of h.
+    fn is_measured_by(&self, tick: u64, applied_before: Option<Command>) -> bool {
+        self.tick.checked_add(1) == Some(tick) && applied_before == Some(self.command)
     }
 }
 
@@ -148,8 +208,11 @@ pub struct AdaptiveController {
     activations: Activations,
     /// Activations at the UKF's sigma points (the deferred work's own buffer).
     sigma_activations: Activations,
-    /// h(x_k, u_k, ẑ_{k+1}): the model's prediction of e_{k+1}, whose error is the next innovation.
-    prediction: Option<Vector3<f64>>,
+    /// The model's prediction of e_{k+1}, whose error is the next innovation.
+    prediction: Option<Prediction>,
+    /// The last tick this controller stepped on (or its checkpoint was taken at).
+    last_tick: Option<u64>,
+    saturation: Saturation,
     /// x_k and u_k, while the next update has not been prepared yet.
     unprepared: Option<ModelInputs>,
     /// [T̂_v/T, T̂_w/T] of the last step, before the clamp.
@@ -180,6 +243,8 @@ impl AdaptiveController {
             activations: networks.activations_buffer(),
             sigma_activations: networks.activations_buffer(),
             prediction: None,
+            last_tick: None,
+            saturation: Saturation::new(c.limits),
             unprepared: None,
             t_hat_over_t: [f64::NAN; 2],
         }
@@ -189,16 +254,32 @@ impl AdaptiveController {
         &self.estimator
     }
 
-    fn step(&mut self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> (Command, u32) {
+    /// Tick k: learn from e_k if it measures the last prediction (see [`Prediction`]), then
+    /// command u_k. `applied_before` is the command the plant applied over [k−1, k), if known.
+    fn step(&mut self, input: &TickInput, e: &Vector3<f64>) -> (Command, u32) {
+        let (tick, v_r, w_r) = (input.tick, input.reference.v, input.reference.w);
         self.finish_tick();
         let mut tick_flags = 0;
+        // Ticks not stepped on since the last one: the weights' time update ran over them too.
+        if let Some(missed) = self
+            .last_tick
+            .and_then(|last| tick.checked_sub(last + 1))
+            .filter(|&missed| missed > 0)
+        {
+            self.estimator.skip_ticks(missed);
+        }
+        self.last_tick = Some(tick);
         // EKF (or UKF) update with this tick's measurement e_k, eqs (29)-(32).
-        if let Some(prediction) = self.prediction.take() {
-            match self.estimator.update(&(e - prediction)) {
-                Ok(()) | Err(EkfFault::NotPrepared) => {}
-                Err(EkfFault::NonFiniteInnovation) => tick_flags |= flags::EKF_SKIPPED,
-                Err(EkfFault::Reset) => tick_flags |= flags::EKF_RESET,
+        match self.prediction.take() {
+            Some(prediction) if prediction.is_measured_by(tick, input.applied_before) => {
+                match self.estimator.update(&(e - prediction.e_next)) {
+                    Ok(()) | Err(EkfFault::NotPrepared) => {}
+                    Err(EkfFault::NonFiniteInnovation) => tick_flags |= flags::EKF_SKIPPED,
+                    Err(EkfFault::Reset) => tick_flags |= flags::EKF_RESET,
+                }
             }
+            Some(_) => tick_flags |= flags::LEARNING_SKIPPED,
+            None => {}
         }
         // Estimates at x_k from the updated weights, then the certainty-equivalence law.
         let z = self.estimator.weights();
@@ -206,11 +287,16 @@ impl AdaptiveController {
             .activate(z, e, v_r, w_r, &mut self.activations);
         let estimate = self.networks.estimate(z, &self.activations);
         let (terms, clamp_flags) = self.guarded_terms(&estimate);
-        let command = control_law(e, v_r, self.period, &self.gains, &terms);
+        let (command, limit_flags) =
+            control_law(e, v_r, self.period, &self.gains, &terms, &self.saturation);
         let u = command.as_vector();
-        self.prediction = Some(estimate.predict(e, &u));
+        self.prediction = Some(Prediction {
+            tick,
+            command,
+            e_next: estimate.predict(e, &u),
+        });
         self.unprepared = Some(ModelInputs { e: *e, v_r, w_r, u });
-        (command, tick_flags | clamp_flags)
+        (command, tick_flags | clamp_flags | limit_flags)
     }
 
     /// Law terms from the estimates (34), with T̂_v = −ĝ11 and T̂_w = −ĝ32 clamped to the guard.
@@ -268,11 +354,24 @@ enum Law {
     Nominal(NominalController),
 }
 
+/// What a controller is given on tick k.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickInput {
+    pub tick: u64,
+    pub pose: Pose,
+    pub reference: ReferenceSample,
+    /// The command the plant applied over [k−1, k), as far as the caller knows (the plant's
+    /// `Applied` of tick k−1). None: not known, and then nothing is learnt on this tick.
+    pub applied_before: Option<Command>,
+}
+
 /// A tracking controller of either kind: pose and reference in, command out, one tick at a time.
 #[derive(Debug, Clone)]
 pub struct Controller {
     law: Law,
     last_command: Command,
+    /// The last tick whose input was accepted (or the restored checkpoint's).
+    last_tick: Option<u64>,
 }
 
 impl Controller {
@@ -284,11 +383,13 @@ impl Controller {
             ControllerKind::Nominal => Law::Nominal(NominalController {
                 gains: PoleGains::from_poles(scenario.controller.poles),
                 period: scenario.timing.period_s,
+                saturation: Saturation::new(scenario.controller.limits),
             }),
         };
         Controller {
             law,
             last_command: Command::default(),
+            last_tick: None,
         }
     }
 
@@ -299,18 +400,32 @@ impl Controller {
         }
     }
 
-    /// One control step at tick k. A non-finite pose or reference is rejected: the controller's
-    /// state is untouched and the last command is held.
+    /// The step of the tick after the last one, the plant having applied the last command as
+    /// sent: the loop of one process, where nothing is ever late (`sim`, tests, benchmarks).
     pub fn step(&mut self, pose: &Pose, reference: &ReferenceSample) -> ControlOutput {
-        let e = tracking_error(pose, &reference.pose);
+        self.step_at(&TickInput {
+            tick: self.last_tick.map_or(0, |t| t + 1),
+            pose: *pose,
+            reference: *reference,
+            applied_before: Some(self.last_command),
+        })
+    }
+
+    /// One control step at tick k. A non-finite pose or reference is rejected: the controller's
+    /// state is untouched and the last command is held. The estimator learns only from the
+    /// pair (k−1, k) with the command applied over [k−1, k) as it was sent (see [`TickInput`]).
+    pub fn step_at(&mut self, input: &TickInput) -> ControlOutput {
+        let reference = &input.reference;
+        let e = tracking_error(&input.pose, &reference.pose);
         let finite =
             e.iter().all(|v| v.is_finite()) && reference.v.is_finite() && reference.w.is_finite();
         let (command, tick_flags) = if !finite {
             (self.last_command, flags::INPUT_REJECTED)
         } else {
+            self.last_tick = Some(input.tick);
             match &mut self.law {
-                Law::Adaptive(adaptive) => adaptive.step(&e, reference.v, reference.w),
-                Law::Nominal(nominal) => (nominal.step(&e, reference.v, reference.w), 0),
+                Law::Adaptive(adaptive) => adaptive.step(input, &e),
+                Law::Nominal(nominal) => nominal.step(&e, reference.v, reference.w),
             }
         };
         self.last_command = command;
@@ -349,19 +464,23 @@ impl Controller {
         }
     }
 
-    /// Resumes from a checkpoint and the last command sent: the next step computes its command
-    /// from the restored weights and skips the EKF update (it has no previous tick to learn from).
+    /// Resumes from a checkpoint taken at tick `tick` and the command sent then: the next step
+    /// computes its command from the restored weights and learns nothing (it has no previous
+    /// tick to learn from); the ticks since the checkpoint count as a gap.
     pub fn restore_checkpoint(
         &mut self,
         data: &[f64],
+        tick: u64,
         last_command: Command,
     ) -> Result<(), String> {
         if let Law::Adaptive(adaptive) = &mut self.law {
             adaptive.estimator.restore_checkpoint(data)?;
             adaptive.prediction = None;
             adaptive.unprepared = None;
+            adaptive.last_tick = Some(tick);
         }
         self.last_command = last_command;
+        self.last_tick = Some(tick);
         Ok(())
     }
 
@@ -384,9 +503,10 @@ mod tests {
         let nominal = NominalController {
             gains: PoleGains::from_poles(poles),
             period,
+            saturation: Saturation::new(None),
         };
         let next = |e: Vector3<f64>| {
-            let u = nominal.step(&e, v_r, w_r);
+            let (u, _) = nominal.step(&e, v_r, w_r);
             let (f, g) = error_model(&e, v_r, w_r, period);
             f + g * u.as_vector()
         };
@@ -431,12 +551,13 @@ mod tests {
         let nominal = NominalController {
             gains: PoleGains::from_poles(poles),
             period,
+            saturation: Saturation::new(None),
         };
         let e = Vector3::new(1e-4, 0.0, 0.0);
-        let u = nominal.step(&e, 0.8, 0.0);
+        let (u, _) = nominal.step(&e, 0.8, 0.0);
         let (f, g) = error_model(&e, 0.8, 0.0, period);
         let (f0, g0) = error_model(&Vector3::zeros(), 0.8, 0.0, period);
-        let u0 = nominal.step(&Vector3::zeros(), 0.8, 0.0);
+        let (u0, _) = nominal.step(&Vector3::zeros(), 0.8, 0.0);
         let e1_next = f.x + 1.5 * (g * u.as_vector()).x;
         let e1_next0 = f0.x + 1.5 * (g0 * u0.as_vector()).x;
         assert!(((e1_next - e1_next0) / 1e-4 + 1.1).abs() < 1e-6);
@@ -472,7 +593,7 @@ mod tests {
         // A fresh controller (other initial weights) resumed from the checkpoint.
         let mut resumed = Controller::new(&scenario, 99);
         resumed
-            .restore_checkpoint(&data, Command::default())
+            .restore_checkpoint(&data, 199, Command::default())
             .unwrap();
         let mut round_trip = vec![0.0; data.len()];
         resumed.write_checkpoint(&mut round_trip);
@@ -510,8 +631,9 @@ mod tests {
         let nominal = NominalController {
             gains: PoleGains::from_poles([-0.4, 0.95, 0.95]),
             period: 0.01,
+            saturation: Saturation::new(None),
         };
-        let u = nominal.step(&Vector3::zeros(), 0.8, 0.3);
+        let (u, _) = nominal.step(&Vector3::zeros(), 0.8, 0.3);
         assert!((u.v - 0.8).abs() < 1e-12 && (u.w - 0.3).abs() < 1e-12);
     }
 
@@ -644,6 +766,174 @@ mod tests {
         assert_eq!(
             again.command, good.command,
             "a nominal step has no state to disturb"
+        );
+    }
+
+    /// The loop of [`closed_loop`] for `ticks` more ticks from where it is.
+    fn continue_loop(
+        controller: &mut Controller,
+        plant: &mut crate::paper::plant::Plant,
+        reference: &mut crate::paper::reference::ReferenceGenerator,
+        ticks: u64,
+    ) {
+        for _ in 0..ticks {
+            let out = controller.step(&plant.pose(), &reference.next_sample());
+            controller.finish_tick();
+            plant.step(out.command);
+        }
+    }
+
+    #[test]
+    fn after_a_gap_or_a_command_not_applied_the_estimator_learns_nothing_from_that_tick() {
+        let scenario = paper_scenario();
+        let (warm, plant, reference) = closed_loop(&scenario, 150);
+        let weights = |c: &Controller| c.adaptive().unwrap().estimator().weights().to_vec();
+        let mut probe = reference.clone();
+        let (pose, next) = (plant.pose(), probe.next_sample());
+        let sent = warm.last_command;
+        let input = |tick, applied_before| TickInput {
+            tick,
+            pose,
+            reference: next,
+            applied_before,
+        };
+        // The pair (149, 150) with command 149 applied as sent: the EKF updates.
+        let mut learns = warm.clone();
+        let out = learns.step_at(&input(150, Some(sent)));
+        assert_eq!(out.flags & flags::LEARNING_SKIPPED, 0);
+        assert_ne!(weights(&learns), weights(&warm));
+        // The same tick as the plain next step: `step` is that case.
+        assert_eq!(warm.clone().step(&pose, &next), out);
+        let braked = Command::default();
+        let held = Command {
+            v: sent.v * 0.5,
+            ..sent
+        };
+        for (why, tick, applied) in [
+            ("a gap of 30 ticks", 180, Some(sent)),
+            ("the plant braked", 150, Some(braked)),
+            ("an older command held", 150, Some(held)),
+            ("nothing known of [k-1, k)", 150, None),
+        ] {
+            let mut skips = warm.clone();
+            let out = skips.step_at(&input(tick, applied));
+            assert_eq!(
+                out.flags & flags::LEARNING_SKIPPED,
+                flags::LEARNING_SKIPPED,
+                "{why}"
+            );
+            assert_eq!(weights(&skips), weights(&warm), "{why}: no update");
+            // The command comes from the unchanged weights at this tick's error.
+            let mut fresh = warm.clone();
+            if let Law::Adaptive(a) = &mut fresh.law {
+                a.prediction = None;
+            }
+            assert_eq!(
+                fresh.step_at(&input(tick, applied)).command,
+                out.command,
+                "{why}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_ticks_of_a_gap_add_their_process_noise() {
+        let mut scenario = paper_scenario();
+        scenario.controller.ekf.process_noise = 1e-4;
+        let (warm, plant, mut reference) = closed_loop(&scenario, 50);
+        let next = reference.next_sample();
+        let diag = |c: &mut Controller| {
+            c.finish_tick();
+            c.adaptive().unwrap().estimator().mean_diag()
+        };
+        let step = |tick| {
+            let mut c = warm.clone();
+            c.step_at(&TickInput {
+                tick,
+                pose: plant.pose(),
+                reference: next,
+                applied_before: None,
+            });
+            diag(&mut c)
+        };
+        // Tick 50 follows 49 (one time update); tick 60 after a gap of 10 ticks (ten more).
+        let (next_tick, after_gap) = (step(50), step(60));
+        assert!(
+            ((after_gap - next_tick) - 10.0 * 1e-4).abs() < 1e-12,
+            "{next_tick} {after_gap}"
+        );
+    }
+
+    #[test]
+    fn limits_saturate_the_command_and_the_estimator_predicts_with_the_saturated_one() {
+        let mut scenario = paper_scenario();
+        let (free, plant, mut reference) = closed_loop(&scenario, 150);
+        scenario.controller.limits = Some(CommandLimits { v: 0.5, w: 0.1 });
+        let mut limited = Controller::new(&scenario, 1);
+        let mut limited_plant = crate::paper::plant::Plant::new(&scenario, 1);
+        let mut limited_reference = crate::paper::reference::ReferenceGenerator::new(
+            &scenario.reference,
+            scenario.timing.period_s,
+        );
+        let mut saw_limit = false;
+        for _ in 0..150 {
+            let out = limited.step(&limited_plant.pose(), &limited_reference.next_sample());
+            limited.finish_tick();
+            assert!(
+                out.command.v.abs() <= 0.5 && out.command.w.abs() <= 0.1,
+                "{out:?}"
+            );
+            let at_limit = out.command.v.abs() == 0.5 || out.command.w.abs() == 0.1;
+            assert_eq!(out.flags & flags::COMMAND_LIMITED != 0, at_limit, "{out:?}");
+            saw_limit |= at_limit;
+            // What the next update learns from is the command sent, saturated.
+            let Law::Adaptive(a) = &limited.law else {
+                unreachable!()
+            };
+            assert_eq!(a.prediction.unwrap().command, out.command);
+            limited_plant.step(out.command);
+        }
+        assert!(saw_limit, "the limits were never reached");
+        // Without limits nothing is clamped and nothing flagged.
+        let mut free = free;
+        let out = free.step(&plant.pose(), &reference.next_sample());
+        assert_eq!(out.flags & flags::COMMAND_LIMITED, 0);
+        // The nominal controller saturates the same way.
+        scenario.controller.kind = ControllerKind::Nominal;
+        let mut nominal = Controller::new(&scenario, 1);
+        let mut far = plant.pose();
+        far.x += 1.0;
+        let out = nominal.step(&far, &reference.next_sample());
+        assert_eq!(out.command.v.abs(), 0.5, "{out:?}");
+        assert_ne!(out.flags & flags::COMMAND_LIMITED, 0);
+    }
+
+    #[test]
+    fn a_restored_controller_counts_the_ticks_since_its_checkpoint_as_a_gap() {
+        let mut scenario = paper_scenario();
+        scenario.controller.ekf.process_noise = 1e-4;
+        let (mut original, mut plant, mut reference) = closed_loop(&scenario, 100);
+        let mut data = vec![0.0; original.checkpoint_len()];
+        original.write_checkpoint(&mut data);
+        let sent = original.last_command;
+        continue_loop(&mut original, &mut plant, &mut reference, 20);
+        let mut resumed = Controller::new(&scenario, 7);
+        resumed.restore_checkpoint(&data, 99, sent).unwrap();
+        let before = resumed.adaptive().unwrap().estimator().mean_diag();
+        let out = resumed.step_at(&TickInput {
+            tick: 120,
+            pose: plant.pose(),
+            reference: reference.next_sample(),
+            applied_before: Some(sent),
+        });
+        // No prediction survives a restore: nothing to learn and nothing flagged.
+        assert_eq!(out.flags & flags::LEARNING_SKIPPED, 0);
+        resumed.finish_tick();
+        let after = resumed.adaptive().unwrap().estimator().mean_diag();
+        // Ticks 100..=120 passed since the state of tick 99: 21 time updates.
+        assert!(
+            ((after - before) - 21.0 * 1e-4).abs() < 1e-9,
+            "{before} {after}"
         );
     }
 }

@@ -3,7 +3,7 @@
 //! one is asked for: with Q = q·I, P grows by Q between updates ([`WeightEkf::with_process_noise`]).
 //!
 //! The covariance update is where the time goes (P is a×a, a = 135), and it is bound by passes
-//! over P's memory, not by arithmetic (`../shared/notes/ekf-cost.md`). So:
+//! over P's memory, not by arithmetic (measured: README, *Performance*). So:
 //! - The gain is never formed. With S = ∇P∇ᵀ + R = LLᵀ (Cholesky) and N = L⁻¹∇P, eq (31)'s
 //!   K i equals Nᵀ(L⁻¹ i) and eq (29)'s K∇P equals NᵀN, a rank-3, exactly symmetric downdate.
 //! - One pass over P per tick: the downdate of tick k is applied in the same pass that forms
@@ -43,6 +43,9 @@ pub struct WeightEkf {
     downdate: Vec<f64>,
     downdate_pending: bool,
     prepared: bool,
+    /// Ticks passed without a prepare since the last one (a gap): the next time update adds
+    /// their Q too.
+    missed_ticks: u64,
 }
 
 impl WeightEkf {
@@ -61,6 +64,7 @@ impl WeightEkf {
             downdate: vec![0.0; ERROR_DIM * a],
             downdate_pending: false,
             prepared: false,
+            missed_ticks: 0,
         };
         filter.reset_covariance();
         filter
@@ -101,15 +105,22 @@ impl WeightEkf {
         (stored - pending) / a as f64
     }
 
+    /// `ticks` ticks passed with no measurement and no prepare (a gap): z_{k+1} = z_k + w_k
+    /// still held over each, so the next time update adds their Q as well (nothing when Q = 0).
+    pub fn skip_ticks(&mut self, ticks: u64) {
+        self.missed_ticks += ticks;
+    }
+
     /// Sets ∇ for the next update: `fill(z, ∇)` writes the 3×a row-major Jacobian at the
-    /// current weights. Then the time update P ← P + Q and one pass over P that applies the
-    /// pending downdate and forms M = ∇P.
+    /// current weights. Then the time update P ← P + Q (times the ticks since the last one) and
+    /// one pass over P that applies the pending downdate and forms M = ∇P.
     pub fn prepare(&mut self, fill: impl FnOnce(&[f64], &mut [f64])) {
         fill(&self.z, &mut self.jacobian);
         let a = self.a;
-        if self.q > 0.0 {
+        let q = self.q * (1 + std::mem::take(&mut self.missed_ticks)) as f64;
+        if q > 0.0 {
             for i in 0..a {
-                self.p[i * a + i] += self.q;
+                self.p[i * a + i] += q;
             }
         }
         self.projected.fill(0.0);
@@ -246,6 +257,7 @@ impl WeightEkf {
         self.downdate.fill(0.0);
         self.downdate_pending = false;
         self.prepared = false;
+        self.missed_ticks = 0;
         Ok(())
     }
 

@@ -82,6 +82,16 @@ impl WeightEstimator {
         }
     }
 
+    /// `ticks` ticks passed with neither a measurement nor a prepare (a gap in the loop): the
+    /// weights' time update z_{k+1} = z_k + w_k still ran over each (it adds Q·ticks to the
+    /// next one; with the paper's Q = 0 nothing changes).
+    pub fn skip_ticks(&mut self, ticks: u64) {
+        match self {
+            WeightEstimator::Ekf(f) => f.skip_ticks(ticks),
+            WeightEstimator::Ukf(f) => f.skip_ticks(ticks),
+        }
+    }
+
     /// The measurement update with `plain_innovation` = e_k − h(x_{k−1}, u_{k−1}, ẑ_k).
     pub fn update(&mut self, plain_innovation: &Vector3<f64>) -> Result<(), EkfFault> {
         match self {

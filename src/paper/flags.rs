@@ -26,9 +26,15 @@ pub const COMMAND_LATE: u32 = 1 << 9;
 /// The controller did not answer this tick (no status): `e` is computed from the row's pose and
 /// reference (eq 2), the estimator's columns are NaN (logger).
 pub const CONTROLLER_SILENT: u32 = 1 << 10;
+/// The estimator did not learn on this tick: the pair it would learn from was not the previous
+/// tick k−1 with the command the plant applied over [k−1, k) (a gap: ticks not answered, a
+/// restart, a rejected input, a command late, held or replaced by braking) (controller).
+pub const LEARNING_SKIPPED: u32 = 1 << 11;
+/// The command was saturated to `controller.limits` (controller).
+pub const COMMAND_LIMITED: u32 = 1 << 12;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 11] = [
+pub const ALL: [(u32, &str); 13] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -40,4 +46,6 @@ pub const ALL: [(u32, &str); 11] = [
     (BRAKING, "braking"),
     (COMMAND_LATE, "command_late"),
     (CONTROLLER_SILENT, "controller_silent"),
+    (LEARNING_SKIPPED, "learning_skipped"),
+    (COMMAND_LIMITED, "command_limited"),
 ];

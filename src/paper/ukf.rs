@@ -61,6 +61,9 @@ pub struct WeightUkf {
     prepared: bool,
     /// A fault found while preparing, reported by the next update.
     fault: Option<EkfFault>,
+    /// Ticks passed without a prepare since the last one (a gap): the next time update adds
+    /// their Q too.
+    missed_ticks: u64,
 }
 
 impl WeightUkf {
@@ -88,6 +91,7 @@ impl WeightUkf {
             downdate_pending: false,
             prepared: false,
             fault: None,
+            missed_ticks: 0,
         };
         filter.reset_covariance();
         filter
@@ -272,9 +276,16 @@ impl WeightUkf {
         true
     }
 
-    /// The time update with Q = q·I: S_jj ← √(S_jj² + q).
+    /// `ticks` ticks passed with no measurement and no prepare (a gap): the next time update
+    /// adds their Q as well (nothing when Q = 0).
+    pub fn skip_ticks(&mut self, ticks: u64) {
+        self.missed_ticks += ticks;
+    }
+
+    /// The time update with Q = q·I (times the ticks since the last one): S_jj ← √(S_jj² + q).
     fn add_process_noise(&mut self) {
-        let (a, q) = (self.a, self.tuning.process_noise);
+        let ticks = 1 + std::mem::take(&mut self.missed_ticks);
+        let (a, q) = (self.a, self.tuning.process_noise * ticks as f64);
         if q > 0.0 {
             for j in 0..a {
                 let diag = &mut self.s[j * a + j];
@@ -337,6 +348,7 @@ impl WeightUkf {
         self.downdate_pending = false;
         self.prepared = false;
         self.fault = None;
+        self.missed_ticks = 0;
         Ok(())
     }
 

@@ -2,7 +2,7 @@
 //! The process set reproduces exactly this loop across processes (lockstep mode).
 
 use crate::config::Scenario;
-use crate::paper::control::Controller;
+use crate::paper::control::{Controller, TickInput};
 use crate::paper::flags;
 use crate::paper::plant::Plant;
 use crate::paper::reference::ReferenceGenerator;
@@ -61,10 +61,17 @@ fn run_with(
     let mut reference = ReferenceGenerator::new(&scenario.reference, period);
     let mut controller = Controller::new(scenario, seed);
     let mut summary = SummaryBuilder::new(scenario, seed);
+    // What the plant applied over [k−1, k): in one process, always the command sent.
+    let mut applied_before = None;
     for tick in 0..scenario.ticks() {
         let pose = plant.pose();
         let sample = reference.next_sample();
-        let out = controller.step(&pose, &sample);
+        let out = controller.step_at(&TickInput {
+            tick,
+            pose,
+            reference: sample,
+            applied_before,
+        });
         let e = [out.e.x, out.e.y, out.e.z];
         let stop = diverged(&e, &scenario.evaluation);
         let row = TraceRow {
@@ -85,6 +92,7 @@ fn run_with(
             break;
         }
         plant.step(out.command);
+        applied_before = Some(out.command);
         controller.finish_tick();
     }
     summary.finish()

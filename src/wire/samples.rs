@@ -212,6 +212,15 @@ impl Command {
     }
 }
 
+impl Applied {
+    pub fn command(&self) -> robot::Command {
+        robot::Command {
+            v: self.v,
+            w: self.w,
+        }
+    }
+}
+
 /// The type name a sample carries (`neuroadaptive.Pose.v1`, ...): its iceoryx2 type name, the
 /// schema of its MCAP channel and of its Zenoh key (docs/protocol.md).
 pub fn type_name<T: ZeroCopySend>() -> &'static str {

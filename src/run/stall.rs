@@ -1,0 +1,171 @@
+//! A controller stall, scripted in one process with the inputs a real one gives: for the ticks of
+//! the stall the controller answers nothing, the plant holds the last command and then brakes
+//! ([`CommandHold`], as the `plant` process does), the reference goes on. Then the controller
+//! wakes to the newest pose, told what the plant applied over the tick before it, or is replaced
+//! by a fresh one restored from its latest checkpoint (a kill and restart). Deterministic: what
+//! the tests and the stall study measure a fix against, in milliseconds instead of real seconds.
+
+use crate::config::Scenario;
+use crate::paper::control::{ControlOutput, Controller, TickInput};
+use crate::paper::flags;
+use crate::paper::plant::{CommandHold, Plant};
+use crate::paper::reference::ReferenceGenerator;
+use crate::paper::robot::{Command, tracking_error};
+use crate::run::summary::diverged;
+
+/// The controller is silent for ticks `from..from + ticks`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stall {
+    pub from: u64,
+    pub ticks: u64,
+    /// How it comes back.
+    pub recovery: Recovery,
+}
+
+/// How a stalled controller comes back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recovery {
+    /// Frozen and thawed (SIGSTOP, SIGCONT): its own state, the newest pose next.
+    Thawed,
+    /// Killed and restarted: a new controller resumed from the latest checkpoint taken before
+    /// the stall (`supervision.checkpoint_every_ticks`).
+    Restarted,
+}
+
+impl Stall {
+    fn covers(&self, tick: u64) -> bool {
+        (self.from..self.from + self.ticks).contains(&tick)
+    }
+}
+
+/// One tick as the plant saw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StallTick {
+    pub tick: u64,
+    /// e_k from pose and reference (eq 2), also on silent ticks.
+    pub e: [f64; 3],
+    /// The command the plant applied over [k, k+1).
+    pub applied: Command,
+    /// The controller's flags (0 on silent ticks) and the plant's held/braking bits.
+    pub flags: u32,
+}
+
+/// The controller's step, as the caller wants it taken (the project's `step_at`, or another).
+pub type StepFn<'a> = &'a mut dyn FnMut(&mut Controller, &TickInput) -> ControlOutput;
+
+/// Runs the scenario with `stall` (none: the undisturbed run), every controller step taken by
+/// `step`. Stops after the tick whose error diverged.
+pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -> Vec<StallTick> {
+    let period = scenario.timing.period_s;
+    let mut plant = Plant::new(scenario, seed);
+    let mut reference = ReferenceGenerator::new(&scenario.reference, period);
+    let mut controller = Controller::new(scenario, seed);
+    let mut hold = CommandHold::new(scenario.realtime.max_consecutive_misses);
+    let checkpoint_every = scenario.supervision.checkpoint_every_ticks;
+    let mut checkpoint = (vec![0.0; controller.checkpoint_len()], None);
+    let mut applied_before = None;
+    let mut ticks = Vec::with_capacity(scenario.ticks() as usize);
+    for tick in 0..scenario.ticks() {
+        let pose = plant.pose();
+        let sample = reference.next_sample();
+        let e = tracking_error(&pose, &sample.pose);
+        let silent = stall.is_some_and(|s| s.covers(tick));
+        let resumes = stall.is_some_and(|s| {
+            s.recovery == Recovery::Restarted && tick == s.from + s.ticks && s.ticks > 0
+        });
+        if resumes {
+            controller = Controller::new(scenario, seed);
+            if let (state, Some((at, command))) = &checkpoint {
+                controller
+                    .restore_checkpoint(state, *at, *command)
+                    .expect("a checkpoint of the same controller");
+            }
+        }
+        let out = (!silent).then(|| {
+            step(
+                &mut controller,
+                &TickInput {
+                    tick,
+                    pose,
+                    reference: sample,
+                    applied_before,
+                },
+            )
+        });
+        let (applied, plant_bits) = hold.resolve(out.map(|o| o.command));
+        let stop = diverged(&[e.x, e.y, e.z], &scenario.evaluation);
+        ticks.push(StallTick {
+            tick,
+            e: [e.x, e.y, e.z],
+            applied,
+            flags: out.map_or(0, |o| o.flags) | plant_bits | if stop { flags::DIVERGED } else { 0 },
+        });
+        if stop {
+            break;
+        }
+        if let Some(out) = out {
+            controller.finish_tick();
+            if tick % checkpoint_every == 0 {
+                controller.write_checkpoint(&mut checkpoint.0);
+                checkpoint.1 = Some((tick, out.command));
+            }
+        }
+        plant.step(applied);
+        applied_before = Some(applied);
+    }
+    ticks
+}
+
+/// What a stalled run shows against its undisturbed twin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StallReport {
+    /// Every planned tick ran and no error diverged.
+    pub bounded: bool,
+    /// Largest |v| and |w| applied after the stall (to the end of the run).
+    pub after_stall: (f64, f64),
+    /// Largest |v| and |w| of the undisturbed run after the first second (its envelope).
+    pub envelope: (f64, f64),
+    /// Ticks from the end of the stall until |(e1, e2)| is back within its RMS over the second
+    /// before the stall (None: never).
+    pub recovery_ticks: Option<u64>,
+}
+
+fn largest_command(ticks: &[StallTick]) -> (f64, f64) {
+    ticks.iter().fold((0.0f64, 0.0f64), |(v, w), t| {
+        (v.max(t.applied.v.abs()), w.max(t.applied.w.abs()))
+    })
+}
+
+fn position_error(t: &StallTick) -> f64 {
+    t.e[0].hypot(t.e[1])
+}
+
+/// Compares `stalled` with `undisturbed` (the same scenario and seed without the stall).
+pub fn report(
+    scenario: &Scenario,
+    stall: &Stall,
+    stalled: &[StallTick],
+    undisturbed: &[StallTick],
+) -> StallReport {
+    let period = scenario.timing.period_s;
+    let second = (1.0 / period).round() as usize;
+    let end = (stall.from + stall.ticks) as usize;
+    let planned = scenario.ticks() as usize;
+    let before = &stalled[(stall.from as usize).saturating_sub(second)..stall.from as usize];
+    let rms = (before
+        .iter()
+        .map(|t| position_error(t).powi(2))
+        .sum::<f64>()
+        / before.len().max(1) as f64)
+        .sqrt();
+    let after = stalled.get(end..).unwrap_or(&[]);
+    StallReport {
+        bounded: stalled.len() == planned && stalled.iter().all(|t| t.flags & flags::DIVERGED == 0),
+        after_stall: largest_command(after),
+        envelope: largest_command(undisturbed.get(second..).unwrap_or(&[])),
+        recovery_ticks: after
+            .iter()
+            .position(|t| position_error(t) <= rms)
+            .map(|i| i as u64),
+    }
+}

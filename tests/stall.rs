@@ -1,0 +1,160 @@
+//! A stalled controller, in one process (`neuroadaptive::run::stall`: the inputs a real stall
+//! gives, the plant holding then braking): silent for 0.3, 1 and 2 s at three moments (before the
+//! model change, right after it, late), frozen-and-thawed or killed-and-restarted from its
+//! checkpoint, five seeds, the EKF and the UKF. The estimator never learns from the stale pair,
+//! and with `[controller.limits]` every run stays bounded with every command inside the limits.
+//! The real binaries are frozen in `tests/realtime.rs`.
+
+use neuroadaptive::config::{CommandLimits, Scenario};
+use neuroadaptive::paper::control::{ControlOutput, Controller, TickInput};
+use neuroadaptive::paper::flags;
+use neuroadaptive::run::stall::{self, Recovery, Stall, StallTick};
+
+const SEEDS: std::ops::Range<u64> = 0..5;
+const LENGTHS_S: [f64; 3] = [0.3, 1.0, 2.0];
+const MOMENTS_S: [f64; 3] = [8.0, 12.6, 20.0];
+const LIMITS: CommandLimits = CommandLimits { v: 3.0, w: 3.0 };
+
+fn scenario(file: &str, limits: Option<CommandLimits>) -> Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(file);
+    let mut scenario = Scenario::load(&path).unwrap();
+    scenario.controller.limits = limits;
+    scenario
+}
+
+fn checked(c: &mut Controller, input: &TickInput) -> ControlOutput {
+    c.step_at(input)
+}
+
+/// The step as it was before the controller checked its pairs: every tick taken as the one
+/// after the last, with the last command applied as sent.
+fn trusting(c: &mut Controller, input: &TickInput) -> ControlOutput {
+    c.step(&input.pose, &input.reference)
+}
+
+fn stalls() -> Vec<Stall> {
+    let mut all = Vec::new();
+    for recovery in [Recovery::Thawed, Recovery::Restarted] {
+        for length in LENGTHS_S {
+            for at in MOMENTS_S {
+                all.push(Stall {
+                    from: (at / 0.01_f64).round() as u64,
+                    ticks: (length / 0.01_f64).round() as u64,
+                    recovery,
+                });
+            }
+        }
+    }
+    all
+}
+
+#[test]
+fn with_limits_every_stall_stays_bounded_inside_the_limits_ekf_and_ukf() {
+    for file in ["paper.toml", "ukf.toml"] {
+        let scenario = scenario(file, Some(LIMITS));
+        for seed in SEEDS {
+            let undisturbed = stall::run(&scenario, seed, None, &mut checked);
+            for stall in stalls() {
+                let ticks = stall::run(&scenario, seed, Some(stall), &mut checked);
+                let report = stall::report(&scenario, &stall, &ticks, &undisturbed);
+                let case = format!("{file} seed {seed} {stall:?}: {report:?}");
+                assert!(report.bounded, "{case}");
+                assert!(
+                    report.after_stall.0 <= LIMITS.v && report.after_stall.1 <= LIMITS.w,
+                    "{case}"
+                );
+                assert!(report.recovery_ticks.is_some(), "{case}: never recovered");
+                // The first answered tick after a thaw learns nothing; the ones after it do.
+                let end = (stall.from + stall.ticks) as usize;
+                if stall.recovery == Recovery::Thawed {
+                    assert_ne!(ticks[end].flags & flags::LEARNING_SKIPPED, 0, "{case}");
+                }
+                assert!(
+                    ticks[end + 1..]
+                        .iter()
+                        .all(|t| t.flags & flags::LEARNING_SKIPPED == 0),
+                    "{case}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_short_stall_stays_within_the_undisturbed_experiments_envelope() {
+    // A 0.3 s freeze. The envelope: the largest |v| and |w| the undisturbed runs of these seeds
+    // command after their first second (one seed's own can be a few per cent below what its
+    // stall needs; a restart, from a checkpoint up to 100 ms older, needs up to 4 % more |w|:
+    // inside the limits, which the test above checks).
+    let scenario = scenario("paper.toml", Some(LIMITS));
+    let undisturbed: Vec<_> = SEEDS
+        .map(|seed| stall::run(&scenario, seed, None, &mut checked))
+        .collect();
+    let mut reports = Vec::new();
+    for (seed, clean) in SEEDS.zip(&undisturbed) {
+        let short_freezes = stalls()
+            .into_iter()
+            .filter(|s| s.ticks == 30 && s.recovery == Recovery::Thawed);
+        for stall in short_freezes {
+            let ticks = stall::run(&scenario, seed, Some(stall), &mut checked);
+            reports.push((seed, stall, stall::report(&scenario, &stall, &ticks, clean)));
+        }
+    }
+    let envelope = reports.iter().fold((0.0f64, 0.0f64), |(v, w), (_, _, r)| {
+        (v.max(r.envelope.0), w.max(r.envelope.1))
+    });
+    for (seed, stall, report) in &reports {
+        assert!(
+            report.after_stall.0 <= envelope.0 && report.after_stall.1 <= envelope.1,
+            "seed {seed} {stall:?}: {report:?}, envelope {envelope:?}"
+        );
+    }
+}
+
+/// The largest |v| over ticks `range` of a run.
+fn largest_v(ticks: &[StallTick], range: std::ops::Range<usize>) -> f64 {
+    ticks[range.start.min(ticks.len())..range.end.min(ticks.len())]
+        .iter()
+        .fold(0.0, |m, t| m.max(t.applied.v.abs()))
+}
+
+#[test]
+fn without_the_checks_and_the_limits_a_stall_kicks_the_robot() {
+    // What the issue saw: the paper's scenario, a 0.3 s freeze, and the first commands after it
+    // an order of magnitude above anything the run commanded before it.
+    let scenario = scenario("paper.toml", None);
+    let stall = Stall {
+        from: 300,
+        ticks: 30,
+        recovery: Recovery::Thawed,
+    };
+    let mut kicked = 0;
+    for seed in SEEDS {
+        let ticks = stall::run(&scenario, seed, Some(stall), &mut trusting);
+        let before = largest_v(&ticks, 100..300);
+        let after = largest_v(&ticks, 330..340);
+        kicked += usize::from(after > 3.0 * before);
+        // The trusting step learns from the stale pair: its first update after the thaw is
+        // not flagged, the checked one is.
+        assert_eq!(ticks[330].flags & flags::LEARNING_SKIPPED, 0);
+        let checked_ticks = stall::run(&scenario, seed, Some(stall), &mut checked);
+        assert_ne!(checked_ticks[330].flags & flags::LEARNING_SKIPPED, 0);
+    }
+    assert!(kicked >= 3, "{kicked} of 5 seeds kicked");
+}
+
+#[test]
+fn an_undisturbed_run_is_the_same_with_either_step_and_limits_off() {
+    // No gap, nothing late: the checks never fire, and the run is `sim`'s, tick for tick.
+    let scenario = scenario("paper.toml", None);
+    let a = stall::run(&scenario, 3, None, &mut checked);
+    let b = stall::run(&scenario, 3, None, &mut trusting);
+    assert_eq!(a, b);
+    let sim = neuroadaptive::run::sim::run(&scenario, 3);
+    assert_eq!(a.len(), sim.rows.len());
+    for (t, row) in a.iter().zip(&sim.rows) {
+        assert_eq!((t.applied, t.e), (row.command, row.e), "tick {}", t.tick);
+    }
+}
