@@ -7,8 +7,9 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
-/// Each package of `cargo tree` over `edges`, with its features.
-fn features(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
+/// Each package of `cargo tree` over `edges`, with the feature sets of its instances (a crate
+/// built for the host, for a build script or a proc macro, and for the target is two).
+fn features(edges: &str) -> BTreeMap<String, Vec<BTreeSet<String>>> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let out = Command::new(cargo)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -28,34 +29,49 @@ fn features(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
         "cargo tree: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let mut packages: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for line in String::from_utf8_lossy(&out.stdout).lines() {
-        let Some((package, list)) = line.trim_end_matches(" (*)").split_once('|') else {
+    let lines: BTreeSet<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|line| line.trim_end_matches(" (*)").to_string())
+        .collect();
+    let mut packages: BTreeMap<String, Vec<BTreeSet<String>>> = BTreeMap::new();
+    for line in &lines {
+        let Some((package, list)) = line.split_once('|') else {
             continue;
         };
         packages
             .entry(package.trim().to_string())
             .or_default()
-            .extend(list.split(',').filter(|f| !f.is_empty()).map(String::from));
+            .push(
+                list.split(',')
+                    .filter(|f| !f.is_empty())
+                    .map(String::from)
+                    .collect(),
+            );
+    }
+    for instances in packages.values_mut() {
+        instances.sort();
     }
     packages
 }
 
 #[test]
 fn the_tests_dependencies_change_no_feature_of_the_programs_build() {
-    let programs = features("normal,build");
-    let with_tests = features("normal,build,dev");
-    assert!(programs.len() > 100, "{} packages", programs.len());
-    let changed: Vec<String> = programs
-        .iter()
-        .filter_map(|(package, own)| {
-            let added: Vec<&String> = with_tests.get(package)?.difference(own).collect();
-            (!added.is_empty()).then(|| format!("{package}: {added:?}"))
-        })
-        .collect();
-    assert!(
-        changed.is_empty(),
-        "the dev-dependencies add features to crates the programs use (turn them on in \
-         Cargo.toml's [dependencies] too): {changed:#?}"
-    );
+    for (programs_edges, tests_edges) in [
+        ("normal,build", "normal,build,dev"),
+        ("normal,no-proc-macro", "normal,dev,no-proc-macro"),
+    ] {
+        let programs = features(programs_edges);
+        let with_tests = features(tests_edges);
+        assert!(programs.len() > 100, "{} packages", programs.len());
+        let changed: Vec<String> = programs
+            .iter()
+            .filter(|(package, own)| with_tests.get(*package).is_some_and(|t| t != *own))
+            .map(|(package, own)| format!("{package}: {own:?} -> {:?}", with_tests[package]))
+            .collect();
+        assert!(
+            changed.is_empty(),
+            "the dev-dependencies change the features of crates the programs use (turn those \
+             features on in Cargo.toml's [dependencies] too): {changed:#?}"
+        );
+    }
 }
