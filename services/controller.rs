@@ -12,8 +12,9 @@ use neuroadaptive::process::bus::{
     self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber,
 };
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
-use neuroadaptive::process::clock::monotonic_ns;
+use neuroadaptive::process::clock::{monotonic_ns, sleep_until_ns};
 use neuroadaptive::process::pairing::TickPairer;
+use neuroadaptive::process::spin::SpinMeter;
 use neuroadaptive::wire::samples::{self, RUN_RUNNING};
 use neuroadaptive::{paper::flags, run::summary};
 
@@ -29,6 +30,10 @@ struct Args {
     /// Resume from the latest estimator checkpoint of the run (a restart mid-run).
     #[arg(long)]
     resume: bool,
+    /// The wall-clock period of the poses in ms, when it is not the scenario's T (the latency
+    /// harness's --period-ms): where a spinning controller expects the next pose.
+    #[arg(long, value_name = "MS")]
+    wall_period_ms: Option<f64>,
 }
 
 /// How long a resuming controller waits for the checkpoint.
@@ -130,17 +135,42 @@ fn run(args: Args) -> Result<(), Failure> {
     let mut checkpoint = vec![0.0; checkpoint_len];
     let checkpoint_every = scenario.supervision.checkpoint_every_ticks;
     let mut rejected = 0u64;
+    // `wait = "spin"`: the next pose is due a period after the last one; poll for it from the
+    // window before that, on a timer, instead of waking on its event.
+    let mut spin = setup
+        .realtime
+        .then(|| scenario.realtime.controller.spin_window())
+        .flatten()
+        .map(SpinMeter::new);
+    let wall_period_s = match args.wall_period_ms {
+        Some(ms) if ms.is_finite() && ms > 0.0 => ms / 1e3,
+        Some(ms) => {
+            return Err(Failure::bad_input(format!(
+                "--wall-period-ms {ms}: must be a number > 0"
+            )));
+        }
+        None => scenario.timing.period_s,
+    };
+    let period_ns = (wall_period_s * 1e9) as u64;
+    // A window is less than half a period: the poll never reaches back to the last pose.
+    if let Some(meter) = &mut spin {
+        *meter = SpinMeter::new(meter.window().min(Duration::from_nanos(period_ns / 2 - 1)));
+    }
+    let mut next_pose_due_ns: Option<u64> = None;
     while !stop.load(Ordering::SeqCst) {
-        // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
-        bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
-        for subscriber_events in [
-            poses.drain_events(),
-            references.drain_events(),
-            states.drain_events(),
-        ] {
-            subscriber_events?;
+        let spun = match (spin.as_mut(), next_pose_due_ns.take()) {
+            (Some(meter), Some(due)) => spin_for_pose(meter, due, &poses, &stop)?,
+            _ => None,
+        };
+        if spun.is_none() {
+            // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
+            bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
+            drain_wakeups(&poses, &references, &states)?;
         }
         let now = monotonic_ns();
+        if let Some(pose) = spun {
+            rejected += u64::from(pairer.offer_pose(pose, now).is_err());
+        }
         while let Some(reference) = references.receive()? {
             rejected += u64::from(pairer.offer_reference(reference, now).is_err());
         }
@@ -154,6 +184,7 @@ fn run(args: Args) -> Result<(), Failure> {
             }
         }
         while let Some((pose, reference)) = pairer.take_pair() {
+            next_pose_due_ns = Some(pose.stamp_ns + period_ns);
             let started = monotonic_ns();
             let out = if args.echo {
                 echo_output(&reference)
@@ -177,14 +208,15 @@ fn run(args: Args) -> Result<(), Failure> {
                     0
                 };
             let sent = monotonic_ns();
-            commands.send(samples::Command {
+            let command = samples::Command {
                 tick: pose.tick,
                 stamp_ns: sent,
                 v: out.command.v,
                 w: out.command.w,
                 flags: tick_flags,
                 _pad: 0,
-            })?;
+            };
+            commands.send(command)?;
             // The status goes out after the deferred work: whoever it wakes then does not
             // compete with the plant (woken by the command) or with that work for a CPU.
             let deferred_ns = if args.echo {
@@ -228,11 +260,52 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         while let Some(state) = states.receive()? {
             if state.state != RUN_RUNNING {
+                report_spin(spin.as_ref());
                 return Ok(());
             }
         }
     }
+    report_spin(spin.as_ref());
     Ok(())
+}
+
+/// Sleeps on a timer until the window before `due_ns`, then polls for the pose until it comes or
+/// the window after `due_ns` is over (then the caller waits on the pose's event, so a late pose
+/// is still answered). Once per pose: a pose that never comes (a stopped plant) costs one window.
+fn spin_for_pose(
+    meter: &mut SpinMeter,
+    due_ns: u64,
+    poses: &Subscriber<samples::Pose>,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Option<samples::Pose>, Failure> {
+    let window = meter.window_ns();
+    let start = due_ns.saturating_sub(window);
+    loop {
+        let now = monotonic_ns();
+        if now >= start || stop.load(Ordering::SeqCst) {
+            break;
+        }
+        sleep_until_ns(start.min(now + 100_000_000));
+    }
+    Ok(meter.spin(due_ns + window, || poses.receive())?)
+}
+
+/// Consumes the pending wake-ups of the three listeners (or the WaitSet fires again at once).
+fn drain_wakeups(
+    poses: &Subscriber<samples::Pose>,
+    references: &Subscriber<samples::Reference>,
+    states: &Subscriber<samples::RunState>,
+) -> Result<(), Failure> {
+    poses.drain_events()?;
+    references.drain_events()?;
+    states.drain_events()?;
+    Ok(())
+}
+
+fn report_spin(spin: Option<&SpinMeter>) {
+    if let Some(meter) = spin {
+        meter.print_report();
+    }
 }
 
 fn main() -> ExitCode {

@@ -4,9 +4,10 @@
 //! tick the pose-publish to command-receive round trip, the controller's own compute time (from
 //! its status samples) and missed deadlines.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Parser;
@@ -15,9 +16,12 @@ use neuroadaptive::paper::reference::ReferenceGenerator;
 use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
-use neuroadaptive::process::launch::Program;
+use neuroadaptive::process::floor::{self, Floor, FloorWait};
+use neuroadaptive::process::launch::{ChildProcess, Program};
+use neuroadaptive::process::machine::MachineFacts;
 use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
 use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
+use neuroadaptive::process::spin::{SpinMeter, SpinReport};
 use neuroadaptive::process::supervision::report::RealtimeSummary;
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
 use neuroadaptive::say;
@@ -54,6 +58,57 @@ struct Args {
     /// the controller it starts then run as started, and /dev/cpu_dma_latency is not held.
     #[arg(long)]
     no_realtime: bool,
+    /// First measure the transport's floor on this machine (two bare processes, ping and pong
+    /// every period, once polling and once woken by events, `--floor-ticks` each), then give the
+    /// controller's round trip also as a ratio to it.
+    #[arg(long)]
+    floor: bool,
+    /// Pings per floor measurement.
+    #[arg(long, default_value_t = 2000, requires = "floor")]
+    floor_ticks: u64,
+    /// The answering side of a floor measurement (started by `--floor`).
+    #[arg(long, hide = true, value_name = "polled|woken")]
+    floor_pong: Option<String>,
+}
+
+/// Runs both floor measurements, each against a pong process of its own.
+fn measure_floor(args: &Args, run: &RunName, stop: &AtomicBool) -> Result<Floor, Failure> {
+    let floor_run = RunName::new(&format!("{}-floor", run.as_str()))
+        .map_err(|e| Failure::bad_input(format!("--run {run}: {e}")))?;
+    let exe = std::env::current_exe().map_err(|e| Failure::runtime(e.to_string()))?;
+    let period = Duration::from_secs_f64(args.period_ms.max(1.0) / 1e3);
+    let mut figures = Vec::new();
+    for wait in [FloorWait::Polled, FloorWait::Woken] {
+        let _ = bus::cleanup_dead_nodes(&floor_run);
+        let pong_args: Vec<std::ffi::OsString> = vec![
+            "--run".into(),
+            floor_run.as_str().into(),
+            "--floor-pong".into(),
+            wait.as_str().into(),
+        ];
+        let mut pong = ChildProcess::start("floor-pong", &exe, &pong_args, Duration::from_secs(10))
+            .map_err(Failure::runtime)?;
+        let round_trips = floor::ping(&floor_run, wait, args.floor_ticks, period, stop);
+        pong.stop(Duration::from_secs(2));
+        let round_trips = round_trips?;
+        say!(
+            "floor, {} ({} pings every {:?}): round trip {}",
+            wait.as_str(),
+            round_trips.len(),
+            period,
+            round_trips.percentiles_us().map_or("-".into(), |p| format!(
+                "p50 {:.1} µs, p99 {:.1} µs",
+                p.p50, p.p99
+            ))
+        );
+        figures.push(round_trips.percentiles_us());
+    }
+    let _ = bus::cleanup_dead_nodes(&floor_run);
+    bus::remove_run_files(&floor_run)?;
+    Ok(Floor {
+        polled_us: figures[0],
+        woken_us: figures[1],
+    })
 }
 
 /// How long the harness waits for a command when there is no deadline.
@@ -75,6 +130,17 @@ struct Report {
     cpu_features: &'static str,
     /// What the scenario's real-time profile took effect as (the harness plays the plant).
     realtime: RealtimeSummary,
+    /// Per process that waited by spinning, what the polling cost.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    spin: BTreeMap<&'static str, SpinReport>,
+    /// The machine these figures hold for.
+    machine: MachineFacts,
+    /// The transport's floor measured just before (`--floor`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    floor: Option<Floor>,
+    /// The round trip's p50 and p99 over the polled floor's (`--floor`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    round_trip_over_floor: Option<[f64; 2]>,
 }
 
 /// The CPU features this binary was built for (see .cargo/config.toml).
@@ -105,6 +171,12 @@ fn print_row(label: &str, p: &Option<Percentiles>) {
 
 fn run(args: Args) -> Result<(), Failure> {
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
+    if let Some(mode) = &args.floor_pong {
+        let wait = FloorWait::parse(mode)
+            .ok_or_else(|| Failure::bad_input(format!("--floor-pong {mode}: polled or woken")))?;
+        let stop = stop_flag()?;
+        return Ok(floor::pong(&run, wait, &stop)?);
+    }
     let scenario = load_scenario(&args.config)?;
     let seed = args.seed.unwrap_or(scenario.seed);
     if !(args.period_ms.is_finite() && (0.0..=60_000.0).contains(&args.period_ms)) {
@@ -120,6 +192,12 @@ fn run(args: Args) -> Result<(), Failure> {
         .cpu_dma_latency_us
         .filter(|_| realtime)
         .map(|us| DmaLatencyHold::hold(us, "latency"));
+    // The floor in the same session, under the same idle-state hold, before the loop starts.
+    let floor = if args.floor {
+        Some(measure_floor(&args, &run, &stop)?)
+    } else {
+        None
+    };
     let attached = bus::alive_nodes(&run)?
         .iter()
         .any(|(name, _)| name == "controller");
@@ -149,6 +227,12 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         if realtime {
             child_args.push("--realtime".into());
+        }
+        // The project's controller predicts the next pose from the poses' wall period (a
+        // spinning one polls where it is due); the scenario's T stays the model's.
+        if command.is_none() && args.period_ms > 0.0 {
+            child_args.push("--wall-period-ms".into());
+            child_args.push(args.period_ms.to_string().into());
         }
         // The controller slot as the supervisor fills it: the scenario's own program, if any.
         let program = Program::for_slot("controller", command)?;
@@ -210,6 +294,11 @@ fn run(args: Args) -> Result<(), Failure> {
         let spin = u64::from(scenario.realtime.deadline_spin_us);
         clock = clock.spinning(Duration::from_micros(spin));
     }
+    // The plant's `wait = "spin"`: poll for the command right after each pose.
+    let mut spin = (realtime && !period.is_zero())
+        .then(|| scenario.realtime.plant.spin_window())
+        .flatten()
+        .map(SpinMeter::new);
     for tick in 0..args.ticks {
         if stop.load(Ordering::SeqCst) {
             break;
@@ -226,14 +315,15 @@ fn run(args: Args) -> Result<(), Failure> {
         ))?;
         let q = plant.pose();
         let stamp_ns = monotonic_ns();
-        poses.send(samples::Pose {
+        let pose = samples::Pose {
             tick,
             stamp_ns,
             x: q.x,
             y: q.y,
             theta: q.theta,
             ..Default::default()
-        })?;
+        };
+        poses.send(pose)?;
         let pacing = if period.is_zero() {
             Pacing::Arrival {
                 timeout: ANSWER_TIMEOUT,
@@ -244,7 +334,7 @@ fn run(args: Args) -> Result<(), Failure> {
                 next_tick: tick + 1,
             }
         };
-        let arrival = await_command(&commands, tick, stamp_ns, pacing, &stop)?;
+        let arrival = await_command(&commands, tick, stamp_ns, pacing, spin.as_mut(), &stop)?;
         match &arrival {
             Some(a) => round_trip.record_ns(a.round_trip_ns),
             None => unanswered += 1,
@@ -265,10 +355,17 @@ fn run(args: Args) -> Result<(), Failure> {
         args.ticks.saturating_sub(1),
         hold.total_misses(),
     ))?;
-    if let Some(mut child) = controller
-        && child.wait_exit(Duration::from_secs(3)).is_none()
-    {
-        child.stop(Duration::from_secs(2));
+    let mut spin_reports: BTreeMap<&'static str, SpinReport> = BTreeMap::new();
+    if let Some(meter) = &spin {
+        spin_reports.insert("harness (as plant)", meter.report());
+    }
+    if let Some(mut child) = controller {
+        if child.wait_exit(Duration::from_secs(3)).is_none() {
+            child.stop(Duration::from_secs(2));
+        }
+        if let Some(report) = child.spin_report() {
+            spin_reports.insert("controller", report);
+        }
     }
     drop((
         poses,
@@ -301,8 +398,15 @@ fn run(args: Args) -> Result<(), Failure> {
         unanswered_ticks: unanswered,
         cpu_features: cpu_features(),
         realtime: realtime_summary,
+        spin: spin_reports,
+        machine: MachineFacts::read(),
+        round_trip_over_floor: floor
+            .and_then(|f| Some((f.polled_us?, round_trip.percentiles_us()?)))
+            .map(|(f, r)| [r.p50 / f.p50, r.p99 / f.p99]),
+        floor,
     };
     drop(dma_hold);
+    say!("machine: {}", report.machine.line());
     say!(
         "controller latency, {} ticks at {} ms{} ({}); microseconds:",
         report.ticks,
@@ -322,11 +426,25 @@ fn run(args: Args) -> Result<(), Failure> {
     print_row("round trip", &report.round_trip_us);
     print_row("controller compute", &report.controller_compute_us);
     print_row("controller deferred", &report.controller_deferred_us);
+    for (process, spin) in &report.spin {
+        print_row(&format!("{process} spin"), &spin.spin_us);
+        say!(
+            "{:<24} window {} µs, {} of {} windows caught, {:.2} % of a CPU",
+            "",
+            spin.window_us,
+            spin.caught,
+            spin.windows,
+            spin.cpu_percent
+        );
+    }
     say!(
         "deadline misses: {}   unanswered ticks: {}",
         report.deadline_misses,
         report.unanswered_ticks
     );
+    if let Some([p50, p99]) = report.round_trip_over_floor {
+        say!("round trip over the polled floor: p50 {p50:.1}x, p99 {p99:.1}x");
+    }
     if let Some(path) = &args.json {
         let text =
             serde_json::to_string_pretty(&report).map_err(|e| Failure::runtime(e.to_string()))?;

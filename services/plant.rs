@@ -12,6 +12,7 @@ use neuroadaptive::process::bus::{self, Publisher, Subscriber};
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
 use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
+use neuroadaptive::process::spin::SpinMeter;
 use neuroadaptive::wire::samples::{
     self, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING,
 };
@@ -103,6 +104,12 @@ fn run(args: Args) -> Result<(), Failure> {
         let spin = u64::from(scenario.realtime.deadline_spin_us);
         clock = clock.spinning(Duration::from_micros(spin));
     }
+    // `wait = "spin"`: poll for the command right after each pose, for the window.
+    let mut spin = setup
+        .realtime
+        .then(|| scenario.realtime.plant.spin_window())
+        .flatten()
+        .map(SpinMeter::new);
     let (mut interval_flags, mut latency_ns, mut outcome, mut last_tick) = (0, 0, RUN_FINISHED, 0);
     publish_state(0, 0, RUN_RUNNING)?;
     for tick in 0..ticks {
@@ -145,7 +152,7 @@ fn run(args: Args) -> Result<(), Failure> {
                 next_tick: tick + 1,
             }
         };
-        let arrival = await_command(&commands, tick, pose.stamp_ns, pacing, &stop)?;
+        let arrival = await_command(&commands, tick, pose.stamp_ns, pacing, spin.as_mut(), &stop)?;
         if args.lockstep && arrival.is_none() {
             outcome = if stop.load(Ordering::SeqCst) {
                 RUN_INTERRUPTED
@@ -168,6 +175,9 @@ fn run(args: Args) -> Result<(), Failure> {
         plant.step(applied);
     }
     publish_state(last_tick, hold.total_misses(), outcome)?;
+    if let Some(meter) = &spin {
+        meter.print_report();
+    }
     match outcome {
         RUN_FAILED => Err(Failure::runtime(format!(
             "no command for tick {last_tick} within {} s (lockstep): is the controller running for run `{}`?",

@@ -220,6 +220,12 @@ fn run(args: Args) -> Result<u8, Failure> {
         false => RealtimeSummary::applied(dma_report.clone(), set.realtime_reports()),
     };
     say!("{}", realtime(&set).line());
+    if !args.lockstep {
+        say!(
+            "machine: {}",
+            neuroadaptive::process::machine::MachineFacts::read().line()
+        );
+    }
     let mut watch = Watch {
         run: &run,
         node: &node,
@@ -240,7 +246,8 @@ fn run(args: Args) -> Result<u8, Failure> {
     drop((statuses, services, node));
     release_run(&run)?;
     drop(dma_hold);
-    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime(&set))?;
+    let realtime_summary = realtime(&set).with_spin(set.spin_reports());
+    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime_summary)?;
     let elapsed = started.elapsed().as_secs_f64();
     match ending? {
         Ending::Completed => {

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod realtime;
-pub use realtime::{MAX_DEADLINE_SPIN_US, ProcessProfile, SchedulingClass};
+pub use realtime::{MAX_DEADLINE_SPIN_US, ProcessProfile, SchedulingClass, WaitStrategy};
 
 /// Most ticks a run may have (about 28 hours at T = 10 ms): the in-process loop keeps every row
 /// in memory, and a longer run would overflow it.
@@ -229,7 +229,7 @@ impl RealtimeConfig {
         for name in ["plant", "controller", "reference", "logger", "bridge"] {
             if let Some(profile) = self.profile(name) {
                 profile
-                    .check(name)
+                    .check(name, period_s)
                     .map_err(|(field, value, reason)| Invalid {
                         field,
                         value,

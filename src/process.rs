@@ -2,20 +2,25 @@
 //! processes, clocks and transport.
 //!
 //! - [`bus`]: the topology (services, limits, per-run prefix) and its open helpers
-//! - [`clock`], [`pacing`]: monotonic stamps, absolute deadlines, command pacing
+//! - [`clock`], [`pacing`]: monotonic stamps, absolute deadlines, command pacing; [`spin`]:
+//!   polling windows where an input is due, and their cost; [`floor`]: the transport's round trip
+//!   between two bare processes, polled and woken
 //! - [`pairing`]: pose k with reference k, stale and repeated ticks rejected
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
 //! - [`monitor_view`]: what the `monitor` program shows; [`monitor_source`]: where it gets it
 //! - `remote` (cargo feature `remote`): the run over Zenoh, for monitors on other machines
-//! - [`realtime`]: the real-time profile applied to the machine, and what took effect
+//! - [`realtime`]: the real-time profile applied to the machine, and what took effect;
+//!   [`machine`]: what the machine is (CPU, hypervisor, idle states, kernel), named with every figure
 //! - [`supervision`]: starting, watching, restarting and stopping the set (the `supervisor`)
 
 pub mod bus;
 pub mod cargo_run;
 pub mod cli;
 pub mod clock;
+pub mod floor;
 pub mod launch;
+pub mod machine;
 pub mod monitor_source;
 pub mod monitor_view;
 pub mod pacing;
@@ -23,4 +28,5 @@ pub mod pairing;
 pub mod realtime;
 #[cfg(feature = "remote")]
 pub mod remote;
+pub mod spin;
 pub mod supervision;

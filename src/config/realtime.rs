@@ -39,6 +39,35 @@ impl SchedulingClass {
     }
 }
 
+/// Longest spin window accepted, in µs.
+pub const MAX_SPIN_WINDOW_US: u32 = 5000;
+
+/// How a process of the control loop waits for its input: the controller for pose k, the plant
+/// (and the latency harness playing it) for command k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitStrategy {
+    /// Sleep until the input's event wakes the process (a scheduler wake-up per input).
+    #[default]
+    Event,
+    /// Poll the input for `spin_window_us` where it is due (the controller: from the window
+    /// before the next pose is due, on a timer, until it arrives or as long again after; the
+    /// plant: right after sending the pose), then sleep on the event as with `event`.
+    Spin,
+}
+
+impl WaitStrategy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WaitStrategy::Event => "event",
+            WaitStrategy::Spin => "spin",
+        }
+    }
+}
+
+/// The processes that wait on the control loop's critical path (the only ones `wait` applies to).
+pub const LOOP_PROCESSES: [&str; 2] = ["controller", "plant"];
+
 /// What one process of the set asks for (`[realtime.controller]`, `[realtime.plant]`, ...).
 /// Each knob left out is left as the process was started.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -60,11 +89,71 @@ pub struct ProcessProfile {
     /// 50 000): how late the kernel may fire a sleeping thread's timer to batch wake-ups.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub timer_slack_ns: Option<u64>,
+    /// How the controller or the plant waits for its input (default `event`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wait: Option<WaitStrategy>,
+    /// With `wait = "spin"`: the polling window in µs (see [`WaitStrategy::Spin`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spin_window_us: Option<u32>,
 }
 
 impl ProcessProfile {
+    /// The spin window when the process waits by spinning (None: it waits on events).
+    pub fn spin_window(&self) -> Option<std::time::Duration> {
+        match self.wait {
+            Some(WaitStrategy::Spin) => Some(std::time::Duration::from_micros(u64::from(
+                self.spin_window_us.unwrap_or(0),
+            ))),
+            _ => None,
+        }
+    }
+
+    /// Checks `wait` and `spin_window_us` of `[realtime.<process>]` for a loop of `period_s`.
+    fn check_wait(&self, process: &str, period_s: f64) -> Result<(), (String, String, String)> {
+        let field = |name: &str| format!("realtime.{process}.{name}");
+        let spin = self.wait == Some(WaitStrategy::Spin);
+        if let Some(wait) = self.wait
+            && !LOOP_PROCESSES.contains(&process)
+        {
+            return Err((
+                field("wait"),
+                format!("\"{}\"", wait.as_str()),
+                "only the controller and the plant wait on the loop's critical path".into(),
+            ));
+        }
+        match self.spin_window_us {
+            None if spin => Err((
+                field("wait"),
+                "\"spin\"".into(),
+                "give the window too: spin_window_us (µs)".into(),
+            )),
+            Some(us) if !spin => Err((
+                field("spin_window_us"),
+                us.to_string(),
+                "goes with wait = \"spin\"".into(),
+            )),
+            Some(us)
+                if us == 0 || us > MAX_SPIN_WINDOW_US || 2.0 * f64::from(us) * 1e-6 >= period_s =>
+            {
+                Err((
+                    field("spin_window_us"),
+                    us.to_string(),
+                    format!(
+                        "must be from 1 to {MAX_SPIN_WINDOW_US} µs and less than half of timing.period_s"
+                    ),
+                ))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Checks the profile of `[realtime.<process>]`; Err((field, value, reason)).
-    pub(super) fn check(&self, process: &str) -> Result<(), (String, String, String)> {
+    pub(super) fn check(
+        &self,
+        process: &str,
+        period_s: f64,
+    ) -> Result<(), (String, String, String)> {
+        self.check_wait(process, period_s)?;
         let field = |name: &str| format!("realtime.{process}.{name}");
         let class = self.scheduler.unwrap_or(SchedulingClass::Other);
         if let Some(priority) = self.priority {

@@ -535,6 +535,11 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
     /// Sends a copy of `sample` and notifies the listeners.
     pub fn send(&self, sample: T) -> Result<(), BusError> {
         self.send_quietly(sample)?;
+        self.notify()
+    }
+
+    /// Wakes the listeners (a system call per listener).
+    pub fn notify(&self) -> Result<(), BusError> {
         self.notifier
             .notify()
             .map_err(|e| bus_error(format!("notifying {}", self.name), e))?;

@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use crate::process::cli::READY_LINE;
 use crate::process::realtime::{ProcessReport, REPORT_PREFIX};
+use crate::process::spin::{SPIN_REPORT_PREFIX, SpinReport};
 
 /// How a child ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,6 +47,12 @@ fn signal_name(signal: i32) -> &'static str {
         libc::SIGABRT => "SIGABRT",
         libc::SIGHUP => "SIGHUP",
         _ => "other",
+    }
+}
+
+fn put<T>(slot: &std::sync::Mutex<Option<T>>, value: Option<T>) {
+    if let Ok(mut slot) = slot.lock() {
+        *slot = value;
     }
 }
 
@@ -129,6 +136,10 @@ pub struct ChildProcess {
     exit: Option<Exit>,
     /// What its real-time profile took effect as, from the line it printed before `ready`.
     realtime: std::sync::Arc<std::sync::Mutex<Option<ProcessReport>>>,
+    /// What it spent spinning, from the line it printed as it ended (`wait = "spin"`).
+    spin: std::sync::Arc<std::sync::Mutex<Option<SpinReport>>>,
+    /// The thread echoing its stdout (done once the child has ended and its pipe closed).
+    reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl ChildProcess {
@@ -154,16 +165,16 @@ impl ChildProcess {
             .ok_or_else(|| format!("{name}: no stdout pipe"))?;
         let (ready_tx, ready_rx) = mpsc::channel();
         let realtime = std::sync::Arc::new(std::sync::Mutex::new(None));
-        let report_slot = realtime.clone();
-        std::thread::spawn(move || {
+        let spin = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let (report_slot, spin_slot) = (realtime.clone(), spin.clone());
+        let reader = std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 if line == READY_LINE {
                     let _ = ready_tx.send(());
                 } else if let Some(json) = line.strip_prefix(REPORT_PREFIX) {
-                    let report = serde_json::from_str(json).ok();
-                    if let Ok(mut slot) = report_slot.lock() {
-                        *slot = report;
-                    }
+                    put(&report_slot, serde_json::from_str(json).ok());
+                } else if let Some(json) = line.strip_prefix(SPIN_REPORT_PREFIX) {
+                    put(&spin_slot, serde_json::from_str(json).ok());
                 } else {
                     crate::say!("[{name}] {line}");
                 }
@@ -174,6 +185,8 @@ impl ChildProcess {
             child,
             exit: None,
             realtime,
+            spin,
+            reader: Some(reader),
         };
         let started = Instant::now();
         loop {
@@ -202,6 +215,20 @@ impl ChildProcess {
     /// The real-time report the child gave before it said ready (None: it applied no profile).
     pub fn realtime_report(&self) -> Option<ProcessReport> {
         self.realtime.lock().ok()?.clone()
+    }
+
+    /// The spin report the child gave as it ended (None: it did not spin, or has not ended).
+    /// Once it has ended, waits up to a second for its last lines to be read.
+    pub fn spin_report(&mut self) -> Option<SpinReport> {
+        if self.exit.is_some()
+            && let Some(reader) = self.reader.take()
+        {
+            let started = Instant::now();
+            while !reader.is_finished() && started.elapsed() < Duration::from_secs(1) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        *self.spin.lock().ok()?
     }
 
     /// Current resident set size in KiB (VmRSS), while the child runs.

@@ -10,6 +10,7 @@ use crate::paper::plant::CommandHold;
 use crate::paper::robot::Command;
 use crate::process::bus::{BusError, Subscriber};
 use crate::process::clock::{TickClock, monotonic_ns};
+use crate::process::spin::SpinMeter;
 use crate::wire::samples;
 
 /// Longest single wait, so that a stop request is seen promptly.
@@ -59,25 +60,47 @@ pub enum Pacing<'a> {
     Arrival { timeout: Duration },
 }
 
+/// Command `tick` if it is among the commands received now (older ones are drained).
+fn receive_command(
+    commands: &Subscriber<samples::Command>,
+    tick: u64,
+    pose_stamp_ns: u64,
+) -> Result<Option<Arrival>, BusError> {
+    let mut arrival = None;
+    while let Some(command) = commands.receive()? {
+        if command.tick == tick && arrival.is_none() {
+            arrival = Some(Arrival {
+                command,
+                round_trip_ns: monotonic_ns().saturating_sub(pose_stamp_ns),
+            });
+        }
+    }
+    Ok(arrival)
+}
+
 /// Waits for command `tick` (older commands are drained and ignored). Returns `None` when it did
-/// not arrive in time or a stop was requested.
+/// not arrive in time or a stop was requested. In real time with a `spin` meter, it first polls
+/// for the meter's window from the pose's stamp (the command follows the pose within µs when
+/// the controller is awake), then sleeps on the command's event as without.
 pub fn await_command(
     commands: &Subscriber<samples::Command>,
     tick: u64,
     pose_stamp_ns: u64,
     pacing: Pacing<'_>,
+    spin: Option<&mut SpinMeter>,
     stop: &AtomicBool,
 ) -> Result<Option<Arrival>, BusError> {
     let started = Instant::now();
     let mut arrival = None;
+    if let (Some(meter), Pacing::Deadline { .. }) = (spin, pacing) {
+        let until = pose_stamp_ns + meter.window_ns();
+        arrival = meter.spin(until, || receive_command(commands, tick, pose_stamp_ns))?;
+    }
     loop {
-        while let Some(command) = commands.receive()? {
-            if command.tick == tick && arrival.is_none() {
-                arrival = Some(Arrival {
-                    command,
-                    round_trip_ns: monotonic_ns().saturating_sub(pose_stamp_ns),
-                });
-            }
+        if let Some(found) = receive_command(commands, tick, pose_stamp_ns)?
+            && arrival.is_none()
+        {
+            arrival = Some(found);
         }
         let (remaining, spin) = match pacing {
             Pacing::Deadline { clock, next_tick } => {

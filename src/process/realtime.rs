@@ -198,6 +198,13 @@ pub fn apply_process_profile(realtime: &RealtimeConfig, name: &str) -> ProcessRe
             KnobReport::from_result(slack.to_string(), set_timer_slack(slack)),
         );
     }
+    // Not a system knob: the process's own way of waiting, which always takes effect.
+    if let Some(window) = profile.spin_window() {
+        report.insert(
+            "wait".into(),
+            KnobReport::from_result(format!("spin:{}us", window.as_micros()), Ok(())),
+        );
+    }
     for (knob, outcome) in &report {
         if let Some(reason) = &outcome.reason {
             eprintln!(

@@ -167,6 +167,14 @@ impl ProcessSet {
             .collect()
     }
 
+    /// What each child that spun spent on it (its latest instance; call once the set stopped).
+    pub fn spin_reports(&mut self) -> Vec<(&'static str, crate::process::spin::SpinReport)> {
+        self.slots
+            .iter_mut()
+            .filter_map(|s| Some((s.name, s.child.spin_report()?)))
+            .collect()
+    }
+
     /// Each child's resident set size now, in slot order.
     pub fn rss_now(&self) -> Vec<Option<u64>> {
         self.slots.iter().map(|s| s.child.rss_kib()).collect()

@@ -6,6 +6,7 @@ use std::path::Path;
 use super::process_set::ProcessSet;
 use crate::process::cli::Failure;
 use crate::process::realtime::{KnobReport, ProcessReport};
+use crate::process::spin::SpinReport;
 use crate::run::run_folder;
 use crate::wire::samples;
 
@@ -46,6 +47,9 @@ pub struct RealtimeSummary {
     pub cpu_dma_latency_us: Option<KnobReport>,
     /// Per process, the knobs it applied to itself (its latest instance, after a restart).
     pub processes: std::collections::BTreeMap<&'static str, ProcessReport>,
+    /// Per process that waited by spinning (`wait = "spin"`), what the polling cost.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub spin: std::collections::BTreeMap<&'static str, SpinReport>,
 }
 
 impl RealtimeSummary {
@@ -56,6 +60,7 @@ impl RealtimeSummary {
             reason: Some("lockstep runs never touch the system"),
             cpu_dma_latency_us: None,
             processes: Default::default(),
+            spin: Default::default(),
         }
     }
 
@@ -69,7 +74,14 @@ impl RealtimeSummary {
             reason: None,
             cpu_dma_latency_us,
             processes: processes.into_iter().collect(),
+            spin: Default::default(),
         }
+    }
+
+    /// The same, with what the processes that spun spent on it (known once they ended).
+    pub fn with_spin(mut self, spin: impl IntoIterator<Item = (&'static str, SpinReport)>) -> Self {
+        self.spin = spin.into_iter().collect();
+        self
     }
 
     /// Not applied on request (the latency harness's `--no-realtime`).
@@ -140,6 +152,9 @@ pub fn add_supervisor_fields(
         serde_json::to_value(restarts).map_err(|e| Failure::runtime(e.to_string()))?;
     summary["realtime"] =
         serde_json::to_value(realtime).map_err(|e| Failure::runtime(e.to_string()))?;
+    // The machine the run's timing figures hold for.
+    summary["machine"] = serde_json::to_value(crate::process::machine::MachineFacts::read())
+        .map_err(|e| Failure::runtime(e.to_string()))?;
     run_folder::write_summary(out, &summary)?;
     Ok(Some(summary))
 }
@@ -212,6 +227,7 @@ mod tests {
                 ("logger", ProcessReport::new()),
             ]
             .into(),
+            spin: Default::default(),
         };
         assert_eq!(
             summary.line(),

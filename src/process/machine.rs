@@ -1,0 +1,128 @@
+//! What this machine is, as far as the loop's timing goes: a timing figure holds for the machine
+//! it was measured on, so every report names it (`summary.json`'s and the latency harness's
+//! `machine`). Read from /proc and /sys; what cannot be read is left out, never guessed.
+
+use serde::Serialize;
+
+/// The facts a latency figure depends on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MachineFacts {
+    /// `model name` of the first CPU in /proc/cpuinfo.
+    pub cpu_model: Option<String>,
+    pub cpus_online: usize,
+    /// The CPU says it runs under a hypervisor (the `hypervisor` flag).
+    pub virtualised: bool,
+    /// `/sys/hypervisor/type` or the DMI product name, where the machine tells.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hypervisor: Option<String>,
+    /// The cpuidle driver (`none`: the CPUs have no idle states to keep them out of, and
+    /// `cpu_dma_latency_us` changes nothing).
+    pub cpuidle_driver: Option<String>,
+    /// The idle states of CPU 0, by name.
+    pub cpuidle_states: Vec<String>,
+    /// `uname -r`.
+    pub kernel: Option<String>,
+    /// The kernel is PREEMPT_RT.
+    pub preempt_rt: bool,
+    /// RLIMIT_RTPRIO and RLIMIT_MEMLOCK (soft), None when unlimited.
+    pub rtprio_limit: Option<u64>,
+    pub memlock_limit_kib: Option<u64>,
+}
+
+fn read(path: &str) -> Option<String> {
+    std::fs::read_to_string(path)
+        .ok()
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+}
+
+fn soft_limit(resource: libc::__rlimit_resource_t) -> Option<u64> {
+    let mut limit = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the rlimit we own.
+    let ok = unsafe { libc::getrlimit(resource, &mut limit) } == 0;
+    (ok && limit.rlim_cur != libc::RLIM_INFINITY).then_some(limit.rlim_cur)
+}
+
+impl MachineFacts {
+    pub fn read() -> Self {
+        let cpuinfo = read("/proc/cpuinfo").unwrap_or_default();
+        let field = |name: &str| {
+            cpuinfo.lines().find_map(|line| {
+                let (key, value) = line.split_once(':')?;
+                (key.trim() == name).then(|| value.trim().to_string())
+            })
+        };
+        let virtualised = field("flags").is_some_and(|f| f.split(' ').any(|x| x == "hypervisor"));
+        let mut cpuidle_states: Vec<String> = (0..16)
+            .map_while(|i| {
+                read(&format!(
+                    "/sys/devices/system/cpu/cpu0/cpuidle/state{i}/name"
+                ))
+            })
+            .collect();
+        cpuidle_states.dedup();
+        let version = read("/proc/sys/kernel/version").unwrap_or_default();
+        MachineFacts {
+            cpu_model: field("model name"),
+            cpus_online: std::thread::available_parallelism().map_or(0, |n| n.get()),
+            virtualised,
+            hypervisor: read("/sys/hypervisor/type")
+                .or_else(|| read("/sys/class/dmi/id/product_name")),
+            cpuidle_driver: read("/sys/devices/system/cpu/cpuidle/current_driver"),
+            cpuidle_states,
+            kernel: read("/proc/sys/kernel/osrelease"),
+            preempt_rt: read("/sys/kernel/realtime").as_deref() == Some("1")
+                || version.contains("PREEMPT_RT"),
+            rtprio_limit: soft_limit(libc::RLIMIT_RTPRIO),
+            memlock_limit_kib: soft_limit(libc::RLIMIT_MEMLOCK).map(|b| b / 1024),
+        }
+    }
+
+    /// One line: "AMD EPYC, 2 CPUs, virtualised, cpuidle none, kernel 6.18.44, not PREEMPT_RT".
+    pub fn line(&self) -> String {
+        let unknown = || "?".to_string();
+        format!(
+            "{}, {} CPUs, {}{}, cpuidle {}{}, kernel {}, {}PREEMPT_RT, rtprio limit {}, memlock limit {}",
+            self.cpu_model.clone().unwrap_or_else(unknown),
+            self.cpus_online,
+            if self.virtualised {
+                "virtualised"
+            } else {
+                "bare metal"
+            },
+            self.hypervisor
+                .as_ref()
+                .map_or(String::new(), |h| format!(" ({h})")),
+            self.cpuidle_driver.clone().unwrap_or_else(unknown),
+            if self.cpuidle_states.is_empty() {
+                String::new()
+            } else {
+                format!(" [{}]", self.cpuidle_states.join(", "))
+            },
+            self.kernel.clone().unwrap_or_else(unknown),
+            if self.preempt_rt { "" } else { "not " },
+            self.rtprio_limit
+                .map_or("unlimited".to_string(), |l| l.to_string()),
+            self.memlock_limit_kib
+                .map_or("unlimited".to_string(), |l| format!("{l} KiB")),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_facts_of_this_machine_are_read_and_named() {
+        let facts = MachineFacts::read();
+        assert!(facts.cpus_online >= 1);
+        assert!(facts.kernel.is_some(), "{facts:?}");
+        let line = facts.line();
+        assert!(line.contains(facts.kernel.as_deref().unwrap()), "{line}");
+        assert!(line.contains("PREEMPT_RT"), "{line}");
+    }
+}
