@@ -941,4 +941,60 @@ mod tests {
             "{error}"
         );
     }
+
+    #[test]
+    fn wait_strategies_are_checked_field_by_field() {
+        let paper = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml"),
+        )
+        .unwrap();
+        let controller = "controller = { nice = -20, timer_slack_ns = 1 }";
+        assert!(paper.contains(controller));
+        let with =
+            |profile: &str| paper.replace(controller, &format!("controller = {{ {profile} }}"));
+        let spin = Scenario::from_toml(
+            &with("wait = \"spin\", spin_window_us = 200"),
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(
+            spin.realtime.controller.spin_window(),
+            Some(std::time::Duration::from_micros(200))
+        );
+        assert_eq!(spin.realtime.plant.spin_window(), None);
+        for (profile, field, reason) in [
+            (
+                "wait = \"spin\"",
+                "realtime.controller.wait",
+                "spin_window_us",
+            ),
+            (
+                "spin_window_us = 200",
+                "realtime.controller.spin_window_us",
+                "goes with",
+            ),
+            (
+                "wait = \"spin\", spin_window_us = 0",
+                "realtime.controller.spin_window_us",
+                "from 1",
+            ),
+            (
+                "wait = \"spin\", spin_window_us = 5000",
+                "realtime.controller.spin_window_us",
+                "half",
+            ),
+            ("wait = \"poll\"", "realtime.controller.wait", ""),
+        ] {
+            let error = Scenario::from_toml(&with(profile), Path::new("x.toml")).unwrap_err();
+            assert_eq!(error.field, field, "{profile}: {error}");
+            assert!(error.to_string().contains(reason), "{profile}: {error}");
+        }
+        // Only the two processes on the loop's critical path wait on it.
+        let logger = paper.replace(
+            "bridge = { scheduler = \"batch\", nice = 10 }",
+            "bridge = { wait = \"spin\", spin_window_us = 100 }",
+        );
+        let error = Scenario::from_toml(&logger, Path::new("x.toml")).unwrap_err();
+        assert_eq!(error.field, "realtime.bridge.wait", "{error}");
+    }
 }
