@@ -154,7 +154,11 @@ fn run(args: Args) -> Result<(), Failure> {
     let period_ns = (wall_period_s * 1e9) as u64;
     // A window is less than half a period: the poll never reaches back to the last pose.
     if let Some(meter) = &mut spin {
-        *meter = SpinMeter::new(meter.window().min(Duration::from_nanos(period_ns / 2 - 1)));
+        *meter = SpinMeter::new(
+            meter
+                .window()
+                .min(Duration::from_nanos((period_ns / 2).saturating_sub(1))),
+        );
     }
     let mut next_pose_due_ns: Option<u64> = None;
     while !stop.load(Ordering::SeqCst) {

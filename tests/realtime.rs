@@ -38,23 +38,42 @@ fn flags(row: &std::collections::HashMap<String, f64>) -> u64 {
     row["flags"] as u64
 }
 
-#[test]
-fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
-    let test = TestRun::new("freeze");
+/// A real-time run of `config` for `duration` s whose controller is frozen (SIGSTOP) `after`
+/// the set started, for `frozen`; returns once the supervisor has ended the run, successfully.
+fn run_with_a_frozen_controller(
+    test: &TestRun,
+    config: &Path,
+    duration: &str,
+    after: Duration,
+    frozen: Duration,
+) {
     let mut supervisor = test.spawn_logged(
         binary("supervisor")
-            .args([PAPER, "--run", &test.name, "--duration", "4", "--out"])
+            .arg(config)
+            .args(["--run", &test.name, "--duration", duration, "--out"])
             .arg(test.out()),
         "supervisor",
     );
     test.wait_for_processes(&CHILDREN, START_TIMEOUT);
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(after);
     let controller = test.process("controller").expect("controller running");
     send_signal(controller, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(frozen);
     send_signal(controller, libc::SIGCONT);
     let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
     assert!(status.success(), "{:?}", test.log("supervisor"));
+}
+
+#[test]
+fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
+    let test = TestRun::new("freeze");
+    run_with_a_frozen_controller(
+        &test,
+        &repo_file(PAPER),
+        "4",
+        Duration::from_millis(1500),
+        Duration::from_millis(300),
+    );
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished", "{summary}");
     assert_eq!(summary["missing_ticks"], 0, "{summary}");
@@ -132,21 +151,13 @@ fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
 fn a_frozen_controller_with_limits_comes_back_inside_them() {
     let test = TestRun::new("freeze-limits");
     let config = paper_with(test.dir.path(), "[controller.limits]\nv = 3.0\nw = 3.0\n");
-    let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(&config)
-            .args(["--run", &test.name, "--duration", "5", "--out"])
-            .arg(test.out()),
-        "supervisor",
+    run_with_a_frozen_controller(
+        &test,
+        &config,
+        "5",
+        Duration::from_millis(2500),
+        Duration::from_millis(600),
     );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
-    std::thread::sleep(Duration::from_millis(2500));
-    let controller = test.process("controller").expect("controller running");
-    send_signal(controller, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(600));
-    send_signal(controller, libc::SIGCONT);
-    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
-    assert!(status.success(), "{:?}", test.log("supervisor"));
     let rows = rows(&test);
     assert_eq!(rows.len(), 500, "every planned tick has its row");
     let silent: Vec<usize> = (0..rows.len())
