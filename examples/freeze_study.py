@@ -110,10 +110,11 @@ def largest(rows, key):
     return max((abs(r[key]) for r in rows), default=0.0)
 
 
-def analyse(rows, period):
+def analyse(rows, period, min_silent):
+    """The stalls caused here: silent stretches of at least `min_silent` ticks (under load a
+    controller can also miss a tick or two on its own; those are not stalls of the study)."""
     second = round(1 / period)
-    gaps = stretches(rows)
-    # A kill's gap is short: every silent stretch of the run is one stall, in order.
+    gaps = [(start, end) for start, end in stretches(rows) if end - start >= min_silent]
     envelope_rows = rows[second:gaps[0][0]] if gaps else rows[second:]
     envelope = (largest(envelope_rows, "v"), largest(envelope_rows, "w"))
     results = []
@@ -138,7 +139,9 @@ def main():
                 run = f"fz{os.getpid() % 100000}-{seed}-{int(length * 10)}"
                 folder = os.path.join(args.out, run)
                 rows, summary = one_run(args, seed, length, folder, run)
-                envelope, stalls = analyse(rows, 0.01)
+                # A kill's gap is the restart's (a few ticks); a freeze's about its length.
+                min_silent = 3 if args.kill else max(3, round(0.5 * length / 0.01))
+                envelope, stalls = analyse(rows, 0.01, min_silent)
                 # Bounded: the run went to its end without diverging (a 2 s stall alone takes the
                 # robot further than the summary's 0.5 m `bounded` limit).
                 bounded = summary.get("run_state") == "finished"
