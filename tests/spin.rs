@@ -98,7 +98,11 @@ fn a_spinning_run_reports_its_spin_and_a_stopped_plant_leaves_nobody_spinning() 
             report["caught"].as_u64().unwrap() + report["missed"].as_u64().unwrap(),
             windows
         );
-        assert_eq!(report["spin_us"]["count"].as_u64().unwrap(), windows, "{report}");
+        assert_eq!(
+            report["spin_us"]["count"].as_u64().unwrap(),
+            windows,
+            "{report}"
+        );
         let cpu = report["cpu_percent"].as_f64().unwrap();
         assert!(cpu > 0.0 && cpu < 50.0, "{process}: {report}");
     }
