@@ -5,12 +5,13 @@
 //! its status samples) and missed deadlines.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Parser;
+use neuroadaptive::config::Scenario;
 use neuroadaptive::paper::plant::{CommandHold, Plant};
 use neuroadaptive::paper::reference::ReferenceGenerator;
 use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
@@ -23,6 +24,7 @@ use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
 use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
 use neuroadaptive::process::spin::{SpinMeter, SpinReport};
 use neuroadaptive::process::supervision::report::RealtimeSummary;
+use neuroadaptive::process::tune;
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
 use neuroadaptive::say;
 use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
@@ -41,9 +43,9 @@ struct Args {
     /// Seed (default: the scenario's).
     #[arg(long)]
     seed: Option<u64>,
-    /// Ticks to measure.
-    #[arg(long, default_value_t = 10_000)]
-    ticks: u64,
+    /// Ticks to measure [default: 10000; with --tune, 2000 per candidate].
+    #[arg(long)]
+    ticks: Option<u64>,
     /// Tick period in ms; 0 = as fast as possible (the next tick as soon as the command is in).
     #[arg(long, default_value_t = 10.0)]
     period_ms: f64,
@@ -66,6 +68,17 @@ struct Args {
     /// Pings per floor measurement.
     #[arg(long, default_value_t = 2000, requires = "floor")]
     floor_ticks: u64,
+    /// Measure the candidate real-time profiles on this machine (no knob, the scenario's, each
+    /// knob alone, the spin windows), each by a harness and a controller of its own, print them
+    /// side by side and the best as a `[realtime]` block to paste into a scenario.
+    #[arg(long, conflicts_with_all = ["echo", "no_realtime"])]
+    tune: bool,
+    /// With --tune: the most CPU a spin window may cost each spinning process, in % of one CPU.
+    #[arg(long, default_value_t = 5.0, requires = "tune")]
+    cpu_budget: f64,
+    /// With --tune: also write the best `[realtime]` block to this file.
+    #[arg(long, requires = "tune")]
+    tune_out: Option<PathBuf>,
     /// The answering side of a floor measurement (started by `--floor`).
     #[arg(long, hide = true, value_name = "polled|woken")]
     floor_pong: Option<String>,
@@ -141,6 +154,28 @@ struct Report {
     /// The round trip's p50 and p99 over the polled floor's (`--floor`).
     #[serde(skip_serializing_if = "Option::is_none")]
     round_trip_over_floor: Option<[f64; 2]>,
+    /// CPU time over the measured ticks, in % of one CPU.
+    cpu_percent: CpuShare,
+}
+
+/// CPU time of the harness (its loop) and of the controller it started (its whole run), over
+/// the wall time of the loop, in % of one CPU.
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize)]
+struct CpuShare {
+    harness: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    controller: Option<f64>,
+}
+
+/// CPU time (user + system) of this process or of its waited-for children so far, in ns.
+fn cpu_time_ns(who: i32) -> u64 {
+    // SAFETY: getrusage writes the rusage we own.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(who, &mut usage) } != 0 {
+        return 0;
+    }
+    let ns = |t: libc::timeval| t.tv_sec as u64 * 1_000_000_000 + t.tv_usec as u64 * 1000;
+    ns(usage.ru_utime) + ns(usage.ru_stime)
 }
 
 /// The CPU features this binary was built for (see .cargo/config.toml).
@@ -186,6 +221,10 @@ fn run(args: Args) -> Result<(), Failure> {
         )));
     }
     let stop = stop_flag()?;
+    if args.tune {
+        return tune(&args, &scenario, &run, &stop);
+    }
+    let ticks = args.ticks.unwrap_or(10_000);
     let realtime = !args.no_realtime;
     let dma_hold = scenario
         .realtime
@@ -282,12 +321,13 @@ fn run(args: Args) -> Result<(), Failure> {
     let run_state = |state: u32, last_tick: u64, misses: u64| samples::RunState {
         stamp_ns: monotonic_ns(),
         last_tick,
-        ticks_planned: args.ticks,
+        ticks_planned: ticks,
         deadline_misses: misses,
         state,
         _pad: 0,
     };
     states.send(run_state(RUN_RUNNING, 0, 0))?;
+    let (loop_started_ns, harness_cpu_before) = (monotonic_ns(), cpu_time_ns(libc::RUSAGE_SELF));
     let period = Duration::from_secs_f64(args.period_ms / 1e3);
     let mut clock = TickClock::starting_now(period);
     if realtime {
@@ -299,7 +339,7 @@ fn run(args: Args) -> Result<(), Failure> {
         .then(|| scenario.realtime.plant.spin_window())
         .flatten()
         .map(SpinMeter::new);
-    for tick in 0..args.ticks {
+    for tick in 0..ticks {
         if stop.load(Ordering::SeqCst) {
             break;
         }
@@ -350,15 +390,19 @@ fn run(args: Args) -> Result<(), Failure> {
         applied_commands.send_quietly(applied_sample)?;
         plant.step(applied);
     }
+    let harness_cpu_ns = cpu_time_ns(libc::RUSAGE_SELF) - harness_cpu_before;
+    let loop_ns = (monotonic_ns() - loop_started_ns).max(1);
     states.send(run_state(
         RUN_FINISHED,
-        args.ticks.saturating_sub(1),
+        ticks.saturating_sub(1),
         hold.total_misses(),
     ))?;
     let mut spin_reports: BTreeMap<&'static str, SpinReport> = BTreeMap::new();
     if let Some(meter) = &spin {
         spin_reports.insert("harness (as plant)", meter.report());
     }
+    let controller_cpu_before = cpu_time_ns(libc::RUSAGE_CHILDREN);
+    let started_controller = controller.is_some();
     if let Some(mut child) = controller {
         if child.wait_exit(Duration::from_secs(3)).is_none() {
             child.stop(Duration::from_secs(2));
@@ -380,10 +424,13 @@ fn run(args: Args) -> Result<(), Failure> {
         let _ = bus::cleanup_dead_nodes(&run);
         bus::remove_run_files(&run)?;
     }
+    // The controller was waited for: its CPU time is now among the children's.
+    let controller_cpu_ns = cpu_time_ns(libc::RUSAGE_CHILDREN) - controller_cpu_before;
+    let share = |ns: u64| 100.0 * ns as f64 / loop_ns as f64;
     let report = Report {
         config: args.config.display().to_string(),
         run: run.to_string(),
-        ticks: args.ticks,
+        ticks,
         period_ms: args.period_ms,
         echo: args.echo,
         controller_started_by_harness: !attached,
@@ -404,6 +451,10 @@ fn run(args: Args) -> Result<(), Failure> {
             .and_then(|f| Some((f.polled_us?, round_trip.percentiles_us()?)))
             .map(|(f, r)| [r.p50 / f.p50, r.p99 / f.p99]),
         floor,
+        cpu_percent: CpuShare {
+            harness: share(harness_cpu_ns),
+            controller: started_controller.then(|| share(controller_cpu_ns)),
+        },
     };
     drop(dma_hold);
     say!("machine: {}", report.machine.line());
@@ -442,16 +493,282 @@ fn run(args: Args) -> Result<(), Failure> {
         report.deadline_misses,
         report.unanswered_ticks
     );
+    say!(
+        "CPU over the loop: harness {:.2} %, controller {} of one CPU",
+        report.cpu_percent.harness,
+        report
+            .cpu_percent
+            .controller
+            .map_or("-".into(), |c| format!("{c:.2} %"))
+    );
     if let Some([p50, p99]) = report.round_trip_over_floor {
         say!("round trip over the polled floor: p50 {p50:.1}x, p99 {p99:.1}x");
     }
     if let Some(path) = &args.json {
-        let text =
-            serde_json::to_string_pretty(&report).map_err(|e| Failure::runtime(e.to_string()))?;
-        std::fs::write(path, text + "\n")
-            .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?;
+        write_json(path, &report)?;
     }
     Ok(())
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<(), Failure> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Failure::runtime(e.to_string()))?;
+    std::fs::write(path, text + "\n")
+        .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))
+}
+
+/// Ticks each candidate of `--tune` is measured for, unless `--ticks` says.
+const TUNE_TICKS: u64 = 2000;
+
+/// A folder of its own for the candidates' scenario files and reports, removed however the
+/// tuning ends.
+struct TuneFolder(PathBuf);
+
+impl TuneFolder {
+    fn create(run: &RunName) -> Result<Self, Failure> {
+        let path = std::env::temp_dir().join(format!(
+            "latency-tune-{}-{}",
+            run.as_str(),
+            std::process::id()
+        ));
+        std::fs::create_dir_all(&path)
+            .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?;
+        Ok(TuneFolder(path))
+    }
+}
+
+impl Drop for TuneFolder {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// What `--tune --json` writes.
+#[derive(Debug, Serialize)]
+struct TuneReport {
+    config: String,
+    period_ms: f64,
+    ticks_per_candidate: u64,
+    cpu_budget_percent: f64,
+    cpu_features: &'static str,
+    machine: MachineFacts,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    floor: Option<Floor>,
+    candidates: Vec<tune::Measured>,
+    best: Option<String>,
+    /// The best candidate's `[realtime]` block.
+    block: Option<String>,
+}
+
+/// The knobs a candidate's report says did not take effect.
+fn not_applied(realtime: &serde_json::Value) -> Vec<String> {
+    let mut knobs = Vec::new();
+    if realtime["cpu_dma_latency_us"]["applied"] == false {
+        knobs.push("cpu_dma_latency_us".to_string());
+    }
+    if let Some(processes) = realtime["processes"].as_object() {
+        for (process, process_knobs) in processes {
+            for (name, knob) in process_knobs.as_object().into_iter().flatten() {
+                if knob["applied"] == false {
+                    knobs.push(format!("{process}.{name}"));
+                }
+            }
+        }
+    }
+    knobs
+}
+
+/// Measures one candidate by a `latency` process of its own (so no knob of one candidate stays
+/// on the harness for the next), with a controller of its own.
+fn measure_candidate(
+    args: &Args,
+    scenario: &Scenario,
+    candidate: &tune::Candidate,
+    run: &RunName,
+    folder: &Path,
+    ticks: u64,
+) -> Result<tune::Measured, Failure> {
+    let config = folder.join(format!("{run}.toml"));
+    let text = tune::scenario_text(scenario, &candidate.realtime).map_err(Failure::runtime)?;
+    std::fs::write(&config, text)
+        .map_err(|e| Failure::runtime(format!("{}: {e}", config.display())))?;
+    let json = folder.join(format!("{run}.json"));
+    let exe = std::env::current_exe().map_err(|e| Failure::runtime(e.to_string()))?;
+    let mut command = std::process::Command::new(exe);
+    command
+        .arg(&config)
+        .args(["--run", run.as_str(), "--ticks", &ticks.to_string()])
+        .args(["--period-ms", &args.period_ms.to_string(), "--json"])
+        .arg(&json)
+        .stdin(std::process::Stdio::null());
+    if let Some(seed) = args.seed {
+        command.args(["--seed", &seed.to_string()]);
+    }
+    let out = command
+        .output()
+        .map_err(|e| Failure::runtime(format!("starting latency: {e}")))?;
+    if !out.status.success() {
+        return Err(Failure::runtime(format!(
+            "candidate \"{}\": latency {}: {}",
+            candidate.name,
+            neuroadaptive::process::launch::describe_status(out.status),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    let report: serde_json::Value = std::fs::read_to_string(&json)
+        .ok()
+        .and_then(|text| serde_json::from_str(&text).ok())
+        .ok_or_else(|| Failure::runtime(format!("{}: no report", json.display())))?;
+    let number = |v: &serde_json::Value| v.as_u64().unwrap_or(u64::MAX);
+    Ok(tune::Measured {
+        name: candidate.name.clone(),
+        round_trip_us: serde_json::from_value(report["round_trip_us"].clone()).ok(),
+        deadline_misses: number(&report["deadline_misses"]),
+        unanswered_ticks: number(&report["unanswered_ticks"]),
+        harness_cpu_percent: report["cpu_percent"]["harness"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        controller_cpu_percent: report["cpu_percent"]["controller"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        not_applied: not_applied(&report["realtime"]),
+    })
+}
+
+fn print_tune_row(m: &tune::Measured, best: bool) {
+    let p = m.round_trip_us;
+    let cell = |f: fn(&Percentiles) -> f64| p.map_or("-".into(), |p| format!("{:.1}", f(&p)));
+    say!(
+        "{} {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7.2} {:>7.2}{}",
+        if best { "*" } else { " " },
+        m.name,
+        cell(|p| p.p50),
+        cell(|p| p.p90),
+        cell(|p| p.p99),
+        cell(|p| p.p999),
+        cell(|p| p.max),
+        m.deadline_misses + m.unanswered_ticks,
+        m.harness_cpu_percent,
+        m.controller_cpu_percent,
+        if m.not_applied.is_empty() {
+            String::new()
+        } else {
+            format!("   not applied: {}", m.not_applied.join(", "))
+        }
+    );
+}
+
+/// `--tune`: every candidate measured in turn, the table, the best as a `[realtime]` block.
+fn tune(args: &Args, scenario: &Scenario, run: &RunName, stop: &AtomicBool) -> Result<(), Failure> {
+    if args.period_ms <= 0.0 {
+        return Err(Failure::bad_input(
+            "--tune --period-ms 0: the profiles are compared on a period (a wait strategy needs one)",
+        ));
+    }
+    if !(args.cpu_budget.is_finite() && (0.0..=100.0).contains(&args.cpu_budget)) {
+        return Err(Failure::bad_input(format!(
+            "--cpu-budget {}: must be a number from 0 to 100 (% of one CPU)",
+            args.cpu_budget
+        )));
+    }
+    let ticks = args.ticks.unwrap_or(TUNE_TICKS);
+    let machine = MachineFacts::read();
+    say!("machine: {}", machine.line());
+    let floor = if args.floor {
+        Some(measure_floor(args, run, stop)?)
+    } else {
+        None
+    };
+    neuroadaptive::process::cargo_run::build_siblings("latency").map_err(Failure::runtime)?;
+    let mut tuned = scenario.clone();
+    tuned.timing.period_s = args.period_ms / 1e3;
+    let candidates = tune::candidates(
+        &scenario.realtime,
+        tuned.timing.period_s,
+        machine.cpus_online,
+        args.cpu_budget,
+    );
+    let folder = TuneFolder::create(run)?;
+    let mut measured = Vec::new();
+    for (i, candidate) in candidates.iter().enumerate() {
+        if stop.load(Ordering::SeqCst) {
+            return Err(Failure::runtime(
+                "stopped before every candidate was measured",
+            ));
+        }
+        let candidate_run = RunName::new(&format!("{}-tune{i}", run.as_str()))
+            .map_err(|e| Failure::bad_input(format!("--run {run}: {e}")))?;
+        let m = measure_candidate(args, scenario, candidate, &candidate_run, &folder.0, ticks)?;
+        say!(
+            "[{}/{}] {}: round trip {}, {} missed",
+            i + 1,
+            candidates.len(),
+            m.name,
+            m.round_trip_us.map_or("-".into(), |p| format!(
+                "p50 {:.1} µs, p99 {:.1} µs",
+                p.p50, p.p99
+            )),
+            m.deadline_misses + m.unanswered_ticks
+        );
+        measured.push(m);
+    }
+    let best = tune::best(&measured);
+    say!(
+        "real-time profiles, {ticks} ticks each at {} ms ({}); round trip in µs, CPU in % of one:",
+        args.period_ms,
+        cpu_features()
+    );
+    say!(
+        "  {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7} {:>7}",
+        "candidate",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "missed",
+        "harness",
+        "control"
+    );
+    for (i, m) in measured.iter().enumerate() {
+        print_tune_row(m, best == Some(i));
+    }
+    let block = match best {
+        Some(i) => Some(tune::realtime_block(&candidates[i].realtime).map_err(Failure::runtime)?),
+        None => None,
+    };
+    if let (Some(i), Some(block)) = (best, &block) {
+        say!(
+            "best (* above: every tick in time, every knob applied, lowest p99): {}\n{block}",
+            measured[i].name
+        );
+        if let Some(path) = &args.tune_out {
+            std::fs::write(path, block)
+                .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?;
+        }
+    }
+    if let Some(path) = &args.json {
+        write_json(
+            path,
+            &TuneReport {
+                config: args.config.display().to_string(),
+                period_ms: args.period_ms,
+                ticks_per_candidate: ticks,
+                cpu_budget_percent: args.cpu_budget,
+                cpu_features: cpu_features(),
+                machine,
+                floor,
+                best: best.map(|i| measured[i].name.clone()),
+                block,
+                candidates: measured,
+            },
+        )?;
+    }
+    match best {
+        Some(_) => Ok(()),
+        None => Err(Failure::runtime(
+            "no candidate answered every tick in time with every knob applied",
+        )),
+    }
 }
 
 fn main() -> ExitCode {

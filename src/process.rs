@@ -30,3 +30,4 @@ pub mod realtime;
 pub mod remote;
 pub mod spin;
 pub mod supervision;
+pub mod tune;

@@ -88,3 +88,151 @@ fn latency_does_not_panic_on_a_closed_stdout() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     test.assert_left_nothing();
 }
+
+#[test]
+fn the_floor_is_measured_both_ways_and_the_round_trip_given_over_it() {
+    let test = TestRun::new("lat-floor");
+    let report = harness(&test, &["--ticks", "50", "--floor", "--floor-ticks", "100"]);
+    let floor = &report["floor"];
+    for wait in ["polled_us", "woken_us"] {
+        assert_eq!(floor[wait]["count"], 100, "{floor}");
+    }
+    let round_trip = &report["round_trip_us"];
+    let ratio = report["round_trip_over_floor"][0].as_f64().unwrap();
+    let expected =
+        round_trip["p50"].as_f64().unwrap() / floor["polled_us"]["p50"].as_f64().unwrap();
+    assert!((ratio - expected).abs() < 1e-9, "{report}");
+    let floor_files: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(&format!("na_{}-floor_", test.name))
+        })
+        .collect();
+    assert!(floor_files.is_empty(), "{floor_files:?}");
+}
+
+/// Files of iceoryx2 left under /dev/shm by the runs `<name>-<suffix>...`.
+fn files_of_runs_under(name: &str, suffix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|f| f.starts_with(&format!("na_{name}-{suffix}")))
+        .collect()
+}
+
+#[test]
+fn tune_measures_every_candidate_and_writes_the_best_as_a_block_that_loads() {
+    let test = TestRun::new("lat-tune");
+    let json = test.dir.path().join("tune.json");
+    let block_file = test.dir.path().join("realtime.toml");
+    let out = run(binary("latency")
+        .args([
+            "configs/paper.toml",
+            "--run",
+            &test.name,
+            "--tune",
+            "--ticks",
+            "40",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .arg("--tune-out")
+        .arg(&block_file));
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let candidates = report["candidates"].as_array().unwrap();
+    let names: Vec<&str> = candidates
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    for expected in ["off (no knob)", "the scenario's profile", "spin 200 µs"] {
+        assert!(
+            names.iter().any(|n| n.starts_with(expected)),
+            "{expected}: {names:?}"
+        );
+    }
+    for candidate in candidates {
+        let answered = candidate["round_trip_us"]["count"].as_u64().unwrap_or(0);
+        assert!(answered <= 40 && answered > 0, "{candidate}");
+        assert!(candidate["controller_cpu_percent"].as_f64().unwrap() > 0.0);
+    }
+    // The best: every tick in time and every knob applied, then the lowest p99.
+    let eligible = |c: &&serde_json::Value| {
+        c["deadline_misses"] == 0
+            && c["unanswered_ticks"] == 0
+            && c["not_applied"].is_null()
+            && c["round_trip_us"].is_object()
+    };
+    let p99 = |c: &serde_json::Value| c["round_trip_us"]["p99"].as_f64().unwrap();
+    let lowest = candidates
+        .iter()
+        .filter(eligible)
+        .map(p99)
+        .fold(f64::INFINITY, f64::min);
+    let best = candidates
+        .iter()
+        .find(|c| c["name"] == report["best"])
+        .expect("the best is a candidate");
+    assert!(eligible(&best) && p99(best) == lowest, "{report}");
+    // The block written is the one reported, and it loads as a scenario's [realtime].
+    let block = std::fs::read_to_string(&block_file).unwrap();
+    assert_eq!(report["block"], block.as_str());
+    let original = std::fs::read_to_string("configs/paper.toml").unwrap();
+    let (head, rest) = original.split_once("[realtime]").unwrap();
+    let (_, tail) = rest.split_once("[supervision]").unwrap();
+    let pasted = test.dir.path().join("pasted.toml");
+    std::fs::write(&pasted, format!("{head}{block}\n[supervision]{tail}")).unwrap();
+    let check_run = format!("{}-check", test.name);
+    let check = run(binary("latency").arg(&pasted).args([
+        "--run",
+        &check_run,
+        "--ticks",
+        "5",
+        "--period-ms",
+        "0",
+        "--no-realtime",
+    ]));
+    assert!(check.status.success(), "{}", text(&check.stderr));
+    assert!(
+        text(&out.stdout).contains("machine: "),
+        "{}",
+        text(&out.stdout)
+    );
+    // Every candidate's run and scenario file is gone.
+    assert_eq!(
+        files_of_runs_under(&test.name, "tune"),
+        Vec::<String>::new()
+    );
+    let temp_left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(&format!("latency-tune-{}-", test.name))
+        })
+        .collect();
+    assert!(temp_left.is_empty(), "{temp_left:?}");
+    test.assert_left_nothing();
+}
+
+#[test]
+fn tune_needs_a_period() {
+    let out = run(binary("latency").args(["--tune", "--period-ms", "0", "--run", "lat-tune-0"]));
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("--period-ms 0"),
+        "{}",
+        text(&out.stderr)
+    );
+}

@@ -67,7 +67,10 @@ impl MachineFacts {
         let version = read("/proc/sys/kernel/version").unwrap_or_default();
         MachineFacts {
             cpu_model: field("model name"),
-            cpus_online: std::thread::available_parallelism().map_or(0, |n| n.get()),
+            // Online on the machine, not in this process's affinity mask (a pinned process sees one).
+            // SAFETY: sysconf has no preconditions.
+            cpus_online: usize::try_from(unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) })
+                .unwrap_or(0),
             virtualised,
             hypervisor: read("/sys/hypervisor/type")
                 .or_else(|| read("/sys/class/dmi/id/product_name")),

@@ -114,6 +114,22 @@ impl RealtimeSummary {
             format!("real-time profile: {}", parts.join("; "))
         }
     }
+
+    /// The knobs that did not take effect, as `process.knob` (or `cpu_dma_latency_us`).
+    pub fn not_applied(&self) -> Vec<String> {
+        let dma = self
+            .cpu_dma_latency_us
+            .iter()
+            .filter(|k| !k.applied)
+            .map(|_| "cpu_dma_latency_us".to_string());
+        let knobs = self.processes.iter().flat_map(|(process, knobs)| {
+            knobs
+                .iter()
+                .filter(|(_, k)| !k.applied)
+                .map(move |(name, _)| format!("{process}.{name}"))
+        });
+        dma.chain(knobs).collect()
+    }
 }
 
 /// Adds each process's peak RSS, its RSS at the first and last report, the restarts and what
