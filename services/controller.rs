@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Parser;
-use neuroadaptive::paper::control::{ControlOutput, Controller, TickInput};
+use neuroadaptive::paper::control::{ControlOutput, Controller, Decision, TickInput};
 use neuroadaptive::process::bus::{
     self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber,
 };
@@ -73,19 +73,28 @@ fn resume(
 }
 
 /// The `--echo` reply: the reference velocities, no estimator.
-fn echo_output(reference: &samples::Reference) -> ControlOutput {
-    ControlOutput {
+fn echo_decision(reference: &samples::Reference) -> Decision {
+    Decision {
         e: nalgebra::Vector3::zeros(),
         command: neuroadaptive::paper::robot::Command {
             v: reference.v,
             w: reference.w,
         },
+        flags: 0,
+    }
+}
+
+/// The `--echo` report: no estimator, so no figures of one.
+fn echo_output(Decision { e, command, flags }: Decision) -> ControlOutput {
+    ControlOutput {
+        e,
+        command,
         p_mean_diag: f64::NAN,
         weight_min: f64::NAN,
         weight_max: f64::NAN,
         tracked_weights: [f64::NAN; 3],
         t_hat_over_t: [f64::NAN; 2],
-        flags: 0,
+        flags,
     }
 }
 
@@ -163,7 +172,14 @@ fn run(args: Args) -> Result<(), Failure> {
     let mut next_pose_due_ns: Option<u64> = None;
     while !stop.load(Ordering::SeqCst) {
         let spun = match (spin.as_mut(), next_pose_due_ns.take()) {
-            (Some(meter), Some(due)) => spin_for_pose(meter, due, &poses, &stop)?,
+            (Some(meter), Some(due)) => {
+                let mut warm_up = || {
+                    if !args.echo {
+                        controller.warm_up();
+                    }
+                };
+                spin_for_pose(meter, due, &poses, &mut warm_up, &stop)?
+            }
             _ => None,
         };
         if spun.is_none() {
@@ -190,10 +206,10 @@ fn run(args: Args) -> Result<(), Failure> {
         while let Some((pose, reference)) = pairer.take_pair() {
             next_pose_due_ns = Some(pose.stamp_ns + period_ns);
             let started = monotonic_ns();
-            let out = if args.echo {
-                echo_output(&reference)
+            let decision = if args.echo {
+                echo_decision(&reference)
             } else {
-                controller.step_at(&TickInput {
+                controller.decide(&TickInput {
                     tick: pose.tick,
                     pose: pose.pose(),
                     reference: reference.sample(),
@@ -203,9 +219,9 @@ fn run(args: Args) -> Result<(), Failure> {
                 })
             };
             // A non-finite pose or reference: the step held the last command.
-            rejected += u64::from(out.flags & flags::INPUT_REJECTED != 0);
-            let e = [out.e.x, out.e.y, out.e.z];
-            let tick_flags = out.flags
+            rejected += u64::from(decision.flags & flags::INPUT_REJECTED != 0);
+            let e = [decision.e.x, decision.e.y, decision.e.z];
+            let tick_flags = decision.flags
                 | if summary::diverged(&e, &scenario.evaluation) {
                     flags::DIVERGED
                 } else {
@@ -215,12 +231,18 @@ fn run(args: Args) -> Result<(), Failure> {
             let command = samples::Command {
                 tick: pose.tick,
                 stamp_ns: sent,
-                v: out.command.v,
-                w: out.command.w,
+                v: decision.command.v,
+                w: decision.command.w,
                 flags: tick_flags,
                 _pad: 0,
             };
             commands.send(command)?;
+            // The estimator's figures for the status, read after the command is out.
+            let out = if args.echo {
+                echo_output(decision)
+            } else {
+                controller.report(decision)
+            };
             // The status goes out after the deferred work: whoever it wakes then does not
             // compete with the plant (woken by the command) or with that work for a CPU.
             let deferred_ns = if args.echo {
@@ -273,13 +295,15 @@ fn run(args: Args) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Sleeps on a timer until the window before `due_ns`, then polls for the pose until it comes or
-/// the window after `due_ns` is over (then the caller waits on the pose's event, so a late pose
-/// is still answered). Once per pose: a pose that never comes (a stopped plant) costs one window.
+/// Sleeps on a timer until the window before `due_ns`, rehearses the step (`warm_up`: its code
+/// and data back in the caches), then polls for the pose until it comes or the window after
+/// `due_ns` is over (then the caller waits on the pose's event, so a late pose is still
+/// answered). Once per pose: a pose that never comes (a stopped plant) costs one window.
 fn spin_for_pose(
     meter: &mut SpinMeter,
     due_ns: u64,
     poses: &Subscriber<samples::Pose>,
+    warm_up: &mut dyn FnMut(),
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Option<samples::Pose>, Failure> {
     let window = meter.window_ns();
@@ -291,6 +315,7 @@ fn spin_for_pose(
         }
         sleep_until_ns(start.min(now + 100_000_000));
     }
+    warm_up();
     Ok(meter.spin(due_ns + window, || poses.receive())?)
 }
 

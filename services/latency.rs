@@ -19,7 +19,7 @@ use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
 use neuroadaptive::process::floor::{self, Floor, FloorWait};
 use neuroadaptive::process::launch::{ChildProcess, Program};
-use neuroadaptive::process::machine::MachineFacts;
+use neuroadaptive::process::machine::{CpuTimes, MachineFacts};
 use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
 use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
 use neuroadaptive::process::spin::{SpinMeter, SpinReport};
@@ -79,6 +79,13 @@ struct Args {
     /// With --tune: also write the best `[realtime]` block to this file.
     #[arg(long, requires = "tune")]
     tune_out: Option<PathBuf>,
+    /// Keep this many CPUs busy while measuring: as many processes that only spin, at the
+    /// priority the harness was started with (what a profile must hold up under: other work).
+    #[arg(long, default_value_t = 0)]
+    load: usize,
+    /// One of the `--load` processes (started by `--load`).
+    #[arg(long, hide = true)]
+    busy: bool,
     /// The answering side of a floor measurement (started by `--floor`).
     #[arg(long, hide = true, value_name = "polled|woken")]
     floor_pong: Option<String>,
@@ -124,6 +131,46 @@ fn measure_floor(args: &Args, run: &RunName, stop: &AtomicBool) -> Result<Floor,
     })
 }
 
+/// The `--load` processes: each spins until it is stopped, which dropping this does.
+struct BusyLoad(Vec<std::process::Child>);
+
+impl BusyLoad {
+    /// Starts `count` of them (before any knob is applied here, so they inherit none).
+    fn start(count: usize) -> Result<Self, Failure> {
+        let exe = std::env::current_exe().map_err(|e| Failure::runtime(e.to_string()))?;
+        let mut load = BusyLoad(Vec::new());
+        for _ in 0..count {
+            let child = std::process::Command::new(&exe)
+                .arg("--busy")
+                .stdin(std::process::Stdio::null())
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .map_err(|e| Failure::runtime(format!("starting a --load process: {e}")))?;
+            load.0.push(child);
+        }
+        Ok(load)
+    }
+}
+
+impl Drop for BusyLoad {
+    fn drop(&mut self) {
+        for child in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// A `--load` process's body.
+fn busy(stop: &AtomicBool) {
+    let mut x = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        for _ in 0..10_000 {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+    }
+}
+
 /// How long the harness waits for a command when there is no deadline.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -156,6 +203,11 @@ struct Report {
     round_trip_over_floor: Option<[f64; 2]>,
     /// CPU time over the measured ticks, in % of one CPU.
     cpu_percent: CpuShare,
+    /// CPU time the hypervisor gave to others over the measured ticks, in % of all CPUs' time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    steal_percent: Option<f64>,
+    /// Processes kept spinning meanwhile (`--load`).
+    load_processes: usize,
 }
 
 /// CPU time of the harness (its loop) and of the controller it started (its whole run), over
@@ -205,6 +257,10 @@ fn print_row(label: &str, p: &Option<Percentiles>) {
 }
 
 fn run(args: Args) -> Result<(), Failure> {
+    if args.busy {
+        busy(&*stop_flag()?);
+        return Ok(());
+    }
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
     if let Some(mode) = &args.floor_pong {
         let wait = FloorWait::parse(mode)
@@ -221,6 +277,7 @@ fn run(args: Args) -> Result<(), Failure> {
         )));
     }
     let stop = stop_flag()?;
+    let _load = BusyLoad::start(args.load)?;
     if args.tune {
         return tune(&args, &scenario, &run, &stop);
     }
@@ -328,6 +385,7 @@ fn run(args: Args) -> Result<(), Failure> {
     };
     states.send(run_state(RUN_RUNNING, 0, 0))?;
     let (loop_started_ns, harness_cpu_before) = (monotonic_ns(), cpu_time_ns(libc::RUSAGE_SELF));
+    let machine_cpu_before = CpuTimes::read();
     let period = Duration::from_secs_f64(args.period_ms / 1e3);
     let mut clock = TickClock::starting_now(period);
     if realtime {
@@ -392,6 +450,9 @@ fn run(args: Args) -> Result<(), Failure> {
     }
     let harness_cpu_ns = cpu_time_ns(libc::RUSAGE_SELF) - harness_cpu_before;
     let loop_ns = (monotonic_ns() - loop_started_ns).max(1);
+    let steal_percent = machine_cpu_before
+        .zip(CpuTimes::read())
+        .and_then(|(before, after)| after.steal_percent_since(&before));
     states.send(run_state(
         RUN_FINISHED,
         ticks.saturating_sub(1),
@@ -455,14 +516,17 @@ fn run(args: Args) -> Result<(), Failure> {
             harness: share(harness_cpu_ns),
             controller: started_controller.then(|| share(controller_cpu_ns)),
         },
+        steal_percent,
+        load_processes: args.load,
     };
     drop(dma_hold);
     say!("machine: {}", report.machine.line());
     say!(
-        "controller latency, {} ticks at {} ms{} ({}); microseconds:",
+        "controller latency, {} ticks at {} ms{}{} ({}); microseconds:",
         report.ticks,
         report.period_ms,
         if report.echo { ", --echo" } else { "" },
+        load_note(args.load),
         report.cpu_features
     );
     say!(
@@ -494,12 +558,15 @@ fn run(args: Args) -> Result<(), Failure> {
         report.unanswered_ticks
     );
     say!(
-        "CPU over the loop: harness {:.2} %, controller {} of one CPU",
+        "CPU over the loop: harness {:.2} %, controller {} of one CPU; stolen by the hypervisor {}",
         report.cpu_percent.harness,
         report
             .cpu_percent
             .controller
-            .map_or("-".into(), |c| format!("{c:.2} %"))
+            .map_or("-".into(), |c| format!("{c:.2} %")),
+        report
+            .steal_percent
+            .map_or("-".into(), |s| format!("{s:.2} % of all CPUs"))
     );
     if let Some([p50, p99]) = report.round_trip_over_floor {
         say!("round trip over the polled floor: p50 {p50:.1}x, p99 {p99:.1}x");
@@ -508,6 +575,13 @@ fn run(args: Args) -> Result<(), Failure> {
         write_json(path, &report)?;
     }
     Ok(())
+}
+
+fn load_note(load: usize) -> String {
+    match load {
+        0 => String::new(),
+        n => format!(", {n} busy processes (--load)"),
+    }
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<(), Failure> {
@@ -549,6 +623,7 @@ struct TuneReport {
     period_ms: f64,
     ticks_per_candidate: u64,
     cpu_budget_percent: f64,
+    load_processes: usize,
     cpu_features: &'static str,
     machine: MachineFacts,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -631,6 +706,7 @@ fn measure_candidate(
             .as_f64()
             .unwrap_or(f64::NAN),
         not_applied: not_applied(&report["realtime"]),
+        steal_percent: report["steal_percent"].as_f64(),
     })
 }
 
@@ -638,7 +714,7 @@ fn print_tune_row(m: &tune::Measured, best: bool) {
     let p = m.round_trip_us;
     let cell = |f: fn(&Percentiles) -> f64| p.map_or("-".into(), |p| format!("{:.1}", f(&p)));
     say!(
-        "{} {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7.2} {:>7.2}{}",
+        "{} {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7.2} {:>7.2} {:>6}{}",
         if best { "*" } else { " " },
         m.name,
         cell(|p| p.p50),
@@ -649,6 +725,7 @@ fn print_tune_row(m: &tune::Measured, best: bool) {
         m.deadline_misses + m.unanswered_ticks,
         m.harness_cpu_percent,
         m.controller_cpu_percent,
+        m.steal_percent.map_or("-".into(), |s| format!("{s:.2}")),
         if m.not_applied.is_empty() {
             String::new()
         } else {
@@ -713,12 +790,13 @@ fn tune(args: &Args, scenario: &Scenario, run: &RunName, stop: &AtomicBool) -> R
     }
     let best = tune::best(&measured);
     say!(
-        "real-time profiles, {ticks} ticks each at {} ms ({}); round trip in µs, CPU in % of one:",
+        "real-time profiles, {ticks} ticks each at {} ms{} ({}); round trip in µs, CPU in % of one, steal in % of all:",
         args.period_ms,
+        load_note(args.load),
         cpu_features()
     );
     say!(
-        "  {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7} {:>7}",
+        "  {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7} {:>7} {:>6}",
         "candidate",
         "p50",
         "p90",
@@ -727,7 +805,8 @@ fn tune(args: &Args, scenario: &Scenario, run: &RunName, stop: &AtomicBool) -> R
         "max",
         "missed",
         "harness",
-        "control"
+        "control",
+        "steal"
     );
     for (i, m) in measured.iter().enumerate() {
         print_tune_row(m, best == Some(i));
@@ -754,6 +833,7 @@ fn tune(args: &Args, scenario: &Scenario, run: &RunName, stop: &AtomicBool) -> R
                 period_ms: args.period_ms,
                 ticks_per_candidate: ticks,
                 cpu_budget_percent: args.cpu_budget,
+                load_processes: args.load,
                 cpu_features: cpu_features(),
                 machine,
                 floor,

@@ -12,6 +12,7 @@ use clap::Parser;
 use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::process::bus::{self, RunDescription, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
+use neuroadaptive::process::machine::{CpuTimes, MachineFacts};
 use neuroadaptive::process::realtime::DmaLatencyHold;
 use neuroadaptive::process::supervision::checkpoints::CheckpointKeeper;
 use neuroadaptive::process::supervision::report::{
@@ -221,11 +222,9 @@ fn run(args: Args) -> Result<u8, Failure> {
     };
     say!("{}", realtime(&set).line());
     if !args.lockstep {
-        say!(
-            "machine: {}",
-            neuroadaptive::process::machine::MachineFacts::read().line()
-        );
+        say!("machine: {}", MachineFacts::read().line());
     }
+    let cpu_times_at_start = CpuTimes::read();
     let mut watch = Watch {
         run: &run,
         node: &node,
@@ -247,7 +246,11 @@ fn run(args: Args) -> Result<u8, Failure> {
     release_run(&run)?;
     drop(dma_hold);
     let realtime_summary = realtime(&set).with_spin(set.spin_reports());
-    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime_summary)?;
+    let steal_percent = match (args.lockstep, cpu_times_at_start, CpuTimes::read()) {
+        (false, Some(start), Some(end)) => end.steal_percent_since(&start),
+        _ => None,
+    };
+    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime_summary, steal_percent)?;
     let elapsed = started.elapsed().as_secs_f64();
     match ending? {
         Ending::Completed => {

@@ -145,6 +145,16 @@ pub struct ControlOutput {
     pub flags: u32,
 }
 
+/// What one step decided: all a command needs, before the estimator's figures are read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// Tracking error e_k, eq (2).
+    pub e: Vector3<f64>,
+    pub command: Command,
+    /// Bits of [`crate::paper::flags`].
+    pub flags: u32,
+}
+
 impl ControlOutput {
     pub fn weight_max_abs(&self) -> f64 {
         self.weight_min.abs().max(self.weight_max.abs())
@@ -206,7 +216,8 @@ pub struct AdaptiveController {
     t_hat_range: (f64, f64),
     /// Activations at this tick's inputs x_k, with the weights after this tick's update.
     activations: Activations,
-    /// Activations at the UKF's sigma points (the deferred work's own buffer).
+    /// Activations at the UKF's sigma points (the deferred work's own buffer, and the
+    /// warm-up's).
     sigma_activations: Activations,
     /// The model's prediction of e_{k+1}, whose error is the next innovation.
     prediction: Option<Prediction>,
@@ -215,6 +226,8 @@ pub struct AdaptiveController {
     saturation: Saturation,
     /// x_k and u_k, while the next update has not been prepared yet.
     unprepared: Option<ModelInputs>,
+    /// x_k and u_k of the last step (what a warm-up rehearses the next step on).
+    last_inputs: Option<ModelInputs>,
     /// [T̂_v/T, T̂_w/T] of the last step, before the clamp.
     t_hat_over_t: [f64; 2],
 }
@@ -246,6 +259,7 @@ impl AdaptiveController {
             last_tick: None,
             saturation: Saturation::new(c.limits),
             unprepared: None,
+            last_inputs: None,
             t_hat_over_t: [f64::NAN; 2],
         }
     }
@@ -296,7 +310,35 @@ impl AdaptiveController {
             e_next: estimate.predict(e, &u),
         });
         self.unprepared = Some(ModelInputs { e: *e, v_r, w_r, u });
+        self.last_inputs = self.unprepared;
         (command, tick_flags | clamp_flags | limit_flags)
+    }
+
+    /// Rehearses the next step's critical path on the last step's inputs, with the error it
+    /// predicted for now: the networks at those inputs (into the deferred work's own buffer), the
+    /// law, and a read of what the update reads. Nothing the next step uses changes, so a
+    /// process that knows its pose is due soon can run it first and find the step's code and
+    /// data in its caches (after 10 ms asleep they are not). Returns a number that depends on
+    /// every read (for `black_box`).
+    fn warm_up(&mut self) -> f64 {
+        let Some(inputs) = self.last_inputs else {
+            return 0.0;
+        };
+        let e = self.prediction.map_or(inputs.e, |p| p.e_next);
+        let z = self.estimator.weights();
+        self.networks
+            .activate(z, &e, inputs.v_r, inputs.w_r, &mut self.sigma_activations);
+        let estimate = self.networks.estimate(z, &self.sigma_activations);
+        let terms = LawTerms::from_model(&estimate.f_increment, &estimate.g);
+        let (command, _) = control_law(
+            &e,
+            inputs.v_r,
+            self.period,
+            &self.gains,
+            &terms,
+            &self.saturation,
+        );
+        command.v + command.w + self.estimator.touch_update_data()
     }
 
     /// Law terms from the estimates (34), with T̂_v = −ĝ11 and T̂_w = −ĝ32 clamped to the guard.
@@ -411,10 +453,18 @@ impl Controller {
         })
     }
 
-    /// One control step at tick k. A non-finite pose or reference is rejected: the controller's
+    /// One control step at tick k, with the estimator's figures of [`ControlOutput`]: what
+    /// [`Self::decide`] and [`Self::report`] give together.
+    pub fn step_at(&mut self, input: &TickInput) -> ControlOutput {
+        let decision = self.decide(input);
+        self.report(decision)
+    }
+
+    /// The command of tick k, and nothing the command does not need (a process sends it, then
+    /// asks for [`Self::report`]). A non-finite pose or reference is rejected: the controller's
     /// state is untouched and the last command is held. The estimator learns only from the
     /// pair (k−1, k) with the command applied over [k−1, k) as it was sent (see [`TickInput`]).
-    pub fn step_at(&mut self, input: &TickInput) -> ControlOutput {
+    pub fn decide(&mut self, input: &TickInput) -> Decision {
         let reference = &input.reference;
         let e = tracking_error(&input.pose, &reference.pose);
         let finite =
@@ -429,6 +479,18 @@ impl Controller {
             }
         };
         self.last_command = command;
+        Decision {
+            e,
+            command,
+            flags: tick_flags,
+        }
+    }
+
+    /// The step `decision` as reported, with the estimator's figures after its update (mean of
+    /// diag(P), whose 135 entries each lie on a cache line of their own, the weights' extremes):
+    /// call it after the command is sent and before [`Self::finish_tick`].
+    pub fn report(&self, decision: Decision) -> ControlOutput {
+        let Decision { e, command, flags } = decision;
         let (p_mean_diag, (weight_min, weight_max), tracked_weights, t_hat_over_t) = match &self.law
         {
             Law::Adaptive(adaptive) => (
@@ -447,7 +509,7 @@ impl Controller {
             weight_max,
             tracked_weights,
             t_hat_over_t,
-            flags: tick_flags,
+            flags,
         }
     }
 
@@ -477,11 +539,21 @@ impl Controller {
             adaptive.estimator.restore_checkpoint(data)?;
             adaptive.prediction = None;
             adaptive.unprepared = None;
+            adaptive.last_inputs = None;
             adaptive.last_tick = Some(tick);
         }
         self.last_command = last_command;
         self.last_tick = Some(tick);
         Ok(())
+    }
+
+    /// Rehearses the next step without changing what it computes (the adaptive controller's
+    /// networks, law and update data brought into the caches; nothing for the nominal one): for
+    /// a process that wakes shortly before its pose is due.
+    pub fn warm_up(&mut self) {
+        if let Law::Adaptive(adaptive) = &mut self.law {
+            std::hint::black_box(adaptive.warm_up());
+        }
     }
 
     /// The work of the step that can wait until its command is out (the pass over P, or the
@@ -745,6 +817,39 @@ mod tests {
                 untouched.finish_tick();
                 assert_eq!(a, b, "after {bad_pose:?} {bad_reference:?}");
                 assert_eq!(a.flags & flags::INPUT_REJECTED, 0);
+                plant.step(a.command);
+            }
+        }
+    }
+
+    #[test]
+    fn a_warm_up_before_each_step_changes_no_bit_of_any_step() {
+        for file in ["paper.toml", "ukf.toml", "nominal.toml"] {
+            let scenario = crate::config::Scenario::load(
+                &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("configs")
+                    .join(file),
+            )
+            .unwrap();
+            let (mut plant, mut reference) = (
+                crate::paper::plant::Plant::new(&scenario, 3),
+                crate::paper::reference::ReferenceGenerator::new(
+                    &scenario.reference,
+                    scenario.timing.period_s,
+                ),
+            );
+            let (mut warmed, mut cold) =
+                (Controller::new(&scenario, 3), Controller::new(&scenario, 3));
+            // Across the model change at 12.5 s: the weights and P move every tick.
+            for tick in 0..1400 {
+                let sample = reference.next_sample();
+                warmed.warm_up();
+                let a = warmed.step(&plant.pose(), &sample);
+                warmed.finish_tick();
+                let b = cold.step(&plant.pose(), &sample);
+                cold.finish_tick();
+                // Bit for bit (NaN figures of the nominal controller compared as bits).
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "{file}, tick {tick}");
                 plant.step(a.command);
             }
         }

@@ -216,6 +216,16 @@ impl WeightEkf {
         Ok(())
     }
 
+    /// Reads what the next [`Self::update`] reads (the weights, ∇ and P∇ᵀ) and the buffer it
+    /// writes, so a process that knows when its measurement comes can have them in its caches
+    /// by then; changes nothing. The sum only keeps the reads from being optimised away.
+    pub fn touch_update_data(&self) -> f64 {
+        [&self.z, &self.jacobian, &self.projected, &self.downdate]
+            .iter()
+            .map(|data| data.iter().sum::<f64>())
+            .sum()
+    }
+
     /// Length of a checkpoint: the weights, then P's upper triangle row by row.
     pub fn checkpoint_len(&self) -> usize {
         self.a + self.a * (self.a + 1) / 2

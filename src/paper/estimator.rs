@@ -100,6 +100,15 @@ impl WeightEstimator {
         }
     }
 
+    /// Reads the next update's data into the caches, changing nothing (see
+    /// [`WeightEkf::touch_update_data`]).
+    pub fn touch_update_data(&self) -> f64 {
+        match self {
+            WeightEstimator::Ekf(f) => f.touch_update_data(),
+            WeightEstimator::Ukf(f) => f.touch_update_data(),
+        }
+    }
+
     /// Length of a checkpoint: the weights, then P's upper triangle (EKF) or S's lower
     /// triangle column by column (UKF); the same length for both.
     pub fn checkpoint_len(&self) -> usize {

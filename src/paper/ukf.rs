@@ -240,6 +240,12 @@ impl WeightUkf {
         Ok(())
     }
 
+    /// Reads what the next [`Self::update`] reads (the weights and the gain's root), as
+    /// [`crate::paper::ekf::WeightEkf::touch_update_data`] does; changes nothing.
+    pub fn touch_update_data(&self) -> f64 {
+        self.z.iter().chain(&self.gain_root).sum()
+    }
+
     /// S ← cholupdate(S, U_m, −1) for the three columns of U, fused into one pass over S (column
     /// k of S is final once the three downdates have passed it). False if P lost positive
     /// definiteness (S is then half-updated and must be reset).

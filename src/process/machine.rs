@@ -115,9 +115,64 @@ impl MachineFacts {
     }
 }
 
+/// The machine's CPU time so far, all CPUs together, from the first line of /proc/stat (clock
+/// ticks): how much of it the hypervisor gave to someone else (steal) while a figure was taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CpuTimes {
+    total: u64,
+    steal: u64,
+}
+
+impl CpuTimes {
+    pub fn read() -> Option<Self> {
+        Self::parse(&std::fs::read_to_string("/proc/stat").ok()?)
+    }
+
+    /// `cpu  user nice system idle iowait irq softirq steal guest guest_nice` (proc(5)); guest
+    /// time is counted in user already.
+    fn parse(stat: &str) -> Option<Self> {
+        let line = stat.lines().next()?.strip_prefix("cpu ")?;
+        let fields: Vec<u64> = line
+            .split_whitespace()
+            .map(|f| f.parse().ok())
+            .collect::<Option<_>>()?;
+        let steal = *fields.get(7)?;
+        Some(CpuTimes {
+            total: fields.iter().take(8).sum(),
+            steal,
+        })
+    }
+
+    /// Steal since `earlier`, in % of all CPUs' time (None when no time passed).
+    pub fn steal_percent_since(&self, earlier: &CpuTimes) -> Option<f64> {
+        let total = self.total.checked_sub(earlier.total).filter(|&t| t > 0)?;
+        let steal = self.steal.checked_sub(earlier.steal)?;
+        Some(100.0 * steal as f64 / total as f64)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn steal_is_the_eighth_column_over_the_first_eight() {
+        let before = CpuTimes::parse("cpu  100 0 50 800 10 0 5 35 7 0\ncpu0 1 2 3\n").unwrap();
+        let after = CpuTimes::parse("cpu  150 0 70 900 10 0 5 45 9 0\n").unwrap();
+        assert_eq!(
+            before,
+            CpuTimes {
+                total: 1000,
+                steal: 35
+            }
+        );
+        // 180 ticks passed, 10 of them stolen.
+        let percent = after.steal_percent_since(&before).unwrap();
+        assert!((percent - 100.0 * 10.0 / 180.0).abs() < 1e-12);
+        assert_eq!(before.steal_percent_since(&before), None);
+        assert_eq!(CpuTimes::parse("intr 1 2 3"), None);
+        assert!(CpuTimes::read().is_some());
+    }
 
     #[test]
     fn the_facts_of_this_machine_are_read_and_named() {

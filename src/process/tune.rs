@@ -53,11 +53,22 @@ fn spinning(mut realtime: RealtimeConfig, window_us: u32) -> RealtimeConfig {
     realtime
 }
 
+/// The plant SCHED_FIFO and the controller at nice −20: a spinner that other work on its CPU
+/// cannot preempt for a time slice (without a class, a busy CPU's other task takes it away for
+/// milliseconds).
+fn favoured(mut realtime: RealtimeConfig) -> RealtimeConfig {
+    realtime.plant.scheduler = Some(SchedulingClass::Fifo);
+    realtime.plant.priority = Some(50);
+    realtime.controller.nice = Some(-20);
+    realtime
+}
+
 /// The candidates for a loop of `period_s` on a machine of `cpus` CPUs: no knob at all, the
 /// scenario's own profile, each system knob alone, and the spin windows whose polling costs each
 /// process at most `cpu_budget_percent` of a CPU (a window of W per period P costs about W/P
-/// while the input comes in time), pinned apart where there are two CPUs, plus one window
-/// unpinned to show what the pinning buys.
+/// while the input comes in time), pinned apart where there are two CPUs, each also with the
+/// plant FIFO and the controller at nice −20 (what holds when other work keeps the CPUs busy),
+/// plus one window unpinned to show what the pinning buys.
 pub fn candidates(
     base: &RealtimeConfig,
     period_s: f64,
@@ -110,18 +121,21 @@ pub fn candidates(
             2.0 * f64::from(us) * 1e-6 < period_s && 100.0 * share <= cpu_budget_percent
         })
         .collect();
+    let placed = |realtime: RealtimeConfig| match apart {
+        true => pinned_apart(realtime),
+        false => realtime,
+    };
+    let placement = if apart { ", pinned apart" } else { "" };
     for &us in &affordable {
-        let realtime = spinning(off.clone(), us);
-        list.push(if apart {
-            Candidate {
-                name: format!("spin {us} µs, pinned apart"),
-                realtime: pinned_apart(realtime),
-            }
-        } else {
-            Candidate {
-                name: format!("spin {us} µs"),
-                realtime,
-            }
+        list.push(Candidate {
+            name: format!("spin {us} µs{placement}"),
+            realtime: placed(spinning(off.clone(), us)),
+        });
+    }
+    for &us in &affordable {
+        list.push(Candidate {
+            name: format!("spin {us} µs{placement}, fifo/nice"),
+            realtime: placed(favoured(spinning(off.clone(), us))),
         });
     }
     if apart && let Some(&us) = affordable.get(affordable.len() / 2) {
@@ -147,6 +161,8 @@ pub struct Measured {
     /// The knobs that did not take effect (not root, no such CPU, ...).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub not_applied: Vec<String>,
+    /// CPU time the hypervisor gave to others meanwhile, in % of all CPUs' time.
+    pub steal_percent: Option<f64>,
 }
 
 /// The candidate to keep: every tick answered in time, every knob applied, then the lowest round
@@ -205,6 +221,7 @@ mod tests {
             harness_cpu_percent: 1.0,
             controller_cpu_percent: 1.0,
             not_applied: vec![],
+            steal_percent: None,
         }
     }
 
@@ -227,6 +244,10 @@ mod tests {
                 "spin 100 µs, pinned apart",
                 "spin 200 µs, pinned apart",
                 "spin 400 µs, pinned apart",
+                "spin 50 µs, pinned apart, fifo/nice",
+                "spin 100 µs, pinned apart, fifo/nice",
+                "spin 200 µs, pinned apart, fifo/nice",
+                "spin 400 µs, pinned apart, fifo/nice",
                 "spin 200 µs, unpinned",
             ]
         );
@@ -238,7 +259,12 @@ mod tests {
         assert_eq!(spin.controller.spin_window_us, Some(200));
         assert_eq!(spin.plant.cpus, Some(vec![0]));
         assert_eq!(spin.controller.cpus, Some(vec![1]));
-        assert_eq!(list[11].realtime.plant.cpus, None);
+        let favoured = &list[13].realtime;
+        assert_eq!(favoured.plant.scheduler, Some(SchedulingClass::Fifo));
+        assert_eq!(favoured.controller.nice, Some(-20));
+        assert_eq!(favoured.controller.spin_window_us, Some(200));
+        assert_eq!(favoured.controller.cpus, Some(vec![1]));
+        assert_eq!(list[15].realtime.plant.cpus, None);
         // What is not a knob stays the scenario's.
         assert!(list.iter().all(|c| {
             c.realtime.max_consecutive_misses == scenario.realtime.max_consecutive_misses
@@ -254,8 +280,15 @@ mod tests {
         assert!(!names.iter().any(|n| n.contains("pinned")), "{names:?}");
         // 1 ms: a window must be under 500 µs, and 200 µs is the budget's 20 %.
         assert_eq!(
-            names[names.len() - 3..],
-            ["spin 50 µs", "spin 100 µs", "spin 200 µs"]
+            names[names.len() - 6..],
+            [
+                "spin 50 µs",
+                "spin 100 µs",
+                "spin 200 µs",
+                "spin 50 µs, fifo/nice",
+                "spin 100 µs, fifo/nice",
+                "spin 200 µs, fifo/nice"
+            ]
         );
     }
 

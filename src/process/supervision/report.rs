@@ -132,14 +132,16 @@ impl RealtimeSummary {
     }
 }
 
-/// Adds each process's peak RSS, its RSS at the first and last report, the restarts and what
-/// the real-time profile took effect as to the logger's summary.json; returns the summary (None
-/// when the logger wrote none).
+/// Adds each process's peak RSS, its RSS at the first and last report, the restarts, what the
+/// real-time profile took effect as, the machine and the CPU time the hypervisor stole from it
+/// while the run went (`steal_percent`, real-time runs) to the logger's summary.json; returns
+/// the summary (None when the logger wrote none).
 pub fn add_supervisor_fields(
     out: &Path,
     set: &ProcessSet,
     restarts: &[Restart],
     realtime: &RealtimeSummary,
+    steal_percent: Option<f64>,
 ) -> Result<Option<serde_json::Value>, Failure> {
     let path = out.join(run_folder::SUMMARY_FILE);
     let Ok(text) = std::fs::read_to_string(&path) else {
@@ -171,6 +173,9 @@ pub fn add_supervisor_fields(
     // The machine the run's timing figures hold for.
     summary["machine"] = serde_json::to_value(crate::process::machine::MachineFacts::read())
         .map_err(|e| Failure::runtime(e.to_string()))?;
+    if let Some(steal) = steal_percent {
+        summary["steal_percent"] = steal.into();
+    }
     run_folder::write_summary(out, &summary)?;
     Ok(Some(summary))
 }
