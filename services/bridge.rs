@@ -78,7 +78,12 @@ fn run(args: Args) -> Result<(), Failure> {
         statuses: Subscriber::open_polled(&node, &bus::STATUS)?,
         states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
     };
-    let session = session::open(Side::Bridge, &args.listen, args.zenoh_config.as_deref())?;
+    let session = session::open(
+        Side::Bridge,
+        "--listen",
+        &args.listen,
+        args.zenoh_config.as_deref(),
+    )?;
     let forwarder = Forwarder::start(&session, &setup.run).map_err(Failure::runtime)?;
     let token = session
         .liveliness()

@@ -23,11 +23,12 @@ use clap::Parser;
 use neuroadaptive::process::bus::{self, RunName};
 use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
 use neuroadaptive::process::clock::monotonic_ns;
-use neuroadaptive::process::monitor_source::{Delivery, LocalSource, SampleSource};
+use neuroadaptive::process::monitor_source::{Delivery, LocalSource, SampleSource, run_is_present};
 use neuroadaptive::process::monitor_view::{
     Health, PoseAges, RunView, SILENCE_LIMIT, ViewOptions, ending_message, no_run_message, render,
     vanished_message,
 };
+use neuroadaptive::say;
 use ratatui::crossterm::cursor::Show;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::crossterm::execute;
@@ -42,9 +43,14 @@ struct Args {
     /// One line per second on stdout instead of the full-screen view (for logs and tests).
     #[arg(long)]
     plain: bool,
-    /// Tick period of the run's scenario (timing.period_s), for the simulated time shown.
-    #[arg(long, default_value_t = 0.01)]
-    period: f64,
+    /// How long to wait for a run that is not there yet (locally: its processes; remotely: its
+    /// bridge), in seconds; 0 gives up at once [default: as long as it takes].
+    #[arg(long, value_name = "SECONDS")]
+    wait: Option<f64>,
+    /// Tick period of the run's scenario (timing.period_s), for the simulated time shown
+    /// [default: the run's own, which a local run's services carry; else 0.01].
+    #[arg(long)]
+    period: Option<f64>,
     /// Watch from another machine: the Zenoh endpoint of the run's bridge
     /// (`supervisor --remote`), e.g. tcp/robot.local:7447. Needs no iceoryx2 here.
     #[arg(long, value_name = "ENDPOINT")]
@@ -57,6 +63,8 @@ struct Args {
 
 /// How often the view is refreshed.
 const REFRESH: Duration = Duration::from_millis(250);
+/// The period shown when neither `--period` nor the run gives one (the paper's T).
+const DEFAULT_PERIOD_S: f64 = 0.01;
 /// How often `--plain` prints a line.
 const PLAIN_EVERY: Duration = Duration::from_secs(1);
 /// Longest single wait, so that a stop request or a key is seen promptly.
@@ -77,6 +85,21 @@ trait Display {
 #[derive(Default)]
 struct Plain {
     last_line: Option<Instant>,
+    /// Whoever read the lines has gone (`monitor --plain | head -1`): the monitor ends, quietly.
+    reader_gone: bool,
+}
+
+impl Plain {
+    fn print(&mut self, line: &str) -> Result<(), Failure> {
+        let mut out = std::io::stdout().lock();
+        match writeln!(out, "{line}").and_then(|()| out.flush()) {
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+                self.reader_gone = true;
+                Ok(())
+            }
+            other => Ok(other?),
+        }
+    }
 }
 
 impl Display for Plain {
@@ -86,21 +109,16 @@ impl Display for Plain {
             return Ok(false);
         }
         self.last_line = Some(Instant::now());
-        let mut out = std::io::stdout().lock();
-        writeln!(out, "{}", view.plain_line(health))?;
-        out.flush()?;
+        self.print(&view.plain_line(health))?;
         Ok(true)
     }
 
     fn event(&mut self, message: &str) -> Result<(), Failure> {
-        let mut out = std::io::stdout().lock();
-        writeln!(out, "monitor: {message}")?;
-        out.flush()?;
-        Ok(())
+        self.print(&format!("monitor: {message}"))
     }
 
     fn quit_requested(&mut self) -> Result<bool, Failure> {
-        Ok(false)
+        Ok(self.reader_gone)
     }
 }
 
@@ -181,8 +199,14 @@ enum Ending {
 }
 
 /// Says when the link of a remote monitor is lost, when it is back, and when it has not come up
-/// for a while at the start (nothing for a local monitor).
-fn link_change(before: &Health, now: &Health, run: &RunName) -> Option<String> {
+/// for a while at the start, with `hint` (what the source found out about why) or a general one
+/// (nothing for a local monitor).
+fn link_change(
+    before: &Health,
+    now: &Health,
+    run: &RunName,
+    hint: impl FnOnce() -> Option<String>,
+) -> Option<String> {
     let lost = |h: &Health| matches!(h, Health::LinkLost(_));
     let long_unreached =
         |h: &Health| matches!(h, Health::Connecting(waited) if *waited >= SILENCE_LIMIT);
@@ -192,7 +216,8 @@ fn link_change(before: &Health, now: &Health, run: &RunName) -> Option<String> {
         )),
         (true, false) => Some(format!("link to run `{run}` back")),
         _ if long_unreached(now) && !long_unreached(before) => Some(format!(
-            "run `{run}`'s bridge not reached yet: still trying (is the run started with --remote?)"
+            "run `{run}`'s bridge not reached yet: {}; still trying",
+            hint().unwrap_or_else(|| "is the run started with --remote?".into())
         )),
         _ => None,
     }
@@ -207,6 +232,7 @@ fn follow(
     stop: &AtomicBool,
     period_s: f64,
     ages: &mut PoseAges,
+    wait: Option<Duration>,
 ) -> Result<Ending, Failure> {
     let mut view = RunView::new(run.as_str(), period_s);
     let (mut last_sample, mut received_any) = (Instant::now(), false);
@@ -238,12 +264,21 @@ fn follow(
         }
         next_refresh = Instant::now() + REFRESH;
         let now = source.health(last_sample.elapsed(), received_any)?;
-        if let Some(message) = link_change(&health, &now, run) {
+        if let Some(message) = link_change(&health, &now, run, || source.unreached_hint()) {
             display.event(&message)?;
         }
         health = now;
         match health {
             Health::NoRun => return Err(Failure::runtime(no_run_message(run.as_str()))),
+            Health::Connecting(waited) if wait.is_some_and(|w| waited >= w) => {
+                let hint = source
+                    .unreached_hint()
+                    .unwrap_or_else(|| "is the run started with --remote?".into());
+                return Err(Failure::runtime(format!(
+                    "run `{run}`'s bridge not reached within {:.1} s: {hint}",
+                    waited.as_secs_f64()
+                )));
+            }
             Health::Vanished(silent) => {
                 return Err(Failure::runtime(vanished_message(
                     run.as_str(),
@@ -263,9 +298,47 @@ fn follow(
 }
 
 /// The source `args` ask for: the run's topics here, or its bridge over Zenoh.
-fn open_source(run: &RunName, args: &Args) -> Result<Box<dyn SampleSource>, Failure> {
+/// Waits for a local run to be there (at most `wait`, forever when None), saying so once.
+fn await_local_run(
+    run: &RunName,
+    wait: Option<Duration>,
+    stop: &AtomicBool,
+) -> Result<(), Failure> {
+    let started = Instant::now();
+    let mut said = false;
+    while !run_is_present(run)? {
+        if wait.is_some_and(|w| started.elapsed() >= w) || stop.load(Ordering::SeqCst) {
+            return Err(Failure::runtime(no_run_message(run.as_str())));
+        }
+        if !said {
+            say!("monitor: {}", waiting_line(run, wait));
+            said = true;
+        }
+        std::thread::sleep(SLICE);
+    }
+    Ok(())
+}
+
+/// What a monitor says while it waits for its run.
+fn waiting_line(run: &RunName, wait: Option<Duration>) -> String {
+    let limit = match wait {
+        Some(w) => format!("for up to {} s", w.as_secs_f64()),
+        None => "until it starts (--wait S gives up after S s; Ctrl-C stops)".into(),
+    };
+    format!("no run `{run}` yet: waiting {limit}")
+}
+
+fn open_source(
+    run: &RunName,
+    args: &Args,
+    wait: Option<Duration>,
+    stop: &AtomicBool,
+) -> Result<Box<dyn SampleSource>, Failure> {
     match &args.remote {
-        None => Ok(Box::new(LocalSource::open(run)?)),
+        None => {
+            await_local_run(run, wait, stop)?;
+            Ok(Box::new(LocalSource::open(run)?))
+        }
         #[cfg(feature = "remote")]
         Some(endpoint) => Ok(Box::new(
             neuroadaptive::process::remote::source::RemoteSource::open(
@@ -283,25 +356,38 @@ fn open_source(run: &RunName, args: &Args) -> Result<Box<dyn SampleSource>, Fail
 
 fn run(args: Args) -> Result<(), Failure> {
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
-    if !(args.period.is_finite() && args.period > 0.0) {
+    if let Some(period) = args.period.filter(|p| !(p.is_finite() && *p > 0.0)) {
         return Err(Failure::bad_input(format!(
-            "--period {}: must be a positive number of seconds",
-            args.period
+            "--period {period}: must be a positive number of seconds"
         )));
     }
+    let wait = match args.wait {
+        Some(s) if s.is_finite() && s >= 0.0 => Some(Duration::from_secs_f64(s)),
+        Some(s) => {
+            return Err(Failure::bad_input(format!(
+                "--wait {s}: must be a number of seconds, 0 or more"
+            )));
+        }
+        None => None,
+    };
     let stop = stop_flag()?;
-    let mut source = open_source(&run, &args)?;
+    let mut source = open_source(&run, &args, wait, &stop)?;
+    let period = args
+        .period
+        .or_else(|| source.period_s())
+        .unwrap_or(DEFAULT_PERIOD_S);
     let mut ages = PoseAges::default();
     let ending = if args.plain {
-        println!("monitor: {}", source.attached_line());
+        say!("monitor: {}", source.attached_line());
         let mut plain = Plain::default();
         follow(
             &run,
             source.as_mut(),
             &mut plain,
             &stop,
-            args.period,
+            period,
             &mut ages,
+            wait,
         )
     } else {
         // The screen is dropped (the terminal restored) before anything is printed.
@@ -311,16 +397,18 @@ fn run(args: Args) -> Result<(), Failure> {
             source.as_mut(),
             &mut screen,
             &stop,
-            args.period,
+            period,
             &mut ages,
+            wait,
         )
     };
+    // `say!`: a reader that has gone gets no more lines, and no error.
     if let Some(line) = ages.report() {
-        println!("monitor: {line}");
+        say!("monitor: {line}");
     }
     if let Ending::RunEnded(message) = ending? {
         source.leave();
-        println!("monitor: {message}");
+        say!("monitor: {message}");
     }
     Ok(())
 }

@@ -196,7 +196,7 @@ fn a_monitor_of_no_run_says_so_and_fails() {
     let test = TestRun::new("absent");
     for plain in [false, true] {
         let mut command = binary("monitor");
-        command.args(["--run", &test.name]);
+        command.args(["--run", &test.name, "--wait", "0"]);
         if plain {
             command.arg("--plain");
         }
@@ -217,6 +217,54 @@ fn a_monitor_of_no_run_says_so_and_fails() {
         "a monitor of no run created {:?}",
         test.files()
     );
+}
+
+#[test]
+fn a_monitor_started_before_its_run_waits_for_it_and_says_so() {
+    let test = TestRun::new("early-mon");
+    let mut monitor = Monitor::start(&test);
+    assert!(
+        monitor.wait_for(&format!("no run `{}` yet", test.name), READY),
+        "{:?}",
+        monitor.seen
+    );
+    assert!(
+        monitor
+            .seen
+            .last()
+            .unwrap()
+            .contains("yet: waiting until it starts"),
+        "{:?}",
+        monitor.seen
+    );
+    assert!(
+        test.files().is_empty(),
+        "a waiting monitor created {:?}",
+        test.files()
+    );
+    let (mut supervisor, _lines) = start_supervisor(&test, "2");
+    supervisor.wait().unwrap();
+    let (status, lines, stderr) = monitor.finish(Duration::from_secs(20));
+    assert!(status.success(), "{status}: {stderr}{lines:?}");
+    let finished = format!("run `{}` finished at tick 199 of 200", test.name);
+    assert!(
+        lines.last().is_some_and(|l| l.contains(&finished)),
+        "{lines:?}"
+    );
+    // With a limit, it gives up after it, saying why.
+    let out = run(binary("monitor").args(["--plain", "--run", &test.name, "--wait", "0.3"]));
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("waiting for up to 0.3 s"),
+        "{}",
+        text(&out.stdout)
+    );
+    assert!(
+        text(&out.stderr).contains("no run named"),
+        "{}",
+        text(&out.stderr)
+    );
+    test.assert_left_nothing();
 }
 
 #[test]
@@ -297,4 +345,58 @@ fn a_monitor_notices_a_run_killed_without_a_final_state() {
         killed_at.elapsed() >= Duration::from_secs(2),
         "gave up before 2 s of silence"
     );
+}
+
+#[test]
+fn a_plain_monitor_whose_reader_goes_away_ends_quietly() {
+    // `monitor --plain | head -1`: the pipe closes; the monitor ends with 0 and no complaint.
+    let test = TestRun::new("piped");
+    let (mut supervisor, _lines) = start_supervisor(&test, "3");
+    let (status, stderr) = common::with_closed_stdout(
+        binary("monitor").args(["--plain", "--run", &test.name]),
+        Duration::from_secs(20),
+    );
+    assert_eq!(status, Some(0), "{stderr}");
+    assert!(!stderr.contains("Broken pipe"), "{stderr}");
+    supervisor.wait().unwrap();
+    assert_undisturbed(&test, 300);
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_monitor_shows_the_run_in_the_runs_own_period() {
+    let test = TestRun::new("period20");
+    let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
+    let slow = text.replace("period_s = 0.01 ", "period_s = 0.02 ");
+    assert_ne!(slow, text, "paper.toml's period moved");
+    let config = test.dir.path().join("period20.toml");
+    std::fs::write(&config, slow).unwrap();
+    let mut supervisor = binary("supervisor")
+        .arg(&config)
+        .args(["--run", &test.name, "--duration", "3", "--out"])
+        .arg(test.out())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts");
+    let lines = line_reader(supervisor.stdout.take().unwrap());
+    lines.recv_timeout(READY).expect("the supervisor reports");
+    let monitor = Monitor::start(&test);
+    supervisor.wait().unwrap();
+    let (status, lines, stderr) = monitor.finish(Duration::from_secs(10));
+    assert!(status.success(), "{stderr}");
+    // "tick 61/150 (1.22 s)": 0.02 s per tick, read from the run, no --period given.
+    let shown: Vec<(u64, f64)> = lines
+        .iter()
+        .filter_map(|line| {
+            let rest = line.split("| tick ").nth(1)?;
+            let tick = rest.split('/').next()?.parse().ok()?;
+            let seconds = rest.split('(').nth(1)?.split(' ').next()?.parse().ok()?;
+            Some((tick, seconds))
+        })
+        .collect();
+    assert!(!shown.is_empty(), "{lines:?}");
+    for (tick, seconds) in shown {
+        assert!((seconds - tick as f64 * 0.02).abs() < 0.006, "{lines:?}");
+    }
+    test.assert_left_nothing();
 }

@@ -120,7 +120,7 @@ fn assert_logged_poses(test: &TestRun, read: &[(u64, [f64; 3])], last: u64) {
 
 /// A Zenoh peer on side B's network position (loopback, scouting off), as another tool would be.
 fn peer(endpoint: &str) -> zenoh::Session {
-    let config = session::config(Side::Monitor, endpoint, None).unwrap();
+    let config = session::config(Side::Monitor, "--remote", endpoint, None).unwrap();
     zenoh::open(config).wait().unwrap()
 }
 
@@ -414,6 +414,48 @@ fn a_bad_endpoint_or_zenoh_file_is_refused_before_the_run_starts() {
         binary("monitor").args(["--plain", "--run", &test.name, "--remote", "nonsense"]),
         "nonsense",
     );
+    // Endpoints Zenoh would refuse with its own internals (a JSON5 error, its source paths):
+    // one line naming the flag, the value and the forms accepted.
+    for (flag, endpoint, why) in [
+        ("--remote", "0.0.0.0:7447", "no protocol"),
+        (
+            "--remote",
+            "udp/127.0.0.1:7447",
+            "`udp` is not a protocol a link takes",
+        ),
+    ] {
+        let out = run_bounded(supervisor().args([flag, endpoint]), RUN_LIMIT);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(
+            stderr.contains(&format!(
+                "{flag} {endpoint}: {why}; an endpoint is tcp/HOST:PORT or tls/HOST:PORT"
+            )),
+            "{stderr}"
+        );
+        assert!(
+            !stderr.contains("Json5Err") && !stderr.contains(".rs:"),
+            "{stderr}"
+        );
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    }
+    let out = run_bounded(
+        binary("monitor").args([
+            "--plain",
+            "--run",
+            &test.name,
+            "--remote",
+            "udp/127.0.0.1:7447",
+        ]),
+        RUN_LIMIT,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("--remote udp/127.0.0.1:7447: `udp`"));
+    assert!(
+        !test.out().exists(),
+        "a refused set left {}",
+        test.out().display()
+    );
     test.assert_left_nothing();
 }
 
@@ -539,7 +581,7 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
         &format!("tls/127.0.0.1:{port}"),
         &[
             "--duration",
-            "3",
+            "6",
             "--zenoh-config",
             bridge_config.to_str().unwrap(),
         ],
@@ -552,12 +594,27 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
             .arg(&monitor_config),
         "monitor",
     );
+    // Another monitor reaches the TLS bridge with tcp/: told that the link is refused above TCP.
+    let mut plain_tcp = test.spawn_logged(
+        binary("monitor")
+            .args(["--plain", "--run", &test.name, "--remote"])
+            .arg(format!("tcp/127.0.0.1:{port}")),
+        "monitor-tcp",
+    );
+    wait_for_line(
+        &test,
+        "monitor-tcp",
+        "accepts connections but no Zenoh link comes up over tcp/: is the bridge on tls/?",
+        Duration::from_secs(20),
+    );
+    send_signal(plain_tcp.id(), libc::SIGTERM);
+    common::wait_bounded(&mut plain_tcp, Duration::from_secs(10), "the tcp monitor");
     let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
     assert!(status.success(), "{:?}", test.log("supervisor"));
     let monitor_status = common::wait_bounded(&mut monitor, Duration::from_secs(20), "monitor");
     let (out, err) = test.log("monitor");
     assert!(monitor_status.success(), "{out}\n{err}");
-    assert_says(&out, "finished at tick 299 of 300");
+    assert_says(&out, "finished at tick 599 of 600");
     assert_says(&out, "| state live |");
     assert!(
         overheard.try_recv().unwrap().is_none(),
@@ -573,16 +630,50 @@ fn a_remote_monitor_without_a_bridge_says_so_and_keeps_trying() {
         binary("monitor").args(["--plain", "--run", &test.name, "--remote", &free_endpoint()]),
         "monitor",
     );
+    // A free port: nothing listens there, and the monitor says so (and what to check).
     wait_for_line(
         &test,
         "monitor",
-        "bridge not reached yet: still trying",
+        "bridge not reached yet: nothing listens at 127.0.0.1:",
         Duration::from_secs(20),
     );
+    assert_says(
+        &test.log("monitor").0,
+        "(connection refused): check the port",
+    );
+    assert_says(&test.log("monitor").0, "; still trying");
     assert!(monitor.try_wait().unwrap().is_none(), "it keeps trying");
     send_signal(monitor.id(), libc::SIGTERM);
     let status = common::wait_bounded(&mut monitor, Duration::from_secs(10), "monitor");
     assert!(status.success(), "{:?}", test.log("monitor"));
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_remote_monitor_of_another_run_is_told_which_runs_the_bridge_serves() {
+    let test = TestRun::new("remote-which");
+    let endpoint = free_endpoint();
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "6"]);
+    test.wait_for_processes(&["bridge", "plant"], Duration::from_secs(20));
+    let wrong = format!("{}-typo", test.name);
+    let mut monitor = test.spawn_logged(
+        binary("monitor").args(["--plain", "--run", &wrong, "--remote", &endpoint]),
+        "monitor",
+    );
+    wait_for_line(
+        &test,
+        "monitor",
+        &format!(
+            "its bridge serves `{}`, not `{wrong}`: check --run",
+            test.name
+        ),
+        Duration::from_secs(20),
+    );
+    send_signal(monitor.id(), libc::SIGTERM);
+    let status = common::wait_bounded(&mut monitor, Duration::from_secs(10), "monitor");
+    assert!(status.success(), "{:?}", test.log("monitor"));
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
     test.assert_left_nothing();
 }
 
@@ -637,6 +728,11 @@ fn an_endpoint_in_use_stops_the_start_and_leaves_nothing() {
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert_says(&stderr, "bridge");
     assert_says(&stderr, &endpoint);
+    assert!(
+        !test.out().exists(),
+        "a set that never started left {}",
+        test.out().display()
+    );
     test.assert_left_nothing();
 }
 

@@ -209,3 +209,36 @@ fn a_foreign_node_attached_early_does_not_make_the_run_look_running() {
     bus::remove_run_files(&run).unwrap();
     test.assert_left_nothing();
 }
+
+#[test]
+fn a_service_a_tool_created_first_is_warned_about_once() {
+    let test = TestRun::new("early-svc");
+    let run = RunName::new(&test.name).unwrap();
+    // A tool waiting for the run opens the pose topic first: its samples and its events.
+    let node = bus::node(&run, "early-tool").expect("a node of the run's prefix");
+    let poses = bus::Subscriber::open_polled(&node, &bus::POSE).expect("the pose topic");
+    let out = run_bounded(
+        binary("supervisor")
+            .args(["configs/paper.toml", "--run", &test.name, "--lockstep"])
+            .args(["--duration", "1", "--out"])
+            .arg(test.out())
+            .stdout(Stdio::null()),
+        TIMEOUT,
+    );
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warning = format!(
+        "service {} was created before the run by another program",
+        bus::POSE.name
+    );
+    assert_eq!(stderr.matches(&warning).count(), 1, "{stderr}");
+    assert_eq!(
+        stderr.matches("was created before the run").count(),
+        1,
+        "{stderr}"
+    );
+    drop((poses, node));
+    let _ = bus::cleanup_dead_nodes(&run);
+    let _ = bus::remove_run_files(&run);
+    test.assert_left_nothing();
+}

@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 use crate::wire::samples;
 
 mod attributes;
-pub use attributes::{RunDescription, ServiceInfo};
+pub use attributes::{RunDescription, ServiceInfo, period_from_attribute};
 
 /// The run name `--run` defaults to.
 pub const DEFAULT_RUN: &str = "main";
@@ -331,23 +331,26 @@ fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointServic
 }
 
 /// A service just created with the run's attributes, or, when some other program created it
-/// before the run (a tool waiting for it), the existing one opened as it is, without them.
+/// before the run (a tool waiting for it), the existing one opened as it is, without them (then
+/// the flag is true).
 fn created_or_existing<S, E: Debug>(
     name: &str,
     created: Result<S, E>,
     already_exists: impl FnOnce(&E) -> bool,
     open: impl FnOnce() -> Result<S, BusError>,
-) -> Result<S, BusError> {
+) -> Result<(S, bool), BusError> {
     match created {
-        Ok(service) => Ok(service),
-        Err(e) if already_exists(&e) => {
-            eprintln!(
-                "supervisor: service {name} was created before the run by another program; it carries no description"
-            );
-            open()
-        }
+        Ok(service) => Ok((service, false)),
+        Err(e) if already_exists(&e) => Ok((open()?, true)),
         Err(e) => Err(bus_error(format!("creating service {name}"), e)),
     }
+}
+
+/// Says (once per service name) that another program created it first.
+fn warn_created_elsewhere(name: &str) {
+    eprintln!(
+        "supervisor: service {name} was created before the run by another program; it carries no description"
+    );
 }
 
 /// A topic's publish-subscribe and event services, created with the run's attributes.
@@ -358,19 +361,23 @@ fn create_topic<T: Debug + Copy + ZeroCopySend + 'static>(
 ) -> Result<(PubSub<T>, EventService), BusError> {
     use iceoryx2::service::builder::event::EventCreateError;
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
-    let pubsub = created_or_existing(
+    let (pubsub, pubsub_existed) = created_or_existing(
         topic.name,
         pubsub_builder(node, topic)?.create_with_attributes(&run.attributes(&topic.info())?),
         |e| matches!(e, PublishSubscribeCreateError::AlreadyExists),
         || open_pubsub(node, topic),
     )?;
-    let event = created_or_existing(
+    // The topic's samples and its wake-up events share the name: one warning for both.
+    let (event, event_existed) = created_or_existing(
         topic.name,
         event_builder(node, topic)?
             .create_with_attributes(&run.attributes(&ServiceInfo::wake_up(topic.name))?),
         |e| matches!(e, EventCreateError::AlreadyExists),
         || open_event(node, topic),
     )?;
+    if pubsub_existed || event_existed {
+        warn_created_elsewhere(topic.name);
+    }
     Ok((pubsub, event))
 }
 
@@ -385,12 +392,16 @@ fn create_checkpoint_service(
             .to_string(),
         layout: CHECKPOINT_LAYOUT.to_string(),
     };
-    created_or_existing(
+    let (service, existed) = created_or_existing(
         CHECKPOINT,
         checkpoint_builder(node)?.create_with_attributes(&run.attributes(&info)?),
         |e| matches!(e, PublishSubscribeCreateError::AlreadyExists),
         || open_checkpoint_service(node),
-    )
+    )?;
+    if existed {
+        warn_created_elsewhere(CHECKPOINT);
+    }
+    Ok(service)
 }
 
 /// Creates every service of the run with its limits and its description: what the supervisor
@@ -607,6 +618,13 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             _service: service,
             _event: event,
         })
+    }
+
+    /// The value of the service's attribute `key` (see [`RunDescription`]), if it has one.
+    pub fn attribute(&self, key: &str) -> Option<String> {
+        let key: iceoryx2::service::attribute::AttributeKey = key.try_into().ok()?;
+        let value = self._service.attributes().key_value(&key, 0)?;
+        Some(value.to_string())
     }
 
     /// The next received sample, if any (a copy: the shared-memory slot is released at once).

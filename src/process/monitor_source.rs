@@ -49,6 +49,14 @@ impl Delivery<'_> {
 pub trait SampleSource {
     /// What the monitor says once attached.
     fn attached_line(&self) -> String;
+    /// Why the run has not been reached yet, where the source can tell (remote monitors).
+    fn unreached_hint(&mut self) -> Option<String> {
+        None
+    }
+    /// The run's tick period, where the source can tell.
+    fn period_s(&self) -> Option<f64> {
+        None
+    }
     /// Moves every pending sample into `into`; true when any arrived.
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure>;
     /// Waits up to `timeout`, less when the run state changes (or a signal comes).
@@ -74,6 +82,11 @@ pub struct LocalSource {
 fn presence(run: &RunName) -> Result<Presence, Failure> {
     let nodes = bus::alive_nodes(run)?;
     Ok(Presence::of(nodes.iter().map(|(name, _)| name.as_str())))
+}
+
+/// Whether any process of `run` is alive on this machine (a monitor waiting for the run looks).
+pub fn run_is_present(run: &RunName) -> Result<bool, Failure> {
+    Ok(presence(run)? != Presence::Absent)
 }
 
 impl LocalSource {
@@ -111,6 +124,14 @@ fn take_all<T: Debug + Copy + ZeroCopySend + 'static>(
 impl SampleSource for LocalSource {
     fn attached_line(&self) -> String {
         format!("attached to run `{}` (read-only)", self.run)
+    }
+
+    /// From the services' `period` attribute, which the supervisor wrote from the scenario.
+    fn period_s(&self) -> Option<f64> {
+        self.poses
+            .attribute("period")
+            .as_deref()
+            .and_then(bus::period_from_attribute)
     }
 
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {

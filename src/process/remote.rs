@@ -12,7 +12,9 @@
 //! - [`drop_oldest`]: the bounded queue between the iceoryx2 side and the network
 //! - [`forwarder`]: the bridge's sending half (publishers on a thread of their own)
 //! - [`source`]: the remote monitor's [`crate::process::monitor_source::SampleSource`]
+//! - [`diagnosis`]: why a remote monitor has not reached its bridge
 
+pub mod diagnosis;
 pub mod drop_oldest;
 pub mod forwarder;
 pub mod keys;

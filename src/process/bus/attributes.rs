@@ -93,6 +93,15 @@ impl RunDescription {
     }
 }
 
+/// The tick period a service's `period` attribute gives ("0.01 s per tick, real time").
+pub fn period_from_attribute(value: &str) -> Option<f64> {
+    let (seconds, _) = value.split_once(" s ")?;
+    seconds
+        .parse()
+        .ok()
+        .filter(|p: &f64| p.is_finite() && *p > 0.0)
+}
+
 impl ServiceInfo {
     /// A publish-subscribe service of payload `T`.
     pub fn samples<T: ZeroCopySend>(about: &str, layout: &str) -> Self {
@@ -116,5 +125,26 @@ impl ServiceInfo {
             sample_type: "none: an event service (no payload)".to_string(),
             layout: format!("event id 0: a sample was published on {name}"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_period_is_read_back_from_what_attributes_write() {
+        assert_eq!(
+            period_from_attribute("0.02 s per tick, real time"),
+            Some(0.02)
+        );
+        assert_eq!(
+            period_from_attribute(
+                "0.001 s simulated per tick; lockstep: the loop runs as fast as it can"
+            ),
+            Some(0.001)
+        );
+        assert_eq!(period_from_attribute("fast"), None);
+        assert_eq!(period_from_attribute("-1 s per tick"), None);
     }
 }

@@ -76,6 +76,17 @@ pub fn bridge_token(run: &RunName) -> String {
     format!("{ROOT}/{run}/bridge")
 }
 
+/// Every run's bridge token (a key expression).
+pub const ANY_BRIDGE_TOKEN: &str = "neuroadaptive/*/bridge";
+
+/// The run a bridge token names (`neuroadaptive/<run>/bridge`).
+pub fn run_of_bridge_token(key: &str) -> Option<&str> {
+    key.strip_prefix(ROOT)?
+        .strip_prefix('/')?
+        .strip_suffix("/bridge")
+        .filter(|run| !run.is_empty() && !run.contains('/'))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

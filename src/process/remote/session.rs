@@ -46,9 +46,53 @@ fn defaults(side: Side) -> Vec<(&'static str, String)> {
     keys
 }
 
-/// The configuration of `side` for `endpoint` (e.g. `tcp/127.0.0.1:7447`), from `file` when
-/// given. Errors name the file, the endpoint or the key that was wrong.
-pub fn config(side: Side, endpoint: &str, file: Option<&Path>) -> Result<Config, String> {
+/// The endpoints a link takes: Zenoh's TCP and TLS links (its others, UDP among them, carry no
+/// unicast session a bridge can serve).
+const PROTOCOLS: [&str; 2] = ["tcp", "tls"];
+
+/// Checks that `endpoint`, given as `flag`, is `tcp/HOST:PORT` or `tls/HOST:PORT` (Zenoh's
+/// `#...` and `?...` suffixes allowed), before Zenoh sees it: its own errors for these name its
+/// sources, not the flag.
+pub fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), String> {
+    let wrong = |why: &str| {
+        format!(
+            "{flag} {endpoint}: {why}; an endpoint is tcp/HOST:PORT or tls/HOST:PORT (e.g. \
+             tcp/127.0.0.1:7447)"
+        )
+    };
+    let (protocol, address) = endpoint
+        .split_once('/')
+        .ok_or_else(|| wrong("no protocol"))?;
+    if !PROTOCOLS.contains(&protocol) {
+        return Err(wrong(&format!(
+            "`{protocol}` is not a protocol a link takes"
+        )));
+    }
+    let address = address.split(['#', '?']).next().unwrap_or_default();
+    let (host, port) = address.rsplit_once(':').ok_or_else(|| wrong("no port"))?;
+    if host.is_empty()
+        || host
+            .trim_start_matches('[')
+            .trim_end_matches(']')
+            .is_empty()
+    {
+        return Err(wrong("no host"));
+    }
+    port.parse::<u16>()
+        .map_err(|_| wrong(&format!("`{port}` is not a port (0-65535)")))?;
+    Ok(())
+}
+
+/// The configuration of `side` for `endpoint` (e.g. `tcp/127.0.0.1:7447`, given as `flag`),
+/// from `file` when given. Errors name the flag, the file, the endpoint or the key that was
+/// wrong.
+pub fn config(
+    side: Side,
+    flag: &str,
+    endpoint: &str,
+    file: Option<&Path>,
+) -> Result<Config, String> {
+    check_endpoint(flag, endpoint)?;
     let mut config = match file {
         Some(path) => Config::from_file(path)
             .map_err(|e| format!("--zenoh-config {}: {e}", path.display()))?,
@@ -76,8 +120,13 @@ pub fn config(side: Side, endpoint: &str, file: Option<&Path>) -> Result<Config,
 /// Opens a session of `side` on `endpoint`: a bad configuration is bad input, an endpoint that
 /// cannot be listened on (in use, no such address) a failure. `RUST_LOG` (e.g. `zenoh=debug`)
 /// turns Zenoh's own log on, on stderr.
-pub fn open(side: Side, endpoint: &str, file: Option<&Path>) -> Result<zenoh::Session, Failure> {
-    let config = config(side, endpoint, file).map_err(Failure::bad_input)?;
+pub fn open(
+    side: Side,
+    flag: &str,
+    endpoint: &str,
+    file: Option<&Path>,
+) -> Result<zenoh::Session, Failure> {
+    let config = config(side, flag, endpoint, file).map_err(Failure::bad_input)?;
     // Zenoh's own log on stderr when asked for, e.g. RUST_LOG=zenoh=debug (silent otherwise).
     zenoh::try_init_log_from_env();
     zenoh::open(config)
@@ -95,13 +144,13 @@ mod tests {
 
     #[test]
     fn without_a_file_only_the_endpoint_is_used() {
-        let bridge = config(Side::Bridge, "tcp/127.0.0.1:7447", None).unwrap();
+        let bridge = config(Side::Bridge, "--remote", "tcp/127.0.0.1:7447", None).unwrap();
         assert_eq!(
             value(&bridge, "listen/endpoints"),
             r#"["tcp/127.0.0.1:7447"]"#
         );
         assert_eq!(value(&bridge, "scouting/multicast/enabled"), "false");
-        let monitor = config(Side::Monitor, "tcp/10.0.0.2:7447", None).unwrap();
+        let monitor = config(Side::Monitor, "--remote", "tcp/10.0.0.2:7447", None).unwrap();
         assert_eq!(
             value(&monitor, "connect/endpoints"),
             r#"["tcp/10.0.0.2:7447"]"#
@@ -119,7 +168,7 @@ mod tests {
             r#"{ mode: "client", scouting: { multicast: { enabled: false } } }"#,
         )
         .unwrap();
-        let monitor = config(Side::Monitor, "tcp/127.0.0.1:9", Some(&path)).unwrap();
+        let monitor = config(Side::Monitor, "--remote", "tcp/127.0.0.1:9", Some(&path)).unwrap();
         assert_eq!(value(&monitor, "mode"), r#""client""#);
         assert_eq!(
             value(&monitor, "connect/endpoints"),
@@ -132,11 +181,45 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("bad.json5");
         std::fs::write(&path, "{ mode: ").unwrap();
-        let error = config(Side::Bridge, "tcp/127.0.0.1:7447", Some(&path)).unwrap_err();
+        let error =
+            config(Side::Bridge, "--remote", "tcp/127.0.0.1:7447", Some(&path)).unwrap_err();
         assert!(error.contains("bad.json5"), "{error}");
-        let missing = config(Side::Bridge, "tcp/x:1", Some(&dir.path().join("none"))).unwrap_err();
+        let missing = config(
+            Side::Bridge,
+            "--remote",
+            "tcp/x:1",
+            Some(&dir.path().join("none")),
+        )
+        .unwrap_err();
         assert!(missing.contains("none"), "{missing}");
-        let error = config(Side::Monitor, "nonsense", None).unwrap_err();
+        let error = config(Side::Monitor, "--remote", "nonsense", None).unwrap_err();
         assert!(error.contains("nonsense"), "{error}");
+    }
+
+    #[test]
+    fn an_endpoint_is_checked_before_zenoh_sees_it_and_the_error_names_the_flag() {
+        for good in [
+            "tcp/127.0.0.1:7447",
+            "tls/robot.local:7447",
+            "tcp/[::1]:7447",
+            "tcp/0.0.0.0:0",
+            "tls/robot.local:7447#iface=eth0",
+        ] {
+            assert_eq!(check_endpoint("--remote", good), Ok(()), "{good}");
+        }
+        for (bad, why) in [
+            ("0.0.0.0:7447", "no protocol"),
+            ("udp/127.0.0.1:7447", "`udp` is not a protocol a link takes"),
+            ("tcp/127.0.0.1", "no port"),
+            ("tcp/:7447", "no host"),
+            ("tcp/host:99999", "`99999` is not a port"),
+        ] {
+            let error = check_endpoint("--listen", bad).unwrap_err();
+            assert!(
+                error.starts_with(&format!("--listen {bad}: {why}")),
+                "{error}"
+            );
+            assert!(error.contains("tcp/HOST:PORT or tls/HOST:PORT"), "{error}");
+        }
     }
 }

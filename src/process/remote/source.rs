@@ -12,8 +12,9 @@ use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
 
+use super::diagnosis::{Unreached, probe_tcp};
 use super::drop_oldest::DropOldest;
-use super::keys::{RemoteTopic, bridge_token};
+use super::keys::{ANY_BRIDGE_TOKEN, RemoteTopic, bridge_token, run_of_bridge_token};
 use super::session::{self, Side};
 use crate::process::bus::RunName;
 use crate::process::cli::Failure;
@@ -60,7 +61,7 @@ impl RemoteSource {
         endpoint: &str,
         zenoh_config: Option<&Path>,
     ) -> Result<Self, Failure> {
-        let session = session::open(Side::Monitor, endpoint, zenoh_config)?;
+        let session = session::open(Side::Monitor, "--remote", endpoint, zenoh_config)?;
         let arrivals = Arc::new(DropOldest::new(QUEUE));
         let mut feeds = Vec::new();
         for topic in RemoteTopic::ALL {
@@ -153,6 +154,33 @@ impl RemoteSource {
     }
 }
 
+/// Longest wait for the bridges to answer who they serve.
+const BRIDGES_TIMEOUT: Duration = Duration::from_millis(500);
+
+impl RemoteSource {
+    /// The runs whose bridges answer on the linked peers.
+    fn runs_served(&self) -> Vec<String> {
+        let Ok(replies) = self
+            .session
+            .liveliness()
+            .get(ANY_BRIDGE_TOKEN)
+            .timeout(BRIDGES_TIMEOUT)
+            .wait()
+        else {
+            return Vec::new();
+        };
+        let mut runs: Vec<String> = std::iter::from_fn(|| replies.recv().ok())
+            .filter_map(|reply| {
+                let sample = reply.result().ok()?;
+                run_of_bridge_token(sample.key_expr().as_str()).map(String::from)
+            })
+            .collect();
+        runs.sort();
+        runs.dedup();
+        runs
+    }
+}
+
 fn receive_error(e: zenoh::Error) -> Failure {
     Failure::runtime(format!("receiving over Zenoh: {e}"))
 }
@@ -177,6 +205,18 @@ impl SampleSource for RemoteSource {
     fn wait(&mut self, timeout: Duration) -> Result<(), Failure> {
         std::thread::sleep(timeout);
         Ok(())
+    }
+
+    /// Tells apart a bridge serving other runs, nothing listening, and a link refused above
+    /// TCP.
+    fn unreached_hint(&mut self) -> Option<String> {
+        let linked = self.session.info().peers_zid().wait().next().is_some();
+        let found = if linked {
+            Unreached::OtherRuns(self.runs_served())
+        } else {
+            probe_tcp(&self.endpoint)?
+        };
+        Some(found.hint(self.run.as_str(), &self.endpoint))
     }
 
     fn health(&mut self, silent: Duration, received_any: bool) -> Result<Health, Failure> {
