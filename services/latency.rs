@@ -276,6 +276,9 @@ fn run(args: Args) -> Result<(), Failure> {
             args.period_ms
         )));
     }
+    if args.ticks == Some(0) {
+        return Err(Failure::bad_input("--ticks 0: measure at least one tick"));
+    }
     let stop = stop_flag()?;
     let _load = BusyLoad::start(args.load)?;
     if args.tune {

@@ -108,7 +108,8 @@ fn remote_link(endpoint: &str, zenoh_config: Option<&Path>) -> Result<RemoteLink
                 .map_err(|e| Failure::bad_input(format!("--zenoh-config {}: {e}", file.display())))
         })
         .transpose()?;
-    session::config(Side::Bridge, endpoint, zenoh_config.as_deref()).map_err(Failure::bad_input)?;
+    session::config(Side::Bridge, "--remote", endpoint, zenoh_config.as_deref())
+        .map_err(Failure::bad_input)?;
     Ok(RemoteLink {
         endpoint: endpoint.to_string(),
         zenoh_config,
@@ -120,6 +121,25 @@ fn remote_link(_: &str, _: Option<&Path>) -> Result<RemoteLink, Failure> {
     Err(Failure::bad_input(
         "--remote: this build has no bridge (build with the cargo feature `remote`)",
     ))
+}
+
+/// What a set that could not start wrote of its run folder, removed: the whole folder when this
+/// supervisor created it, else the run's files in it (the folder and anything else stay).
+fn discard_run_folder(out: &Path, created: bool) {
+    if created {
+        let _ = std::fs::remove_dir_all(out);
+        return;
+    }
+    for file in [
+        run_folder::SCENARIO_FILE,
+        run_folder::TRACE_FILE,
+        run_folder::WEIGHTS_FILE,
+        run_folder::SUMMARY_FILE,
+        run_folder::FIGURE_FILE,
+        run_folder::MCAP_FILE,
+    ] {
+        let _ = std::fs::remove_file(out.join(file));
+    }
 }
 
 fn run(args: Args) -> Result<u8, Failure> {
@@ -162,6 +182,7 @@ fn run(args: Args) -> Result<u8, Failure> {
         .out
         .clone()
         .unwrap_or_else(|| run_folder::default_run_dir(run.as_str()));
+    let created_out = !out.exists();
     run_folder::create(&out)?;
     run_folder::write_scenario(&out, &scenario, scenario.seed)?;
     let config = out.join(run_folder::SCENARIO_FILE);
@@ -209,9 +230,11 @@ fn run(args: Args) -> Result<u8, Failure> {
     let mut set = match started_set {
         Ok(set) => set,
         Err(failure) => {
-            // What was started is stopped already; the run's files go too.
+            // What was started is stopped already; the run's files go too, and so does what
+            // was written of its folder: a run that never started has none.
             drop((statuses, services, node));
             release_run(&run)?;
+            discard_run_folder(&out, created_out);
             return Err(failure);
         }
     };

@@ -827,7 +827,15 @@ fn toml_reason(text: &str, error: &toml::de::Error) -> String {
             let before = &text[..span.start.min(text.len())];
             let line = before.matches('\n').count() + 1;
             let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-            format!("{message} (line {line}, column {column})")
+            // toml names no key in this one; the span is the key as written.
+            let key = text
+                .get(span.clone())
+                .map(|k| k.trim().trim_matches(['[', ']', '"']).trim())
+                .filter(|k| message == "duplicate key" && !k.is_empty() && !k.contains('\n'));
+            match key {
+                Some(key) => format!("duplicate key `{key}` (line {line}, column {column})"),
+                None => format!("{message} (line {line}, column {column})"),
+            }
         }
         None => message,
     }
@@ -841,6 +849,23 @@ mod tests {
         let mut command: Vec<String> = command.iter().map(|s| s.to_string()).collect();
         resolve_command(&mut command, Path::new(folder));
         command
+    }
+
+    #[test]
+    fn a_duplicate_table_or_key_is_named() {
+        let paper = include_str!("../configs/paper.toml");
+        let file = Path::new("dup.toml");
+        let table = Scenario::from_toml(&format!("{paper}\n[supervision]\n"), file).unwrap_err();
+        let line = paper.lines().count() + 2;
+        assert!(
+            table.to_string().contains(&format!(
+                "duplicate key `supervision` (line {line}, column 2)"
+            )),
+            "{table}"
+        );
+        let key = Scenario::from_toml(&paper.replace("seed = 0", "seed = 0\nseed = 1"), file)
+            .unwrap_err();
+        assert!(key.to_string().contains("duplicate key `seed`"), "{key}");
     }
 
     #[test]

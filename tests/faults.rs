@@ -339,3 +339,37 @@ fn a_run_survives_its_stdout_being_closed() {
     assert_eq!(summary["ticks"], 300);
     test.assert_left_nothing();
 }
+
+#[test]
+fn a_controller_program_that_does_not_exist_stops_the_start_and_leaves_no_folder() {
+    let test = TestRun::new("no-prog");
+    let text_of = std::fs::read_to_string(repo_file(PAPER)).unwrap();
+    let slot = "controller = { action = \"restart\", max_restarts = 3 }";
+    assert!(text_of.contains(slot), "paper.toml's controller slot moved");
+    let config = test.dir.path().join("no-prog.toml");
+    std::fs::write(
+        &config,
+        text_of.replace(
+            slot,
+            "controller = { action = \"stop\", command = [\"no-such-program-of-this-test\"] }",
+        ),
+    )
+    .unwrap();
+    let out = run_bounded(
+        binary("supervisor")
+            .arg(&config)
+            .args(["--run", &test.name, "--duration", "1", "--out"])
+            .arg(test.out()),
+        RUN_TIMEOUT,
+    );
+    let stderr = text(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("no-such-program-of-this-test"), "{stderr}");
+    assert!(
+        !test.out().exists(),
+        "a set that never started left {:?}",
+        std::fs::read_dir(test.out())
+            .map(|d| d.flatten().map(|e| e.file_name()).collect::<Vec<_>>())
+    );
+    test.assert_left_nothing();
+}

@@ -77,6 +77,17 @@ fn bad_period_is_rejected() {
 }
 
 #[test]
+fn zero_ticks_are_refused() {
+    let out = run(binary("latency").args(["--ticks", "0", "--run", "lat-zero"]));
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("--ticks 0"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
 fn latency_does_not_panic_on_a_closed_stdout() {
     // `latency | head -1`: the reader goes away; the measurement still ends cleanly.
     let test = TestRun::new("lat-pipe");

@@ -205,6 +205,8 @@ fn a_knob_that_cannot_take_effect_warns_and_the_run_goes_on() {
     assert_eq!(summary["run_state"], "finished");
     let realtime = &summary["realtime"];
     assert_eq!(realtime["profile"], "applied", "{realtime}");
+    // One knob refused, timer slack (which anyone may set) among those applied: partly.
+    assert_eq!(realtime["took_effect"], "partly", "{realtime}");
     let cpus = &realtime["processes"]["logger"]["cpus"];
     assert_eq!(cpus["requested"], "[1000]");
     assert_eq!(cpus["applied"], false);
@@ -222,6 +224,7 @@ fn a_knob_that_cannot_take_effect_warns_and_the_run_goes_on() {
         line.contains("logger: cpus=[1000] NOT APPLIED (EINVAL"),
         "{line}"
     );
+    assert!(line.contains(" knobs took effect): "), "{line}");
     // Whatever the scenario asks of the others is reported per knob; the idle-state hold takes
     // effect exactly when this user may write /dev/cpu_dma_latency.
     for process in ["plant", "controller", "reference"] {

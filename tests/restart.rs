@@ -146,6 +146,22 @@ fn a_killed_logger_is_restarted_and_the_folder_says_which_ticks_are_missing() {
         );
     }
     assert!(ticks.windows(2).all(|w| w[0] < w[1]), "rows in order");
+    // The end line says which, too.
+    let (a, b) = (
+        ranges[0][0].as_u64().unwrap(),
+        ranges[0][1].as_u64().unwrap(),
+    );
+    let first = if a == b {
+        format!("{a}")
+    } else {
+        format!("{a}-{b}")
+    };
+    let end = text(&out.stdout);
+    let line = end
+        .lines()
+        .find(|l| l.contains(" ticks; the logger missed tick"))
+        .unwrap_or_else(|| panic!("{end}"));
+    assert!(line.contains(&first), "{line}");
     assert!(
         test.out().join("run.1.mcap").exists(),
         "the resumed logger writes the next MCAP file"

@@ -298,3 +298,24 @@ fn sim_does_not_panic_on_a_closed_stdout() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn a_field_set_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = run_bounded(
+        binary("sim")
+            .args(["configs/paper.toml", "--seeds", "0-1"])
+            .args(["--set", "controller.poles[0]=-0.4,-0.3"])
+            .args(["--set", "controller.poles[0]=-0.2"])
+            .arg("--out")
+            .arg(dir.path().join("twice")),
+        LIMIT,
+    );
+    assert_eq!(output.status.code(), Some(2), "{}", text(&output.stderr));
+    let stderr = text(&output.stderr);
+    assert!(
+        stderr.contains("--set controller.poles[0]: the field is given twice"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("twice").exists());
+}

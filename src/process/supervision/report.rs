@@ -23,9 +23,30 @@ pub struct Restart {
     pub restart_ms: f64,
 }
 
-/// The line printed each second while the run goes on.
-pub fn progress_line(status: &samples::Status, ticks: u64, period: f64, restarts: usize) -> String {
+/// The line printed each second while the run goes on; the restarts so far, per process.
+pub fn progress_line(
+    status: &samples::Status,
+    ticks: u64,
+    period: f64,
+    restarts: &[Restart],
+) -> String {
     let [e1, e2, e3] = status.e;
+    let mut per_process: Vec<(&str, usize)> = Vec::new();
+    for restart in restarts {
+        match per_process.iter_mut().find(|(p, _)| *p == restart.process) {
+            Some((_, n)) => *n += 1,
+            None => per_process.push((restart.process, 1)),
+        }
+    }
+    let restarts = if per_process.is_empty() {
+        "0".to_string()
+    } else {
+        let named: Vec<String> = per_process
+            .iter()
+            .map(|(p, n)| format!("{p} {n}"))
+            .collect();
+        named.join(", ")
+    };
     format!(
         "[{:6.2} s] tick {:>5}/{ticks}  e = ({e1:+.4}, {e2:+.4}, {e3:+.4})  v = {:+.3} w = {:+.3}  mean diag(P) = {:.4}  restarts {restarts}",
         status.tick as f64 * period,
@@ -41,6 +62,10 @@ pub fn progress_line(status: &samples::Status, ticks: u64, period: f64, restarts
 pub struct RealtimeSummary {
     /// "applied" (real time: each knob below says whether it took effect) or "off".
     pub profile: &'static str,
+    /// With "applied": how many of the knobs asked for took effect, "all", "partly" or "none"
+    /// (not root, every knob refused), or "nothing asked".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub took_effect: Option<&'static str>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<&'static str>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -57,6 +82,7 @@ impl RealtimeSummary {
     pub fn off() -> Self {
         RealtimeSummary {
             profile: "off",
+            took_effect: None,
             reason: Some("lockstep runs never touch the system"),
             cpu_dma_latency_us: None,
             processes: Default::default(),
@@ -69,13 +95,29 @@ impl RealtimeSummary {
         cpu_dma_latency_us: Option<KnobReport>,
         processes: impl IntoIterator<Item = (&'static str, ProcessReport)>,
     ) -> Self {
-        RealtimeSummary {
+        let mut summary = RealtimeSummary {
             profile: "applied",
+            took_effect: None,
             reason: None,
             cpu_dma_latency_us,
             processes: processes.into_iter().collect(),
             spin: Default::default(),
-        }
+        };
+        let (asked, refused) = (summary.knobs().count(), summary.not_applied().len());
+        summary.took_effect = Some(match (asked, refused) {
+            (0, _) => "nothing asked",
+            (_, 0) => "all",
+            (asked, refused) if refused == asked => "none",
+            _ => "partly",
+        });
+        summary
+    }
+
+    /// Every knob asked for, the idle-state hold first.
+    fn knobs(&self) -> impl Iterator<Item = &KnobReport> {
+        self.cpu_dma_latency_us
+            .iter()
+            .chain(self.processes.values().flat_map(|knobs| knobs.values()))
     }
 
     /// The same, with what the processes that spun spent on it (known once they ended).
@@ -108,10 +150,18 @@ impl RealtimeSummary {
                 parts.push(format!("{process}: {}", described.join(", ")));
             }
         }
+        let refused = self.not_applied().len();
+        let asked = self.knobs().count();
         if parts.is_empty() {
             "real-time profile: the scenario asks for nothing".into()
-        } else {
+        } else if refused == 0 {
             format!("real-time profile: {}", parts.join("; "))
+        } else {
+            format!(
+                "real-time profile ({} of {asked} knobs took effect): {}",
+                asked - refused,
+                parts.join("; ")
+            )
         }
     }
 
@@ -180,6 +230,27 @@ pub fn add_supervisor_fields(
     Ok(Some(summary))
 }
 
+/// "585/600 ticks; the logger missed ticks 200-214": the rows written, and which ticks have none
+/// because the logger itself was down (`missing_tick_ranges`).
+fn ticks_logged(summary: &serde_json::Value) -> String {
+    let logged = format!("{}/{} ticks", summary["ticks"], summary["ticks_planned"]);
+    let ranges: Vec<String> = summary["missing_tick_ranges"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|range| Some((range[0].as_u64()?, range[1].as_u64()?)))
+        .map(|(from, to)| match from == to {
+            true => from.to_string(),
+            false => format!("{from}-{to}"),
+        })
+        .collect();
+    match ranges.as_slice() {
+        [] => logged,
+        [one] if !one.contains('-') => format!("{logged}; the logger missed tick {one}"),
+        _ => format!("{logged}; the logger missed ticks {}", ranges.join(", ")),
+    }
+}
+
 /// The few lines printed at the end of a completed run.
 pub fn print_human_summary(summary: &serde_json::Value, out: &Path) {
     let num = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
@@ -195,12 +266,11 @@ pub fn print_human_summary(summary: &serde_json::Value, out: &Path) {
         "not bounded".into()
     };
     crate::say!(
-        "{} seed {}: {verdict}; run {} ({}/{} ticks)",
+        "{} seed {}: {verdict}; run {} ({})",
         summary["controller"].as_str().unwrap_or("?"),
         summary["seed"],
         summary["run_state"].as_str().unwrap_or("?"),
-        summary["ticks"],
-        summary["ticks_planned"]
+        ticks_logged(summary)
     );
     crate::say!(
         "rms e before change {}, after {}",
@@ -232,11 +302,9 @@ mod tests {
 
     #[test]
     fn the_start_line_names_every_knob_and_what_became_of_it() {
-        let summary = RealtimeSummary {
-            profile: "applied",
-            reason: None,
-            cpu_dma_latency_us: Some(knob("0", None)),
-            processes: [
+        let summary = RealtimeSummary::applied(
+            Some(knob("0", None)),
+            [
                 (
                     "controller",
                     [(
@@ -246,20 +314,100 @@ mod tests {
                     .into(),
                 ),
                 ("logger", ProcessReport::new()),
-            ]
-            .into(),
-            spin: Default::default(),
-        };
+            ],
+        );
         assert_eq!(
             summary.line(),
-            "real-time profile: cpu_dma_latency_us=0 ok; controller: scheduler=fifo:50 NOT APPLIED (EPERM: Operation not permitted)"
+            "real-time profile (1 of 2 knobs took effect): cpu_dma_latency_us=0 ok; controller: scheduler=fifo:50 NOT APPLIED (EPERM: Operation not permitted)"
         );
+        assert_eq!(summary.took_effect, Some("partly"));
         let json = serde_json::to_value(&summary).unwrap();
         assert_eq!(
             json["processes"]["controller"]["scheduler"]["applied"],
             false
         );
         assert_eq!(json["cpu_dma_latency_us"]["requested"], "0");
+    }
+
+    #[test]
+    fn the_end_line_names_the_ticks_the_logger_missed() {
+        let summary = |ranges: serde_json::Value| serde_json::json!({ "ticks": 585, "ticks_planned": 600, "missing_tick_ranges": ranges });
+        assert_eq!(
+            ticks_logged(&summary(serde_json::json!([]))),
+            "585/600 ticks"
+        );
+        assert_eq!(
+            ticks_logged(&summary(serde_json::json!([[200, 213], [400, 400]]))),
+            "585/600 ticks; the logger missed ticks 200-213, 400"
+        );
+        assert_eq!(
+            ticks_logged(&summary(serde_json::json!([[7, 7]]))),
+            "585/600 ticks; the logger missed tick 7"
+        );
+    }
+
+    #[test]
+    fn the_progress_line_counts_restarts_per_process() {
+        let restart = |process| Restart {
+            process,
+            exit: "killed by SIGKILL".into(),
+            after_tick: None,
+            checkpoint_tick: None,
+            restart_ms: 1.0,
+        };
+        let status = samples::Status {
+            tick: 150,
+            ..Default::default()
+        };
+        let line = |restarts: &[Restart]| progress_line(&status, 400, 0.01, restarts);
+        assert!(line(&[]).ends_with("restarts 0"), "{}", line(&[]));
+        let both = [
+            restart("controller"),
+            restart("bridge"),
+            restart("controller"),
+        ];
+        assert!(
+            line(&both).ends_with("restarts controller 2, bridge 1"),
+            "{}",
+            line(&both)
+        );
+        assert!(line(&both).starts_with("[  1.50 s] tick   150/400"));
+    }
+
+    #[test]
+    fn the_profile_says_whether_all_some_or_none_of_its_knobs_took_effect() {
+        let refused = || knob("-20", Some("EACCES: Permission denied"));
+        let process = |knobs: Vec<(&str, KnobReport)>| {
+            knobs
+                .into_iter()
+                .map(|(n, k)| (n.to_string(), k))
+                .collect::<ProcessReport>()
+        };
+        let none = RealtimeSummary::applied(
+            Some(knob("0", Some("EACCES: Permission denied"))),
+            [("controller", process(vec![("nice", refused())]))],
+        );
+        assert_eq!(none.took_effect, Some("none"));
+        assert_eq!(
+            none.not_applied(),
+            ["cpu_dma_latency_us", "controller.nice"]
+        );
+        assert!(
+            none.line()
+                .starts_with("real-time profile (0 of 2 knobs took effect): ")
+        );
+        let json = serde_json::to_value(&none).unwrap();
+        assert_eq!(
+            (&json["profile"], &json["took_effect"]),
+            (&"applied".into(), &"none".into())
+        );
+        let all =
+            RealtimeSummary::applied(None, [("plant", process(vec![("nice", knob("-5", None))]))]);
+        assert_eq!(all.took_effect, Some("all"));
+        assert_eq!(all.line(), "real-time profile: plant: nice=-5 ok");
+        let nothing = RealtimeSummary::applied(None, [("plant", ProcessReport::new())]);
+        assert_eq!(nothing.took_effect, Some("nothing asked"));
+        assert!(serde_json::to_value(RealtimeSummary::off()).unwrap()["took_effect"].is_null());
     }
 
     #[test]

@@ -122,7 +122,7 @@ impl Watch<'_> {
                 if let Some(status) = &latest {
                     say!(
                         "{}",
-                        progress_line(status, self.ticks, self.period, self.restarts.len())
+                        progress_line(status, self.ticks, self.period, &self.restarts)
                     );
                 }
             }

@@ -153,7 +153,17 @@ fn draw_header(area: &Area, run: &Run) -> DrawResult {
     )?;
     let change = s.plant.model_changes.first().map_or_else(
         || "no model change".to_string(),
-        |c| format!("model change T → {} T at {} s", c.period_scale, c.at_s),
+        |c| {
+            let outside = if c.at_s >= s.timing.duration_s {
+                " (after this run's end)"
+            } else {
+                ""
+            };
+            format!(
+                "model change T → {} T at {} s{outside}",
+                c.period_scale, c.at_s
+            )
+        },
     );
     let [l1, l2, l3] = s.controller.poles;
     area.draw_text(
@@ -192,14 +202,17 @@ fn verdict(s: &Summary) -> String {
     )
 }
 
-/// The model change (if any) and the divergence of `rows` (if any), as vertical marks.
+/// The model change (if the run got to it) and the divergence of `rows` (if any), as vertical
+/// marks.
 fn marks(scenario: &Scenario, rows: &[TraceRow]) -> Vec<Mark> {
-    let period = scenario.timing.period_s;
-    let change = scenario.first_change_tick().map(|k| Mark {
-        at: k as f64 * period,
-        label: format!("T → {} T", scenario.plant.model_changes[0].period_scale),
-        color: GREY,
-    });
+    let change = scenario
+        .first_change_tick()
+        .filter(|&k| rows.last().is_some_and(|last| last.tick >= k))
+        .map(|k| Mark {
+            at: k as f64 * scenario.timing.period_s,
+            label: format!("T → {} T", scenario.plant.model_changes[0].period_scale),
+            color: GREY,
+        });
     let divergence = rows
         .iter()
         .find(|r| r.flags & flags::DIVERGED != 0)
@@ -469,6 +482,24 @@ mod tests {
             let bytes = std::fs::read(&path).expect("the figure exists");
             assert!(bytes.starts_with(b"\x89PNG"), "{name} is a PNG");
         }
+    }
+
+    #[test]
+    fn the_model_change_is_marked_only_when_the_run_got_to_it() {
+        let scenario = short_paper_scenario();
+        let out = sim::run(&scenario, 3);
+        let change_tick = scenario.first_change_tick().unwrap();
+        let labels = |rows: &[TraceRow]| -> Vec<String> {
+            marks(&scenario, rows)
+                .into_iter()
+                .map(|m| m.label)
+                .collect()
+        };
+        assert_eq!(labels(&out.rows), ["T → 1.5 T"]);
+        // A run that ended (or was cut, --duration) before the change: no line at its end.
+        assert!(labels(&out.rows[..change_tick as usize]).is_empty());
+        assert_eq!(labels(&out.rows[..=change_tick as usize]), ["T → 1.5 T"]);
+        assert!(labels(&[]).is_empty());
     }
 
     #[test]

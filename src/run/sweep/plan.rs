@@ -240,6 +240,17 @@ impl Plan {
         shard: Shard,
         keep: Keep,
     ) -> Result<Plan, String> {
+        for (i, axis) in axes.iter().enumerate() {
+            if let Some(again) = axes[i + 1..].iter().find(|other| other.path == axis.path) {
+                return Err(format!(
+                    "--set {}: the field is given twice ({} and {}); give all its values in one \
+                     --set",
+                    axis.field,
+                    axis.values.join(","),
+                    again.values.join(",")
+                ));
+            }
+        }
         let count = axes
             .iter()
             .try_fold(1usize, |n, a| n.checked_mul(a.values.len()))
