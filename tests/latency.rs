@@ -3,7 +3,9 @@
 
 mod common;
 
-use common::{TestRun, binary, run, text, with_closed_stdout};
+use std::path::Path;
+
+use common::{TestRun, binary, json_written, names_starting_with, run, text, with_closed_stdout};
 
 fn harness(test: &TestRun, extra: &[&str]) -> serde_json::Value {
     let json = test.dir.path().join("latency.json");
@@ -11,19 +13,14 @@ fn harness(test: &TestRun, extra: &[&str]) -> serde_json::Value {
         .args(["configs/paper.toml", "--run", &test.name, "--json"])
         .arg(&json)
         .args(extra));
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
+    let report = json_written(&out, &json);
     assert!(
         text(&out.stdout).contains("round trip"),
         "{}",
         text(&out.stdout)
     );
     test.assert_left_nothing();
-    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+    report
 }
 
 #[test]
@@ -113,26 +110,15 @@ fn the_floor_is_measured_both_ways_and_the_round_trip_given_over_it() {
     let expected =
         round_trip["p50"].as_f64().unwrap() / floor["polled_us"]["p50"].as_f64().unwrap();
     assert!((ratio - expected).abs() < 1e-9, "{report}");
-    let floor_files: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .filter(|e| {
-            e.file_name()
-                .to_string_lossy()
-                .starts_with(&format!("na_{}-floor_", test.name))
-        })
-        .collect();
-    assert!(floor_files.is_empty(), "{floor_files:?}");
+    assert_eq!(
+        files_of_runs_under(&test.name, "floor"),
+        Vec::<String>::new()
+    );
 }
 
 /// Files of iceoryx2 left under /dev/shm by the runs `<name>-<suffix>...`.
 fn files_of_runs_under(name: &str, suffix: &str) -> Vec<String> {
-    std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|f| f.starts_with(&format!("na_{name}-{suffix}")))
-        .collect()
+    names_starting_with(Path::new("/dev/shm"), &format!("na_{name}-{suffix}"))
 }
 
 #[test]
@@ -153,14 +139,7 @@ fn tune_measures_every_candidate_and_writes_the_best_as_a_block_that_loads() {
         .arg(&json)
         .arg("--tune-out")
         .arg(&block_file));
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report = json_written(&out, &json);
     let candidates = report["candidates"].as_array().unwrap();
     let names: Vec<&str> = candidates
         .iter()
@@ -224,15 +203,10 @@ fn tune_measures_every_candidate_and_writes_the_best_as_a_block_that_loads() {
         files_of_runs_under(&test.name, "tune"),
         Vec::<String>::new()
     );
-    let temp_left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
-        .unwrap()
-        .flatten()
-        .filter(|e| {
-            e.file_name()
-                .to_string_lossy()
-                .starts_with(&format!("latency-tune-{}-", test.name))
-        })
-        .collect();
+    let temp_left = names_starting_with(
+        &std::env::temp_dir(),
+        &format!("latency-tune-{}-", test.name),
+    );
     assert!(temp_left.is_empty(), "{temp_left:?}");
     test.assert_left_nothing();
 }

@@ -217,14 +217,7 @@ fn latency_measures_the_program_in_the_slot() {
             .arg(&json),
         Duration::from_secs(120),
     );
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let report = common::json_written(&out, &json);
     assert_eq!(report["round_trip_us"]["count"], 300, "{report}");
     assert_eq!(report["unanswered_ticks"], 0);
     // The Python controller's own statuses report its compute time; it has no deferred work.

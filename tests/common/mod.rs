@@ -38,6 +38,30 @@ pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
+/// The JSON a program that succeeded wrote to `json` (panics with its output otherwise).
+pub fn json_written(out: &Output, json: &Path) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let written =
+        std::fs::read_to_string(json).unwrap_or_else(|e| panic!("{}: {e}", json.display()));
+    serde_json::from_str(&written).unwrap_or_else(|e| panic!("{}: {e}", json.display()))
+}
+
+/// The names in `dir` that start with `prefix`.
+pub fn names_starting_with(dir: &Path, prefix: &str) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.starts_with(prefix))
+        .collect()
+}
+
 /// A unique run name for one test, and cleanup when the test ends (even by a panic): every
 /// process of the run is killed and its iceoryx2 files are removed.
 pub struct TestRun {
