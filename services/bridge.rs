@@ -5,7 +5,7 @@
 //! it opens no publisher, and the loop's publishers notify nobody for it. It wakes once a tick, at
 //! the middle of the tick (away from the loop's critical instant: pose out, command back), takes
 //! what is new and queues it for a sending thread; a slow network costs samples (oldest first),
-//! never the loop. On the Zenoh side it declares only publishers and a liveliness token: no
+//! never the loop. On the Zenoh side it declares only publishers and liveliness tokens: no
 //! subscriber, no queryable, so nothing a remote peer puts can reach the run. It ends once it has
 //! forwarded the run's final state, or on SIGTERM. See docs/remote.md.
 
@@ -21,7 +21,7 @@ use neuroadaptive::process::bus::{self, Subscriber};
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
 use neuroadaptive::process::remote::forwarder::Forwarder;
-use neuroadaptive::process::remote::keys::{RemoteTopic, bridge_token};
+use neuroadaptive::process::remote::keys::{RemoteTopic, bridge_token, period_token};
 use neuroadaptive::process::remote::session::{self, Side};
 use neuroadaptive::say;
 use neuroadaptive::wire::samples::{self, Pose, RUN_RUNNING, Reference, RunState, Status};
@@ -90,6 +90,12 @@ fn run(args: Args) -> Result<(), Failure> {
         .declare_token(bridge_token(&setup.run))
         .wait()
         .map_err(|e| Failure::runtime(format!("declaring the bridge's liveliness token: {e}")))?;
+    // The run's period, for the simulated time a remote monitor shows.
+    let period = session
+        .liveliness()
+        .declare_token(period_token(&setup.run, setup.scenario.timing.period_s))
+        .wait()
+        .map_err(|e| Failure::runtime(format!("declaring the period's liveliness token: {e}")))?;
     setup.announce_ready("bridge");
 
     let period_ns = (setup.scenario.timing.period_s * 1e9) as u64;
@@ -110,7 +116,7 @@ fn run(args: Args) -> Result<(), Failure> {
     }
     let totals = forwarder.finish(LINGER);
     std::thread::sleep(LINGER);
-    drop(token);
+    drop((token, period));
     let _ = session.close().wait();
     say!("bridge: {}", totals.line());
     Ok(())

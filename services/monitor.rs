@@ -230,11 +230,14 @@ fn follow(
     source: &mut dyn SampleSource,
     display: &mut dyn Display,
     stop: &AtomicBool,
-    period_s: f64,
+    chosen_period: Option<f64>,
     ages: &mut PoseAges,
     wait: Option<Duration>,
 ) -> Result<Ending, Failure> {
-    let mut view = RunView::new(run.as_str(), period_s);
+    let first_period = chosen_period
+        .or_else(|| source.period_s())
+        .unwrap_or(DEFAULT_PERIOD_S);
+    let mut view = RunView::new(run.as_str(), first_period);
     let (mut last_sample, mut received_any) = (Instant::now(), false);
     let mut next_refresh = Instant::now();
     let mut health = Health::Starting;
@@ -253,6 +256,11 @@ fn follow(
             view: &mut view,
             ages: &mut *ages,
         };
+        // The run's own period, unless --period gave one (a remote source learns it with the
+        // link).
+        if let Some(period) = chosen_period.or_else(|| source.period_s()) {
+            delivery.view.set_period(period);
+        }
         if source.pump(&mut delivery)? {
             (last_sample, received_any) = (Instant::now(), true);
         }
@@ -372,10 +380,6 @@ fn run(args: Args) -> Result<(), Failure> {
     };
     let stop = stop_flag()?;
     let mut source = open_source(&run, &args, wait, &stop)?;
-    let period = args
-        .period
-        .or_else(|| source.period_s())
-        .unwrap_or(DEFAULT_PERIOD_S);
     let mut ages = PoseAges::default();
     let ending = if args.plain {
         say!("monitor: {}", source.attached_line());
@@ -385,7 +389,7 @@ fn run(args: Args) -> Result<(), Failure> {
             source.as_mut(),
             &mut plain,
             &stop,
-            period,
+            args.period,
             &mut ages,
             wait,
         )
@@ -397,7 +401,7 @@ fn run(args: Args) -> Result<(), Failure> {
             source.as_mut(),
             &mut screen,
             &stop,
-            period,
+            args.period,
             &mut ages,
             wait,
         )

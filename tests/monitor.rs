@@ -366,11 +366,7 @@ fn a_plain_monitor_whose_reader_goes_away_ends_quietly() {
 #[test]
 fn a_monitor_shows_the_run_in_the_runs_own_period() {
     let test = TestRun::new("period20");
-    let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
-    let slow = text.replace("period_s = 0.01 ", "period_s = 0.02 ");
-    assert_ne!(slow, text, "paper.toml's period moved");
-    let config = test.dir.path().join("period20.toml");
-    std::fs::write(&config, slow).unwrap();
+    let config = common::paper_at_20_ms(test.dir.path());
     let mut supervisor = binary("supervisor")
         .arg(&config)
         .args(["--run", &test.name, "--duration", "3", "--out"])
@@ -385,15 +381,7 @@ fn a_monitor_shows_the_run_in_the_runs_own_period() {
     let (status, lines, stderr) = monitor.finish(Duration::from_secs(10));
     assert!(status.success(), "{stderr}");
     // "tick 61/150 (1.22 s)": 0.02 s per tick, read from the run, no --period given.
-    let shown: Vec<(u64, f64)> = lines
-        .iter()
-        .filter_map(|line| {
-            let rest = line.split("| tick ").nth(1)?;
-            let tick = rest.split('/').next()?.parse().ok()?;
-            let seconds = rest.split('(').nth(1)?.split(' ').next()?.parse().ok()?;
-            Some((tick, seconds))
-        })
-        .collect();
+    let shown = common::shown_ticks_and_times(&lines);
     assert!(!shown.is_empty(), "{lines:?}");
     for (tick, seconds) in shown {
         assert!((seconds - tick as f64 * 0.02).abs() < 0.006, "{lines:?}");

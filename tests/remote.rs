@@ -678,6 +678,29 @@ fn a_remote_monitor_of_another_run_is_told_which_runs_the_bridge_serves() {
 }
 
 #[test]
+fn a_remote_monitor_shows_the_run_in_its_own_period() {
+    let test = TestRun::new("remote-period");
+    let endpoint = free_endpoint();
+    let config = common::paper_at_20_ms(test.dir.path());
+    let mut supervisor = start_run(&test, &config, &endpoint, &["--duration", "3"]);
+    let mut side_b = start_side_b(&test, &endpoint);
+    let status = common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let b_status = common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
+    let (b_out, b_err) = test.log("side-b");
+    assert!(b_status.success(), "{b_out}\n{b_err}");
+    let lines: Vec<String> = b_out.lines().map(String::from).collect();
+    let shown = common::shown_ticks_and_times(&lines);
+    assert!(shown.len() >= 2, "{b_out}");
+    // No --period: the bridge's period token says 0.02 s. It comes with the link, as the first
+    // samples do, so the first line may still be drawn before it.
+    for &(tick, seconds) in &shown[1..] {
+        assert!((seconds - tick as f64 * 0.02).abs() < 0.006, "{b_out}");
+    }
+    test.assert_left_nothing();
+}
+
+#[test]
 fn zenoh_python_reads_the_documented_layouts() {
     // examples/python/remote_reader.py: another tool, on the layouts of docs/protocol.md alone.
     let python = common::venv_python();

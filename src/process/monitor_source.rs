@@ -76,6 +76,8 @@ pub struct LocalSource {
     references: Subscriber<Reference>,
     statuses: Subscriber<Status>,
     states: Subscriber<RunState>,
+    /// From the services' `period` attribute, which the supervisor wrote from the scenario.
+    period_s: Option<f64>,
     _node: Node<ipc::Service>,
 }
 
@@ -97,12 +99,18 @@ impl LocalSource {
             return Err(Failure::runtime(no_run_message(run.as_str())));
         }
         let node = bus::node(run, NODE_NAME)?;
+        let poses = Subscriber::open_polled(&node, &bus::POSE)?;
+        let period_s = poses
+            .attribute("period")
+            .as_deref()
+            .and_then(bus::period_from_attribute);
         Ok(LocalSource {
             run: run.clone(),
-            poses: Subscriber::open_polled(&node, &bus::POSE)?,
+            poses,
             references: Subscriber::open_polled(&node, &bus::REFERENCE)?,
             statuses: Subscriber::open_polled(&node, &bus::STATUS)?,
             states: Subscriber::open(&node, &bus::RUN_STATE)?,
+            period_s,
             _node: node,
         })
     }
@@ -126,12 +134,8 @@ impl SampleSource for LocalSource {
         format!("attached to run `{}` (read-only)", self.run)
     }
 
-    /// From the services' `period` attribute, which the supervisor wrote from the scenario.
     fn period_s(&self) -> Option<f64> {
-        self.poses
-            .attribute("period")
-            .as_deref()
-            .and_then(bus::period_from_attribute)
+        self.period_s
     }
 
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {

@@ -7,7 +7,7 @@
 //! arrives over the network can reach the run. `monitor --remote` reads those keys into the same
 //! view a local monitor shows.
 //!
-//! - [`keys`]: the key of each topic, the bridge's liveliness token, the encodings
+//! - [`keys`]: the key of each topic, the bridge's liveliness tokens (itself, the run's period), the encodings
 //! - [`session`]: the Zenoh configuration of either side (a file passes through unchanged)
 //! - [`drop_oldest`]: the bounded queue between the iceoryx2 side and the network
 //! - [`forwarder`]: the bridge's sending half (publishers on a thread of their own)

@@ -51,6 +51,29 @@ pub fn json_written(out: &Output, json: &Path) -> serde_json::Value {
     serde_json::from_str(&written).unwrap_or_else(|e| panic!("{}: {e}", json.display()))
 }
 
+/// The ticks and simulated times of `monitor --plain` lines (`| tick 61/150 (1.22 s) |`).
+pub fn shown_ticks_and_times(lines: &[String]) -> Vec<(u64, f64)> {
+    lines
+        .iter()
+        .filter_map(|line| {
+            let rest = line.split("| tick ").nth(1)?;
+            let tick = rest.split('/').next()?.parse().ok()?;
+            let seconds = rest.split('(').nth(1)?.split(' ').next()?.parse().ok()?;
+            Some((tick, seconds))
+        })
+        .collect()
+}
+
+/// `configs/paper.toml` with a tick period of 20 ms, written into `dir`.
+pub fn paper_at_20_ms(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(repo_file("configs/paper.toml")).unwrap();
+    let slow = text.replace("period_s = 0.01 ", "period_s = 0.02 ");
+    assert_ne!(slow, text, "paper.toml's period moved");
+    let config = dir.join("period20.toml");
+    std::fs::write(&config, slow).unwrap();
+    config
+}
+
 /// The names in `dir` that start with `prefix`.
 pub fn names_starting_with(dir: &Path, prefix: &str) -> Vec<String> {
     std::fs::read_dir(dir)

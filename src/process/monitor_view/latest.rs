@@ -86,6 +86,15 @@ impl RunView {
         }
     }
 
+    /// The run's tick period learnt late (a remote monitor gets it with the link): the charts
+    /// start over at the new period, the latest samples stay.
+    pub fn set_period(&mut self, period_s: f64) {
+        if period_s != self.period_s {
+            self.period_s = period_s;
+            self.history = History::new(period_s);
+        }
+    }
+
     pub fn push_pose(&mut self, pose: Pose) {
         // Pose k carries the round trip of tick k−1; 0 means that command came too late.
         if pose.command_latency_ns > 0 {

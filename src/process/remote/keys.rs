@@ -76,6 +76,25 @@ pub fn bridge_token(run: &RunName) -> String {
     format!("{ROOT}/{run}/bridge")
 }
 
+/// The token that carries the run's tick period: `neuroadaptive/<run>/period/<seconds>`.
+pub fn period_token(run: &RunName, period_s: f64) -> String {
+    format!("{ROOT}/{run}/period/{period_s}")
+}
+
+/// The period tokens of `run` (a key expression).
+pub fn period_tokens(run: &RunName) -> String {
+    format!("{ROOT}/{run}/period/*")
+}
+
+/// The period a period token carries.
+pub fn period_of_token(key: &str) -> Option<f64> {
+    let (_, seconds) = key.rsplit_once("/period/")?;
+    seconds
+        .parse()
+        .ok()
+        .filter(|p: &f64| p.is_finite() && *p > 0.0)
+}
+
 /// Every run's bridge token (a key expression).
 pub const ANY_BRIDGE_TOKEN: &str = "neuroadaptive/*/bridge";
 
@@ -90,6 +109,19 @@ pub fn run_of_bridge_token(key: &str) -> Option<&str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_period_token_carries_the_period_and_reads_back() {
+        let run = RunName::new("lab").unwrap();
+        let token = period_token(&run, 0.02);
+        assert_eq!(token, "neuroadaptive/lab/period/0.02");
+        assert_eq!(period_of_token(&token), Some(0.02));
+        assert_eq!(period_of_token(&period_token(&run, 0.001)), Some(0.001));
+        assert_eq!(period_of_token("neuroadaptive/lab/bridge"), None);
+        assert_eq!(period_tokens(&run), "neuroadaptive/lab/period/*");
+        assert_eq!(run_of_bridge_token("neuroadaptive/lab/bridge"), Some("lab"));
+        assert_eq!(run_of_bridge_token("neuroadaptive/lab/period/0.01"), None);
+    }
 
     #[test]
     fn keys_name_the_run_and_the_topic() {

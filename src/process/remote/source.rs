@@ -14,7 +14,10 @@ use zenoh::sample::{Sample, SampleKind};
 
 use super::diagnosis::{Unreached, probe_tcp};
 use super::drop_oldest::DropOldest;
-use super::keys::{ANY_BRIDGE_TOKEN, RemoteTopic, bridge_token, run_of_bridge_token};
+use super::keys::{
+    ANY_BRIDGE_TOKEN, RemoteTopic, bridge_token, period_of_token, period_tokens,
+    run_of_bridge_token,
+};
 use super::session::{self, Side};
 use crate::process::bus::RunName;
 use crate::process::cli::Failure;
@@ -48,6 +51,9 @@ pub struct RemoteSource {
     arrivals: Arc<DropOldest<Arrival>>,
     _feeds: Vec<Subscriber<()>>,
     bridge: Subscriber<RingChannelHandler<Sample>>,
+    /// The bridge's period token, and the period it carried.
+    periods: Subscriber<RingChannelHandler<Sample>>,
+    period_s: Option<f64>,
     link: Link,
     /// Topics a sample was refused on already (each is reported once).
     refused_on: HashSet<RemoteTopic>,
@@ -89,6 +95,13 @@ impl RemoteSource {
             .with(RingChannel::new(64))
             .wait()
             .map_err(|e| Failure::runtime(format!("watching {token}: {e}")))?;
+        let periods = session
+            .liveliness()
+            .declare_subscriber(period_tokens(run))
+            .history(true)
+            .with(RingChannel::new(4))
+            .wait()
+            .map_err(|e| Failure::runtime(format!("watching {}: {e}", period_tokens(run))))?;
         Ok(RemoteSource {
             run: run.clone(),
             endpoint: endpoint.to_string(),
@@ -96,6 +109,8 @@ impl RemoteSource {
             arrivals,
             _feeds: feeds,
             bridge,
+            periods,
+            period_s: None,
             link: Link {
                 up: false,
                 ever_up: false,
@@ -107,6 +122,11 @@ impl RemoteSource {
     }
 
     fn follow_the_link(&mut self) -> Result<(), Failure> {
+        while let Some(token) = self.periods.try_recv().map_err(receive_error)? {
+            if token.kind() == SampleKind::Put {
+                self.period_s = period_of_token(token.key_expr().as_str()).or(self.period_s);
+            }
+        }
         while let Some(event) = self.bridge.try_recv().map_err(receive_error)? {
             let up = event.kind() == SampleKind::Put;
             if up != self.link.up {
@@ -191,6 +211,11 @@ impl SampleSource for RemoteSource {
             "watching run `{}` through its bridge at {} over Zenoh (read-only)",
             self.run, self.endpoint
         )
+    }
+
+    /// What the bridge's period token said, once it has come.
+    fn period_s(&self) -> Option<f64> {
+        self.period_s
     }
 
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {
