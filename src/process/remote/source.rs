@@ -174,8 +174,9 @@ impl RemoteSource {
     }
 }
 
-/// Longest wait for the bridges to answer who they serve.
-const BRIDGES_TIMEOUT: Duration = Duration::from_millis(500);
+/// Longest wait for the bridges to answer who they serve (once, when the hint is first needed;
+/// a loaded machine answers late).
+const BRIDGES_TIMEOUT: Duration = Duration::from_secs(2);
 
 impl RemoteSource {
     /// The runs whose bridges answer on the linked peers.
