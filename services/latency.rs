@@ -190,6 +190,9 @@ struct Report {
     cpu_features: &'static str,
     /// What the scenario's real-time profile took effect as (the harness plays the plant).
     realtime: RealtimeSummary,
+    /// The knobs of it that did not take effect, as `process.knob`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    knobs_not_applied: Vec<String>,
     /// Per process that waited by spinning, what the polling cost.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     spin: BTreeMap<&'static str, SpinReport>,
@@ -508,6 +511,7 @@ fn run(args: Args) -> Result<(), Failure> {
         },
         unanswered_ticks: unanswered,
         cpu_features: cpu_features(),
+        knobs_not_applied: realtime_summary.not_applied(),
         realtime: realtime_summary,
         spin: spin_reports,
         machine: MachineFacts::read(),
@@ -637,24 +641,6 @@ struct TuneReport {
     block: Option<String>,
 }
 
-/// The knobs a candidate's report says did not take effect.
-fn not_applied(realtime: &serde_json::Value) -> Vec<String> {
-    let mut knobs = Vec::new();
-    if realtime["cpu_dma_latency_us"]["applied"] == false {
-        knobs.push("cpu_dma_latency_us".to_string());
-    }
-    if let Some(processes) = realtime["processes"].as_object() {
-        for (process, process_knobs) in processes {
-            for (name, knob) in process_knobs.as_object().into_iter().flatten() {
-                if knob["applied"] == false {
-                    knobs.push(format!("{process}.{name}"));
-                }
-            }
-        }
-    }
-    knobs
-}
-
 /// Measures one candidate by a `latency` process of its own (so no knob of one candidate stays
 /// on the harness for the next), with a controller of its own.
 fn measure_candidate(
@@ -708,7 +694,8 @@ fn measure_candidate(
         controller_cpu_percent: report["cpu_percent"]["controller"]
             .as_f64()
             .unwrap_or(f64::NAN),
-        not_applied: not_applied(&report["realtime"]),
+        not_applied: serde_json::from_value(report["knobs_not_applied"].clone())
+            .unwrap_or_default(),
         steal_percent: report["steal_percent"].as_f64(),
     })
 }
@@ -759,11 +746,9 @@ fn tune(args: &Args, scenario: &Scenario, run: &RunName, stop: &AtomicBool) -> R
         None
     };
     neuroadaptive::process::cargo_run::build_siblings("latency").map_err(Failure::runtime)?;
-    let mut tuned = scenario.clone();
-    tuned.timing.period_s = args.period_ms / 1e3;
     let candidates = tune::candidates(
         &scenario.realtime,
-        tuned.timing.period_s,
+        args.period_ms / 1e3,
         machine.cpus_online,
         args.cpu_budget,
     );

@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 use crate::wire::samples;
 
 mod attributes;
-pub use attributes::{RunDescription, ServiceInfo, period_from_attribute};
+pub use attributes::{RunDescription, ServiceInfo, parse_period, period_from_attribute};
 
 /// The run name `--run` defaults to.
 pub const DEFAULT_RUN: &str = "main";

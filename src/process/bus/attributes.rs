@@ -96,6 +96,12 @@ impl RunDescription {
 /// The tick period a service's `period` attribute gives ("0.01 s per tick, real time").
 pub fn period_from_attribute(value: &str) -> Option<f64> {
     let (seconds, _) = value.split_once(" s ")?;
+    parse_period(seconds)
+}
+
+/// A tick period written as a decimal number of seconds (> 0), as the run's services and its
+/// bridge carry it.
+pub fn parse_period(seconds: &str) -> Option<f64> {
     seconds
         .parse()
         .ok()

@@ -89,10 +89,7 @@ pub fn period_tokens(run: &RunName) -> String {
 /// The period a period token carries.
 pub fn period_of_token(key: &str) -> Option<f64> {
     let (_, seconds) = key.rsplit_once("/period/")?;
-    seconds
-        .parse()
-        .ok()
-        .filter(|p: &f64| p.is_finite() && *p > 0.0)
+    crate::process::bus::parse_period(seconds)
 }
 
 /// Every run's bridge token (a key expression).
