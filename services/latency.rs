@@ -12,22 +12,22 @@ use std::time::Duration;
 
 use clap::Parser;
 use neuroadaptive::config::Scenario;
-use neuroadaptive::paper::plant::{CommandHold, Plant};
-use neuroadaptive::paper::reference::ReferenceGenerator;
+use neuroadaptive::node::plant::PlantNode;
+use neuroadaptive::node::reference::ReferenceNode;
 use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
 use neuroadaptive::process::cli::{Failure, exit_with, load_scenario, stop_flag};
 use neuroadaptive::process::clock::{TickClock, monotonic_ns};
 use neuroadaptive::process::floor::{self, Floor, FloorWait};
 use neuroadaptive::process::launch::{ChildProcess, Program};
 use neuroadaptive::process::machine::{CpuTimes, MachineFacts};
-use neuroadaptive::process::pacing::{Pacing, await_command, resolve_applied};
+use neuroadaptive::process::pacing::{Pacing, await_command};
 use neuroadaptive::process::realtime::{DmaLatencyHold, apply_process_profile};
 use neuroadaptive::process::spin::{SpinMeter, SpinReport};
 use neuroadaptive::process::supervision::report::RealtimeSummary;
 use neuroadaptive::process::tune;
 use neuroadaptive::run::stats::{DurationHistogram, Percentiles};
 use neuroadaptive::say;
-use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
+use neuroadaptive::wire::samples::{RUN_FINISHED, RUN_RUNNING};
 use serde::Serialize;
 
 /// Measures the controller process's control-loop latency.
@@ -372,24 +372,16 @@ fn run(args: Args) -> Result<(), Failure> {
         say!("{}", realtime_summary.line());
     }
 
-    let mut plant = Plant::new(&scenario, seed);
-    let mut reference = ReferenceGenerator::new(&scenario.reference, scenario.timing.period_s);
-    let mut hold = CommandHold::new(scenario.realtime.max_consecutive_misses);
+    // The harness plays the plant and the reference with their own nodes.
+    let mut plant = PlantNode::new(&scenario, seed, ticks);
+    let mut reference = ReferenceNode::new(&scenario);
     let (mut round_trip, mut compute, mut deferred) = (
         DurationHistogram::default(),
         DurationHistogram::default(),
         DurationHistogram::default(),
     );
     let mut unanswered = 0;
-    let run_state = |state: u32, last_tick: u64, misses: u64| samples::RunState {
-        stamp_ns: monotonic_ns(),
-        last_tick,
-        ticks_planned: ticks,
-        deadline_misses: misses,
-        state,
-        _pad: 0,
-    };
-    states.send(run_state(RUN_RUNNING, 0, 0))?;
+    states.send(plant.run_state(0, RUN_RUNNING, monotonic_ns()))?;
     let (loop_started_ns, harness_cpu_before) = (monotonic_ns(), cpu_time_ns(libc::RUSAGE_SELF));
     let machine_cpu_before = CpuTimes::read();
     let period = Duration::from_secs_f64(args.period_ms / 1e3);
@@ -413,20 +405,9 @@ fn run(args: Args) -> Result<(), Failure> {
             {}
         }
         // Sent just before the pose, which wakes the controller for both.
-        references.send_quietly(samples::Reference::from_sample(
-            &reference.next_sample(),
-            monotonic_ns(),
-        ))?;
-        let q = plant.pose();
-        let stamp_ns = monotonic_ns();
-        let pose = samples::Pose {
-            tick,
-            stamp_ns,
-            x: q.x,
-            y: q.y,
-            theta: q.theta,
-            ..Default::default()
-        };
+        references.send_quietly(reference.next(monotonic_ns()))?;
+        let pose = plant.pose(monotonic_ns());
+        let stamp_ns = pose.stamp_ns;
         poses.send(pose)?;
         let pacing = if period.is_zero() {
             Pacing::Arrival {
@@ -450,20 +431,14 @@ fn run(args: Args) -> Result<(), Failure> {
             }
         }
         // The controller learns from tick k only knowing what was applied over [k−1, k).
-        let (applied, _, applied_sample) = resolve_applied(&mut hold, tick, arrival.as_ref());
-        applied_commands.send_quietly(applied_sample)?;
-        plant.step(applied);
+        applied_commands.send_quietly(plant.apply(arrival.as_ref(), monotonic_ns()).sample)?;
     }
     let harness_cpu_ns = cpu_time_ns(libc::RUSAGE_SELF) - harness_cpu_before;
     let loop_ns = (monotonic_ns() - loop_started_ns).max(1);
     let steal_percent = machine_cpu_before
         .zip(CpuTimes::read())
         .and_then(|(before, after)| after.steal_percent_since(&before));
-    states.send(run_state(
-        RUN_FINISHED,
-        ticks.saturating_sub(1),
-        hold.total_misses(),
-    ))?;
+    states.send(plant.run_state(ticks.saturating_sub(1), RUN_FINISHED, monotonic_ns()))?;
     let mut spin_reports: BTreeMap<&'static str, SpinReport> = BTreeMap::new();
     if let Some(meter) = &spin {
         spin_reports.insert("harness (as plant)", meter.report());
@@ -507,7 +482,7 @@ fn run(args: Args) -> Result<(), Failure> {
         deadline_misses: if period.is_zero() {
             0
         } else {
-            hold.total_misses()
+            plant.deadline_misses()
         },
         unanswered_ticks: unanswered,
         cpu_features: cpu_features(),

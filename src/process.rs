@@ -5,7 +5,6 @@
 //! - [`clock`], [`pacing`]: monotonic stamps, absolute deadlines, command pacing; [`spin`]:
 //!   polling windows where an input is due, and their cost; [`floor`]: the transport's round trip
 //!   between two bare processes, polled and woken
-//! - [`pairing`]: pose k with reference k, stale and repeated ticks rejected
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
 //! - [`monitor_view`]: what the `monitor` program shows; [`monitor_source`]: where it gets it
@@ -24,10 +23,10 @@ pub mod machine;
 pub mod monitor_source;
 pub mod monitor_view;
 pub mod pacing;
-pub mod pairing;
 pub mod realtime;
 #[cfg(feature = "remote")]
 pub mod remote;
+pub mod runner;
 pub mod spin;
 pub mod supervision;
 pub mod tune;

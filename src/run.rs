@@ -12,6 +12,7 @@
 pub mod figure;
 pub mod mcap_log;
 pub mod record;
+pub mod recorder;
 pub mod run_folder;
 pub mod sim;
 pub mod stall;

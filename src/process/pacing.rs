@@ -5,9 +5,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::paper::flags;
-use crate::paper::plant::CommandHold;
-use crate::paper::robot::Command;
+use crate::node::plant::Arrival;
 use crate::process::bus::{BusError, Subscriber};
 use crate::process::clock::{TickClock, monotonic_ns};
 use crate::process::spin::SpinMeter;
@@ -15,38 +13,6 @@ use crate::wire::samples;
 
 /// Longest single wait, so that a stop request is seen promptly.
 const POLL: Duration = Duration::from_millis(50);
-
-/// Command k as it arrived, with its round trip from pose k's stamp to its receipt.
-#[derive(Debug, Clone, Copy)]
-pub struct Arrival {
-    pub command: samples::Command,
-    pub round_trip_ns: u64,
-}
-
-/// What the plant applies over [k, k+1) once command k arrived or its deadline passed: the
-/// command, the plant's bits for the interval (held, braking) and the `Applied` sample of tick k
-/// that tells the logger and the controller so (sent before pose k+1).
-pub fn resolve_applied(
-    hold: &mut CommandHold,
-    tick: u64,
-    arrival: Option<&Arrival>,
-) -> (Command, u32, samples::Applied) {
-    let (applied, bits) = hold.resolve(arrival.map(|a| a.command.command()));
-    let late = if arrival.is_none() {
-        flags::COMMAND_LATE
-    } else {
-        0
-    };
-    let sample = samples::Applied {
-        tick,
-        stamp_ns: monotonic_ns(),
-        v: applied.v,
-        w: applied.w,
-        flags: late | bits,
-        _pad: 0,
-    };
-    (applied, bits, sample)
-}
 
 /// When to stop waiting for command k.
 #[derive(Debug, Clone, Copy)]

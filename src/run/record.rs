@@ -208,7 +208,7 @@ impl TickAssembler {
 
 /// The trace row of one tick: the command is what the plant applied; the controller's columns
 /// come from its status, or (silent) `e` from pose and reference and NaN for the estimator.
-fn row_of(
+pub fn row_of(
     tick: u64,
     t: f64,
     pose: &samples::Pose,

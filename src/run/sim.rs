@@ -1,12 +1,14 @@
 //! The whole closed loop in one process, deterministic: scenario + seed -> trace and summary.
-//! The process set reproduces exactly this loop across processes (lockstep mode).
+//! It drives the same nodes as the process set (plant, reference, controller), with the same
+//! samples between them and the logger's own row assembly ([`row_of`]), on the simulated time
+//! of the ticks: lockstep across processes equals this loop by construction.
 
 use crate::config::Scenario;
-use crate::paper::control::{Controller, TickInput};
-use crate::paper::flags;
-use crate::paper::plant::Plant;
-use crate::paper::reference::ReferenceGenerator;
-use crate::run::summary::{Summary, SummaryBuilder, diverged};
+use crate::node::controller::{ControllerNode, Mode};
+use crate::node::plant::{Arrival, PlantNode};
+use crate::node::reference::ReferenceNode;
+use crate::run::record::row_of;
+use crate::run::summary::{Summary, SummaryBuilder};
 use crate::run::trace::TraceRow;
 
 /// A finished in-process run.
@@ -16,15 +18,6 @@ pub struct RunOutcome {
     /// The three tracked weights after each tick's update (Figure 1 (d)), one entry per row.
     pub tracked_weights: Vec<[f64; 3]>,
     pub summary: Summary,
-}
-
-/// The plant's own flags for its current tick.
-pub fn plant_flags(plant: &Plant) -> u32 {
-    if plant.period_scale() != 1.0 {
-        flags::MODEL_CHANGED
-    } else {
-        0
-    }
 }
 
 /// Runs the scenario's loop and keeps every row (for a run folder).
@@ -57,43 +50,50 @@ fn run_with(
     mut record: impl FnMut(&TraceRow, &[f64; 3]),
 ) -> Summary {
     let period = scenario.timing.period_s;
-    let mut plant = Plant::new(scenario, seed);
-    let mut reference = ReferenceGenerator::new(&scenario.reference, period);
-    let mut controller = Controller::new(scenario, seed);
+    let period_ns = (period * 1e9).round() as u64;
+    let mut plant = PlantNode::new(scenario, seed, scenario.ticks());
+    let mut reference = ReferenceNode::new(scenario);
+    let mut controller = ControllerNode::new(scenario, seed, Mode::Control);
     let mut summary = SummaryBuilder::new(scenario, seed);
-    // What the plant applied over [k−1, k): in one process, always the command sent.
-    let mut applied_before = None;
-    for tick in 0..scenario.ticks() {
-        let pose = plant.pose();
-        let sample = reference.next_sample();
-        let out = controller.step_at(&TickInput {
+    while plant.tick() < plant.ticks_planned() {
+        let tick = plant.tick();
+        // The simulated time: tick k starts at (k + 1) T (a stamp is never 0).
+        let now_ns = (tick + 1) * period_ns;
+        let clock = || now_ns;
+        let pose = plant.pose(now_ns);
+        let sample = reference.next(now_ns);
+        controller.offer_reference(sample, now_ns);
+        controller.offer_pose(pose, now_ns);
+        let command = controller
+            .process(&clock)
+            .expect("in one process, pose k and reference k are always paired");
+        let status = controller
+            .postprocess(&clock)
+            .expect("a decided tick has its status")
+            .status;
+        let applied = plant.apply(
+            Some(&Arrival {
+                command,
+                round_trip_ns: 0,
+            }),
+            now_ns,
+        );
+        // What the plant applied over [k, k+1): the controller learns from it at k+1.
+        controller.offer_applied(applied.sample);
+        let row = row_of(
             tick,
-            pose,
-            reference: sample,
-            applied_before,
-        });
-        let e = [out.e.x, out.e.y, out.e.z];
-        let stop = diverged(&e, &scenario.evaluation);
-        let row = TraceRow {
-            tick,
-            t: tick as f64 * period,
-            pose,
-            reference: sample,
-            e,
-            command: out.command,
-            p_mean_diag: out.p_mean_diag,
-            weight_max_abs: out.weight_max_abs(),
-            flags: out.flags | plant_flags(&plant) | if stop { flags::DIVERGED } else { 0 },
-        };
-        summary.push(&row, Some((out.weight_min, out.weight_max)));
-        summary.push_t_hat(out.t_hat_over_t);
-        record(&row, &out.tracked_weights);
-        if stop {
+            tick as f64 * period,
+            &pose,
+            &sample,
+            &applied.sample,
+            Some(&status),
+        );
+        summary.push(&row, Some((status.weight_min, status.weight_max)));
+        summary.push_t_hat(status.t_hat_over_t);
+        record(&row, &status.tracked_weights);
+        if applied.diverged {
             break;
         }
-        plant.step(out.command);
-        applied_before = Some(out.command);
-        controller.finish_tick();
     }
     summary.finish()
 }

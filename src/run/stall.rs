@@ -6,12 +6,12 @@
 //! the tests and the stall study measure a fix against, in milliseconds instead of real seconds.
 
 use crate::config::Scenario;
+use crate::node::controller::diverged;
 use crate::paper::control::{ControlOutput, Controller, TickInput};
 use crate::paper::flags;
 use crate::paper::plant::{CommandHold, Plant};
 use crate::paper::reference::ReferenceGenerator;
 use crate::paper::robot::{Command, tracking_error};
-use crate::run::summary::diverged;
 
 /// The controller is silent for ticks `from..from + ticks`.
 #[derive(Debug, Clone, Copy, PartialEq)]

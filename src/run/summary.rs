@@ -4,12 +4,8 @@
 use serde::Serialize;
 
 use crate::config::{ControllerKind, EvaluationConfig, Scenario, seconds_to_tick};
+use crate::node::controller::diverged;
 use crate::run::trace::TraceRow;
-
-/// True when |e1| or |e2| exceeds the divergence limit (the run then stops).
-pub fn diverged(e: &[f64; 3], evaluation: &EvaluationConfig) -> bool {
-    e[0].abs() > evaluation.divergence_limit_m || e[1].abs() > evaluation.divergence_limit_m
-}
 
 /// The fields every run folder's `summary.json` has. Later programs add fields, never remove.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -1,0 +1,268 @@
+//! The controller's node: pose k and reference sample k paired by tick ([`TickPairer`]), the
+//! command decided (the critical step, [`ControllerNode::process`]), then what can wait until
+//! the command is out ([`ControllerNode::postprocess`]): the estimator's figures, its deferred
+//! work (the pass over P), the status and, every `checkpoint_every_ticks`, a checkpoint.
+
+use nalgebra::Vector3;
+
+use crate::config::{EvaluationConfig, Scenario};
+use crate::node::Clock;
+use crate::node::pairing::TickPairer;
+use crate::paper::control::{ControlOutput, Controller, Decision, TickInput};
+use crate::paper::flags;
+use crate::paper::robot::Command;
+use crate::wire::samples;
+
+/// A run has diverged (and stops) when |e1| or |e2| exceeds the scenario's limit.
+pub fn diverged(e: &[f64; 3], evaluation: &EvaluationConfig) -> bool {
+    e[0].abs() > evaluation.divergence_limit_m || e[1].abs() > evaluation.divergence_limit_m
+}
+
+/// What the node computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The scenario's controller (adaptive or nominal).
+    Control,
+    /// Every pose answered at once with the reference's own velocities, no estimator: what the
+    /// transport and the wake-up path alone cost (the latency harness's `--echo`).
+    Echo,
+}
+
+/// The tick decided by [`ControllerNode::process`], waiting for its deferred work.
+#[derive(Debug, Clone, Copy)]
+struct Decided {
+    pose: samples::Pose,
+    decision: Decision,
+    flags: u32,
+    started_ns: u64,
+    sent_ns: u64,
+}
+
+/// What a tick leaves after its command: the status, and a checkpoint when one is due.
+#[derive(Debug, Clone, Copy)]
+pub struct Finished<'a> {
+    pub status: samples::Status,
+    pub checkpoint: Option<(samples::CheckpointHeader, &'a [f64])>,
+}
+
+/// Why a checkpoint could not be restored.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RestoreError {
+    pub tick: u64,
+    pub reason: String,
+}
+
+impl std::fmt::Display for RestoreError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "checkpoint of tick {}: {}", self.tick, self.reason)
+    }
+}
+
+impl std::error::Error for RestoreError {}
+
+/// The controller of a run, one tick at a time.
+#[derive(Debug, Clone)]
+pub struct ControllerNode {
+    controller: Controller,
+    mode: Mode,
+    evaluation: EvaluationConfig,
+    pairer: TickPairer,
+    /// Inputs rejected so far (bad stamps, stale or repeated ticks, non-finite values).
+    rejected: u64,
+    /// The newest `Applied` the plant sent (tick k−1's comes before pose k).
+    latest_applied: Option<samples::Applied>,
+    checkpoint_every: u64,
+    checkpoint: Vec<f64>,
+    decided: Option<Decided>,
+}
+
+impl ControllerNode {
+    pub fn new(scenario: &Scenario, seed: u64, mode: Mode) -> Self {
+        let controller = Controller::new(scenario, seed);
+        let checkpoint_len = match mode {
+            Mode::Control => controller.checkpoint_len(),
+            Mode::Echo => 0,
+        };
+        ControllerNode {
+            controller,
+            mode,
+            evaluation: scenario.evaluation.clone(),
+            pairer: TickPairer::default(),
+            rejected: 0,
+            latest_applied: None,
+            checkpoint_every: scenario.supervision.checkpoint_every_ticks,
+            checkpoint: vec![0.0; checkpoint_len],
+            decided: None,
+        }
+    }
+
+    /// Length of the checkpoints this node takes (0: it takes none).
+    pub fn checkpoint_len(&self) -> usize {
+        self.checkpoint.len()
+    }
+
+    /// Resumes from the checkpoint of `header.tick` (a restart mid-run): the next tick answered
+    /// is a later one, computed from the restored weights.
+    pub fn restore(
+        &mut self,
+        header: &samples::CheckpointHeader,
+        state: &[f64],
+    ) -> Result<(), RestoreError> {
+        let last = Command {
+            v: header.v,
+            w: header.w,
+        };
+        self.controller
+            .restore_checkpoint(state, header.tick, last)
+            .map_err(|reason| RestoreError {
+                tick: header.tick,
+                reason,
+            })?;
+        self.pairer = TickPairer::after(Some(header.tick));
+        Ok(())
+    }
+
+    /// Offers a pose received at `now_ns`; a rejected one is counted.
+    pub fn offer_pose(&mut self, pose: samples::Pose, now_ns: u64) {
+        self.rejected += u64::from(self.pairer.offer_pose(pose, now_ns).is_err());
+    }
+
+    /// Offers a reference sample received at `now_ns`; a rejected one is counted.
+    pub fn offer_reference(&mut self, reference: samples::Reference, now_ns: u64) {
+        self.rejected += u64::from(self.pairer.offer_reference(reference, now_ns).is_err());
+    }
+
+    /// Offers what the plant applied over an interval (the newest is kept).
+    pub fn offer_applied(&mut self, applied: samples::Applied) {
+        if self
+            .latest_applied
+            .is_none_or(|latest| applied.tick > latest.tick)
+        {
+            self.latest_applied = Some(applied);
+        }
+    }
+
+    /// Rehearses the next step (its code and data back in the caches), for a process that wakes
+    /// shortly before its pose is due.
+    pub fn warm_up(&mut self) {
+        if self.mode == Mode::Control {
+            self.controller.warm_up();
+        }
+    }
+
+    /// The critical step: when a pose and its reference are paired, decides the tick's command
+    /// and returns it, stamped when it was ready. Call [`Self::postprocess`] after sending it.
+    pub fn process(&mut self, clock: &impl Clock) -> Option<samples::Command> {
+        let (pose, reference) = self.pairer.take_pair()?;
+        let started_ns = clock.now_ns();
+        let decision = match self.mode {
+            Mode::Echo => Decision {
+                e: Vector3::zeros(),
+                command: Command {
+                    v: reference.v,
+                    w: reference.w,
+                },
+                flags: 0,
+            },
+            Mode::Control => self.controller.decide(&TickInput {
+                tick: pose.tick,
+                pose: pose.pose(),
+                reference: reference.sample(),
+                applied_before: self
+                    .latest_applied
+                    .filter(|a| a.tick.checked_add(1) == Some(pose.tick))
+                    .map(|a| a.command()),
+            }),
+        };
+        // A non-finite pose or reference: the step held the last command.
+        self.rejected += u64::from(decision.flags & flags::INPUT_REJECTED != 0);
+        let e = [decision.e.x, decision.e.y, decision.e.z];
+        let tick_flags = decision.flags
+            | if diverged(&e, &self.evaluation) {
+                flags::DIVERGED
+            } else {
+                0
+            };
+        let sent_ns = clock.now_ns();
+        self.decided = Some(Decided {
+            pose,
+            decision,
+            flags: tick_flags,
+            started_ns,
+            sent_ns,
+        });
+        Some(samples::Command {
+            tick: pose.tick,
+            stamp_ns: sent_ns,
+            v: decision.command.v,
+            w: decision.command.w,
+            flags: tick_flags,
+            _pad: 0,
+        })
+    }
+
+    /// The work of the decided tick that waits until its command is out: the estimator's
+    /// figures, its deferred work (timed), the status and a checkpoint when one is due.
+    pub fn postprocess(&mut self, clock: &impl Clock) -> Option<Finished<'_>> {
+        let decided = self.decided.take()?;
+        let out = match self.mode {
+            Mode::Echo => echo_output(decided.decision),
+            Mode::Control => self.controller.report(decided.decision),
+        };
+        let deferred_ns = match self.mode {
+            Mode::Echo => 0,
+            Mode::Control => {
+                let started = clock.now_ns();
+                self.controller.finish_tick();
+                clock.now_ns().saturating_sub(started)
+            }
+        };
+        let tick = decided.pose.tick;
+        let status = samples::Status {
+            tick,
+            stamp_ns: clock.now_ns(),
+            pose_stamp_ns: decided.pose.stamp_ns,
+            e: [out.e.x, out.e.y, out.e.z],
+            v: out.command.v,
+            w: out.command.w,
+            p_mean_diag: out.p_mean_diag,
+            weight_min: out.weight_min,
+            weight_max: out.weight_max,
+            tracked_weights: out.tracked_weights,
+            t_hat_over_t: out.t_hat_over_t,
+            compute_ns: decided.sent_ns.saturating_sub(decided.started_ns),
+            deferred_ns,
+            rejected_inputs: self.rejected,
+            flags: decided.flags,
+            _pad: 0,
+        };
+        let checkpoint =
+            if !self.checkpoint.is_empty() && tick.is_multiple_of(self.checkpoint_every) {
+                self.controller.write_checkpoint(&mut self.checkpoint);
+                let header = samples::CheckpointHeader {
+                    tick,
+                    stamp_ns: clock.now_ns(),
+                    v: out.command.v,
+                    w: out.command.w,
+                };
+                Some((header, self.checkpoint.as_slice()))
+            } else {
+                None
+            };
+        Some(Finished { status, checkpoint })
+    }
+}
+
+/// The `Echo` report: no estimator, so no figures of one.
+fn echo_output(Decision { e, command, flags }: Decision) -> ControlOutput {
+    ControlOutput {
+        e,
+        command,
+        p_mean_diag: f64::NAN,
+        weight_min: f64::NAN,
+        weight_max: f64::NAN,
+        tracked_weights: [f64::NAN; 3],
+        t_hat_over_t: [f64::NAN; 2],
+        flags,
+    }
+}

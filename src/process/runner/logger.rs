@@ -1,0 +1,134 @@
+//! The logger's runner: hands every sample of the run to the [`Recorder`].
+//!
+//! In real time it wakes on its own, every [`DRAIN_EVERY_TICKS`] ticks at the middle of a tick,
+//! and drains every topic: no sample of the loop wakes it, so it never competes with the loop's
+//! critical instant. In lockstep it is woken by each status, and the plant keeps within its
+//! progress.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::process::bus::{self, Publisher, Subscriber};
+use crate::process::cli::{Failure, ProcessSetup};
+use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
+use crate::process::runner::Timing;
+use crate::run::recorder::Recorder;
+use crate::wire::samples;
+
+/// Real time: the logger drains its topics every this many ticks (100 ms at T = 10 ms; the
+/// subscriber buffers hold 10 s).
+const DRAIN_EVERY_TICKS: u64 = 10;
+
+/// After the plant's final word, how long to wait for the last samples.
+const DRAIN_GRACE: Duration = Duration::from_secs(2);
+
+/// What the logger's command line chooses besides the common flags.
+#[derive(Debug, Clone, Copy)]
+pub struct LoggerOptions {
+    pub timing: Timing,
+    /// Continue the run folder of a logger that died (the supervisor's restart).
+    pub resume: bool,
+}
+
+/// Records the run into `out` (its `setup.scenario` is the one the plant runs) until the plant's
+/// last tick is written or a stop is requested; returns the folder.
+pub fn run(
+    setup: &ProcessSetup,
+    out: &Path,
+    options: LoggerOptions,
+    stop: &AtomicBool,
+) -> Result<PathBuf, Failure> {
+    let lockstep = options.timing == Timing::Lockstep;
+    let node = bus::node(&setup.run, "logger")?;
+    let poses = Subscriber::open_polled(&node, &bus::POSE)?;
+    let references = Subscriber::open_polled(&node, &bus::REFERENCE)?;
+    let commands = Subscriber::open_polled(&node, &bus::COMMAND)?;
+    let applied = Subscriber::open_polled(&node, &bus::APPLIED)?;
+    // Only a lockstep logger is woken, by the status and the run state.
+    let (statuses, states) = if lockstep {
+        (
+            Subscriber::open(&node, &bus::STATUS)?,
+            Subscriber::open(&node, &bus::RUN_STATE)?,
+        )
+    } else {
+        (
+            Subscriber::open_polled(&node, &bus::STATUS)?,
+            Subscriber::open_polled(&node, &bus::RUN_STATE)?,
+        )
+    };
+    let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
+    let waitset = bus::waitset()?;
+    let _guards = if lockstep {
+        Some((statuses.attach_to(&waitset)?, states.attach_to(&waitset)?))
+    } else {
+        None
+    };
+    let mut recorder =
+        Recorder::create(out, &setup.scenario, setup.seed, lockstep, options.resume)?;
+    if !options.resume {
+        bus::write_tool_config(&setup.run, out)?;
+    }
+    setup.announce_ready("logger");
+
+    let period_ns = (setup.scenario.timing.period_s * 1e9).round() as u64;
+    let mut drain_at = monotonic_ns();
+    let mut end_seen_at: Option<Instant> = None;
+    let interrupted_by_signal = loop {
+        if stop.load(Ordering::SeqCst) {
+            break true;
+        }
+        if lockstep {
+            bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
+            statuses.drain_events()?;
+            states.drain_events()?;
+        } else {
+            sleep_until_ns(drain_at.min(monotonic_ns() + 100_000_000));
+            if monotonic_ns() < drain_at {
+                continue;
+            }
+        }
+        let last_pose = recorder.newest_pose();
+        while let Some(pose) = poses.receive()? {
+            recorder.pose(pose)?;
+        }
+        while let Some(reference) = references.receive()? {
+            recorder.reference(reference)?;
+        }
+        while let Some(status) = statuses.receive()? {
+            recorder.status(status)?;
+        }
+        while let Some(command) = commands.receive()? {
+            recorder.command(command)?;
+        }
+        while let Some(sample) = applied.receive()? {
+            recorder.applied(sample)?;
+        }
+        while let Some(state) = states.receive()? {
+            recorder.run_state(state)?;
+        }
+        if recorder.run_ended() {
+            end_seen_at.get_or_insert_with(Instant::now);
+        }
+        // What is written is safe from a kill, and a lockstep plant may go on.
+        recorder.write_ready()?;
+        let newest_pose = recorder.newest_pose();
+        if let Some(pose) = newest_pose.filter(|_| newest_pose != last_pose) {
+            progress.send(samples::LoggerProgress {
+                tick: pose.tick,
+                stamp_ns: monotonic_ns(),
+            })?;
+        }
+        // Real time: next at the middle of a tick, DRAIN_EVERY_TICKS from now.
+        let anchor = newest_pose.map_or(monotonic_ns(), |p| p.stamp_ns);
+        let not_before =
+            monotonic_ns() + (DRAIN_EVERY_TICKS * period_ns).saturating_sub(period_ns / 2);
+        drain_at = next_mid_phase_ns(anchor, period_ns, not_before);
+        if end_seen_at
+            .is_some_and(|seen| recorder.all_rows_written() || seen.elapsed() > DRAIN_GRACE)
+        {
+            break false;
+        }
+    };
+    Ok(recorder.finish(interrupted_by_signal)?)
+}

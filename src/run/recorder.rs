@@ -1,0 +1,249 @@
+//! The logger's node: takes in every sample of a run, whatever order they come in, and writes
+//! the run folder (trace.csv, weights.csv, run.mcap, then summary.json and figure.png), the same
+//! contract as `sim`, plus what only a process-set run has (deadline misses, latency, jitter,
+//! missing ticks). No clock and no transport: the logger's runner hands it the samples.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::config::Scenario;
+use crate::run::figure;
+use crate::run::mcap_log::{McapLog, Stamps};
+use crate::run::record::{AssembledTick, FigureRows, TickAssembler};
+use crate::run::run_folder;
+use crate::run::stats::DurationHistogram;
+use crate::run::summary::{ProcessSetSummary, SummaryBuilder};
+use crate::run::trace::TraceWriter;
+use crate::wire::samples::{self, RUN_RUNNING, run_state_name};
+
+/// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
+const FIGURE_ROWS: usize = 5000;
+
+/// A run folder being written and everything the logger accumulates for its summary.
+pub struct Recorder {
+    out: PathBuf,
+    scenario: Scenario,
+    seed: u64,
+    lockstep: bool,
+    resumed: bool,
+    trace: TraceWriter<BufWriter<File>>,
+    weights: BufWriter<File>,
+    mcap: McapLog,
+    summary: SummaryBuilder,
+    figure: FigureRows,
+    assembler: TickAssembler,
+    period_ns: i64,
+    latency: DurationHistogram,
+    period_deviation: DurationHistogram,
+    compute: DurationHistogram,
+    last_pose_stamp: Option<u64>,
+    newest_pose: Option<samples::Pose>,
+    received: BTreeMap<&'static str, u64>,
+    final_state: Option<samples::RunState>,
+    deadline_misses: u64,
+}
+
+impl Recorder {
+    /// Creates the run folder `out` (or, `resume`, continues the folder of a logger that died:
+    /// its rows so far feed the summary and the figure, its samples go to the next run.N.mcap).
+    pub fn create(
+        out: &Path,
+        scenario: &Scenario,
+        seed: u64,
+        lockstep: bool,
+        resume: bool,
+    ) -> io::Result<Self> {
+        run_folder::create(out)?;
+        let (trace, weights, earlier) = if resume {
+            let resumed = run_folder::resume_run(out)?;
+            let earlier = resumed.rows.into_iter().zip(resumed.tracked_weights);
+            (resumed.trace, resumed.weights, earlier.collect())
+        } else {
+            run_folder::write_scenario(out, scenario, seed)?;
+            (
+                run_folder::trace_writer(out)?,
+                run_folder::weights_writer(out)?,
+                Vec::new(),
+            )
+        };
+        let mut summary = SummaryBuilder::new(scenario, seed);
+        let mut figure = FigureRows::new(FIGURE_ROWS);
+        let mut next_tick = 0;
+        for (row, tracked) in &earlier {
+            // The weight extremes of the rows before the restart are not in the folder.
+            summary.push(row, None);
+            figure.push(row, *tracked);
+            next_tick = row.tick + 1;
+        }
+        let period_s = scenario.timing.period_s;
+        Ok(Recorder {
+            out: out.to_path_buf(),
+            scenario: scenario.clone(),
+            seed,
+            lockstep,
+            resumed: resume,
+            trace,
+            weights,
+            mcap: McapLog::create(
+                &run_folder::mcap_path(out, resume),
+                scenario,
+                seed,
+                Stamps::Monotonic,
+            )?,
+            summary,
+            figure,
+            assembler: TickAssembler::starting_at(period_s, next_tick),
+            period_ns: (period_s * 1e9).round() as i64,
+            latency: DurationHistogram::default(),
+            period_deviation: DurationHistogram::default(),
+            compute: DurationHistogram::default(),
+            last_pose_stamp: None,
+            newest_pose: None,
+            received: BTreeMap::new(),
+            final_state: None,
+            deadline_misses: 0,
+        })
+    }
+
+    fn count(&mut self, topic: &'static str) {
+        *self.received.entry(topic).or_insert(0) += 1;
+    }
+
+    pub fn pose(&mut self, pose: samples::Pose) -> io::Result<()> {
+        self.count("pose");
+        self.mcap.write(&pose)?;
+        self.newest_pose = Some(pose);
+        if pose.command_latency_ns > 0 {
+            self.latency.record_ns(pose.command_latency_ns);
+        }
+        self.deadline_misses = self.deadline_misses.max(pose.deadline_misses);
+        self.assembler.push_pose(pose);
+        Ok(())
+    }
+
+    pub fn reference(&mut self, reference: samples::Reference) -> io::Result<()> {
+        self.count("reference");
+        self.mcap.write(&reference)?;
+        self.assembler.push_reference(reference);
+        Ok(())
+    }
+
+    pub fn status(&mut self, status: samples::Status) -> io::Result<()> {
+        self.count("status");
+        self.mcap.write(&status)?;
+        self.assembler.push_status(status);
+        Ok(())
+    }
+
+    pub fn command(&mut self, command: samples::Command) -> io::Result<()> {
+        self.count("command");
+        self.mcap.write(&command)
+    }
+
+    pub fn applied(&mut self, applied: samples::Applied) -> io::Result<()> {
+        self.count("applied");
+        self.mcap.write(&applied)?;
+        self.assembler.push_applied(applied);
+        Ok(())
+    }
+
+    pub fn run_state(&mut self, state: samples::RunState) -> io::Result<()> {
+        self.count("run_state");
+        self.mcap.write(&state)?;
+        self.deadline_misses = self.deadline_misses.max(state.deadline_misses);
+        if state.state != RUN_RUNNING {
+            self.final_state = Some(state);
+        }
+        Ok(())
+    }
+
+    /// Writes the rows that are complete and flushes them: what is written is safe from a kill.
+    pub fn write_ready(&mut self) -> io::Result<()> {
+        while let Some(tick) = self.assembler.pop_ready() {
+            self.record(&tick)?;
+        }
+        self.trace.flush()?;
+        self.weights.flush()
+    }
+
+    /// The newest pose taken in (the logger's progress).
+    pub fn newest_pose(&self) -> Option<samples::Pose> {
+        self.newest_pose
+    }
+
+    /// The plant has announced the end of the run.
+    pub fn run_ended(&self) -> bool {
+        self.final_state.is_some()
+    }
+
+    /// Every row up to the plant's last tick is written.
+    pub fn all_rows_written(&self) -> bool {
+        self.final_state
+            .is_some_and(|state| self.assembler.next_tick() > state.last_tick)
+    }
+
+    fn record(&mut self, tick: &AssembledTick) -> io::Result<()> {
+        self.trace.write(&tick.row)?;
+        let tracked_weights = tick.status.map_or([f64::NAN; 3], |s| s.tracked_weights);
+        run_folder::write_weights_row(&mut self.weights, tick.row.tick, &tracked_weights)?;
+        self.summary
+            .push(&tick.row, tick.status.map(|s| (s.weight_min, s.weight_max)));
+        if let Some(status) = &tick.status {
+            self.summary.push_t_hat(status.t_hat_over_t);
+            self.compute.record_ns(status.compute_ns);
+        }
+        if let (Some(previous), false) = (self.last_pose_stamp, self.lockstep) {
+            let deviation =
+                (tick.pose.stamp_ns as i64 - previous as i64 - self.period_ns).unsigned_abs();
+            self.period_deviation.record_ns(deviation);
+        }
+        self.last_pose_stamp = Some(tick.pose.stamp_ns);
+        self.figure.push(&tick.row, tracked_weights);
+        Ok(())
+    }
+
+    /// Writes the last rows (a status that has not come by now never will), summary.json,
+    /// the end of run.mcap and figure.png; returns the folder.
+    pub fn finish(mut self, interrupted_by_signal: bool) -> io::Result<PathBuf> {
+        let last_tick = self.final_state.map(|s| s.last_tick);
+        for tick in self.assembler.finish(last_tick) {
+            self.record(&tick)?;
+        }
+        self.trace.flush()?;
+        self.weights.flush()?;
+        let run_state = self
+            .final_state
+            .map_or("unknown", |s| run_state_name(s.state));
+        let result = ProcessSetSummary {
+            run: self.summary.finish(),
+            mode: if self.lockstep {
+                "lockstep"
+            } else {
+                "realtime"
+            },
+            run_state,
+            interrupted: interrupted_by_signal || run_state == "interrupted",
+            deadline_misses: self.deadline_misses,
+            latency_us: self.latency.percentiles_us(),
+            tick_period_deviation_us: self.period_deviation.percentiles_us(),
+            controller_compute_us: self.compute.percentiles_us(),
+            missing_ticks: self.assembler.missing_ticks(),
+            missing_tick_ranges: self.assembler.missing_ranges().to_vec(),
+            logger_resumes: u64::from(self.resumed),
+            samples_received: self.received,
+        };
+        run_folder::write_summary(&self.out, &result)?;
+        self.mcap.finish()?;
+        let (rows, tracked_weights) = self.figure.into_parts();
+        figure::write_figure(
+            &self.out.join(run_folder::FIGURE_FILE),
+            &self.scenario,
+            self.seed,
+            &rows,
+            &tracked_weights,
+        )?;
+        Ok(self.out)
+    }
+}
