@@ -266,3 +266,190 @@ fn echo_output(Decision { e, command, flags }: Decision) -> ControlOutput {
         flags,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::node::plant::{Arrival, PlantNode};
+    use crate::node::reference::ReferenceNode;
+
+    const NOW: u64 = 1_000_000;
+
+    /// A plant and a reference that feed a controller node the samples a run gives it.
+    struct Loop {
+        plant: PlantNode,
+        reference: ReferenceNode,
+    }
+
+    impl Loop {
+        fn new(scenario: &Scenario) -> Self {
+            Loop {
+                plant: PlantNode::new(scenario, 1, 1000),
+                reference: ReferenceNode::new(scenario),
+            }
+        }
+
+        /// Offers tick k's inputs, takes the command and its status; the plant applies it
+        /// (`applied` says what the plant reports it applied).
+        fn tick(
+            &mut self,
+            node: &mut ControllerNode,
+            applied_override: Option<Command>,
+        ) -> (samples::Command, samples::Status) {
+            node.offer_reference(self.reference.next(NOW), NOW);
+            node.offer_pose(self.plant.pose(NOW), NOW);
+            let clock = || NOW;
+            let command = node.process(&clock).expect("paired");
+            let status = node.postprocess(&clock).expect("decided").status;
+            let mut sent = command;
+            if let Some(other) = applied_override {
+                (sent.v, sent.w) = (other.v, other.w);
+            }
+            let arrival = Arrival {
+                command: sent,
+                round_trip_ns: 1,
+            };
+            node.offer_applied(self.plant.apply(Some(&arrival), NOW).sample);
+            (command, status)
+        }
+    }
+
+    #[test]
+    fn a_tick_is_answered_once_both_its_pose_and_reference_are_in() {
+        let scenario = crate::node::paper_scenario();
+        let (mut plant, mut reference) = (
+            PlantNode::new(&scenario, 1, 10),
+            ReferenceNode::new(&scenario),
+        );
+        let mut node = ControllerNode::new(&scenario, 1, Mode::Control);
+        let clock = || NOW;
+        node.offer_pose(plant.pose(NOW), NOW);
+        assert!(node.process(&clock).is_none(), "no reference yet");
+        assert!(node.postprocess(&clock).is_none(), "nothing decided");
+        node.offer_reference(reference.next(NOW), NOW);
+        let command = node.process(&clock).expect("paired");
+        assert_eq!((command.tick, command.stamp_ns), (0, NOW));
+        assert!(node.process(&clock).is_none(), "answered once");
+        let status = node.postprocess(&clock).unwrap().status;
+        assert_eq!(
+            (status.tick, status.pose_stamp_ns, status.v),
+            (0, NOW, command.v)
+        );
+        assert_eq!(status.rejected_inputs, 0);
+    }
+
+    #[test]
+    fn stale_unstamped_and_non_finite_inputs_are_counted_and_the_last_command_held() {
+        let scenario = crate::node::paper_scenario();
+        let mut run = Loop::new(&scenario);
+        let mut node = ControllerNode::new(&scenario, 1, Mode::Control);
+        let (first, _) = run.tick(&mut node, None);
+        // Pose 0 again (stale), and a pose never stamped: both rejected, nothing answered.
+        node.offer_pose(
+            samples::Pose {
+                tick: 0,
+                stamp_ns: NOW,
+                ..Default::default()
+            },
+            NOW,
+        );
+        node.offer_pose(
+            samples::Pose {
+                tick: 1,
+                stamp_ns: 0,
+                ..Default::default()
+            },
+            NOW,
+        );
+        assert!(node.process(&|| NOW).is_none());
+        // A non-finite pose of tick 1: answered, flagged, the last command held.
+        node.offer_reference(run.reference.next(NOW), NOW);
+        let mut pose = run.plant.pose(NOW);
+        pose.x = f64::NAN;
+        node.offer_pose(pose, NOW);
+        let held = node.process(&|| NOW).unwrap();
+        assert_eq!((held.v, held.w), (first.v, first.w));
+        assert_ne!(held.flags & flags::INPUT_REJECTED, 0);
+        assert_eq!(node.postprocess(&|| NOW).unwrap().status.rejected_inputs, 3);
+    }
+
+    #[test]
+    fn the_estimator_learns_only_from_ticks_whose_command_the_plant_applied() {
+        let scenario = crate::node::paper_scenario();
+        let (mut applied_run, mut held_run) = (Loop::new(&scenario), Loop::new(&scenario));
+        let mut learning = ControllerNode::new(&scenario, 1, Mode::Control);
+        let mut refused = ControllerNode::new(&scenario, 1, Mode::Control);
+        let (_, initial) = held_run.tick(&mut refused, Some(Command { v: 0.0, w: 0.0 }));
+        applied_run.tick(&mut learning, None);
+        let (_, learnt) = applied_run.tick(&mut learning, None);
+        let (_, not_learnt) = held_run.tick(&mut refused, Some(Command { v: 0.0, w: 0.0 }));
+        assert_eq!(not_learnt.tracked_weights, initial.tracked_weights);
+        assert_ne!(learnt.tracked_weights, initial.tracked_weights);
+    }
+
+    #[test]
+    fn a_restored_node_continues_from_the_checkpoints_weights_after_its_tick() {
+        let scenario = crate::node::paper_scenario();
+        let every = scenario.supervision.checkpoint_every_ticks;
+        let mut run = Loop::new(&scenario);
+        let mut original = ControllerNode::new(&scenario, 1, Mode::Control);
+        for _ in 0..every {
+            run.tick(&mut original, None);
+        }
+        // Tick `every`: its status and the checkpoint it is due to take.
+        original.offer_reference(run.reference.next(NOW), NOW);
+        original.offer_pose(run.plant.pose(NOW), NOW);
+        let command = original.process(&|| NOW).unwrap();
+        let finished = original.postprocess(&|| NOW).unwrap();
+        let at_checkpoint = finished.status;
+        let (header, state) = finished.checkpoint.expect("due at checkpoint_every_ticks");
+        let state = state.to_vec();
+        assert_eq!(header.tick, every);
+        assert_eq!((header.v, header.w), (at_checkpoint.v, at_checkpoint.w));
+
+        let mut restarted = ControllerNode::new(&scenario, 1, Mode::Control);
+        restarted.restore(&header, &state).unwrap();
+        // The checkpoint's own tick is answered already.
+        restarted.offer_pose(run.plant.pose(NOW), NOW);
+        assert!(restarted.process(&|| NOW).is_none());
+        // The next tick is computed from the restored weights and learns nothing.
+        let arrival = Arrival {
+            command,
+            round_trip_ns: 1,
+        };
+        restarted.offer_applied(run.plant.apply(Some(&arrival), NOW).sample);
+        restarted.offer_reference(run.reference.next(NOW), NOW);
+        restarted.offer_pose(run.plant.pose(NOW), NOW);
+        restarted
+            .process(&|| NOW)
+            .expect("the tick after the checkpoint");
+        let status = restarted.postprocess(&|| NOW).unwrap().status;
+        assert_eq!(status.tick, every + 1);
+        assert_eq!(status.tracked_weights, at_checkpoint.tracked_weights);
+
+        let fresh = ControllerNode::new(&scenario, 1, Mode::Control)
+            .restore(&header, &state[1..])
+            .unwrap_err();
+        assert_eq!(
+            fresh.tick, every,
+            "a checkpoint of the wrong length is refused"
+        );
+    }
+
+    #[test]
+    fn echo_answers_with_the_reference_velocities_and_takes_no_checkpoints() {
+        let scenario = crate::node::paper_scenario();
+        let mut node = ControllerNode::new(&scenario, 1, Mode::Echo);
+        assert_eq!(node.checkpoint_len(), 0);
+        let mut reference = ReferenceNode::new(&scenario);
+        let sample = reference.next(NOW);
+        node.offer_reference(sample, NOW);
+        node.offer_pose(PlantNode::new(&scenario, 1, 10).pose(NOW), NOW);
+        let command = node.process(&|| NOW).unwrap();
+        assert_eq!((command.v, command.w), (sample.v, sample.w));
+        let finished = node.postprocess(&|| NOW).unwrap();
+        assert!(finished.checkpoint.is_none());
+        assert!(finished.status.p_mean_diag.is_nan());
+        assert_eq!(finished.status.deferred_ns, 0);
+    }
+}
