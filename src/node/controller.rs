@@ -317,7 +317,7 @@ mod tests {
     #[test]
     fn a_tick_is_answered_once_both_its_pose_and_reference_are_in() {
         let scenario = crate::node::paper_scenario();
-        let (mut plant, mut reference) = (
+        let (plant, mut reference) = (
             PlantNode::new(&scenario, 1, 10),
             ReferenceNode::new(&scenario),
         );
