@@ -18,6 +18,7 @@ pub mod cargo_run;
 pub mod cli;
 pub mod clock;
 pub mod floor;
+pub mod latency;
 pub mod launch;
 pub mod machine;
 pub mod monitor_source;
