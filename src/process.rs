@@ -28,6 +28,7 @@ pub mod realtime;
 #[cfg(feature = "remote")]
 pub mod remote;
 pub mod runner;
+pub mod sim_program;
 pub mod spin;
 pub mod supervision;
 pub mod tune;

@@ -1,0 +1,209 @@
+//! The `sim` program: the paper's closed loop in one process ([`crate::run::sim`]). One run,
+//! or a Monte-Carlo study over seeds and a grid of scenario fields (`--set`), compact, resumable
+//! and in shards (`sim merge`).
+
+use std::path::{Path, PathBuf};
+
+use crate::config::Scenario;
+use crate::process::cli::{Failure, load_scenario};
+use crate::run::run_folder;
+use crate::run::sim;
+use crate::run::summary::Summary;
+use crate::run::sweep::folder::{self, SweepError};
+use crate::run::sweep::plan::{self, Axis, Keep, Plan, Shard};
+use crate::say;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// Runs a scenario in one process and writes its run folder (trace.csv, summary.json,
+/// scenario.toml, weights.csv, figure.png, run.mcap); or a Monte-Carlo study over seeds and a
+/// grid of scenario fields, compact (sweep.csv, sweep.png, a few run folders), resumable and
+/// in shards (`sim merge` combines them).
+#[derive(clap::Parser, Debug)]
+#[command(
+    name = "sim",
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
+pub struct SimArgs {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Scenario file, e.g. configs/paper.toml.
+    #[arg(required = true)]
+    pub config: Option<PathBuf>,
+    /// Seed of every random draw (default: the scenario's `seed`).
+    #[arg(long, conflicts_with = "seeds")]
+    pub seed: Option<u64>,
+    /// Monte-Carlo sweep over an inclusive range of seeds, e.g. 0-19.
+    #[arg(long, value_parser = plan::parse_seed_range)]
+    pub seeds: Option<(u64, u64)>,
+    /// Sweep a scenario field over values, by its dotted path, e.g.
+    /// `plant.model_changes[0].period_scale=1.25,1.5,2` (repeatable: the cartesian grid).
+    #[arg(long = "set", value_name = "FIELD=V1,V2,...", requires = "seeds")]
+    pub set: Vec<String>,
+    /// Run folders a sweep writes: the first seeds (half) and the worst runs by post-change error.
+    #[arg(
+        long,
+        default_value_t = 4,
+        requires = "seeds",
+        conflicts_with = "keep_all"
+    )]
+    pub keep: u64,
+    /// Write every run's folder (about 1.9 MB each).
+    #[arg(long, requires = "seeds")]
+    pub keep_all: bool,
+    /// Run only share I of N of the study (0 <= I < N); `sim merge` combines the N folders.
+    #[arg(long, value_parser = Shard::parse, requires = "seeds")]
+    pub shard: Option<Shard>,
+    /// Continue the sweep in --out: run only what is missing.
+    #[arg(long, requires = "seeds")]
+    pub resume: bool,
+    /// Run folder (default: runs/<timestamp>-sim-<config>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum Command {
+    /// Combines the shard folders of one study into what one machine would have written.
+    Merge {
+        /// The shard folders (all N of them, in any order).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// The merged sweep folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn fmt3(v: Option<[f64; 3]>) -> String {
+    v.map_or("-".into(), |[a, b, c]| format!("[{a:.4}, {b:.4}, {c:.4}]"))
+}
+
+fn describe(s: &Summary) -> String {
+    let verdict = match s.diverged_at_s {
+        Some(t) => format!("DIVERGED at {t:.2} s"),
+        None if s.bounded => "bounded".to_string(),
+        None => "not bounded".to_string(),
+    };
+    let mut line = format!(
+        "{} seed {}: {verdict}; rms e before change {}, after {}",
+        s.controller,
+        s.seed,
+        fmt3(s.rms_e_before_change),
+        fmt3(s.rms_e_after_change)
+    );
+    if let (Some(lo), Some(hi), Some(p0), Some(p1)) = (
+        s.weights_min,
+        s.weights_max,
+        s.p_mean_diag_first,
+        s.p_mean_diag_last,
+    ) {
+        line += &format!("; weights in [{lo:.3}, {hi:.3}]; mean diag(P) {p0:.3} -> {p1:.4}");
+    }
+    line
+}
+
+fn config_stem(path: &Path) -> String {
+    path.file_stem()
+        .map_or("run".into(), |s| s.to_string_lossy().into_owned())
+}
+
+fn single(scenario: &Scenario, seed: u64, out: PathBuf) -> Result<(), Failure> {
+    let outcome = sim::run(scenario, seed);
+    run_folder::write_run(&out, scenario, &outcome)?;
+    say!("{}", describe(&outcome.summary));
+    say!("run folder: {}", out.display());
+    Ok(())
+}
+
+fn sweep_failure(e: SweepError) -> Failure {
+    match e {
+        SweepError::Refused(message) => Failure::bad_input(message),
+        SweepError::Io(e) => Failure::runtime(e.to_string()),
+    }
+}
+
+/// Runs done, with the time left, on stderr (drawn only when stderr is a terminal).
+fn progress_bar(runs: u64) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(runs), ProgressDrawTarget::stderr());
+    let style =
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar
+}
+
+fn threads() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+/// Finishes a sweep folder whose rows are all written and prints its table.
+fn finish(plan: &Plan, out: &Path) -> Result<(), Failure> {
+    let report = folder::finish(plan, out, threads()).map_err(sweep_failure)?;
+    say!("{}", report.table(plan).trim_end());
+    let kept: Vec<String> = folder::kept_runs(plan, &report)
+        .iter()
+        .map(|run| plan.folder_name(*run))
+        .collect();
+    let folders = match kept.len() {
+        0 => "no run folders".to_string(),
+        n @ 1..=8 => format!("{n} run folders: {}", kept.join(", ")),
+        n => format!("{n} run folders: {}, ...", kept[..8].join(", ")),
+    };
+    say!(
+        "sweep folder: {} (sweep.csv, {}, {folders})",
+        out.display(),
+        run_folder::SWEEP_FIGURE_FILE,
+    );
+    Ok(())
+}
+
+fn sweep(plan: &Plan, out: &Path, resume: bool) -> Result<(), Failure> {
+    let opened = folder::open(plan, out, resume).map_err(sweep_failure)?;
+    let progress = progress_bar(plan.share() - opened.done);
+    folder::run_share(plan, out, opened, threads(), || progress.inc(1)).map_err(sweep_failure)?;
+    progress.finish_and_clear();
+    finish(plan, out)
+}
+
+fn study(args: &SimArgs, config: &Path, seeds: (u64, u64)) -> Result<(), Failure> {
+    let scenario = load_scenario(config)?;
+    let axes = args
+        .set
+        .iter()
+        .map(|s| Axis::parse(s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(Failure::bad_input)?;
+    let keep = if args.keep_all {
+        Keep::All
+    } else {
+        Keep::Count(args.keep)
+    };
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
+    let plan = Plan::new(scenario, config, axes, seeds, shard, keep).map_err(Failure::bad_input)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| run_folder::default_run_dir(&format!("sweep-{}", config_stem(config))));
+    sweep(&plan, &out, args.resume)
+}
+
+/// The `sim` program: one run, a study, or the merge of a study's shards.
+pub fn run(args: SimArgs) -> Result<(), Failure> {
+    if let Some(Command::Merge { shards, out }) = &args.command {
+        let plan = folder::merge(shards, out).map_err(sweep_failure)?;
+        return finish(&plan, out);
+    }
+    let config = args.config.as_deref().expect("clap requires CONFIG");
+    if let Some(seeds) = args.seeds {
+        return study(&args, config, seeds);
+    }
+    let scenario = load_scenario(config)?;
+    let seed = args.seed.unwrap_or(scenario.seed);
+    let out = args.out.clone().unwrap_or_else(|| {
+        let stem = config_stem(config);
+        run_folder::default_run_dir(&format!("sim-{stem}-seed{seed}"))
+    });
+    single(&scenario, seed, out)
+}
