@@ -247,3 +247,115 @@ impl Recorder {
         Ok(self.out)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::paper::flags;
+    use crate::run::sim::{self, TickSamples};
+
+    fn short_scenario() -> Scenario {
+        let mut scenario = Scenario::from_toml(
+            include_str!("../../configs/paper.toml"),
+            Path::new("configs/paper.toml"),
+        )
+        .unwrap();
+        scenario.timing.duration_s = 3.0;
+        scenario
+    }
+
+    fn ticks_of(scenario: &Scenario, seed: u64) -> Vec<TickSamples> {
+        let mut ticks = Vec::new();
+        sim::drive(scenario, seed, |tick| ticks.push(*tick));
+        ticks
+    }
+
+    /// Hands the recorder the samples in batches of `batch` ticks, in the order a real-time
+    /// logger drains its topics (every pose of the batch first, the statuses after), writing
+    /// what is ready after each batch; `silent` ticks get no status.
+    fn record(
+        recorder: &mut Recorder,
+        ticks: &[TickSamples],
+        batch: usize,
+        silent: &[u64],
+    ) -> io::Result<()> {
+        for chunk in ticks.chunks(batch) {
+            for t in chunk {
+                recorder.pose(t.pose)?;
+            }
+            for t in chunk.iter().rev() {
+                recorder.reference(t.reference)?;
+                recorder.applied(t.applied)?;
+            }
+            for t in chunk.iter().filter(|t| !silent.contains(&t.pose.tick)) {
+                recorder.command(t.command)?;
+                recorder.status(t.status)?;
+            }
+            recorder.write_ready()?;
+        }
+        let last = ticks.last().expect("a tick").pose.tick;
+        recorder.run_state(samples::RunState {
+            stamp_ns: 1,
+            last_tick: last,
+            ticks_planned: last + 1,
+            deadline_misses: 0,
+            state: samples::RUN_FINISHED,
+            _pad: 0,
+        })?;
+        assert!(recorder.run_ended());
+        Ok(())
+    }
+
+    #[test]
+    fn the_samples_of_the_in_process_loop_make_sims_own_run_folder() {
+        let (scenario, seed) = (short_scenario(), 4);
+        let folder = tempfile::tempdir().unwrap();
+        let (logged, simulated) = (folder.path().join("logged"), folder.path().join("sim"));
+        let mut recorder = Recorder::create(&logged, &scenario, seed, true, false).unwrap();
+        record(&mut recorder, &ticks_of(&scenario, seed), 7, &[]).unwrap();
+        assert!(recorder.all_rows_written());
+        recorder.finish(false).unwrap();
+        run_folder::write_run(&simulated, &scenario, &sim::run(&scenario, seed)).unwrap();
+        for file in ["trace.csv", "weights.csv", "scenario.toml"] {
+            let read = |dir: &Path| std::fs::read(dir.join(file)).unwrap();
+            assert!(
+                read(&logged) == read(&simulated),
+                "{file} differs from sim's"
+            );
+        }
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(logged.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["run_state"], "finished");
+        assert_eq!(summary["missing_ticks"], 0);
+        assert_eq!(summary["samples_received"]["status"], 300);
+    }
+
+    #[test]
+    fn a_tick_the_controller_never_answered_keeps_its_row_flagged_silent() {
+        let (scenario, seed) = (short_scenario(), 4);
+        let folder = tempfile::tempdir().unwrap();
+        let out = folder.path().join("run");
+        let ticks = ticks_of(&scenario, seed);
+        let mut recorder = Recorder::create(&out, &scenario, seed, true, false).unwrap();
+        record(&mut recorder, &ticks, 10, &[40, 41]).unwrap();
+        recorder.finish(false).unwrap();
+        let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+        let trace: Vec<_> = text
+            .lines()
+            .skip(1)
+            .map(|line| crate::run::trace::parse_row(line).unwrap())
+            .collect();
+        assert_eq!(
+            trace.len(),
+            ticks.len(),
+            "every tick the plant ran has its row"
+        );
+        for row in &trace[40..42] {
+            assert_ne!(row.flags & flags::CONTROLLER_SILENT, 0);
+            assert!(row.p_mean_diag.is_nan());
+            // The command column is what the plant applied, the controller's or not.
+            assert_eq!(row.command.v, ticks[row.tick as usize].applied.v);
+        }
+        assert_eq!(trace[42].flags & flags::CONTROLLER_SILENT, 0);
+    }
+}

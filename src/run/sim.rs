@@ -10,6 +10,7 @@ use crate::node::reference::ReferenceNode;
 use crate::run::record::row_of;
 use crate::run::summary::{Summary, SummaryBuilder};
 use crate::run::trace::TraceRow;
+use crate::wire::samples;
 
 /// A finished in-process run.
 #[derive(Debug, Clone)]
@@ -41,24 +42,26 @@ pub fn summarize(scenario: &Scenario, seed: u64) -> Summary {
     run_with(scenario, seed, |_, _| {})
 }
 
+/// The samples of one tick in one process, as the process set sends them.
+#[derive(Debug, Clone, Copy)]
+pub struct TickSamples {
+    pub pose: samples::Pose,
+    pub reference: samples::Reference,
+    pub command: samples::Command,
+    pub status: samples::Status,
+    pub applied: samples::Applied,
+}
+
 /// The loop: at each tick k the controller sees pose q_k and reference sample k, commands u_k,
-/// and the plant applies u_k over [k, k+1). Stops early on divergence. Each row goes to
-/// `record` with the three tracked weights after its update.
-fn run_with(
-    scenario: &Scenario,
-    seed: u64,
-    mut record: impl FnMut(&TraceRow, &[f64; 3]),
-) -> Summary {
-    let period = scenario.timing.period_s;
-    let period_ns = (period * 1e9).round() as u64;
+/// and the plant applies u_k over [k, k+1). Stops early on divergence. Each tick's samples go
+/// to `each`, stamped with the simulated time: tick k at (k + 1) T (a stamp is never 0).
+pub fn drive(scenario: &Scenario, seed: u64, mut each: impl FnMut(&TickSamples)) {
+    let period_ns = (scenario.timing.period_s * 1e9).round() as u64;
     let mut plant = PlantNode::new(scenario, seed, scenario.ticks());
     let mut reference = ReferenceNode::new(scenario);
     let mut controller = ControllerNode::new(scenario, seed, Mode::Control);
-    let mut summary = SummaryBuilder::new(scenario, seed);
     while plant.tick() < plant.ticks_planned() {
-        let tick = plant.tick();
-        // The simulated time: tick k starts at (k + 1) T (a stamp is never 0).
-        let now_ns = (tick + 1) * period_ns;
+        let now_ns = (plant.tick() + 1) * period_ns;
         let clock = || now_ns;
         let pose = plant.pose(now_ns);
         let sample = reference.next(now_ns);
@@ -80,20 +83,40 @@ fn run_with(
         );
         // What the plant applied over [k, k+1): the controller learns from it at k+1.
         controller.offer_applied(applied.sample);
-        let row = row_of(
-            tick,
-            tick as f64 * period,
-            &pose,
-            &sample,
-            &applied.sample,
-            Some(&status),
-        );
-        summary.push(&row, Some((status.weight_min, status.weight_max)));
-        summary.push_t_hat(status.t_hat_over_t);
-        record(&row, &status.tracked_weights);
+        each(&TickSamples {
+            pose,
+            reference: sample,
+            command,
+            status,
+            applied: applied.sample,
+        });
         if applied.diverged {
             break;
         }
     }
+}
+
+/// [`drive`], each tick's row (the logger's [`row_of`]) to `record` with the three tracked
+/// weights after its update.
+fn run_with(
+    scenario: &Scenario,
+    seed: u64,
+    mut record: impl FnMut(&TraceRow, &[f64; 3]),
+) -> Summary {
+    let period = scenario.timing.period_s;
+    let mut summary = SummaryBuilder::new(scenario, seed);
+    drive(scenario, seed, |tick| {
+        let row = row_of(
+            tick.pose.tick,
+            tick.pose.tick as f64 * period,
+            &tick.pose,
+            &tick.reference,
+            &tick.applied,
+            Some(&tick.status),
+        );
+        summary.push(&row, Some((tick.status.weight_min, tick.status.weight_max)));
+        summary.push_t_hat(tick.status.t_hat_over_t);
+        record(&row, &tick.status.tracked_weights);
+    });
     summary.finish()
 }
