@@ -1,137 +1,114 @@
-//! docs/protocol.md is the published contract of the controller slot: its payload tables must be
-//! the layouts of src/wire/samples.rs, field by field, so that the page cannot drift from the code.
+//! docs/protocol.md is the published contract of the controller slot, and
+//! examples/python/neuroadaptive_wire.py its Python mirror: both must be the samples' schemas
+//! (src/wire/samples.rs), field by field, so that neither can drift from the code.
 
 mod common;
 
-use std::mem::{offset_of, size_of, size_of_val};
+use std::process::Command;
 
 use common::protocol::{DocumentedPayload, documented_payloads};
-use iceoryx2::prelude::ZeroCopySend;
-use neuroadaptive::wire::samples::{
-    Applied, CheckpointHeader, Command, LoggerProgress, Pose, Reference, RunState, Status,
-};
+use common::{repo_file, run, text};
+use neuroadaptive::process::remote::keys::RemoteTopic;
+use neuroadaptive::wire::samples::SCHEMAS;
+use neuroadaptive::wire::schema::Schema;
 
-/// (offset, name, type, size) of a field of a Rust payload.
-type Field = (usize, &'static str, &'static str, usize);
-
-/// The fields of `$ty` as (offset_of!, name, type, size); the type names are those of the page.
-macro_rules! layout {
-    ($ty:ident { $($field:ident : $doc_ty:literal),* $(,)? }) => {{
-        let value = $ty::default();
-        let fields: Vec<Field> = vec![
-            $((offset_of!($ty, $field), stringify!($field), $doc_ty, size_of_val(&value.$field))),*
-        ];
-        // SAFETY: type_name only returns the name given to the derive.
-        (unsafe { <$ty as ZeroCopySend>::type_name() }, size_of::<$ty>(), fields)
-    }};
-}
-
-fn rust_payloads() -> Vec<(&'static str, usize, Vec<Field>)> {
-    vec![
-        layout!(Pose {
-            tick: "u64",
-            stamp_ns: "u64",
-            x: "f64",
-            y: "f64",
-            theta: "f64",
-            command_latency_ns: "u64",
-            deadline_misses: "u64",
-            flags: "u32",
-            _pad: "u32"
-        }),
-        layout!(Reference {
-            tick: "u64",
-            stamp_ns: "u64",
-            x: "f64",
-            y: "f64",
-            theta: "f64",
-            v: "f64",
-            w: "f64"
-        }),
-        layout!(Command {
-            tick: "u64",
-            stamp_ns: "u64",
-            v: "f64",
-            w: "f64",
-            flags: "u32",
-            _pad: "u32"
-        }),
-        layout!(Status {
-            tick: "u64",
-            stamp_ns: "u64",
-            pose_stamp_ns: "u64",
-            e: "[f64; 3]",
-            v: "f64",
-            w: "f64",
-            p_mean_diag: "f64",
-            weight_min: "f64",
-            weight_max: "f64",
-            tracked_weights: "[f64; 3]",
-            compute_ns: "u64",
-            deferred_ns: "u64",
-            rejected_inputs: "u64",
-            flags: "u32",
-            _pad: "u32",
-            t_hat_over_t: "[f64; 2]"
-        }),
-        layout!(Applied {
-            tick: "u64",
-            stamp_ns: "u64",
-            v: "f64",
-            w: "f64",
-            flags: "u32",
-            _pad: "u32"
-        }),
-        layout!(RunState {
-            stamp_ns: "u64",
-            last_tick: "u64",
-            ticks_planned: "u64",
-            deadline_misses: "u64",
-            state: "u32",
-            _pad: "u32"
-        }),
-        layout!(CheckpointHeader {
-            tick: "u64",
-            stamp_ns: "u64",
-            v: "f64",
-            w: "f64"
-        }),
-        layout!(LoggerProgress {
-            tick: "u64",
-            stamp_ns: "u64"
-        }),
-    ]
+/// (offset, name, type) of every field of a schema, as the page writes them.
+fn fields(schema: &Schema) -> Vec<(usize, String, String)> {
+    schema
+        .fields
+        .iter()
+        .map(|f| (f.offset, f.name.to_string(), f.ty.to_string()))
+        .collect()
 }
 
 #[test]
 fn the_documented_payloads_are_the_rust_layouts() {
     let documented = documented_payloads();
-    let rust = rust_payloads();
     assert_eq!(
         documented
             .iter()
             .map(|p| p.type_name.as_str())
             .collect::<Vec<_>>(),
-        rust.iter().map(|(name, _, _)| *name).collect::<Vec<_>>(),
+        SCHEMAS.iter().map(|s| s.type_name).collect::<Vec<_>>(),
         "docs/protocol.md documents every payload, in this order"
     );
-    for (doc, (type_name, size, fields)) in documented.iter().zip(&rust) {
-        assert_eq!(doc.size, *size, "{type_name}: size");
-        let expected: Vec<(usize, String, String)> = fields
+    for (doc, schema) in documented.iter().zip(SCHEMAS) {
+        assert_eq!(doc.size, schema.size, "{}: size", schema.type_name);
+        assert_eq!(
+            doc.fields,
+            fields(schema),
+            "{}: the offset table",
+            schema.type_name
+        );
+    }
+}
+
+#[test]
+fn the_documented_zenoh_keys_are_the_remote_topics() {
+    let page = std::fs::read_to_string(repo_file("docs/protocol.md")).unwrap();
+    let documented: Vec<Vec<&str>> = page
+        .lines()
+        .filter_map(|line| line.strip_prefix("| `neuroadaptive/<run>/"))
+        .map(|row| {
+            row.split(" | ")
+                .map(|cell| cell.trim_matches('`'))
+                .collect()
+        })
+        .collect();
+    let remote: Vec<Vec<String>> = RemoteTopic::ALL
+        .iter()
+        .map(|t| {
+            vec![
+                t.suffix().to_string(),
+                t.type_name().to_string(),
+                t.size().to_string(),
+            ]
+        })
+        .collect();
+    assert_eq!(
+        documented.iter().map(|row| &row[..3]).collect::<Vec<_>>(),
+        remote.iter().map(|row| &row[..]).collect::<Vec<_>>(),
+        "docs/protocol.md, Reading a run over Zenoh: key, type name, bytes"
+    );
+}
+
+/// The structures of the Python mirror, by topic: service name, type name, size, fields.
+/// Loaded with a bare `python3`: the structures need only ctypes, so the iceoryx2 module the
+/// mirror imports (for its functions) is stubbed.
+fn python_payloads() -> serde_json::Value {
+    let script = "import json, sys, types\n\
+        sys.modules['iceoryx2'] = types.ModuleType('iceoryx2')\n\
+        import neuroadaptive_wire as w\n\
+        print(json.dumps({topic: dict(service=name, **w.layout(payload))\n\
+            for topic, (name, payload, _) in w.TOPICS.items()}))";
+    let out = run(Command::new("python3")
+        .current_dir(repo_file("examples/python"))
+        .args(["-c", script]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("the script prints JSON")
+}
+
+#[test]
+fn the_python_structures_are_the_rust_layouts() {
+    let python = python_payloads();
+    let topics = python.as_object().expect("topic -> payload");
+    assert_eq!(
+        topics.keys().collect::<Vec<_>>(),
+        ["pose", "reference", "command", "status", "run_state"],
+        "the topics the mirror opens"
+    );
+    for (topic, payload) in topics {
+        let schema = SCHEMAS
             .iter()
-            .map(|(offset, name, ty, _)| (*offset, name.to_string(), ty.to_string()))
-            .collect();
-        assert_eq!(doc.fields, expected, "{type_name}: the offset table");
-        // The listed fields tile the struct: no field of the struct is left out of the page.
-        let mut end = 0;
-        for (offset, name, _, field_size) in fields {
-            assert_eq!(
-                *offset, end,
-                "{type_name}.{name}: a gap or an unlisted field before it"
-            );
-            end = offset + field_size;
-        }
-        assert_eq!(end, *size, "{type_name}: fields after the last listed one");
+            .find(|s| s.topic == topic)
+            .unwrap_or_else(|| panic!("{topic}: no such sample in src/wire/samples.rs"));
+        let name = schema.type_name;
+        assert_eq!(payload["service"], schema.service, "{name}: service name");
+        assert_eq!(payload["type_name"], name, "{topic}: type name");
+        assert_eq!(payload["size"], schema.size, "{name}: size");
+        let python_fields: Vec<(usize, String, String)> =
+            serde_json::from_value(payload["fields"].clone()).expect("[offset, name, type] rows");
+        assert_eq!(python_fields, fields(schema), "{name}: fields");
     }
 }
 

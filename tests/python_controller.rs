@@ -10,7 +10,6 @@ mod common;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::protocol::documented_payloads;
 use common::{
     TestRun, binary, repo_file, run, run_bounded, sim_trace, text, venv_python, wait_until,
 };
@@ -39,35 +38,6 @@ fn run_supervisor(test: &TestRun, extra: &[&str]) {
         text(&out.stdout),
         text(&out.stderr)
     );
-}
-
-#[test]
-fn the_python_structures_are_the_documented_layouts() {
-    let script = "import json, neuroadaptive_wire as w\n\
-        print(json.dumps([w.layout(p) for p in (w.Pose, w.Reference, w.Command, w.Status, w.RunState)]))";
-    let out = run(Command::new(venv_python())
-        .current_dir(repo_file("examples/python"))
-        .args(["-c", script]));
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let python: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let documented = documented_payloads();
-    for layout in python.as_array().unwrap() {
-        let name = layout["type_name"].as_str().unwrap();
-        let doc = documented
-            .iter()
-            .find(|p| p.type_name == name)
-            .unwrap_or_else(|| panic!("{name} is not in docs/protocol.md"));
-        assert_eq!(layout["size"].as_u64(), Some(doc.size as u64), "{name}");
-        let fields = layout["fields"].as_object().unwrap();
-        assert_eq!(fields.len(), doc.fields.len(), "{name}: field count");
-        for (offset, field, _) in &doc.fields {
-            assert_eq!(
-                fields[field.as_str()][0].as_u64(),
-                Some(*offset as u64),
-                "{name}.{field}: offset"
-            );
-        }
-    }
 }
 
 #[test]

@@ -2,8 +2,9 @@
 `iceoryx2` bindings: the payload layouts as ctypes structures, the service names and the service
 settings every client must open with, and the run's iceoryx2 configuration.
 
-A test of the Rust project (tests/python_controller.rs) checks these layouts against the Rust
-definitions in src/wire/samples.rs, so the two cannot drift apart.
+A test of the Rust project (tests/protocol_doc.rs) checks these layouts (names, types, offsets,
+sizes) and the service names against the schemas of src/wire/samples.rs, so the two cannot drift
+apart.
 """
 
 import ctypes
@@ -208,8 +209,18 @@ def waitset():
     )
 
 
+_WIRE_TYPES = {ctypes.c_uint32: "u32", ctypes.c_uint64: "u64", ctypes.c_double: "f64"}
+
+
+def wire_type(ctype) -> str:
+    """A field's type as docs/protocol.md writes it: u64, f64, [f64; 3]."""
+    if issubclass(ctype, ctypes.Array):
+        return f"[{_WIRE_TYPES[ctype._type_]}; {ctype._length_}]"
+    return _WIRE_TYPES[ctype]
+
+
 def layout(payload) -> dict:
-    """{field: (offset, size)} and the total size: what the layout test compares with Rust."""
-    fields = {name: (getattr(payload, name).offset, getattr(payload, name).size)
-              for name, _ in payload._fields_}
+    """Type name, size and fields as [offset, name, type]: what the layout test compares with Rust."""
+    fields = [[getattr(payload, name).offset, name, wire_type(ctype)]
+              for name, ctype in payload._fields_]
     return {"type_name": payload.TYPE_NAME, "size": ctypes.sizeof(payload), "fields": fields}

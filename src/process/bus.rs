@@ -15,6 +15,7 @@ use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 
 use crate::wire::samples;
+use crate::wire::schema::WireSample;
 
 mod attributes;
 pub use attributes::{RunDescription, ServiceInfo, parse_period, period_from_attribute};
@@ -163,88 +164,68 @@ pub struct Topic<T> {
     pub max_publishers: usize,
     /// What the samples are, who sends them and who reads them.
     pub about: &'static str,
-    /// The payload's fields in memory order with types and units (a test checks the sizes).
-    pub layout: &'static str,
     _payload: std::marker::PhantomData<T>,
 }
 
-impl<T: ZeroCopySend> Topic<T> {
-    const fn new(
-        name: &'static str,
-        max_publishers: usize,
-        about: &'static str,
-        layout: &'static str,
-    ) -> Self {
+impl<T: WireSample> Topic<T> {
+    /// The topic of `T`'s service (`neuroadaptive/<topic>` of its schema).
+    const fn new(max_publishers: usize, about: &'static str) -> Self {
         Topic {
-            name,
+            name: T::SCHEMA.service,
             max_publishers,
             about,
-            layout,
             _payload: std::marker::PhantomData,
         }
     }
 
     fn info(&self) -> ServiceInfo {
-        ServiceInfo::samples::<T>(self.about, self.layout)
+        ServiceInfo::samples::<T>(self.about)
     }
 }
 
 /// q_k from the plant.
 pub const POSE: Topic<samples::Pose> = Topic::new(
-    "neuroadaptive/pose",
     1,
     "pose q_k of the simulated unicycle (wheeled robot) at the start of tick k; sent by the plant once per tick; read by controller, reference, logger, monitors",
-    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m]; y f64 [m]; theta f64 [rad]; command_latency_ns u64 (previous tick's round trip); deadline_misses u64 (so far); flags u32; _pad u32",
 );
 /// Reference sample k, one tick ahead, from the reference generator.
 pub const REFERENCE: Topic<samples::Reference> = Topic::new(
-    "neuroadaptive/reference",
     1,
     "reference sample k of the figure-of-eight to track, eq (37); sent by the reference generator one tick ahead (on pose k-1); read by controller, logger, monitors",
-    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m]; y f64 [m]; theta f64 [rad]; v f64 [m/s]; w f64 [rad/s]",
 );
 /// u_k to the plant: exactly one publisher may command it.
 pub const COMMAND: Topic<samples::Command> = Topic::new(
-    "neuroadaptive/command",
     1,
     "command u_k = (v, w) for the robot over [k, k+1); sent by the controller on pose k (exactly one publisher may command the plant); read by plant and logger",
-    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); v f64 [m/s]; w f64 [rad/s]; flags u32 (bit 5: diverged, the run stops); _pad u32",
 );
 /// The controller's report of each tick.
 pub const STATUS: Topic<samples::Status> = Topic::new(
-    "neuroadaptive/status",
     1,
     "what the controller computed on tick k: tracking errors, command, EKF state, timings; sent by the controller after each command; read by logger, supervisor, monitors",
-    "tick u64; stamp_ns u64; pose_stamp_ns u64; e [f64; 3] (m, m, rad); v f64; w f64; p_mean_diag f64; weight_min f64; weight_max f64; tracked_weights [f64; 3]; compute_ns u64; deferred_ns u64; rejected_inputs u64; flags u32; _pad u32",
 );
 /// The command the plant applied over each tick's interval (sent without waking anyone).
 pub const APPLIED: Topic<samples::Applied> = Topic::new(
-    "neuroadaptive/applied",
     1,
     "the command the plant actually applied over [k, k+1): u_k when it came in time, else the held command or the braking step; sent by the plant at the end of each tick, waking nobody; read by the logger",
-    "tick u64; stamp_ns u64; v f64 [m/s]; w f64 [rad/s]; flags u32 (bit 9: command late, 7: held, 8: braking); _pad u32",
 );
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new(
-    "neuroadaptive/run_state",
     1,
     "where the run is: sent by the plant at the start, once a second and at the end; everyone reads it to know when to stop",
-    "stamp_ns u64; last_tick u64; ticks_planned u64; deadline_misses u64; state u32 (1 running, 2 finished, 3 diverged, 4 interrupted, 5 failed); _pad u32",
 );
 
 /// The logger's progress, which paces a lockstep plant.
 pub const LOGGER_PROGRESS: Topic<samples::LoggerProgress> = Topic::new(
-    "neuroadaptive/logger_progress",
     1,
     "the newest tick the logger has taken in; a lockstep plant keeps within 512 ticks of it so the logger loses no sample",
-    "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending)",
 );
 
 /// Estimator checkpoints from the controller; the supervisor keeps the latest for a restart.
-pub const CHECKPOINT: &str = "neuroadaptive/checkpoint";
+pub const CHECKPOINT: &str = samples::CheckpointHeader::SCHEMA.service;
 /// What the checkpoint service says about itself.
 const CHECKPOINT_ABOUT: &str = "estimator checkpoint: the adaptive controller's network weights z and covariance P, every supervision.checkpoint_every_ticks ticks; the supervisor keeps the latest and hands it to a restarted controller";
-const CHECKPOINT_LAYOUT: &str = "user header: tick u64; stamp_ns u64; v f64; w f64 (the command sent on that tick). payload: [f64]: the weights z, then P's upper triangle row by row";
+/// What a checkpoint's payload holds.
+const CHECKPOINT_PAYLOAD: &str = "the weights z, then P's upper triangle row by row";
 
 type PubSub<T> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
@@ -354,7 +335,7 @@ fn warn_created_elsewhere(name: &str) {
 }
 
 /// A topic's publish-subscribe and event services, created with the run's attributes.
-fn create_topic<T: Debug + Copy + ZeroCopySend + 'static>(
+fn create_topic<T: Debug + WireSample + 'static>(
     node: &Node<ipc::Service>,
     topic: &Topic<T>,
     run: &RunDescription,
@@ -386,12 +367,8 @@ fn create_checkpoint_service(
     run: &RunDescription,
 ) -> Result<CheckpointService, BusError> {
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
-    let info = ServiceInfo {
-        about: CHECKPOINT_ABOUT.to_string(),
-        sample_type: "[f64] slice with user header neuroadaptive.CheckpointHeader.v1 (32 bytes)"
-            .to_string(),
-        layout: CHECKPOINT_LAYOUT.to_string(),
-    };
+    let info =
+        ServiceInfo::checkpoints::<samples::CheckpointHeader>(CHECKPOINT_ABOUT, CHECKPOINT_PAYLOAD);
     let (service, existed) = created_or_existing(
         CHECKPOINT,
         checkpoint_builder(node)?.create_with_attributes(&run.attributes(&info)?),

@@ -4,7 +4,8 @@
 //! `/applied` —
 //! with JSON messages (`json` message encoding) described by a JSON Schema per channel
 //! (`jsonschema` schema encoding, schema named after the iceoryx2 type, e.g.
-//! `neuroadaptive.Pose.v1`). A message's fields are the sample's fields in order, without
+//! `neuroadaptive.Pose.v1`). Channels, schemas and messages all come from the samples' field
+//! tables (`crate::wire::schema`): a message's fields are the sample's fields in order, without
 //! padding; arrays are split into named fields (`e1`, `e2`, `e3`; the tracked weights under
 //! the names of `weights.csv`). Non-finite numbers (NaN for the nominal controller's estimator
 //! fields) are JSON `null`. Log and publish time of a message are the sample's `stamp_ns`.
@@ -23,7 +24,6 @@ use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use iceoryx2::prelude::ZeroCopySend;
 use serde::ser::{Serialize, SerializeMap, Serializer};
 
 use crate::config::Scenario;
@@ -31,6 +31,7 @@ use crate::paper::flags;
 use crate::run::sim::RunOutcome;
 use crate::run::trace::TraceRow;
 use crate::wire::samples::{self, Applied, Command, Pose, Reference, RunState, Status};
+use crate::wire::schema::{Logged, Role};
 
 /// What a message field holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,173 +50,41 @@ pub fn sec_nsec(ns: u64) -> (u64, u64) {
     (ns / 1_000_000_000, ns % 1_000_000_000)
 }
 
-/// A sample that can be logged: its channel and its fields, in the order of the struct.
-pub trait LogSample: ZeroCopySend + Default {
-    const TOPIC: &'static str;
-    /// The schema's description (what the sample is, units).
-    const DESCRIPTION: &'static str;
-    fn stamp_ns(&self) -> u64;
-    fn fields(&self) -> Vec<(&'static str, Value)>;
-}
-
-impl LogSample for Pose {
-    const TOPIC: &'static str = "/pose";
-    const DESCRIPTION: &'static str = "Plant: the robot's pose q_k at the start of tick k \
-        (x, y [m], theta [rad]); command_latency_ns is the previous tick's round trip.";
-    fn stamp_ns(&self) -> u64 {
-        self.stamp_ns
+/// A sample's message: its fields in the order of the struct, as its schema's roles show them
+/// (padding left out, arrays split into their named elements, stamps also as times).
+fn message<S: Logged>(sample: &S) -> Vec<(&'static str, Value)> {
+    let mut message = Vec::new();
+    for field in S::SCHEMA.fields {
+        let integer = || field.integer(sample).unwrap_or_default();
+        match field.role {
+            Role::Count => message.push((field.name, Value::Count(integer()))),
+            Role::Stamp => {
+                let time_name = field.name.strip_suffix("_ns").unwrap_or(field.name);
+                message.push((field.name, Value::Count(integer())));
+                message.push((time_name, Value::Time(integer())));
+            }
+            Role::Number => message.extend(
+                (field.numbers(sample).into_iter()).map(|x| (field.name, Value::Number(x))),
+            ),
+            Role::Numbers(names) => message.extend(
+                (names.iter().zip(field.numbers(sample)))
+                    .map(|(name, x)| (*name, Value::Number(x))),
+            ),
+            Role::Named(name_field, name_of) => {
+                let code = integer();
+                message.push((field.name, Value::Count(code)));
+                let name = u32::try_from(code).map_or("unknown", name_of);
+                message.push((name_field, Value::Text(name)));
+            }
+            Role::Padding => {}
+        }
     }
-    fn fields(&self) -> Vec<(&'static str, Value)> {
-        use Value::*;
-        vec![
-            ("tick", Count(self.tick)),
-            ("stamp_ns", Count(self.stamp_ns)),
-            ("stamp", Time(self.stamp_ns)),
-            ("x", Number(self.x)),
-            ("y", Number(self.y)),
-            ("theta", Number(self.theta)),
-            ("command_latency_ns", Count(self.command_latency_ns)),
-            ("deadline_misses", Count(self.deadline_misses)),
-            ("flags", Count(self.flags.into())),
-        ]
-    }
-}
-
-impl LogSample for Reference {
-    const TOPIC: &'static str = "/reference";
-    const DESCRIPTION: &'static str = "Reference sample k of the figure of eight, eq (37): \
-        pose (x, y [m], theta [rad]) and velocities v [m/s], w [rad/s].";
-    fn stamp_ns(&self) -> u64 {
-        self.stamp_ns
-    }
-    fn fields(&self) -> Vec<(&'static str, Value)> {
-        use Value::*;
-        vec![
-            ("tick", Count(self.tick)),
-            ("stamp_ns", Count(self.stamp_ns)),
-            ("stamp", Time(self.stamp_ns)),
-            ("x", Number(self.x)),
-            ("y", Number(self.y)),
-            ("theta", Number(self.theta)),
-            ("v", Number(self.v)),
-            ("w", Number(self.w)),
-        ]
-    }
-}
-
-impl LogSample for Command {
-    const TOPIC: &'static str = "/command";
-    const DESCRIPTION: &'static str =
-        "Controller: the command u_k = (v [m/s], w [rad/s]) for the interval [k, k+1).";
-    fn stamp_ns(&self) -> u64 {
-        self.stamp_ns
-    }
-    fn fields(&self) -> Vec<(&'static str, Value)> {
-        velocity_fields(self.tick, self.stamp_ns, self.v, self.w, self.flags)
-    }
-}
-
-/// The fields of a command-like sample (`/command`, `/applied`: the same layout).
-fn velocity_fields(
-    tick: u64,
-    stamp_ns: u64,
-    v: f64,
-    w: f64,
-    flags: u32,
-) -> Vec<(&'static str, Value)> {
-    use Value::*;
-    vec![
-        ("tick", Count(tick)),
-        ("stamp_ns", Count(stamp_ns)),
-        ("stamp", Time(stamp_ns)),
-        ("v", Number(v)),
-        ("w", Number(w)),
-        ("flags", Count(flags.into())),
-    ]
-}
-
-impl LogSample for Applied {
-    const TOPIC: &'static str = "/applied";
-    const DESCRIPTION: &'static str = "Plant: the command (v [m/s], w [rad/s]) it actually applied \
-        over [k, k+1): u_k when it arrived in time, else the held one or the braking step (flags).";
-    fn stamp_ns(&self) -> u64 {
-        self.stamp_ns
-    }
-    fn fields(&self) -> Vec<(&'static str, Value)> {
-        velocity_fields(self.tick, self.stamp_ns, self.v, self.w, self.flags)
-    }
-}
-
-impl LogSample for Status {
-    const TOPIC: &'static str = "/status";
-    const DESCRIPTION: &'static str = "Controller: what it computed on tick k. e1, e2 [m], \
-        e3 [rad] (eq 2), the command, mean diag(P) and weight extremes after the EKF update \
-        (null for the nominal controller), the three weights of Figure 1 (d), the estimated \
-        input gains T̂_v/T and T̂_w/T, timings [ns].";
-    fn stamp_ns(&self) -> u64 {
-        self.stamp_ns
-    }
-    fn fields(&self) -> Vec<(&'static str, Value)> {
-        use Value::*;
-        let [w0, w1, w2] = self.tracked_weights;
-        let [t_v, t_w] = self.t_hat_over_t;
-        vec![
-            ("tick", Count(self.tick)),
-            ("stamp_ns", Count(self.stamp_ns)),
-            ("stamp", Time(self.stamp_ns)),
-            ("pose_stamp_ns", Count(self.pose_stamp_ns)),
-            ("pose_stamp", Time(self.pose_stamp_ns)),
-            ("e1", Number(self.e[0])),
-            ("e2", Number(self.e[1])),
-            ("e3", Number(self.e[2])),
-            ("v", Number(self.v)),
-            ("w", Number(self.w)),
-            ("p_mean_diag", Number(self.p_mean_diag)),
-            ("weight_min", Number(self.weight_min)),
-            ("weight_max", Number(self.weight_max)),
-            // The names of weights.csv's columns (run_folder::WEIGHTS_HEADER).
-            ("w_f_1_1", Number(w0)),
-            ("s_f_1_1", Number(w1)),
-            ("w_g_11", Number(w2)),
-            ("t_hat_v_over_t", Number(t_v)),
-            ("t_hat_w_over_t", Number(t_w)),
-            ("compute_ns", Count(self.compute_ns)),
-            ("deferred_ns", Count(self.deferred_ns)),
-            ("rejected_inputs", Count(self.rejected_inputs)),
-            ("flags", Count(self.flags.into())),
-        ]
-    }
-}
-
-impl LogSample for RunState {
-    const TOPIC: &'static str = "/run_state";
-    const DESCRIPTION: &'static str =
-        "Plant: where the run is (on start, once a second, at the end).";
-    fn stamp_ns(&self) -> u64 {
-        self.stamp_ns
-    }
-    fn fields(&self) -> Vec<(&'static str, Value)> {
-        use Value::*;
-        vec![
-            ("stamp_ns", Count(self.stamp_ns)),
-            ("stamp", Time(self.stamp_ns)),
-            ("last_tick", Count(self.last_tick)),
-            ("ticks_planned", Count(self.ticks_planned)),
-            ("deadline_misses", Count(self.deadline_misses)),
-            ("state", Count(self.state.into())),
-            ("state_name", Text(samples::run_state_name(self.state))),
-        ]
-    }
-}
-
-/// The schema name of a sample: its iceoryx2 type name, e.g. `neuroadaptive.Pose.v1`.
-fn schema_name<S: LogSample>() -> &'static str {
-    samples::type_name::<S>()
+    message
 }
 
 /// The JSON Schema of `S`'s messages, from the fields of a default sample.
-fn schema<S: LogSample>() -> serde_json::Value {
-    let fields = S::default().fields();
+fn schema<S: Logged>() -> serde_json::Value {
+    let fields = message(&S::default());
     let properties: serde_json::Map<String, serde_json::Value> = fields
         .iter()
         .map(|(name, value)| {
@@ -243,7 +112,7 @@ fn schema<S: LogSample>() -> serde_json::Value {
         .collect();
     serde_json::json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": schema_name::<S>(),
+        "title": S::SCHEMA.type_name,
         "description": S::DESCRIPTION,
         "type": "object",
         "properties": properties,
@@ -354,25 +223,25 @@ impl McapLog {
     }
 
     /// Writes one sample on its channel (the channel and its schema are added on first use).
-    pub fn write<S: LogSample>(&mut self, sample: &S) -> io::Result<()> {
+    pub fn write<S: Logged>(&mut self, sample: &S) -> io::Result<()> {
         let path = &self.path;
-        let channel = match self.channels.entry(S::TOPIC) {
+        let channel = match self.channels.entry(S::CHANNEL) {
             Entry::Occupied(entry) => entry.into_mut(),
             Entry::Vacant(entry) => {
                 let schema = serde_json::to_vec(&schema::<S>()).map_err(io::Error::other)?;
                 let schema_id = self
                     .writer
-                    .add_schema(schema_name::<S>(), "jsonschema", &schema)
+                    .add_schema(S::SCHEMA.type_name, "jsonschema", &schema)
                     .map_err(|e| in_file(path, e))?;
                 let id = self
                     .writer
-                    .add_channel(schema_id, S::TOPIC, "json", &BTreeMap::new())
+                    .add_channel(schema_id, S::CHANNEL, "json", &BTreeMap::new())
                     .map_err(|e| in_file(path, e))?;
                 entry.insert(Channel { id, sequence: 0 })
             }
         };
         self.body.clear();
-        serde_json::to_writer(&mut self.body, &Message(&sample.fields()))
+        serde_json::to_writer(&mut self.body, &Message(&message(sample)))
             .map_err(io::Error::other)?;
         let header = mcap::records::MessageHeader {
             channel_id: channel.id,
@@ -517,10 +386,38 @@ mod tests {
         assert_eq!(status["properties"]["e1"]["type"], "number");
         assert_eq!(status["properties"]["tick"]["type"], "integer");
         let required = status["required"].as_array().expect("a list");
-        assert_eq!(required.len(), Status::default().fields().len());
+        assert_eq!(required.len(), message(&Status::default()).len());
         assert_eq!(
             schema::<RunState>()["properties"]["state_name"]["type"],
             "string"
+        );
+    }
+
+    #[test]
+    fn status_messages_name_the_tracked_weights_as_weights_csv_does() {
+        let names: Vec<&str> = message(&Status::default())
+            .iter()
+            .map(|(n, _)| *n)
+            .collect();
+        let columns = crate::run::run_folder::WEIGHTS_HEADER.split(',').skip(1);
+        for column in columns {
+            assert!(names.contains(&column), "{column} in {names:?}");
+        }
+        let run_state = message(&RunState {
+            state: samples::RUN_DIVERGED,
+            ..RunState::default()
+        });
+        assert_eq!(
+            &run_state[run_state.len() - 2..],
+            [
+                ("state", Value::Count(3)),
+                ("state_name", Value::Text("diverged"))
+            ]
+        );
+        assert_eq!(
+            message(&Pose::default()).len(),
+            9,
+            "8 fields, the stamp twice, no padding"
         );
     }
 

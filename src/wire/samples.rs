@@ -1,147 +1,162 @@
 //! The fixed-layout payloads the processes exchange over iceoryx2 shared memory, defined once.
 //! Every sample carries its tick and a CLOCK_MONOTONIC stamp taken just before sending.
-//! Layouts are pinned by a test: a change must be deliberate (and bump the type name's version).
-//! All fields are 8-byte values or explicit padding, so no byte of a sample is uninitialised.
+//! Layouts are pinned by docs/protocol.md (tests/protocol_doc.rs): a change must be deliberate
+//! (and bump the type name's version). All fields are 8-byte values or explicit padding, so no
+//! byte of a sample is uninitialised. Each struct is declared with its field table
+//! ([`super::schema`]): a field added here is in the services' layout attribute, the MCAP log
+//! and the Zenoh keys at once.
 
-use bytemuck::{Pod, Zeroable};
+use bytemuck::Pod;
 use iceoryx2::prelude::ZeroCopySend;
 
+use super::schema::wire_samples;
 use crate::paper::reference::ReferenceSample;
 use crate::paper::robot;
 
-/// Plant -> everyone: the robot's pose q_k at the start of tick k.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.Pose.v1")]
-#[repr(C)]
-pub struct Pose {
-    pub tick: u64,
-    pub stamp_ns: u64,
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    /// Round trip of the previous tick: command k−1 received at the plant minus pose k−1's stamp
-    /// (0 when that command did not arrive in time).
-    pub command_latency_ns: u64,
-    /// Deadline misses so far in this run.
-    pub deadline_misses: u64,
-    /// Plant bits of [`crate::paper::flags`] for this tick.
-    pub flags: u32,
-    pub _pad: u32,
-}
+wire_samples! {
+    /// Plant -> everyone: the robot's pose q_k at the start of tick k.
+    #[type_name("neuroadaptive.Pose.v1")]
+    #[topic("pose")]
+    #[logged("Plant: the robot's pose q_k at the start of tick k \
+        (x, y [m], theta [rad]); command_latency_ns is the previous tick's round trip.")]
+    pub struct Pose {
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "(CLOCK_MONOTONIC ns at sending)",
+        pub x: f64 as Number "[m]",
+        pub y: f64 as Number "[m]",
+        pub theta: f64 as Number "[rad]",
+        /// Round trip of the previous tick: command k−1 received at the plant minus pose k−1's
+        /// stamp (0 when that command did not arrive in time).
+        pub command_latency_ns: u64 as Count "(previous tick's round trip)",
+        /// Deadline misses so far in this run.
+        pub deadline_misses: u64 as Count "(so far)",
+        /// Plant bits of [`crate::paper::flags`] for this tick.
+        pub flags: u32 as Count "",
+        pub _pad: u32 as Padding "",
+    }
 
-/// Reference -> controller, logger, monitors: reference sample k, published one tick ahead.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.Reference.v1")]
-#[repr(C)]
-pub struct Reference {
-    pub tick: u64,
-    pub stamp_ns: u64,
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    pub v: f64,
-    pub w: f64,
-}
+    /// Reference -> controller, logger, monitors: reference sample k, published one tick ahead.
+    #[type_name("neuroadaptive.Reference.v1")]
+    #[topic("reference")]
+    #[logged("Reference sample k of the figure of eight, eq (37): \
+        pose (x, y [m], theta [rad]) and velocities v [m/s], w [rad/s].")]
+    pub struct Reference {
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "(CLOCK_MONOTONIC ns at sending)",
+        pub x: f64 as Number "[m]",
+        pub y: f64 as Number "[m]",
+        pub theta: f64 as Number "[rad]",
+        pub v: f64 as Number "[m/s]",
+        pub w: f64 as Number "[rad/s]",
+    }
 
-/// Controller -> plant: the command u_k for the interval [k, k+1). Exactly one publisher.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.Command.v1")]
-#[repr(C)]
-pub struct Command {
-    pub tick: u64,
-    pub stamp_ns: u64,
-    pub v: f64,
-    pub w: f64,
-    /// Controller bits of [`crate::paper::flags`] (DIVERGED tells the plant to end the run).
-    pub flags: u32,
-    pub _pad: u32,
-}
+    /// Controller -> plant: the command u_k for the interval [k, k+1). Exactly one publisher.
+    #[type_name("neuroadaptive.Command.v1")]
+    #[topic("command")]
+    #[logged("Controller: the command u_k = (v [m/s], w [rad/s]) for the interval [k, k+1).")]
+    pub struct Command {
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "(CLOCK_MONOTONIC ns at sending)",
+        pub v: f64 as Number "[m/s]",
+        pub w: f64 as Number "[rad/s]",
+        /// Controller bits of [`crate::paper::flags`] (DIVERGED tells the plant to end the run).
+        pub flags: u32 as Count "(bit 5: diverged, the run stops)",
+        pub _pad: u32 as Padding "",
+    }
 
-/// Controller -> logger, monitors: what the controller computed on tick k.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.Status.v2")]
-#[repr(C)]
-pub struct Status {
-    pub tick: u64,
-    pub stamp_ns: u64,
-    /// Stamp of the pose this tick answered.
-    pub pose_stamp_ns: u64,
-    pub e: [f64; 3],
-    pub v: f64,
-    pub w: f64,
-    pub p_mean_diag: f64,
-    pub weight_min: f64,
-    pub weight_max: f64,
-    /// The three weights of Figure 1 (d), see `AdaptiveController::tracked_weights`.
-    pub tracked_weights: [f64; 3],
-    /// Time from having both inputs to the command being ready (EKF update, networks, law).
-    pub compute_ns: u64,
-    /// Time of this tick's deferred work (the pass over P), done after its command went out and
-    /// before this status.
-    pub deferred_ns: u64,
-    /// Inputs rejected so far (non-finite, out of order, repeated).
-    pub rejected_inputs: u64,
-    pub flags: u32,
-    pub _pad: u32,
-    /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal controller).
-    /// Added in v2, at the end: the v1 fields keep their offsets.
-    pub t_hat_over_t: [f64; 2],
-}
+    /// Controller -> logger, monitors: what the controller computed on tick k.
+    #[type_name("neuroadaptive.Status.v2")]
+    #[topic("status")]
+    #[logged("Controller: what it computed on tick k. e1, e2 [m], \
+        e3 [rad] (eq 2), the command, mean diag(P) and weight extremes after the EKF update \
+        (null for the nominal controller), the three weights of Figure 1 (d), the estimated \
+        input gains T̂_v/T and T̂_w/T, timings [ns].")]
+    pub struct Status {
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "",
+        /// Stamp of the pose this tick answered.
+        pub pose_stamp_ns: u64 as Stamp "",
+        pub e: [f64; 3] as Numbers(&["e1", "e2", "e3"]) "(m, m, rad)",
+        pub v: f64 as Number "",
+        pub w: f64 as Number "",
+        pub p_mean_diag: f64 as Number "",
+        pub weight_min: f64 as Number "",
+        pub weight_max: f64 as Number "",
+        /// The three weights of Figure 1 (d), see `AdaptiveController::tracked_weights`; in the
+        /// log under the names of weights.csv's columns (`run_folder::WEIGHTS_HEADER`).
+        pub tracked_weights: [f64; 3] as Numbers(&["w_f_1_1", "s_f_1_1", "w_g_11"]) "",
+        /// Time from having both inputs to the command being ready (EKF update, networks, law).
+        pub compute_ns: u64 as Count "",
+        /// Time of this tick's deferred work (the pass over P), done after its command went out
+        /// and before this status.
+        pub deferred_ns: u64 as Count "",
+        /// Inputs rejected so far (non-finite, out of order, repeated).
+        pub rejected_inputs: u64 as Count "",
+        pub flags: u32 as Count "",
+        pub _pad: u32 as Padding "",
+        /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal
+        /// controller). Added in v2, at the end: the v1 fields keep their offsets.
+        pub t_hat_over_t: [f64; 2] as Numbers(&["t_hat_v_over_t", "t_hat_w_over_t"]) "",
+    }
 
-/// Plant -> logger, monitors: the command the plant actually applied over [k, k+1), known once
-/// tick k's deadline has passed (or, in lockstep, its command has arrived). It is command k when
-/// that arrived in time, otherwise the one held or the braking step (flags say which).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.Applied.v1")]
-#[repr(C)]
-pub struct Applied {
-    pub tick: u64,
-    pub stamp_ns: u64,
-    pub v: f64,
-    pub w: f64,
-    /// Plant bits of [`crate::paper::flags`] for this interval: `COMMAND_LATE`, with
-    /// `COMMAND_HELD` or `BRAKING` saying what was applied instead.
-    pub flags: u32,
-    pub _pad: u32,
-}
+    /// Plant -> logger, monitors: the command the plant actually applied over [k, k+1), known
+    /// once tick k's deadline has passed (or, in lockstep, its command has arrived). It is
+    /// command k when that arrived in time, otherwise the one held or the braking step (flags
+    /// say which).
+    #[type_name("neuroadaptive.Applied.v1")]
+    #[topic("applied")]
+    #[logged("Plant: the command (v [m/s], w [rad/s]) it actually applied \
+        over [k, k+1): u_k when it arrived in time, else the held one or the braking step (flags).")]
+    pub struct Applied {
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "",
+        pub v: f64 as Number "[m/s]",
+        pub w: f64 as Number "[rad/s]",
+        /// Plant bits of [`crate::paper::flags`] for this interval: `COMMAND_LATE`, with
+        /// `COMMAND_HELD` or `BRAKING` saying what was applied instead.
+        pub flags: u32 as Count "(bit 9: command late, 7: held, 8: braking)",
+        pub _pad: u32 as Padding "",
+    }
 
-/// Plant -> everyone: where the run is. Published on start, at the end, and once a second.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.RunState.v1")]
-#[repr(C)]
-pub struct RunState {
-    pub stamp_ns: u64,
-    /// Last tick whose pose was published.
-    pub last_tick: u64,
-    pub ticks_planned: u64,
-    pub deadline_misses: u64,
-    /// One of the `RUN_*` constants.
-    pub state: u32,
-    pub _pad: u32,
-}
+    /// Plant -> everyone: where the run is. Published on start, at the end, and once a second.
+    #[type_name("neuroadaptive.RunState.v1")]
+    #[topic("run_state")]
+    #[logged("Plant: where the run is (on start, once a second, at the end).")]
+    pub struct RunState {
+        pub stamp_ns: u64 as Stamp "",
+        /// Last tick whose pose was published.
+        pub last_tick: u64 as Count "",
+        pub ticks_planned: u64 as Count "",
+        pub deadline_misses: u64 as Count "",
+        /// One of the `RUN_*` constants.
+        pub state: u32 as Named("state_name", run_state_name)
+            "(1 running, 2 finished, 3 diverged, 4 interrupted, 5 failed)",
+        pub _pad: u32 as Padding "",
+    }
 
-/// Controller -> supervisor (and a restarted controller): the header of an estimator checkpoint,
-/// whose payload is a slice of f64: the weights, then P's upper triangle row by row.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.CheckpointHeader.v1")]
-#[repr(C)]
-pub struct CheckpointHeader {
-    /// The state is the one after this tick's update.
-    pub tick: u64,
-    pub stamp_ns: u64,
-    /// The command sent on that tick (held again by a restarted controller until it computes one).
-    pub v: f64,
-    pub w: f64,
-}
+    /// Controller -> supervisor (and a restarted controller): the header of an estimator
+    /// checkpoint, whose payload is a slice of f64: the weights, then P's upper triangle row by
+    /// row.
+    #[type_name("neuroadaptive.CheckpointHeader.v1")]
+    #[topic("checkpoint")]
+    pub struct CheckpointHeader {
+        /// The state is the one after this tick's update.
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "",
+        /// The command sent on that tick (held again by a restarted controller until it
+        /// computes one).
+        pub v: f64 as Number "",
+        pub w: f64 as Number "(the command sent on that tick)",
+    }
 
-/// Logger -> plant (lockstep): the newest tick whose samples the logger has taken in, so that a
-/// plant running as fast as it can never outruns the logger's buffers.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
-#[type_name("neuroadaptive.LoggerProgress.v1")]
-#[repr(C)]
-pub struct LoggerProgress {
-    pub tick: u64,
-    pub stamp_ns: u64,
+    /// Logger -> plant (lockstep): the newest tick whose samples the logger has taken in, so
+    /// that a plant running as fast as it can never outruns the logger's buffers.
+    #[type_name("neuroadaptive.LoggerProgress.v1")]
+    #[topic("logger_progress")]
+    pub struct LoggerProgress {
+        pub tick: u64 as Count "",
+        pub stamp_ns: u64 as Stamp "(CLOCK_MONOTONIC ns at sending)",
+    }
 }
 
 pub const RUN_RUNNING: u32 = 1;
@@ -221,14 +236,6 @@ impl Applied {
     }
 }
 
-/// The type name a sample carries (`neuroadaptive.Pose.v1`, ...): its iceoryx2 type name, the
-/// schema of its MCAP channel and of its Zenoh key (docs/protocol.md).
-pub fn type_name<T: ZeroCopySend>() -> &'static str {
-    // SAFETY: only reads the name. The trait's safety contract is on implementing it (a uniform
-    // layout), which the derives above do.
-    unsafe { <T as ZeroCopySend>::type_name() }
-}
-
 /// A sample as the bytes of its fixed layout (native byte order), as remote readers get it.
 pub fn to_bytes<T: Pod>(sample: &T) -> &[u8] {
     bytemuck::bytes_of(sample)
@@ -243,7 +250,7 @@ pub fn from_bytes<T: Pod>(bytes: &[u8]) -> Option<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::mem::{offset_of, size_of};
+    use crate::wire::schema::{FieldType, Role, WireSample};
 
     #[test]
     fn samples_round_trip_through_their_bytes() {
@@ -266,84 +273,110 @@ mod tests {
         assert!(from_bytes::<Pose>(&[bytes, &[0]].concat()).is_none());
         let shifted = [&[0u8][..], bytes].concat();
         assert_eq!(from_bytes::<Pose>(&shifted[1..]).unwrap().tick, 7);
-        assert_eq!(type_name::<Status>(), "neuroadaptive.Status.v2");
     }
 
     #[test]
-    fn layouts_are_pinned() {
-        assert_eq!(size_of::<Pose>(), 64);
+    fn the_schema_names_what_iceoryx2_matches_services_by() {
+        // SAFETY: only reads the name the derive was given.
+        let iceoryx2_name = unsafe { <Status as ZeroCopySend>::type_name() };
+        assert_eq!(Status::SCHEMA.type_name, iceoryx2_name);
+        assert_eq!(iceoryx2_name, "neuroadaptive.Status.v2");
+        assert_eq!(Status::SCHEMA.service, "neuroadaptive/status");
         assert_eq!(
+            SCHEMAS.iter().map(|s| s.topic).collect::<Vec<_>>(),
             [
-                offset_of!(Pose, tick),
-                offset_of!(Pose, stamp_ns),
-                offset_of!(Pose, x),
-                offset_of!(Pose, theta)
-            ],
-            [0, 8, 16, 32]
+                "pose",
+                "reference",
+                "command",
+                "status",
+                "applied",
+                "run_state",
+                "checkpoint",
+                "logger_progress"
+            ]
         );
+    }
+
+    #[test]
+    fn every_field_table_tiles_its_struct() {
+        for schema in SCHEMAS {
+            let mut end = 0;
+            for field in schema.fields {
+                assert_eq!(field.offset, end, "{}.{}", schema.type_name, field.name);
+                end += field.ty.size();
+            }
+            assert_eq!(
+                end, schema.size,
+                "{}: bytes after the last field",
+                schema.type_name
+            );
+        }
         assert_eq!(
-            [
-                offset_of!(Pose, command_latency_ns),
-                offset_of!(Pose, deadline_misses),
-                offset_of!(Pose, flags)
-            ],
-            [40, 48, 56]
+            Status::SCHEMA
+                .fields
+                .iter()
+                .find(|f| f.name == "t_hat_over_t")
+                .map(|f| (f.offset, f.ty)),
+            Some((144, FieldType::F64s(2)))
         );
-        assert_eq!(size_of::<Reference>(), 56);
+    }
+
+    #[test]
+    fn every_role_fits_its_fields_type() {
+        for schema in SCHEMAS {
+            for field in schema.fields {
+                let fits = match field.role {
+                    Role::Count => matches!(field.ty, FieldType::U32 | FieldType::U64),
+                    Role::Stamp => field.ty == FieldType::U64 && field.name.ends_with("_ns"),
+                    Role::Number => field.ty == FieldType::F64,
+                    Role::Numbers(names) => field.ty == FieldType::F64s(names.len()),
+                    Role::Named(..) => field.ty == FieldType::U32,
+                    Role::Padding => field.ty == FieldType::U32 && field.name.starts_with("_pad"),
+                };
+                assert!(
+                    fits,
+                    "{}.{}: {:?} on {}",
+                    schema.type_name, field.name, field.role, field.ty
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn fields_read_their_values_from_the_sample() {
+        let status = Status {
+            tick: 9,
+            flags: 1 << 5,
+            e: [0.5, -1.0, 2.0],
+            t_hat_over_t: [1.5, f64::NAN],
+            ..Status::default()
+        };
+        let field = |name| {
+            Status::SCHEMA
+                .fields
+                .iter()
+                .find(|f| f.name == name)
+                .unwrap()
+        };
+        assert_eq!(field("tick").integer(&status), Some(9));
+        assert_eq!(field("flags").integer(&status), Some(32));
+        assert_eq!(field("e").numbers(&status), [0.5, -1.0, 2.0]);
+        assert_eq!(field("e").integer(&status), None);
+        let t_hat = field("t_hat_over_t").numbers(&status);
+        assert!(t_hat[0] == 1.5 && t_hat[1].is_nan());
+        assert!(field("tick").numbers(&status).is_empty());
+    }
+
+    #[test]
+    fn the_layout_attribute_lists_the_fields_with_their_units() {
         assert_eq!(
-            [
-                offset_of!(Reference, x),
-                offset_of!(Reference, v),
-                offset_of!(Reference, w)
-            ],
-            [16, 40, 48]
+            Pose::SCHEMA.layout(),
+            "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m]; y f64 [m]; theta f64 [rad]; command_latency_ns u64 (previous tick's round trip); deadline_misses u64 (so far); flags u32; _pad u32"
         );
-        assert_eq!(size_of::<Command>(), 40);
-        assert_eq!(
-            [
-                offset_of!(Command, v),
-                offset_of!(Command, w),
-                offset_of!(Command, flags)
-            ],
-            [16, 24, 32]
-        );
-        assert_eq!(size_of::<Status>(), 160);
-        assert_eq!(
-            [
-                offset_of!(Status, pose_stamp_ns),
-                offset_of!(Status, e),
-                offset_of!(Status, v),
-                offset_of!(Status, p_mean_diag),
-                offset_of!(Status, weight_max),
-                offset_of!(Status, tracked_weights),
-                offset_of!(Status, compute_ns),
-                offset_of!(Status, rejected_inputs),
-                offset_of!(Status, flags),
-                offset_of!(Status, t_hat_over_t),
-            ],
-            [16, 24, 48, 64, 80, 88, 112, 128, 136, 144]
-        );
-        assert_eq!(size_of::<Applied>(), 40);
-        assert_eq!(
-            [
-                offset_of!(Applied, v),
-                offset_of!(Applied, w),
-                offset_of!(Applied, flags)
-            ],
-            [16, 24, 32]
-        );
-        assert_eq!(size_of::<RunState>(), 40);
-        assert_eq!(size_of::<CheckpointHeader>(), 32);
-        assert_eq!(
-            [
-                offset_of!(CheckpointHeader, v),
-                offset_of!(CheckpointHeader, w)
-            ],
-            [16, 24]
-        );
-        assert_eq!(
-            [offset_of!(RunState, last_tick), offset_of!(RunState, state)],
-            [8, 32]
+        assert!(
+            Status::SCHEMA
+                .layout()
+                .contains("; _pad u32; t_hat_over_t [f64; 2]")
         );
     }
 }

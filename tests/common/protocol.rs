@@ -1,5 +1,5 @@
-//! The payload tables of docs/protocol.md, parsed: what the protocol tests compare with the Rust
-//! layouts and with the Python structures.
+//! The payload tables of docs/protocol.md, parsed: what tests/protocol_doc.rs compares with the
+//! samples' schemas.
 
 /// One documented payload: its type name, size and fields as (offset, name, type).
 #[derive(Debug, Clone, PartialEq)]

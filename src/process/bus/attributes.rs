@@ -7,6 +7,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 
 use super::{BusError, bus_error};
+use crate::wire::schema::WireSample;
 
 /// The run a service belongs to, as the supervisor starts it.
 #[derive(Debug, Clone, PartialEq)]
@@ -109,16 +110,33 @@ pub fn parse_period(seconds: &str) -> Option<f64> {
 }
 
 impl ServiceInfo {
-    /// A publish-subscribe service of payload `T`.
-    pub fn samples<T: ZeroCopySend>(about: &str, layout: &str) -> Self {
-        let type_name = crate::wire::samples::type_name::<T>();
+    /// A publish-subscribe service of payload `T`: its type and layout from `T`'s schema.
+    pub fn samples<T: WireSample>(about: &str) -> Self {
+        let schema = T::SCHEMA;
         ServiceInfo {
             about: about.to_string(),
             sample_type: format!(
-                "{type_name}: #[repr(C)] struct, {} bytes, native (x86-64: little-endian) byte order",
-                std::mem::size_of::<T>()
+                "{}: #[repr(C)] struct, {} bytes, native (x86-64: little-endian) byte order",
+                schema.type_name, schema.size
             ),
-            layout: layout.to_string(),
+            layout: schema.layout(),
+        }
+    }
+
+    /// The checkpoint service: a slice of f64 (`payload`, what it holds) behind the user header
+    /// `H`.
+    pub fn checkpoints<H: WireSample>(about: &str, payload: &str) -> Self {
+        let header = H::SCHEMA;
+        ServiceInfo {
+            about: about.to_string(),
+            sample_type: format!(
+                "[f64] slice with user header {} ({} bytes)",
+                header.type_name, header.size
+            ),
+            layout: format!(
+                "user header: {}. payload: [f64]: {payload}",
+                header.layout()
+            ),
         }
     }
 
@@ -137,6 +155,43 @@ impl ServiceInfo {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::wire::samples::{CheckpointHeader, Pose, SCHEMAS};
+
+    #[test]
+    fn every_layout_fits_in_an_attribute_value() {
+        for schema in SCHEMAS {
+            let layout = schema.layout();
+            assert!(
+                AttributeValue::try_from(layout.as_str()).is_ok(),
+                "{}: {} bytes",
+                schema.type_name,
+                layout.len()
+            );
+        }
+    }
+
+    #[test]
+    fn services_describe_their_payload_from_its_schema() {
+        let pose = ServiceInfo::samples::<Pose>("poses");
+        assert_eq!(
+            pose.sample_type,
+            "neuroadaptive.Pose.v1: #[repr(C)] struct, 64 bytes, native (x86-64: little-endian) byte order"
+        );
+        assert!(
+            pose.layout
+                .starts_with("tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m];")
+        );
+        let checkpoint =
+            ServiceInfo::checkpoints::<CheckpointHeader>("checkpoints", "the weights z");
+        assert_eq!(
+            checkpoint.sample_type,
+            "[f64] slice with user header neuroadaptive.CheckpointHeader.v1 (32 bytes)"
+        );
+        assert_eq!(
+            checkpoint.layout,
+            "user header: tick u64; stamp_ns u64; v f64; w f64 (the command sent on that tick). payload: [f64]: the weights z"
+        );
+    }
 
     #[test]
     fn the_period_is_read_back_from_what_attributes_write() {

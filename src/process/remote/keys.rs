@@ -1,12 +1,11 @@
 //! The Zenoh side of a run: which key carries which topic, in which encoding, and the token that
 //! says the run's bridge is reachable (docs/protocol.md, "Reading a run over Zenoh").
 
-use std::mem::size_of;
-
 use zenoh::bytes::Encoding;
 
 use crate::process::bus::RunName;
-use crate::wire::samples::{self, Pose, Reference, RunState, Status};
+use crate::wire::samples::{Pose, Reference, RunState, Status};
+use crate::wire::schema::{Schema, WireSample};
 
 /// First chunk of every key of the project.
 pub const ROOT: &str = "neuroadaptive";
@@ -28,34 +27,29 @@ impl RemoteTopic {
         RemoteTopic::RunState,
     ];
 
+    /// The sample's schema: its topic, type name and size.
+    fn schema(self) -> &'static Schema {
+        match self {
+            RemoteTopic::Pose => &Pose::SCHEMA,
+            RemoteTopic::Reference => &Reference::SCHEMA,
+            RemoteTopic::Status => &Status::SCHEMA,
+            RemoteTopic::RunState => &RunState::SCHEMA,
+        }
+    }
+
     /// The last chunk of the topic's key (also the iceoryx2 service's last name part).
     pub fn suffix(self) -> &'static str {
-        match self {
-            RemoteTopic::Pose => "pose",
-            RemoteTopic::Reference => "reference",
-            RemoteTopic::Status => "status",
-            RemoteTopic::RunState => "run_state",
-        }
+        self.schema().topic
     }
 
     /// The sample type's name, carried as the encoding's schema.
     pub fn type_name(self) -> &'static str {
-        match self {
-            RemoteTopic::Pose => samples::type_name::<Pose>(),
-            RemoteTopic::Reference => samples::type_name::<Reference>(),
-            RemoteTopic::Status => samples::type_name::<Status>(),
-            RemoteTopic::RunState => samples::type_name::<RunState>(),
-        }
+        self.schema().type_name
     }
 
     /// Bytes of one sample.
     pub fn size(self) -> usize {
-        match self {
-            RemoteTopic::Pose => size_of::<Pose>(),
-            RemoteTopic::Reference => size_of::<Reference>(),
-            RemoteTopic::Status => size_of::<Status>(),
-            RemoteTopic::RunState => size_of::<RunState>(),
-        }
+        self.schema().size
     }
 
     /// `neuroadaptive/<run>/<topic>`.
@@ -145,11 +139,7 @@ mod tests {
             RemoteTopic::Status.encoding().to_string(),
             "application/octet-stream;neuroadaptive.Status.v2"
         );
-        assert_eq!(
-            RemoteTopic::ALL.map(RemoteTopic::size),
-            [64, 56, 160, 40],
-            "the layouts of docs/protocol.md"
-        );
+        assert_eq!(RemoteTopic::Status.size(), std::mem::size_of::<Status>());
         assert_ne!(
             RemoteTopic::Pose.encoding(),
             RemoteTopic::Reference.encoding()
