@@ -11,8 +11,10 @@
 
 pub mod figure;
 pub mod mcap_log;
+pub mod mcap_read;
 pub mod record;
 pub mod recorder;
+pub mod replay;
 pub mod run_folder;
 pub mod sim;
 pub mod stall;

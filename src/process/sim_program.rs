@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use crate::config::Scenario;
 use crate::process::cli::{Failure, load_scenario};
+use crate::run::replay::{self, ReplayError};
 use crate::run::run_folder;
 use crate::run::sim;
 use crate::run::summary::Summary;
@@ -73,6 +74,13 @@ pub enum Command {
         /// The merged sweep folder.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Replays a process-set run's controller from its run folder (the inputs it answered, from
+    /// run.mcap) and checks that every command and status it sent is reproduced bit for bit;
+    /// exits 1 at the first that is not, naming its tick and field.
+    Replay {
+        /// The run folder of a real-time or lockstep run.
+        folder: PathBuf,
     },
 }
 
@@ -195,6 +203,9 @@ pub fn run(args: SimArgs) -> Result<(), Failure> {
         let plan = folder::merge(shards, out).map_err(sweep_failure)?;
         return finish(&plan, out);
     }
+    if let Some(Command::Replay { folder }) = &args.command {
+        return replay_folder(folder);
+    }
     let config = args.config.as_deref().expect("clap requires CONFIG");
     if let Some(seeds) = args.seeds {
         return study(&args, config, seeds);
@@ -206,4 +217,43 @@ pub fn run(args: SimArgs) -> Result<(), Failure> {
         run_folder::default_run_dir(&format!("sim-{stem}-seed{seed}"))
     });
     single(&scenario, seed, out)
+}
+
+/// `sim replay`: the run's controller computed again from its inputs.
+fn replay_folder(folder: &Path) -> Result<(), Failure> {
+    let found = replay::replay(folder).map_err(|e| match e {
+        ReplayError::Log(_) | ReplayError::Checkpoint(_) | ReplayError::Restore(_) => {
+            Failure::runtime(e.to_string())
+        }
+        _ => Failure::bad_input(e.to_string()),
+    })?;
+    for file in &found.cut_short {
+        say!(
+            "{}: ends early (its logger was killed); replayed what it holds",
+            file.display()
+        );
+    }
+    let instances = match found.instances {
+        1 => "one controller".to_string(),
+        n => format!("{n} controller instances ({} restarts)", n - 1),
+    };
+    let unlogged = match found.commands_not_logged {
+        0 => String::new(),
+        n => format!("; {n} commands not in the log, their statuses compared"),
+    };
+    say!(
+        "replay of {}: {} ticks answered by {instances}, {} replayed{unlogged}",
+        folder.display(),
+        found.answered,
+        found.replayed
+    );
+    match found.first_difference {
+        None => {
+            say!("every command and status reproduced bit for bit");
+            Ok(())
+        }
+        Some(difference) => Err(Failure::runtime(format!(
+            "the replay differs from the run at {difference}"
+        ))),
+    }
 }

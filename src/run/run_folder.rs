@@ -223,3 +223,83 @@ pub fn sweep_row(s: &Summary) -> String {
         csv_option(s.p_mean_diag_last),
     )
 }
+
+/// `checkpoint-<tick>.json`: the estimator checkpoint the supervisor handed to a restarted
+/// controller (its header and its state), kept so that the run can be replayed across the
+/// restart (`sim replay`).
+pub fn checkpoint_path(dir: &Path, tick: u64) -> PathBuf {
+    dir.join(format!("checkpoint-{tick}.json"))
+}
+
+/// Why a kept checkpoint could not be written or read.
+#[derive(Debug)]
+pub struct CheckpointFileError {
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+impl std::fmt::Display for CheckpointFileError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.reason)
+    }
+}
+
+impl std::error::Error for CheckpointFileError {}
+
+#[derive(Serialize, serde::Deserialize)]
+struct CheckpointFile {
+    tick: u64,
+    stamp_ns: u64,
+    v: f64,
+    w: f64,
+    state: Vec<f64>,
+}
+
+/// Keeps a handed-over checkpoint in the run folder (numbers in their shortest exact form).
+pub fn write_checkpoint(
+    dir: &Path,
+    header: &crate::wire::samples::CheckpointHeader,
+    state: &[f64],
+) -> Result<(), CheckpointFileError> {
+    let path = checkpoint_path(dir, header.tick);
+    let fail = |reason: String| CheckpointFileError {
+        path: path.clone(),
+        reason,
+    };
+    if let Some(bad) = state.iter().position(|x| !x.is_finite()) {
+        return Err(fail(format!("state[{bad}] is {}", state[bad])));
+    }
+    let file = CheckpointFile {
+        tick: header.tick,
+        stamp_ns: header.stamp_ns,
+        v: header.v,
+        w: header.w,
+        state: state.to_vec(),
+    };
+    let text = serde_json::to_string(&file).map_err(|e| fail(e.to_string()))?;
+    std::fs::write(&path, text + "\n").map_err(|e| fail(e.to_string()))
+}
+
+/// The checkpoint of `tick` kept in the run folder.
+pub fn read_checkpoint(
+    dir: &Path,
+    tick: u64,
+) -> Result<(crate::wire::samples::CheckpointHeader, Vec<f64>), CheckpointFileError> {
+    let path = checkpoint_path(dir, tick);
+    let fail = |reason: String| CheckpointFileError {
+        path: path.clone(),
+        reason,
+    };
+    let text = std::fs::read_to_string(&path).map_err(|e| fail(e.to_string()))?;
+    let file: CheckpointFile = serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
+    if file.tick != tick {
+        return Err(fail(format!("holds the checkpoint of tick {}", file.tick)));
+    }
+    let header = crate::wire::samples::CheckpointHeader {
+        tick: file.tick,
+        stamp_ns: file.stamp_ns,
+        v: file.v,
+        w: file.w,
+    };
+    Ok((header, file.state))
+}

@@ -1,0 +1,285 @@
+//! The third driver of the controller's node: a real-time run replayed from its run folder. The
+//! node gets exactly the inputs the run's controller answered (from `run.mcap`, in tick order,
+//! skipping the ticks it never answered), and every command and status it computes must equal
+//! the one the run logged, bit for bit. A restart of the controller (summary.json's `restarts`)
+//! starts a fresh node from the checkpoint the supervisor handed over, which the run folder
+//! keeps (`checkpoint-<tick>.json`). What tells a user that a real-time run computed what it
+//! should, late ticks and restarts included.
+//!
+//! Compared: the command's v, w and flags; the status's e, v, w, mean diag(P), weight extremes,
+//! tracked weights, T̂/T and flags. Not compared: stamps and durations (the run's clock), and
+//! `rejected_inputs` (inputs the run's controller refused never reach the replay).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::config::Scenario;
+use crate::node::controller::{ControllerNode, Mode, RestoreError};
+use crate::run::mcap_read::{LogReadError, read_run_logs};
+use crate::run::run_folder::{self, CheckpointFileError, SCENARIO_FILE, SUMMARY_FILE};
+use crate::wire::samples::{Applied, Command, Pose, Reference, Status};
+
+/// The first place where the replay computed something else than the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Difference {
+    pub tick: u64,
+    /// `command` or `status`.
+    pub sample: &'static str,
+    pub field: &'static str,
+    pub logged: f64,
+    pub replayed: f64,
+}
+
+impl std::fmt::Display for Difference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "tick {}: {}.{} was {:?} in the run, {:?} replayed",
+            self.tick, self.sample, self.field, self.logged, self.replayed
+        )
+    }
+}
+
+/// What a replay found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replayed {
+    /// Ticks the run's controller answered, all replayed up to the first difference.
+    pub answered: u64,
+    pub replayed: u64,
+    /// Controller instances: 1 + its restarts.
+    pub instances: usize,
+    /// Commands the log did not have (sent, but lost with a killed logger): their statuses
+    /// were still compared.
+    pub commands_not_logged: u64,
+    pub first_difference: Option<Difference>,
+    /// Logs that end early (a logger killed while writing).
+    pub cut_short: Vec<PathBuf>,
+}
+
+/// Why a folder could not be replayed.
+#[derive(Debug)]
+pub enum ReplayError {
+    Log(LogReadError),
+    /// scenario.toml or summary.json missing or unreadable.
+    Folder(PathBuf, String),
+    /// The run's controller was another program (`supervision.controller.command`).
+    NotTheProjectsController(String),
+    /// A sim folder: its loop is sim's own, there is no process to check.
+    NotAProcessSetRun(PathBuf),
+    /// The controller answered a tick whose pose or reference the log lacks.
+    InputMissing {
+        tick: u64,
+        topic: &'static str,
+    },
+    Checkpoint(CheckpointFileError),
+    Restore(RestoreError),
+}
+
+impl std::fmt::Display for ReplayError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReplayError::Log(e) => write!(f, "{e}"),
+            ReplayError::Folder(path, e) => write!(f, "{}: {e}", path.display()),
+            ReplayError::NotTheProjectsController(command) => write!(
+                f,
+                "the run's controller was `{command}` (supervision.controller.command), not the project's: nothing to replay it with"
+            ),
+            ReplayError::NotAProcessSetRun(dir) => write!(
+                f,
+                "{}: a folder of `sim`, whose loop is sim's own; replay checks a process-set run's controller",
+                dir.display()
+            ),
+            ReplayError::InputMissing { tick, topic } => write!(
+                f,
+                "the controller answered tick {tick}, but the log has no {topic} of it"
+            ),
+            ReplayError::Checkpoint(e) => write!(f, "{e}"),
+            ReplayError::Restore(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for ReplayError {}
+
+/// A controller restart of the run: the instance that starts after `after_tick`, from the
+/// checkpoint of `checkpoint_tick` (none: from the initial weights).
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+struct Restart {
+    after_tick: Option<u64>,
+    checkpoint_tick: Option<u64>,
+}
+
+/// What summary.json says of the run's processes.
+#[derive(Debug, serde::Deserialize)]
+struct RunFacts {
+    mode: Option<String>,
+    #[serde(default)]
+    restarts: Vec<serde_json::Value>,
+}
+
+fn controller_restarts(dir: &Path) -> Result<Vec<Restart>, ReplayError> {
+    let path = dir.join(SUMMARY_FILE);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?;
+    let facts: RunFacts = serde_json::from_str(&text)
+        .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?;
+    if facts.mode.is_none() {
+        return Err(ReplayError::NotAProcessSetRun(dir.to_path_buf()));
+    }
+    let mut restarts = Vec::new();
+    for restart in facts.restarts {
+        if restart["process"] == "controller" {
+            restarts.push(
+                serde_json::from_value(restart)
+                    .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?,
+            );
+        }
+    }
+    Ok(restarts)
+}
+
+/// The first sample of each tick (a sample logged twice, by two logger instances, is the same).
+fn by_tick<S: Copy>(samples: &[S], tick: impl Fn(&S) -> u64) -> BTreeMap<u64, S> {
+    let mut map = BTreeMap::new();
+    for sample in samples {
+        map.entry(tick(sample)).or_insert(*sample);
+    }
+    map
+}
+
+/// Replays the controller of the run folder `dir`.
+pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
+    let scenario_path = dir.join(SCENARIO_FILE);
+    let scenario = Scenario::load(&scenario_path)
+        .map_err(|e| ReplayError::Folder(scenario_path.clone(), e.to_string()))?;
+    if let Some(command) = &scenario.supervision.controller.command {
+        return Err(ReplayError::NotTheProjectsController(command.join(" ")));
+    }
+    let mut restarts = controller_restarts(dir)?.into_iter().peekable();
+    let log = read_run_logs(dir).map_err(ReplayError::Log)?;
+    let poses: BTreeMap<u64, Pose> = by_tick(&log.poses, |p| p.tick);
+    let references: BTreeMap<u64, Reference> = by_tick(&log.references, |r| r.tick);
+    let applied: BTreeMap<u64, Applied> = by_tick(&log.applied, |a| a.tick);
+    let commands: BTreeMap<u64, Command> = by_tick(&log.commands, |c| c.tick);
+    let statuses: BTreeMap<u64, Status> = by_tick(&log.statuses, |s| s.tick);
+
+    let mut node = ControllerNode::new(&scenario, scenario.seed, Mode::Control);
+    let mut result = Replayed {
+        answered: statuses.len() as u64,
+        replayed: 0,
+        instances: 1,
+        commands_not_logged: 0,
+        first_difference: None,
+        cut_short: log.cut_short.iter().map(|(file, _)| file.clone()).collect(),
+    };
+    for (&tick, logged) in &statuses {
+        // The first tick of a restarted controller: a fresh node, from its checkpoint.
+        if restarts
+            .peek()
+            .is_some_and(|r| r.after_tick.is_none_or(|after| tick > after))
+        {
+            let restart = restarts.next().expect("peeked");
+            node = ControllerNode::new(&scenario, scenario.seed, Mode::Control);
+            if let Some(checkpoint_tick) = restart.checkpoint_tick {
+                let (header, state) = run_folder::read_checkpoint(dir, checkpoint_tick)
+                    .map_err(ReplayError::Checkpoint)?;
+                node.restore(&header, &state)
+                    .map_err(ReplayError::Restore)?;
+            }
+            result.instances += 1;
+        }
+        let input = |topic| ReplayError::InputMissing { tick, topic };
+        let pose = *poses.get(&tick).ok_or_else(|| input("pose"))?;
+        let reference = *references.get(&tick).ok_or_else(|| input("reference"))?;
+        // The run's own stamps as the time of receipt: every input is as fresh as it was.
+        let now = pose.stamp_ns.max(reference.stamp_ns);
+        if let Some(before) = tick.checked_sub(1).and_then(|k| applied.get(&k)) {
+            node.offer_applied(*before);
+        }
+        node.offer_reference(reference, now);
+        node.offer_pose(pose, now);
+        let clock = || now;
+        let Some(command) = node.process(&clock) else {
+            return Err(input("pose or reference the controller could pair"));
+        };
+        let status = node.postprocess(&clock).expect("a decided tick").status;
+        result.replayed += 1;
+        let difference = match commands.get(&tick) {
+            Some(sent) => command_difference(sent, &command),
+            None => {
+                result.commands_not_logged += 1;
+                None
+            }
+        }
+        .or_else(|| status_difference(logged, &status));
+        if let Some(difference) = difference {
+            result.first_difference = Some(Difference { tick, ..difference });
+            break;
+        }
+    }
+    Ok(result)
+}
+
+/// Two numbers are the same when their bits are, or both are NaN (the log writes NaN as null).
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+}
+
+fn first_of(sample: &'static str, fields: &[(&'static str, f64, f64)]) -> Option<Difference> {
+    fields
+        .iter()
+        .find(|(_, logged, replayed)| !same(*logged, *replayed))
+        .map(|&(field, logged, replayed)| Difference {
+            tick: 0,
+            sample,
+            field,
+            logged,
+            replayed,
+        })
+}
+
+fn command_difference(logged: &Command, replayed: &Command) -> Option<Difference> {
+    first_of(
+        "command",
+        &[
+            ("v", logged.v, replayed.v),
+            ("w", logged.w, replayed.w),
+            ("flags", logged.flags.into(), replayed.flags.into()),
+        ],
+    )
+}
+
+fn status_difference(logged: &Status, replayed: &Status) -> Option<Difference> {
+    let (l, r) = (logged, replayed);
+    first_of(
+        "status",
+        &[
+            ("e1", l.e[0], r.e[0]),
+            ("e2", l.e[1], r.e[1]),
+            ("e3", l.e[2], r.e[2]),
+            ("v", l.v, r.v),
+            ("w", l.w, r.w),
+            ("p_mean_diag", l.p_mean_diag, r.p_mean_diag),
+            ("weight_min", l.weight_min, r.weight_min),
+            ("weight_max", l.weight_max, r.weight_max),
+            (
+                "tracked_weights[0]",
+                l.tracked_weights[0],
+                r.tracked_weights[0],
+            ),
+            (
+                "tracked_weights[1]",
+                l.tracked_weights[1],
+                r.tracked_weights[1],
+            ),
+            (
+                "tracked_weights[2]",
+                l.tracked_weights[2],
+                r.tracked_weights[2],
+            ),
+            ("t_hat_over_t[0]", l.t_hat_over_t[0], r.t_hat_over_t[0]),
+            ("t_hat_over_t[1]", l.t_hat_over_t[1], r.t_hat_over_t[1]),
+            ("flags", l.flags.into(), r.flags.into()),
+        ],
+    )
+}
