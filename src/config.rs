@@ -1,7 +1,7 @@
 //! Scenario files (`configs/*.toml`): the serde types and their validation.
 //!
-//! Every number of the paper's experiment (and of the readings of its OCR-damaged parts, in the
-//! README's "The model") is a field here. Unknown keys and invalid values are rejected with a
+//! Every number of the paper's experiment (and of the readings of its OCR-damaged parts, in
+//! docs/paper.md) is a field here. Unknown keys and invalid values are rejected with a
 //! [`ConfigError`] that names the file, the field and the offending value.
 
 use std::fmt;
@@ -389,7 +389,7 @@ pub struct NetworkConfig {
     pub hidden_f: usize,
     /// L_G, sigmoids of NN_G (the paper: 1).
     pub hidden_g: usize,
-    /// Initial weights ~ N(0, sigma²) (not given in the paper; NOTES.md: 0.01).
+    /// Initial weights ~ N(0, sigma²) (not given in the paper; docs/paper.md: 0.01).
     pub initial_weight_sigma: f64,
 }
 

@@ -1,5 +1,5 @@
 //! One run and its record, free of transport: the loop in one process, and the run folder every
-//! experiment writes (the README's contract).
+//! experiment writes (its contract: docs/inspecting.md).
 //!
 //! - [`sim`]: the whole loop in one process
 //! - [`sweep`]: Monte-Carlo studies over seeds and parameter grids, in shards

@@ -1,7 +1,7 @@
 //! `wait = "spin"`, with the real binaries: the run reports what the polling cost, a spinning
 //! controller still answers a pose that comes outside its window, and a stopped plant leaves
 //! nobody spinning. Behaviour only: how much latency the windows buy is measured, not tested
-//! (README, *Real time*).
+//! (docs/realtime.md, *Real time*).
 
 mod common;
 

@@ -18,7 +18,7 @@ use crate::paper::streams;
 const MIN_REFERENCE_SPEED: f64 = 1e-6;
 
 /// Gains of eq (36) from the closed-loop poles. The printed (36) swaps the labels of k2 and
-/// k3; here (NOTES.md) k1 acts on e1, k2 on e2 and k3 on e3, so that k2·e2 is an angle.
+/// k3; here (docs/paper.md) k1 acts on e1, k2 on e2 and k3 on e3, so that k2·e2 is an angle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoleGains {
     /// k1 = 1 − λ1.

@@ -3,7 +3,7 @@
 //! one is asked for: with Q = q·I, P grows by Q between updates ([`WeightEkf::with_process_noise`]).
 //!
 //! The covariance update is where the time goes (P is a×a, a = 135), and it is bound by passes
-//! over P's memory, not by arithmetic (measured: README, *Performance*). So:
+//! over P's memory, not by arithmetic (measured: docs/realtime.md, *Performance*). So:
 //! - The gain is never formed. With S = ∇P∇ᵀ + R = LLᵀ (Cholesky) and N = L⁻¹∇P, eq (31)'s
 //!   K i equals Nᵀ(L⁻¹ i) and eq (29)'s K∇P equals NᵀN, a rank-3, exactly symmetric downdate.
 //! - One pass over P per tick: the downdate of tick k is applied in the same pass that forms

@@ -1,7 +1,7 @@
 //! The paper's two networks and the measurement model the EKF uses (eqs 8-9, 16-18, 25-27).
 //!
 //! NN_f (input x_f = [e3 v_r w_r 1], L_f sigmoids, 3 outputs) estimates the increment
-//! f − e = [h4 h2 h3] (NOTES.md: with these inputs NN_f cannot represent f itself);
+//! f − e = [h4 h2 h3] (docs/paper.md: with these inputs NN_f cannot represent f itself);
 //! NN_G (input x_G = [e1 e2 1], L_G sigmoids, 6 outputs g11 g12 g21 g22 g31 g32) estimates G.
 //! The overall weight vector is z = [v_f | v_G] (eq 18), a = 7 L_f + 9 L_G entries, and the
 //! model is h(z) = e_{k−1} + f̂ + Ĝ u_{k−1} (eq 26 with the increment reading).

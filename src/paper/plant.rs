@@ -21,7 +21,7 @@ pub struct Plant {
     rng: ChaCha8Rng,
 }
 
-/// The pose the robot starts from: on the reference, so e_0 = 0 (NOTES.md).
+/// The pose the robot starts from: on the reference, so e_0 = 0 (docs/paper.md).
 pub fn initial_pose(scenario: &Scenario) -> Pose {
     ReferenceGenerator::new(&scenario.reference, scenario.timing.period_s)
         .next_sample()

@@ -123,7 +123,7 @@ pub fn write_tool_config(run: &RunName, dir: &std::path::Path) -> std::io::Resul
 }
 
 /// A node of the run. Signal handling is left to the process (ctrlc): iceoryx2's own handler is
-/// off, or it would swallow SIGTERM/SIGINT meant for the process's stop flag (README, *Signals*).
+/// off, or it would swallow SIGTERM/SIGINT meant for the process's stop flag (docs/process-set.md).
 pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
     // iceoryx2 warns on stderr when it cleans up after a dead node, which a supervised restart
     // does on purpose; errors still show. IOX2_LOG_LEVEL overrides this.

@@ -1,7 +1,7 @@
 //! How old the poses are that a monitor gets and shows: from the plant's stamp to their arrival,
 //! and to the moment a view showing them was drawn. The stamps are CLOCK_MONOTONIC of the run's
 //! machine, so the ages mean something on that machine only (a remote monitor on the same host,
-//! as in the tests and the README's figures).
+//! as in the tests and the figures of docs/remote.md).
 
 use crate::run::stats::{DurationHistogram, Percentiles};
 
