@@ -1,31 +1,14 @@
-//! `bridge`: carries a run's read-only topics to other machines over Zenoh, for remote monitors
-//! (`monitor --remote`). Started by `supervisor --remote ENDPOINT` as one more process of the set.
-//!
-//! On the iceoryx2 side it is a plain polled subscriber of pose, reference, status and run state:
-//! it opens no publisher, and the loop's publishers notify nobody for it. It wakes once a tick, at
-//! the middle of the tick (away from the loop's critical instant: pose out, command back), takes
-//! what is new and queues it for a sending thread; a slow network costs samples (oldest first),
-//! never the loop. On the Zenoh side it declares only publishers and liveliness tokens: no
-//! subscriber, no queryable, so nothing a remote peer puts can reach the run. It ends once it has
-//! forwarded the run's final state, or on SIGTERM. See docs/remote.md.
+//! `bridge`: carries a run's read-only topics (pose, reference, status, run state) to other
+//! machines over Zenoh, for remote monitors; started by `supervisor --remote ENDPOINT`. Nothing a
+//! remote peer puts reaches the run. The program is [`neuroadaptive::process::remote::bridge`];
+//! this main reads its flags. See docs/remote.md.
 
-use std::fmt::Debug;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::Ordering;
-use std::time::Duration;
 
 use clap::Parser;
-use iceoryx2::prelude::ZeroCopySend;
-use neuroadaptive::process::bus::{self, Subscriber};
-use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
-use neuroadaptive::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
-use neuroadaptive::process::remote::forwarder::Forwarder;
-use neuroadaptive::process::remote::keys::{RemoteTopic, bridge_token, period_token};
-use neuroadaptive::process::remote::session::{self, Side};
-use neuroadaptive::say;
-use neuroadaptive::wire::samples::{self, Pose, RUN_RUNNING, Reference, RunState, Status};
-use zenoh::Wait;
+use neuroadaptive::process::cli::{ProcessArgs, exit_with};
+use neuroadaptive::process::remote::bridge;
 
 /// Puts a run's pose, reference, status and run state on Zenoh (read-only: nothing comes back).
 #[derive(Parser, Debug)]
@@ -40,88 +23,9 @@ struct Args {
     zenoh_config: Option<PathBuf>,
 }
 
-/// Longest sleep, so that SIGTERM is seen promptly whatever the tick period.
-const LONGEST_SLEEP_NS: u64 = 100_000_000;
-/// At the end, how long the link gets to take what is queued, and then to carry the last samples
-/// out before the session closes (well inside the supervisor's 3 s between SIGTERM and SIGKILL).
-const LINGER: Duration = Duration::from_millis(200);
-
-/// The run's read-only topics, polled.
-struct Feeds {
-    poses: Subscriber<Pose>,
-    references: Subscriber<Reference>,
-    statuses: Subscriber<Status>,
-    states: Subscriber<RunState>,
-}
-
-/// Queues every pending sample of one topic; returns the newest.
-fn forward<T: Debug + Copy + ZeroCopySend + bytemuck::Pod + 'static>(
-    subscriber: &Subscriber<T>,
-    topic: RemoteTopic,
-    forwarder: &Forwarder,
-) -> Result<Option<T>, Failure> {
-    let mut newest = None;
-    while let Some(sample) = subscriber.receive()? {
-        forwarder.offer(topic, samples::to_bytes(&sample));
-        newest = Some(sample);
-    }
-    Ok(newest)
-}
-
-fn run(args: Args) -> Result<(), Failure> {
-    let setup = args.process.setup()?;
-    let stop = stop_flag()?;
-    let node = bus::node(&setup.run, "bridge")?;
-    let feeds = Feeds {
-        poses: Subscriber::open_polled(&node, &bus::POSE)?,
-        references: Subscriber::open_polled(&node, &bus::REFERENCE)?,
-        statuses: Subscriber::open_polled(&node, &bus::STATUS)?,
-        states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
-    };
-    let session = session::open(
-        Side::Bridge,
-        "--listen",
-        &args.listen,
-        args.zenoh_config.as_deref(),
-    )?;
-    let forwarder = Forwarder::start(&session, &setup.run).map_err(Failure::runtime)?;
-    let token = session
-        .liveliness()
-        .declare_token(bridge_token(&setup.run))
-        .wait()
-        .map_err(|e| Failure::runtime(format!("declaring the bridge's liveliness token: {e}")))?;
-    // The run's period, for the simulated time a remote monitor shows.
-    let period = session
-        .liveliness()
-        .declare_token(period_token(&setup.run, setup.scenario.timing.period_s))
-        .wait()
-        .map_err(|e| Failure::runtime(format!("declaring the period's liveliness token: {e}")))?;
-    setup.announce_ready("bridge");
-
-    let period_ns = (setup.scenario.timing.period_s * 1e9) as u64;
-    let mut newest_pose: Option<Pose> = None;
-    while !stop.load(Ordering::SeqCst) {
-        newest_pose = forward(&feeds.poses, RemoteTopic::Pose, &forwarder)?.or(newest_pose);
-        forward(&feeds.references, RemoteTopic::Reference, &forwarder)?;
-        forward(&feeds.statuses, RemoteTopic::Status, &forwarder)?;
-        let state = forward(&feeds.states, RemoteTopic::RunState, &forwarder)?;
-        if state.is_some_and(|s| s.state != RUN_RUNNING) {
-            break;
-        }
-        // Next look: the middle of the next tick (of the pose grid once a pose has come).
-        let now = monotonic_ns();
-        let anchor = newest_pose.map_or(now, |p| p.stamp_ns);
-        let wake = next_mid_phase_ns(anchor, period_ns, now + 1);
-        sleep_until_ns(wake.min(now + LONGEST_SLEEP_NS));
-    }
-    let totals = forwarder.finish(LINGER);
-    std::thread::sleep(LINGER);
-    drop((token, period));
-    let _ = session.close().wait();
-    say!("bridge: {}", totals.line());
-    Ok(())
-}
-
 fn main() -> ExitCode {
-    exit_with("bridge", run(Args::parse()))
+    let args = Args::parse();
+    let served = (args.process.setup())
+        .and_then(|setup| bridge::serve(&setup, &args.listen, args.zenoh_config.as_deref()));
+    exit_with("bridge", served)
 }

@@ -8,7 +8,8 @@
 //! - [`pairing`]: pose k with reference k, stale and repeated ticks rejected
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
-//! - [`monitor_view`]: what the `monitor` program shows; [`monitor_source`]: where it gets it
+//! - [`monitor`]: the `monitor` program; [`monitor_source`]: where it gets what it shows (the
+//!   view is [`crate::view`])
 //! - `remote` (cargo feature `remote`): the run over Zenoh, for monitors on other machines
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect;
 //!   [`machine`]: what the machine is (CPU, hypervisor, idle states, kernel), named with every figure
@@ -21,8 +22,8 @@ pub mod clock;
 pub mod floor;
 pub mod launch;
 pub mod machine;
+pub mod monitor;
 pub mod monitor_source;
-pub mod monitor_view;
 pub mod pacing;
 pub mod pairing;
 pub mod realtime;

@@ -10,9 +10,7 @@ use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
 
 use crate::process::bus::{self, RunName, Subscriber};
 use crate::process::cli::Failure;
-use crate::process::monitor_view::{
-    Health, NODE_NAME, PoseAges, Presence, RunView, judge, no_run_message,
-};
+use crate::view::{Health, NODE_NAME, PoseAges, Presence, RunView, judge, no_run_message};
 use crate::wire::samples::{Pose, Reference, RunState, Status};
 
 /// Where the samples a source takes in go: the view, and the poses' ages on arrival.

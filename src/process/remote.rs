@@ -7,6 +7,7 @@
 //! arrives over the network can reach the run. `monitor --remote` reads those keys into the same
 //! view a local monitor shows.
 //!
+//! - [`bridge`]: the `bridge` program
 //! - [`keys`]: the key of each topic, the bridge's liveliness tokens (itself, the run's period), the encodings
 //! - [`session`]: the Zenoh configuration of either side (a file passes through unchanged)
 //! - [`drop_oldest`]: the bounded queue between the iceoryx2 side and the network
@@ -14,6 +15,7 @@
 //! - [`source`]: the remote monitor's [`crate::process::monitor_source::SampleSource`]
 //! - [`diagnosis`]: why a remote monitor has not reached its bridge
 
+pub mod bridge;
 pub mod diagnosis;
 pub mod drop_oldest;
 pub mod forwarder;

@@ -23,7 +23,7 @@ use crate::process::bus::RunName;
 use crate::process::cli::Failure;
 use crate::process::clock::monotonic_ns;
 use crate::process::monitor_source::{Delivery, SampleSource};
-use crate::process::monitor_view::{Health, Presence, judge};
+use crate::view::{Health, Presence, judge};
 use crate::wire::samples::{Pose, Reference, RunState, Status, from_bytes};
 
 /// Samples kept between two looks (oldest dropped first): 40 s of a 100 Hz run's four topics,

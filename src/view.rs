@@ -1,8 +1,9 @@
-//! What the `monitor` shows, with no transport in it. Samples go in ([`RunView`]'s `push_*`, from
-//! whatever source: iceoryx2 on the run's machine, Zenoh from another, see
-//! [`crate::process::monitor_source`]), the state keeps the
-//! latest numbers and the charts' bounded [`history`], and [`screen::render`] draws the
-//! full-screen view into any ratatui buffer (a terminal, or a test's buffer).
+//! What the `monitor` shows, with no transport in it: the layer above [`crate::run`] (whose
+//! statistics it uses) and below [`crate::process`] (whose sources feed it). Samples go in
+//! ([`RunView`]'s `push_*`, from whatever source: iceoryx2 on the run's machine, Zenoh from
+//! another, see `process::monitor_source`), the state keeps the latest numbers and the charts'
+//! bounded [`history`], and [`screen::render`] draws the full-screen view into any ratatui
+//! buffer (a terminal, or a test's buffer).
 //!
 //! - [`health`]: what the silence of a run means, and the messages the monitor ends with
 //! - [`latest`]: the state ([`RunView`]) and its rows of numbers (`--plain` prints them)

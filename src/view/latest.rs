@@ -268,7 +268,7 @@ fn percentiles_text(percentiles: Option<Percentiles>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::process::monitor_view::health::tests::state;
+    use crate::view::health::tests::state;
     use crate::wire::samples::RUN_FINISHED;
 
     const MS: u64 = 1_000_000;

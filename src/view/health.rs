@@ -144,11 +144,7 @@ pub(super) mod tests {
     use super::*;
 
     /// A run state of a 400-tick run (shared with the state's tests).
-    pub(in crate::process::monitor_view) fn state(
-        state: u32,
-        last_tick: u64,
-        misses: u64,
-    ) -> RunState {
+    pub(in crate::view) fn state(state: u32, last_tick: u64, misses: u64) -> RunState {
         RunState {
             last_tick,
             ticks_planned: 400,

@@ -121,12 +121,8 @@ mod tests {
 
     use super::*;
     use crate::paper::flags;
-    use crate::process::monitor_view::charts::{
-        CHANGE_SYMBOL, DEADLINE_COLOR, DEADLINE_SYMBOL, MISS_SYMBOL,
-    };
-    use crate::process::monitor_view::path::{
-        REFERENCE_OLD_COLOR, ROBOT_COLOR, ROBOT_OLD_COLOR, ROBOT_SYMBOL,
-    };
+    use crate::view::charts::{CHANGE_SYMBOL, DEADLINE_COLOR, DEADLINE_SYMBOL, MISS_SYMBOL};
+    use crate::view::path::{REFERENCE_OLD_COLOR, ROBOT_COLOR, ROBOT_OLD_COLOR, ROBOT_SYMBOL};
     use crate::wire::samples::{Pose, RUN_RUNNING, Reference, RunState, Status};
 
     const PERIOD: f64 = 0.01;

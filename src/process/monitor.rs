@@ -1,0 +1,266 @@
+//! The `monitor` program: a live view of a running set, attached at any moment and left at any
+//! moment, on the run's machine or, with `--remote`, from another one through the run's bridge
+//! over Zenoh.
+//!
+//! It is read-only: locally it opens only subscribers (pose, reference, status, run state) and
+//! never a publisher, so it can never command the plant or take a publisher slot of the run. It
+//! does not slow the loop either: with safe overflow a publisher never waits for a subscriber,
+//! and the pose, reference and status are polled, so their publishers notify nobody here; only
+//! the run state (once a second and at the end) wakes the monitor, so it leaves before the
+//! supervisor clears the run. Remotely it only subscribes to the run's keys.
+//!
+//! It ends with the run: [`watch`] returns on the plant's final state, and fails when there is
+//! no such run or when the run's processes vanish without one. A remote monitor waits for a lost
+//! link to come back. The sources are [`crate::process::monitor_source`], the view
+//! [`crate::view`], where it goes [`display`].
+
+pub mod display;
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::process::bus::RunName;
+use crate::process::cli::{Failure, stop_flag};
+use crate::process::clock::monotonic_ns;
+use crate::process::monitor_source::{Delivery, LocalSource, SampleSource, run_is_present};
+use crate::say;
+use crate::view::{
+    Health, PoseAges, RunView, SILENCE_LIMIT, ending_message, no_run_message, vanished_message,
+};
+use display::{Display, Plain, Screen};
+
+/// What to watch and how (the `monitor` program's flags, checked).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonitorOptions {
+    pub run: RunName,
+    /// One line per second on stdout instead of the full-screen view.
+    pub plain: bool,
+    /// How long to wait for a run that is not there yet; None: as long as it takes.
+    pub wait: Option<Duration>,
+    /// The tick period to show the simulated time in; None: the run's own.
+    pub period: Option<f64>,
+    /// The Zenoh endpoint of the run's bridge, to watch from another machine.
+    pub remote: Option<String>,
+    /// Zenoh's own configuration file for `remote`, passed through unchanged.
+    pub zenoh_config: Option<PathBuf>,
+}
+
+/// How often the view is refreshed.
+const REFRESH: Duration = Duration::from_millis(250);
+/// The period shown when neither `--period` nor the run gives one (the paper's T).
+const DEFAULT_PERIOD_S: f64 = 0.01;
+/// Longest single wait, so that a stop request or a key is seen promptly.
+const SLICE: Duration = Duration::from_millis(100);
+
+/// How following a run ended, when it did not fail.
+enum Ending {
+    RunEnded(String),
+    Stopped,
+}
+
+/// Says when the link of a remote monitor is lost, when it is back, and when it has not come up
+/// for a while at the start, with `hint` (what the source found out about why) or a general one
+/// (nothing for a local monitor).
+fn link_change(
+    before: &Health,
+    now: &Health,
+    run: &RunName,
+    hint: impl FnOnce() -> Option<String>,
+) -> Option<String> {
+    let lost = |h: &Health| matches!(h, Health::LinkLost(_));
+    let long_unreached =
+        |h: &Health| matches!(h, Health::Connecting(waited) if *waited >= SILENCE_LIMIT);
+    match (lost(before), lost(now)) {
+        (false, true) => Some(format!(
+            "link to run `{run}` lost: its bridge is not reachable (waiting for it to come back)"
+        )),
+        (true, false) => Some(format!("link to run `{run}` back")),
+        _ if long_unreached(now) && !long_unreached(before) => Some(format!(
+            "run `{run}`'s bridge not reached yet: {}; still trying",
+            hint().unwrap_or_else(|| "is the run started with --remote?".into())
+        )),
+        _ => None,
+    }
+}
+
+/// Follows the run until it ends, the user quits, or it vanishes (an error); the poses' ages go
+/// to `ages`.
+fn follow(
+    run: &RunName,
+    source: &mut dyn SampleSource,
+    display: &mut dyn Display,
+    stop: &AtomicBool,
+    chosen_period: Option<f64>,
+    ages: &mut PoseAges,
+    wait: Option<Duration>,
+) -> Result<Ending, Failure> {
+    let first_period = chosen_period
+        .or_else(|| source.period_s())
+        .unwrap_or(DEFAULT_PERIOD_S);
+    let mut view = RunView::new(run.as_str(), first_period);
+    let (mut last_sample, mut received_any) = (Instant::now(), false);
+    let mut next_refresh = Instant::now();
+    let mut health = Health::Starting;
+    loop {
+        if stop.load(Ordering::SeqCst) || display.quit_requested()? {
+            return Ok(Ending::Stopped);
+        }
+        // Wakes on a run-state sample (locally: so the end is seen at once), else at the next
+        // refresh.
+        source.wait(
+            next_refresh
+                .saturating_duration_since(Instant::now())
+                .min(SLICE),
+        )?;
+        let mut delivery = Delivery {
+            view: &mut view,
+            ages: &mut *ages,
+        };
+        // The run's own period, unless --period gave one (a remote source learns it with the
+        // link).
+        if let Some(period) = chosen_period.or_else(|| source.period_s()) {
+            delivery.view.set_period(period);
+        }
+        if source.pump(&mut delivery)? {
+            (last_sample, received_any) = (Instant::now(), true);
+        }
+        if let Some(state) = view.ended() {
+            return Ok(Ending::RunEnded(ending_message(run.as_str(), state)));
+        }
+        if Instant::now() < next_refresh {
+            continue;
+        }
+        next_refresh = Instant::now() + REFRESH;
+        let now = source.health(last_sample.elapsed(), received_any)?;
+        if let Some(message) = link_change(&health, &now, run, || source.unreached_hint()) {
+            display.event(&message)?;
+        }
+        health = now;
+        match health {
+            Health::NoRun => return Err(Failure::runtime(no_run_message(run.as_str()))),
+            Health::Connecting(waited) if wait.is_some_and(|w| waited >= w) => {
+                let hint = source
+                    .unreached_hint()
+                    .unwrap_or_else(|| "is the run started with --remote?".into());
+                return Err(Failure::runtime(format!(
+                    "run `{run}`'s bridge not reached within {:.1} s: {hint}",
+                    waited.as_secs_f64()
+                )));
+            }
+            Health::Vanished(silent) => {
+                return Err(Failure::runtime(vanished_message(
+                    run.as_str(),
+                    silent,
+                    view.last_tick(),
+                )));
+            }
+            _ => {
+                if display.show(&view, &health)?
+                    && let Some(pose) = view.pose()
+                {
+                    ages.record_display(pose.stamp_ns, monotonic_ns());
+                }
+            }
+        }
+    }
+}
+
+/// Waits for a local run to be there (at most `wait`, forever when None), saying so once.
+fn await_local_run(
+    run: &RunName,
+    wait: Option<Duration>,
+    stop: &AtomicBool,
+) -> Result<(), Failure> {
+    let started = Instant::now();
+    let mut said = false;
+    while !run_is_present(run)? {
+        if wait.is_some_and(|w| started.elapsed() >= w) || stop.load(Ordering::SeqCst) {
+            return Err(Failure::runtime(no_run_message(run.as_str())));
+        }
+        if !said {
+            say!("monitor: {}", waiting_line(run, wait));
+            said = true;
+        }
+        std::thread::sleep(SLICE);
+    }
+    Ok(())
+}
+
+/// What a monitor says while it waits for its run.
+fn waiting_line(run: &RunName, wait: Option<Duration>) -> String {
+    let limit = match wait {
+        Some(w) => format!("for up to {} s", w.as_secs_f64()),
+        None => "until it starts (--wait S gives up after S s; Ctrl-C stops)".into(),
+    };
+    format!("no run `{run}` yet: waiting {limit}")
+}
+
+/// The source the options ask for: the run's topics here, or its bridge over Zenoh.
+fn open_source(
+    options: &MonitorOptions,
+    stop: &AtomicBool,
+) -> Result<Box<dyn SampleSource>, Failure> {
+    let run = &options.run;
+    match &options.remote {
+        None => {
+            await_local_run(run, options.wait, stop)?;
+            Ok(Box::new(LocalSource::open(run)?))
+        }
+        #[cfg(feature = "remote")]
+        Some(endpoint) => Ok(Box::new(
+            crate::process::remote::source::RemoteSource::open(
+                run,
+                endpoint,
+                options.zenoh_config.as_deref(),
+            )?,
+        )),
+        #[cfg(not(feature = "remote"))]
+        Some(_) => Err(Failure::bad_input(
+            "--remote: this build has no remote monitors (build with the cargo feature `remote`)",
+        )),
+    }
+}
+
+/// Watches the run until it ends (Ok, its ending said on stdout), the user quits (Ok) or it is
+/// not there or vanishes (an error that says so).
+pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
+    let (run, wait, period) = (&options.run, options.wait, options.period);
+    let stop = stop_flag()?;
+    let mut source = open_source(options, &stop)?;
+    let mut ages = PoseAges::default();
+    let ending = if options.plain {
+        say!("monitor: {}", source.attached_line());
+        let mut plain = Plain::default();
+        follow(
+            run,
+            source.as_mut(),
+            &mut plain,
+            &stop,
+            period,
+            &mut ages,
+            wait,
+        )
+    } else {
+        // The screen is dropped (the terminal restored) before anything is printed.
+        let mut screen = Screen::open()?;
+        follow(
+            run,
+            source.as_mut(),
+            &mut screen,
+            &stop,
+            period,
+            &mut ages,
+            wait,
+        )
+    };
+    // `say!`: a reader that has gone gets no more lines, and no error.
+    if let Some(line) = ages.report() {
+        say!("monitor: {line}");
+    }
+    if let Ending::RunEnded(message) = ending? {
+        source.leave();
+        say!("monitor: {message}");
+    }
+    Ok(())
+}
