@@ -263,7 +263,8 @@ mod tests {
             ..Pose::default()
         };
         let bytes = to_bytes(&pose);
-        assert_eq!(bytes.len(), 64);
+        assert_eq!(bytes.len(), Pose::SCHEMA.size);
+        assert_eq!(bytes.len(), std::mem::size_of::<Pose>());
         assert_eq!(&bytes[..8], 7u64.to_ne_bytes());
         let back: Pose = from_bytes(bytes).unwrap();
         assert_eq!((back.tick, back.x, back.flags), (7, -0.5, 3));
