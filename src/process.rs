@@ -7,7 +7,8 @@
 //!   between two bare processes, polled and woken
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
-//! - [`monitor_view`]: what the `monitor` program shows; [`monitor_source`]: where it gets it
+//! - [`monitor`]: the `monitor` program; [`monitor_source`]: where it gets what it shows (the
+//!   view is [`crate::view`])
 //! - `remote` (cargo feature `remote`): the run over Zenoh, for monitors on other machines
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect;
 //!   [`machine`]: what the machine is (CPU, hypervisor, idle states, kernel), named with every figure
@@ -21,8 +22,8 @@ pub mod floor;
 pub mod latency;
 pub mod launch;
 pub mod machine;
+pub mod monitor;
 pub mod monitor_source;
-pub mod monitor_view;
 pub mod pacing;
 pub mod realtime;
 #[cfg(feature = "remote")]
