@@ -5,11 +5,12 @@
 //! its status samples) and missed deadlines.
 //!
 //! - [`harness`]: the measured loop (the harness plays the plant and the reference with their
-//!   nodes) and its report; [`floor`](harness) first, on request
+//!   nodes); [`floor_first`]: the transport's floor measured first, on request
 //! - [`load`]: `--load`, processes that keep CPUs busy meanwhile
 //! - [`tuning`]: `--tune`, the candidate profiles each measured by a harness of its own
 //! - [`report`]: what a measurement writes and prints
 
+mod floor_first;
 mod harness;
 mod load;
 mod report;

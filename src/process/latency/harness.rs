@@ -2,7 +2,7 @@
 //! controller answers, and every tick's round trip, compute and deferred time is kept.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use crate::node::plant::PlantNode;
@@ -10,8 +10,8 @@ use crate::node::reference::ReferenceNode;
 use crate::process::bus::{self, Publisher, RunName, Subscriber};
 use crate::process::cli::{Failure, load_scenario, stop_flag};
 use crate::process::clock::{TickClock, monotonic_ns};
-use crate::process::floor::{self, Floor, FloorWait};
-use crate::process::launch::{ChildProcess, Program};
+use crate::process::floor::{self, FloorWait};
+use crate::process::launch::Program;
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::pacing::{Pacing, await_command};
 use crate::process::realtime::{DmaLatencyHold, apply_process_profile};
@@ -22,54 +22,12 @@ use crate::say;
 use crate::wire::samples::{RUN_FINISHED, RUN_RUNNING};
 
 use super::LatencyArgs as Args;
+use super::floor_first::measure_floor;
 use super::load::{BusyLoad, busy};
 use super::report::*;
 use super::tuning::tune;
 
-/// Runs both floor measurements, each against a pong process of its own.
-pub(super) fn measure_floor(
-    args: &Args,
-    run: &RunName,
-    stop: &AtomicBool,
-) -> Result<Floor, Failure> {
-    let floor_run = RunName::new(&format!("{}-floor", run.as_str()))
-        .map_err(|e| Failure::bad_input(format!("--run {run}: {e}")))?;
-    let exe = std::env::current_exe().map_err(|e| Failure::runtime(e.to_string()))?;
-    let period = Duration::from_secs_f64(args.period_ms.max(1.0) / 1e3);
-    let mut figures = Vec::new();
-    for wait in [FloorWait::Polled, FloorWait::Woken] {
-        let _ = bus::cleanup_dead_nodes(&floor_run);
-        let pong_args: Vec<std::ffi::OsString> = vec![
-            "--run".into(),
-            floor_run.as_str().into(),
-            "--floor-pong".into(),
-            wait.as_str().into(),
-        ];
-        let mut pong = ChildProcess::start("floor-pong", &exe, &pong_args, Duration::from_secs(10))
-            .map_err(Failure::runtime)?;
-        let round_trips = floor::ping(&floor_run, wait, args.floor_ticks, period, stop);
-        pong.stop(Duration::from_secs(2));
-        let round_trips = round_trips?;
-        say!(
-            "floor, {} ({} pings every {:?}): round trip {}",
-            wait.as_str(),
-            round_trips.len(),
-            period,
-            round_trips.percentiles_us().map_or("-".into(), |p| format!(
-                "p50 {:.1} µs, p99 {:.1} µs",
-                p.p50, p.p99
-            ))
-        );
-        figures.push(round_trips.percentiles_us());
-    }
-    let _ = bus::cleanup_dead_nodes(&floor_run);
-    bus::remove_run_files(&floor_run)?;
-    Ok(Floor {
-        polled_us: figures[0],
-        woken_us: figures[1],
-    })
-}
-
+/// The `latency` program: a `--busy` or `--floor-pong` child, `--tune`, or one measurement.
 pub fn run(args: Args) -> Result<(), Failure> {
     if args.busy {
         busy(&*stop_flag()?);

@@ -14,7 +14,7 @@ use crate::say;
 use serde::Serialize;
 
 use super::LatencyArgs as Args;
-use super::harness::measure_floor;
+use super::floor_first::measure_floor;
 use super::report::*;
 
 /// Ticks each candidate of `--tune` is measured for, unless `--ticks` says.
