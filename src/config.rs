@@ -10,7 +10,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod realtime;
+mod role;
 pub use realtime::{MAX_DEADLINE_SPIN_US, ProcessProfile, SchedulingClass, WaitStrategy};
+pub use role::Role;
 
 /// Most ticks a run may have (about 28 hours at T = 10 ms): the in-process loop keeps every row
 /// in memory, and a longer run would overflow it.
@@ -136,14 +138,14 @@ impl Default for SupervisionConfig {
 }
 
 impl SupervisionConfig {
-    /// The policy for the process named `name`.
-    pub fn policy(&self, name: &str) -> FailurePolicy {
-        match name {
-            "controller" => self.controller.clone(),
-            "reference" => self.reference.clone(),
-            "plant" => self.plant.clone(),
-            "bridge" => self.bridge.clone(),
-            _ => self.logger.clone(),
+    /// The policy for the process of `role` (`[supervision.<role>]`).
+    pub fn policy(&self, role: Role) -> FailurePolicy {
+        match role {
+            Role::Controller => self.controller.clone(),
+            Role::Reference => self.reference.clone(),
+            Role::Plant => self.plant.clone(),
+            Role::Bridge => self.bridge.clone(),
+            Role::Logger => self.logger.clone(),
         }
     }
 }
@@ -927,7 +929,7 @@ mod tests {
         let scenario = Scenario::from_toml(&let_go, Path::new("x.toml")).unwrap();
         assert_eq!(scenario.supervision.bridge.action, FailureAction::LetGo);
         assert_eq!(
-            scenario.supervision.policy("bridge").action,
+            scenario.supervision.policy(Role::Bridge).action,
             FailureAction::LetGo
         );
         let bad = paper.replace(

@@ -1,35 +1,70 @@
 //! What every program's command line shares: loading the scenario, the seed override, and
-//! turning errors into a one-line message and an exit status (2: bad input, 1: failure).
+//! turning errors into a one-line message and one of the documented exit statuses
+//! ([`ProgramExit`]: 0 done, 1 failure, 2 bad input, 130 interrupted).
 
 use std::path::Path;
 use std::process::ExitCode;
 
-use crate::config::Scenario;
+use crate::config::{ConfigError, Scenario};
 
-/// Exit status for bad input (config, flags): the same as clap's usage errors.
-pub const EXIT_BAD_INPUT: u8 = 2;
-/// Exit status for a failure while running (I/O, a child process, ...).
-pub const EXIT_FAILURE: u8 = 1;
+/// How a program ends: every exit status the README documents (*Programs*), decided here and
+/// nowhere else.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProgramExit {
+    /// It did its job (a run that finished or diverged included).
+    Done,
+    /// A failure while running (I/O, a child process, a run already going, ...).
+    Failed,
+    /// Bad input (config, flags): the same status as clap's usage errors.
+    BadInput,
+    /// Stopped by Ctrl-C or SIGTERM (128 + SIGINT, the shell's convention).
+    Interrupted,
+}
+
+impl ProgramExit {
+    /// The process's exit status.
+    pub const fn code(self) -> u8 {
+        match self {
+            ProgramExit::Done => 0,
+            ProgramExit::Failed => 1,
+            ProgramExit::BadInput => 2,
+            ProgramExit::Interrupted => 130,
+        }
+    }
+}
+
+/// A body that returns nothing did its job.
+impl From<()> for ProgramExit {
+    fn from((): ()) -> Self {
+        ProgramExit::Done
+    }
+}
+
+impl From<ProgramExit> for ExitCode {
+    fn from(exit: ProgramExit) -> Self {
+        ExitCode::from(exit.code())
+    }
+}
 
 /// A program's failure: the message to print and the exit status.
 #[derive(Debug)]
 pub struct Failure {
     pub message: String,
-    pub status: u8,
+    pub status: ProgramExit,
 }
 
 impl Failure {
     pub fn bad_input(message: impl Into<String>) -> Self {
         Failure {
             message: message.into(),
-            status: EXIT_BAD_INPUT,
+            status: ProgramExit::BadInput,
         }
     }
 
     pub fn runtime(message: impl Into<String>) -> Self {
         Failure {
             message: message.into(),
-            status: EXIT_FAILURE,
+            status: ProgramExit::Failed,
         }
     }
 }
@@ -40,18 +75,26 @@ impl From<std::io::Error> for Failure {
     }
 }
 
-/// Loads a scenario; its errors are bad input.
-pub fn load_scenario(path: &Path) -> Result<Scenario, Failure> {
-    Scenario::load(path).map_err(|e| Failure::bad_input(e.to_string()))
+/// A scenario that cannot be used is bad input.
+impl From<ConfigError> for Failure {
+    fn from(e: ConfigError) -> Self {
+        Failure::bad_input(e.to_string())
+    }
 }
 
-/// Runs a program's body and maps its result to an exit status, printing `program: message`.
-pub fn exit_with(program: &str, result: Result<(), Failure>) -> ExitCode {
+/// Loads a scenario; its errors are bad input.
+pub fn load_scenario(path: &Path) -> Result<Scenario, Failure> {
+    Ok(Scenario::load(path)?)
+}
+
+/// Maps a program's result to its exit status, printing `program: message` on a failure. A body
+/// returning `()` exits 0; one that can end otherwise returns its [`ProgramExit`].
+pub fn exit_with(program: &str, result: Result<impl Into<ProgramExit>, Failure>) -> ExitCode {
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(exit) => exit.into().into(),
         Err(failure) => {
             eprintln!("{program}: {}", failure.message);
-            ExitCode::from(failure.status)
+            failure.status.into()
         }
     }
 }
@@ -143,5 +186,34 @@ pub fn announce_ready() {
 impl From<crate::process::bus::BusError> for Failure {
     fn from(e: crate::process::bus::BusError) -> Self {
         Failure::runtime(e.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_exit_statuses_are_the_documented_ones() {
+        let codes = [
+            ProgramExit::Done,
+            ProgramExit::Failed,
+            ProgramExit::BadInput,
+            ProgramExit::Interrupted,
+        ]
+        .map(ProgramExit::code);
+        assert_eq!(codes, [0, 1, 2, 130]);
+        assert_eq!(Failure::bad_input("x").status.code(), 2);
+        assert_eq!(Failure::runtime("x").status.code(), 1);
+        assert_eq!(ProgramExit::from(()), ProgramExit::Done);
+    }
+
+    #[test]
+    fn a_scenario_error_is_bad_input_and_keeps_its_message() {
+        let error = Scenario::from_toml("seed = \"x\"", Path::new("s.toml")).unwrap_err();
+        let failure = Failure::from(error.clone());
+        assert_eq!(failure.status, ProgramExit::BadInput);
+        assert_eq!(failure.message, error.to_string());
+        assert!(failure.message.starts_with("s.toml"), "{}", failure.message);
     }
 }

@@ -8,13 +8,19 @@
 //! - [`checkpoints`]: the latest checkpoint of weights and P, handed to a restarted controller
 //! - [`watch`]: the loop that watches a running set until it ends
 //! - [`report`]: the supervisor's fields in `summary.json` and its printed lines
+//! - [`run_files`]: the run's iceoryx2 files (stale ones cleared, its own released) and the
+//!   folder of a set that never started
+//! - [`supervise`]: a supervised run from its set-up to its ending (the `supervisor` program)
 
 pub mod checkpoints;
 pub mod decision;
 pub mod process_set;
 pub mod report;
+pub mod run_files;
+pub mod supervise;
 pub mod watch;
 
 pub use decision::Ending;
-pub use process_set::{LaunchPlan, ProcessSet, RemoteLink};
+pub use process_set::{ChildPlan, LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, RoleFlags};
+pub use supervise::{SupervisorArgs, supervise};
 pub use watch::Watch;

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::config::{FailureAction, FailurePolicy};
+use crate::config::{FailureAction, FailurePolicy, Role};
 
 /// After the plant is done, how long the logger may take to write the run folder.
 pub const LOGGER_GRACE: Duration = Duration::from_secs(10);
@@ -39,10 +39,10 @@ pub struct RunProgress {
     pub final_state_seen: bool,
 }
 
-/// Decides about a child `name` that exited (`success`: with status 0), having been restarted
+/// Decides about the child of `role` that exited (`success`: with status 0), having been restarted
 /// `restarts` times already under `policy`.
 pub fn on_exit(
-    name: &str,
+    role: Role,
     success: bool,
     progress: RunProgress,
     policy: FailurePolicy,
@@ -51,15 +51,15 @@ pub fn on_exit(
     // Once the plant has announced the end, the others end by themselves when they see it
     // (possibly before the plant itself has been reaped).
     let run_over = progress.plant_succeeded || progress.final_state_seen;
-    if success && (name == "plant" || run_over) {
+    if success && (role == Role::Plant || run_over) {
         return OnExit::Expected;
     }
     let spent = restarts >= policy.max_restarts;
     match policy.action {
         FailureAction::Restart if !spent => OnExit::Restart {
-            resume: matches!(name, "controller" | "logger"),
+            resume: matches!(role, Role::Controller | Role::Logger),
         },
-        FailureAction::Restart | FailureAction::LetGo if name == "bridge" => OnExit::LetGo,
+        FailureAction::Restart | FailureAction::LetGo if role == Role::Bridge => OnExit::LetGo,
         _ => OnExit::Stop,
     }
 }
@@ -99,9 +99,9 @@ mod tests {
 
     #[test]
     fn a_failed_controller_or_logger_is_restarted_with_resume() {
-        for name in ["controller", "logger"] {
+        for role in [Role::Controller, Role::Logger] {
             assert_eq!(
-                on_exit(name, false, RUNNING, RESTART_3, 0),
+                on_exit(role, false, RUNNING, RESTART_3, 0),
                 OnExit::Restart { resume: true }
             );
         }
@@ -110,7 +110,7 @@ mod tests {
     #[test]
     fn a_restarted_reference_starts_fresh() {
         assert_eq!(
-            on_exit("reference", false, RUNNING, RESTART_3, 2),
+            on_exit(Role::Reference, false, RUNNING, RESTART_3, 2),
             OnExit::Restart { resume: false }
         );
     }
@@ -118,41 +118,47 @@ mod tests {
     #[test]
     fn restarts_stop_at_the_policy_limit() {
         assert_eq!(
-            on_exit("controller", false, RUNNING, RESTART_3, 3),
+            on_exit(Role::Controller, false, RUNNING, RESTART_3, 3),
             OnExit::Stop
         );
     }
 
     #[test]
     fn a_stop_policy_stops_the_run() {
-        assert_eq!(on_exit("plant", false, RUNNING, STOP, 0), OnExit::Stop);
-        assert_eq!(on_exit("reference", false, RUNNING, STOP, 0), OnExit::Stop);
+        assert_eq!(on_exit(Role::Plant, false, RUNNING, STOP, 0), OnExit::Stop);
+        assert_eq!(
+            on_exit(Role::Reference, false, RUNNING, STOP, 0),
+            OnExit::Stop
+        );
     }
 
     #[test]
     fn a_failed_bridge_is_restarted_then_let_go() {
         assert_eq!(
-            on_exit("bridge", false, RUNNING, RESTART_3, 0),
+            on_exit(Role::Bridge, false, RUNNING, RESTART_3, 0),
             OnExit::Restart { resume: false }
         );
         assert_eq!(
-            on_exit("bridge", false, RUNNING, RESTART_3, 3),
+            on_exit(Role::Bridge, false, RUNNING, RESTART_3, 3),
             OnExit::LetGo
         );
         let let_go = FailurePolicy {
             action: FailureAction::LetGo,
             ..STOP
         };
-        assert_eq!(on_exit("bridge", false, RUNNING, let_go, 0), OnExit::LetGo);
+        assert_eq!(
+            on_exit(Role::Bridge, false, RUNNING, let_go, 0),
+            OnExit::LetGo
+        );
         // Asked for: a run that must be watched stops with its bridge.
-        assert_eq!(on_exit("bridge", false, RUNNING, STOP, 0), OnExit::Stop);
+        assert_eq!(on_exit(Role::Bridge, false, RUNNING, STOP, 0), OnExit::Stop);
         // Its own exit after the run's end is the normal one.
         let over = RunProgress {
             plant_succeeded: false,
             final_state_seen: true,
         };
         assert_eq!(
-            on_exit("bridge", true, over, RESTART_3, 0),
+            on_exit(Role::Bridge, true, over, RESTART_3, 0),
             OnExit::Expected
         );
     }
@@ -161,10 +167,13 @@ mod tests {
     fn a_clean_exit_before_the_end_is_a_failure() {
         // A controller that exits 0 while the run goes on has still left the loop without a command.
         assert_eq!(
-            on_exit("controller", true, RUNNING, RESTART_3, 0),
+            on_exit(Role::Controller, true, RUNNING, RESTART_3, 0),
             OnExit::Restart { resume: true }
         );
-        assert_eq!(on_exit("reference", true, RUNNING, STOP, 0), OnExit::Stop);
+        assert_eq!(
+            on_exit(Role::Reference, true, RUNNING, STOP, 0),
+            OnExit::Stop
+        );
     }
 
     #[test]
@@ -178,11 +187,14 @@ mod tests {
             final_state_seen: false,
         };
         for progress in [announced, plant_done] {
-            for name in ["controller", "reference", "logger"] {
-                assert_eq!(on_exit(name, true, progress, STOP, 0), OnExit::Expected);
+            for role in [Role::Controller, Role::Reference, Role::Logger] {
+                assert_eq!(on_exit(role, true, progress, STOP, 0), OnExit::Expected);
             }
         }
-        assert_eq!(on_exit("plant", true, RUNNING, STOP, 0), OnExit::Expected);
+        assert_eq!(
+            on_exit(Role::Plant, true, RUNNING, STOP, 0),
+            OnExit::Expected
+        );
     }
 
     #[test]
@@ -191,7 +203,7 @@ mod tests {
             plant_succeeded: true,
             final_state_seen: true,
         };
-        assert_eq!(on_exit("reference", false, over, STOP, 0), OnExit::Stop);
+        assert_eq!(on_exit(Role::Reference, false, over, STOP, 0), OnExit::Stop);
     }
 
     #[test]

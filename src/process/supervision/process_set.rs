@@ -2,20 +2,52 @@
 //! ready before the next starts), the running instances, their memory, and stopping them.
 
 use std::ffi::OsString;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::config::{Role, Scenario};
+use crate::process::bus::RunName;
 use crate::process::cli::Failure;
 use crate::process::launch::{ChildProcess, Program};
+use crate::run::run_folder;
 
 /// How long a child gets between SIGTERM and SIGKILL.
 pub const STOP_GRACE: Duration = Duration::from_secs(3);
 
-/// What the supervisor starts: the resolved scenario file, the run name, the run folder, the mode.
+/// The run folder's resolved copy of the scenario (`scenario.toml`, with the seed actually used):
+/// the only scenario a child is given. Made only by writing that copy, so a plan cannot point a
+/// child at the file the supervisor was started with.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResolvedScenario {
+    path: PathBuf,
+    seed: u64,
+}
+
+impl ResolvedScenario {
+    /// Writes `scenario` with `seed` as `scenario.toml` of the run folder `out`.
+    pub fn write(out: &Path, scenario: &Scenario, seed: u64) -> std::io::Result<Self> {
+        run_folder::write_scenario(out, scenario, seed)?;
+        Ok(ResolvedScenario {
+            path: out.join(run_folder::SCENARIO_FILE),
+            seed,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The seed written in the copy (every child draws from it).
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+}
+
+/// What the supervisor starts: the resolved scenario, the run name, the run folder, the mode.
 #[derive(Debug, Clone)]
 pub struct LaunchPlan {
-    pub scenario: PathBuf,
-    pub run: String,
+    pub scenario: ResolvedScenario,
+    pub run: RunName,
     pub out: PathBuf,
     pub lockstep: bool,
     /// The scenario's program for the controller slot (`supervision.controller.command`).
@@ -31,71 +63,141 @@ pub struct RemoteLink {
     pub zenoh_config: Option<PathBuf>,
 }
 
+/// The flags of one role, each a typed field (the role follows from them).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RoleFlags {
+    /// `--listen ENDPOINT [--zenoh-config FILE]`.
+    Bridge(RemoteLink),
+    /// `--out DIR [--lockstep]`.
+    Logger {
+        out: PathBuf,
+        lockstep: bool,
+    },
+    Controller,
+    /// `[--lockstep]`.
+    Reference {
+        lockstep: bool,
+    },
+    /// `[--lockstep --paced-by-logger]`: a lockstep plant follows the commands and the logger.
+    Plant {
+        lockstep: bool,
+    },
+}
+
+/// One child as the supervisor starts it. [`ChildPlan::args`] is the one place where it becomes
+/// a command line: `SCENARIO --run NAME [--realtime] [role's flags] [--resume]` (docs/protocol.md).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChildPlan {
+    pub scenario: ResolvedScenario,
+    pub run: RunName,
+    /// `--realtime`: apply the scenario's real-time profile (real-time runs, never lockstep).
+    pub realtime: bool,
+    pub flags: RoleFlags,
+    /// `--resume`: continue the run (a restarted controller: its checkpoint; logger: its folder).
+    pub resume: bool,
+}
+
+impl ChildPlan {
+    pub fn role(&self) -> Role {
+        match self.flags {
+            RoleFlags::Bridge(_) => Role::Bridge,
+            RoleFlags::Logger { .. } => Role::Logger,
+            RoleFlags::Controller => Role::Controller,
+            RoleFlags::Reference { .. } => Role::Reference,
+            RoleFlags::Plant { .. } => Role::Plant,
+        }
+    }
+
+    /// The same child, started again to continue the run.
+    pub fn resumed(&self) -> Self {
+        ChildPlan {
+            resume: true,
+            ..self.clone()
+        }
+    }
+
+    /// The arguments appended to the program's own (a scenario's command keeps its leading ones).
+    pub fn args(&self) -> Vec<OsString> {
+        let mut args: Vec<OsString> = vec![
+            self.scenario.path().into(),
+            "--run".into(),
+            self.run.as_str().into(),
+        ];
+        fn flag(args: &mut Vec<OsString>, on: bool, name: &str) {
+            if on {
+                args.push(name.into());
+            }
+        }
+        flag(&mut args, self.realtime, "--realtime");
+        match &self.flags {
+            RoleFlags::Bridge(link) => {
+                args.extend(["--listen".into(), link.endpoint.as_str().into()]);
+                if let Some(file) = &link.zenoh_config {
+                    args.extend(["--zenoh-config".into(), file.into()]);
+                }
+            }
+            RoleFlags::Logger { out, lockstep } => {
+                args.extend(["--out".into(), out.into()]);
+                flag(&mut args, *lockstep, "--lockstep");
+            }
+            RoleFlags::Controller => {}
+            RoleFlags::Reference { lockstep } => flag(&mut args, *lockstep, "--lockstep"),
+            RoleFlags::Plant { lockstep } => {
+                flag(&mut args, *lockstep, "--lockstep");
+                flag(&mut args, *lockstep, "--paced-by-logger");
+            }
+        }
+        flag(&mut args, self.resume, "--resume");
+        args
+    }
+}
+
 impl LaunchPlan {
-    /// What runs in slot `name`: the project's binary of that name, or for the controller the
-    /// scenario's own program (started with exactly the same arguments).
-    pub fn program(&self, name: &str) -> Result<Program, Failure> {
+    /// What runs in the slot of `role`: the project's binary of that name, or for the controller
+    /// the scenario's own program (started with exactly the same arguments).
+    pub fn program(&self, role: Role) -> Result<Program, Failure> {
         let command = self
             .controller_command
             .as_deref()
-            .filter(|_| name == "controller");
-        Program::for_slot(name, command).map_err(|e| Failure::runtime(e.to_string()))
+            .filter(|_| role == Role::Controller);
+        Program::for_slot(role.as_str(), command).map_err(|e| Failure::runtime(e.to_string()))
     }
 
-    /// Each process with its arguments, in start order. In lockstep the plant, the reference and
-    /// the logger follow the commands; in real time every process applies the scenario's
-    /// real-time profile (`--realtime`). The bridge, when there is one, starts first, so that a
-    /// remote monitor can see the run from its first tick.
-    pub fn processes(&self) -> Vec<(&'static str, Vec<OsString>)> {
-        let mut common: Vec<OsString> = vec![
-            self.scenario.clone().into(),
-            "--run".into(),
-            self.run.clone().into(),
-        ];
-        if !self.lockstep {
-            common.push("--realtime".into());
-        }
-        let with = |extra: &[&str]| -> Vec<OsString> {
-            common
-                .iter()
-                .cloned()
-                .chain(extra.iter().map(OsString::from))
-                .collect()
-        };
-        let out_text = self.out.to_string_lossy().into_owned();
-        let lockstep: &[&str] = if self.lockstep { &["--lockstep"] } else { &[] };
-        let bridge = self.remote.as_ref().map(|link| {
-            let mut args = with(&["--listen", link.endpoint.as_str()]);
-            if let Some(file) = &link.zenoh_config {
-                args.extend(["--zenoh-config".into(), file.clone().into()]);
-            }
-            ("bridge", args)
-        });
+    /// Each child, in start order. In lockstep the plant, the reference and the logger follow
+    /// the commands; in real time every process applies the scenario's real-time profile. The
+    /// bridge, when there is one, starts first, so that a remote monitor can see the run from its
+    /// first tick.
+    pub fn children(&self) -> Vec<ChildPlan> {
+        let lockstep = self.lockstep;
+        let bridge = self.remote.clone().map(RoleFlags::Bridge);
         let set = [
-            (
-                "logger",
-                with(&[&["--out", out_text.as_str()], lockstep].concat()),
-            ),
-            ("controller", with(&[])),
-            ("reference", with(lockstep)),
-            (
-                "plant",
-                with(if self.lockstep {
-                    &["--lockstep", "--paced-by-logger"]
-                } else {
-                    &[]
-                }),
-            ),
+            RoleFlags::Logger {
+                out: self.out.clone(),
+                lockstep,
+            },
+            RoleFlags::Controller,
+            RoleFlags::Reference { lockstep },
+            RoleFlags::Plant { lockstep },
         ];
-        bridge.into_iter().chain(set).collect()
+        bridge
+            .into_iter()
+            .chain(set)
+            .map(|flags| ChildPlan {
+                scenario: self.scenario.clone(),
+                run: self.run.clone(),
+                realtime: !lockstep,
+                flags,
+                resume: false,
+            })
+            .collect()
     }
 }
 
 /// One process of the run: how to start it, the running instance, and its history.
 pub struct Slot {
-    pub name: &'static str,
+    /// How it was first started (a restart may resume it).
+    pub plan: ChildPlan,
     pub program: Program,
-    pub args: Vec<OsString>,
     pub child: ChildProcess,
     pub restarts: u32,
     /// Largest peak RSS over every instance so far.
@@ -107,13 +209,17 @@ pub struct Slot {
     pub let_go: bool,
 }
 
-/// Starts `program` in slot `name` and waits for its `ready`.
-pub fn start_child(
-    name: &'static str,
-    program: &Program,
-    args: &[OsString],
-) -> Result<ChildProcess, Failure> {
-    program.start(name, args).map_err(Failure::runtime)
+impl Slot {
+    pub fn role(&self) -> Role {
+        self.plan.role()
+    }
+}
+
+/// Starts `program` as `child` and waits for its `ready`.
+pub fn start_child(program: &Program, child: &ChildPlan) -> Result<ChildProcess, Failure> {
+    program
+        .start(child.role().as_str(), &child.args())
+        .map_err(Failure::runtime)
 }
 
 /// The processes of the run, in start order.
@@ -125,15 +231,14 @@ impl ProcessSet {
     /// Starts the plan's processes in order; on a failure stops those already started.
     pub fn start(plan: &LaunchPlan) -> Result<Self, Failure> {
         let mut set = ProcessSet { slots: Vec::new() };
-        for (name, args) in plan.processes() {
+        for child_plan in plan.children() {
             match plan
-                .program(name)
-                .and_then(|program| Ok((start_child(name, &program, &args)?, program)))
+                .program(child_plan.role())
+                .and_then(|program| Ok((start_child(&program, &child_plan)?, program)))
             {
                 Ok((child, program)) => set.slots.push(Slot {
-                    name,
+                    plan: child_plan,
                     program,
-                    args,
                     child,
                     restarts: 0,
                     peak_rss_kib: 0,
@@ -150,11 +255,12 @@ impl ProcessSet {
         Ok(set)
     }
 
-    pub fn get(&mut self, name: &str) -> &mut ChildProcess {
+    /// The child of `role`; the set always has its logger, controller, reference and plant.
+    pub fn get(&mut self, role: Role) -> &mut ChildProcess {
         &mut self
             .slots
             .iter_mut()
-            .find(|s| s.name == name)
+            .find(|s| s.role() == role)
             .expect("known child")
             .child
     }
@@ -163,7 +269,7 @@ impl ProcessSet {
     pub fn realtime_reports(&self) -> Vec<(&'static str, crate::process::realtime::ProcessReport)> {
         self.slots
             .iter()
-            .filter_map(|s| Some((s.name, s.child.realtime_report()?)))
+            .filter_map(|s| Some((s.role().as_str(), s.child.realtime_report()?)))
             .collect()
     }
 
@@ -171,7 +277,7 @@ impl ProcessSet {
     pub fn spin_reports(&mut self) -> Vec<(&'static str, crate::process::spin::SpinReport)> {
         self.slots
             .iter_mut()
-            .filter_map(|s| Some((s.name, s.child.spin_report()?)))
+            .filter_map(|s| Some((s.role().as_str(), s.child.spin_report()?)))
             .collect()
     }
 
@@ -214,8 +320,11 @@ mod tests {
 
     fn plan(lockstep: bool) -> LaunchPlan {
         LaunchPlan {
-            scenario: "runs/x/scenario.toml".into(),
-            run: "x".into(),
+            scenario: ResolvedScenario {
+                path: "runs/x/scenario.toml".into(),
+                seed: 7,
+            },
+            run: RunName::new("x").unwrap(),
             out: "runs/x".into(),
             lockstep,
             controller_command: None,
@@ -223,18 +332,49 @@ mod tests {
         }
     }
 
-    fn args(list: &[OsString]) -> Vec<&str> {
-        list.iter().map(|a| a.to_str().unwrap()).collect()
+    fn args(child: &ChildPlan) -> Vec<String> {
+        child
+            .args()
+            .iter()
+            .map(|a| a.to_str().unwrap().to_string())
+            .collect()
+    }
+
+    fn roles(plan: &LaunchPlan) -> Vec<Role> {
+        plan.children().iter().map(ChildPlan::role).collect()
     }
 
     #[test]
     fn the_logger_starts_first_and_the_plant_last() {
-        let names: Vec<_> = plan(false)
-            .processes()
-            .into_iter()
-            .map(|(n, _)| n)
-            .collect();
-        assert_eq!(names, ["logger", "controller", "reference", "plant"]);
+        assert_eq!(
+            roles(&plan(false)),
+            [Role::Logger, Role::Controller, Role::Reference, Role::Plant]
+        );
+    }
+
+    #[test]
+    fn the_scenario_given_is_the_copy_written_in_the_run_folder() {
+        let folder = tempfile::tempdir().unwrap();
+        let scenario =
+            Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml"))
+                .unwrap();
+        let resolved = ResolvedScenario::write(folder.path(), &scenario, 42).unwrap();
+        assert_eq!(resolved.path(), folder.path().join("scenario.toml"));
+        assert_eq!(resolved.seed(), 42);
+        let copy = Scenario::load(resolved.path()).unwrap();
+        assert_eq!(copy.seed, 42);
+        let plan = LaunchPlan {
+            scenario: resolved.clone(),
+            ..plan(false)
+        };
+        for child in plan.children() {
+            assert_eq!(
+                child.args()[0],
+                resolved.path().as_os_str(),
+                "{}",
+                child.role()
+            );
+        }
     }
 
     #[test]
@@ -246,14 +386,18 @@ mod tests {
             }),
             ..plan(false)
         };
-        let processes = plan.processes();
-        let names: Vec<_> = processes.iter().map(|(n, _)| *n).collect();
         assert_eq!(
-            names,
-            ["bridge", "logger", "controller", "reference", "plant"]
+            roles(&plan),
+            [
+                Role::Bridge,
+                Role::Logger,
+                Role::Controller,
+                Role::Reference,
+                Role::Plant
+            ]
         );
         assert_eq!(
-            args(&processes[0].1),
+            args(&plan.children()[0]),
             [
                 "runs/x/scenario.toml",
                 "--run",
@@ -269,34 +413,53 @@ mod tests {
 
     #[test]
     fn every_process_gets_the_scenario_and_the_run() {
-        for (_, list) in plan(false).processes() {
-            assert_eq!(args(&list)[..3], ["runs/x/scenario.toml", "--run", "x"]);
+        for child in plan(false).children() {
+            assert_eq!(args(&child)[..3], ["runs/x/scenario.toml", "--run", "x"]);
         }
     }
 
     #[test]
     fn real_time_runs_apply_the_profile_and_lockstep_runs_never() {
-        for (name, list) in plan(false).processes() {
-            assert!(args(&list).contains(&"--realtime"), "{name}");
+        for child in plan(false).children() {
+            assert!(
+                args(&child).contains(&"--realtime".into()),
+                "{}",
+                child.role()
+            );
         }
-        for (name, list) in plan(true).processes() {
-            assert!(!args(&list).contains(&"--realtime"), "{name}");
+        for child in plan(true).children() {
+            assert!(
+                !args(&child).contains(&"--realtime".into()),
+                "{}",
+                child.role()
+            );
         }
     }
 
     #[test]
     fn lockstep_reaches_the_logger_reference_and_plant() {
-        let [logger, controller, reference, plant] = &plan(true).processes()[..] else {
+        let [logger, controller, reference, plant] = &plan(true).children()[..] else {
             panic!("four processes")
         };
-        assert_eq!(args(&logger.1)[3..], ["--out", "runs/x", "--lockstep"]);
-        assert_eq!(args(&controller.1).len(), 3);
-        assert_eq!(args(&reference.1)[3..], ["--lockstep"]);
-        assert_eq!(args(&plant.1)[3..], ["--lockstep", "--paced-by-logger"]);
-        let processes = plan(false).processes();
-        let (controller, plant) = (&processes[1], &processes[3]);
-        assert_eq!(args(&plant.1)[3..], ["--realtime"]);
-        assert_eq!(args(&controller.1)[3..], ["--realtime"]);
+        assert_eq!(args(logger)[3..], ["--out", "runs/x", "--lockstep"]);
+        assert_eq!(args(controller).len(), 3);
+        assert_eq!(args(reference)[3..], ["--lockstep"]);
+        assert_eq!(args(plant)[3..], ["--lockstep", "--paced-by-logger"]);
+        let children = plan(false).children();
+        let (controller, plant) = (&children[1], &children[3]);
+        assert_eq!(args(plant)[3..], ["--realtime"]);
+        assert_eq!(args(controller)[3..], ["--realtime"]);
+    }
+
+    #[test]
+    fn a_resumed_child_gets_resume_last_and_keeps_the_rest() {
+        let children = plan(true).children();
+        let logger = &children[0];
+        let resumed = logger.resumed();
+        assert_eq!(resumed.role(), Role::Logger);
+        let mut expected = args(logger);
+        expected.push("--resume".into());
+        assert_eq!(args(&resumed), expected);
     }
 
     #[test]
@@ -305,20 +468,19 @@ mod tests {
             controller_command: Some(vec!["/opt/my/ctl".into(), "--fast".into()]),
             ..plan(false)
         };
-        let program = plan.program("controller").unwrap();
+        let program = plan.program(Role::Controller).unwrap();
         assert_eq!(program.path, std::path::Path::new("/opt/my/ctl"));
         assert_eq!(program.leading_args, [OsString::from("--fast")]);
         assert_eq!(program.ready_timeout, COMMAND_READY_TIMEOUT);
         // The appended arguments are the ones the project's controller gets.
-        let processes = plan.processes();
         assert_eq!(
-            args(&processes[1].1),
+            args(&plan.children()[1]),
             ["runs/x/scenario.toml", "--run", "x", "--realtime"]
         );
-        for name in ["logger", "reference", "plant"] {
-            if let Ok(other) = plan.program(name) {
-                assert_eq!(other.ready_timeout, SIBLING_READY_TIMEOUT, "{name}");
-                assert!(other.path.ends_with(name));
+        for role in [Role::Logger, Role::Reference, Role::Plant] {
+            if let Ok(other) = plan.program(role) {
+                assert_eq!(other.ready_timeout, SIBLING_READY_TIMEOUT, "{role}");
+                assert!(other.path.ends_with(role.as_str()));
             }
         }
     }

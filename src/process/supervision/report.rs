@@ -202,7 +202,7 @@ pub fn add_supervisor_fields(
     let rss: serde_json::Map<String, serde_json::Value> = set
         .slots
         .iter()
-        .map(|s| (s.name.to_string(), s.peak_rss_kib.into()))
+        .map(|s| (s.role().to_string(), s.peak_rss_kib.into()))
         .collect();
     summary["peak_rss_kib"] = rss.into();
     let samples: serde_json::Map<String, serde_json::Value> = set
@@ -210,7 +210,7 @@ pub fn add_supervisor_fields(
         .iter()
         .map(|s| {
             (
-                s.name.to_string(),
+                s.role().to_string(),
                 serde_json::json!({ "first": s.rss_first_kib, "last": s.rss_last_kib }),
             )
         })

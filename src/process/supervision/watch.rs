@@ -10,7 +10,7 @@ use super::checkpoints::CheckpointKeeper;
 use super::decision::{self, Ending, LOGGER_GRACE, OnExit, RunProgress};
 use super::process_set::{ProcessSet, STOP_GRACE, start_child};
 use super::report::{Restart, progress_line};
-use crate::config::SupervisionConfig;
+use crate::config::{Role, SupervisionConfig};
 use crate::process::bus::{self, RunName, Subscriber};
 use crate::process::cli::Failure;
 use crate::say;
@@ -47,7 +47,8 @@ impl Watch<'_> {
             .child
             .exit()
             .map_or_else(|| "unknown".into(), |e| e.describe());
-        let policy = self.supervision.policy(slot.name);
+        let role = slot.role();
+        let policy = self.supervision.policy(role);
         let noticed = Instant::now();
         eprintln!(
             "supervisor: {failed}; restarting it ({} of {})",
@@ -56,14 +57,14 @@ impl Watch<'_> {
         );
         // Free what the dead process held (its publisher slot above all) before the new one opens.
         bus::cleanup_dead_nodes(self.run).map_err(|e| e.0)?;
-        let mut args = slot.args.clone();
-        if resume {
-            args.push("--resume".into());
-        }
-        slot.child = start_child(slot.name, &slot.program, &args)
+        let plan = match resume {
+            true => slot.plan.resumed(),
+            false => slot.plan.clone(),
+        };
+        slot.child = start_child(&slot.program, &plan)
             .map_err(|f| format!("{failed}; the restart failed: {}", f.message))?;
         // The new controller is subscribed now: hand it the latest checkpoint.
-        let checkpoint_tick = if slot.name == "controller" {
+        let checkpoint_tick = if role == Role::Controller {
             self.checkpoints
                 .hand_over(self.node)
                 .map_err(|f| f.message)?
@@ -72,7 +73,7 @@ impl Watch<'_> {
         };
         slot.restarts += 1;
         self.restarts.push(Restart {
-            process: slot.name,
+            process: role.as_str(),
             exit,
             after_tick,
             checkpoint_tick,
@@ -90,7 +91,7 @@ impl Watch<'_> {
             .map_or_else(|| "unknown".into(), |e| e.describe());
         format!(
             "{} (pid {}) ended unexpectedly: {exit}",
-            slot.name,
+            slot.role(),
             slot.child.pid()
         )
     }
@@ -128,15 +129,15 @@ impl Watch<'_> {
             }
             if self.stop.load(Ordering::SeqCst) {
                 // The plant first: it announces the interruption, so the logger writes a partial folder.
-                set.get("plant").stop(STOP_GRACE);
-                if set.get("logger").wait_exit(LOGGER_GRACE).is_none() {
-                    set.get("logger").stop(STOP_GRACE);
+                set.get(Role::Plant).stop(STOP_GRACE);
+                if set.get(Role::Logger).wait_exit(LOGGER_GRACE).is_none() {
+                    set.get(Role::Logger).stop(STOP_GRACE);
                 }
                 return Ok(Ending::Interrupted);
             }
             set.reap_all();
             let plant_succeeded = set
-                .get("plant")
+                .get(Role::Plant)
                 .exit()
                 .is_some_and(|exit| exit.status.success());
             if plant_succeeded {
@@ -151,9 +152,9 @@ impl Watch<'_> {
                 let Some(exit) = slot.child.exit().filter(|_| !slot.let_go) else {
                     continue;
                 };
-                let policy = self.supervision.policy(slot.name);
+                let policy = self.supervision.policy(slot.role());
                 match decision::on_exit(
-                    slot.name,
+                    slot.role(),
                     exit.status.success(),
                     progress,
                     policy,
@@ -180,10 +181,10 @@ impl Watch<'_> {
                 }
             }
             if let Some(done) = plant_done_at {
-                let logger_exited = set.get("logger").exit().is_some();
+                let logger_exited = set.get(Role::Logger).exit().is_some();
                 if let Some(ending) = decision::after_plant_done(logger_exited, done.elapsed()) {
                     if matches!(ending, Ending::ChildFailed(_)) {
-                        set.get("logger").stop(STOP_GRACE);
+                        set.get(Role::Logger).stop(STOP_GRACE);
                     }
                     return Ok(ending);
                 }

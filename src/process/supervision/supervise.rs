@@ -1,0 +1,222 @@
+//! A supervised run from start to end, what the `supervisor` program does: the run's set-up
+//! (scenario, run name, stale files, run folder, services), starting the set, watching it, and
+//! the ending (the set stopped, the run's files released, `summary.json` completed).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::checkpoints::CheckpointKeeper;
+use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario};
+use super::report::{RealtimeSummary, add_supervisor_fields, print_human_summary};
+use super::run_files::{claim_run, discard_run_folder, release_run};
+use super::{Ending, Watch};
+use crate::config::{MAX_TICKS, Scenario, run_ticks};
+use crate::process::bus::{self, RunDescription, RunName, Subscriber};
+use crate::process::cli::{Failure, ProgramExit, load_scenario, stop_flag};
+use crate::process::machine::{CpuTimes, MachineFacts};
+use crate::process::realtime::DmaLatencyHold;
+use crate::run::run_folder;
+use crate::say;
+
+/// The supervisor's flags.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SupervisorArgs {
+    /// Scenario file.
+    #[arg(default_value = "configs/paper.toml")]
+    pub config: PathBuf,
+    /// Name of the run; distinct names isolate concurrent runs.
+    #[arg(long, default_value = bus::DEFAULT_RUN)]
+    pub run: String,
+    /// Seed of every random draw (default: the scenario's `seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run folder (default: runs/<timestamp>-<run>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The plant waits for command k instead of the clock.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Run length in seconds (default: the scenario's timing.duration_s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Let other machines watch the run: start its bridge, listening on this Zenoh endpoint,
+    /// e.g. tcp/0.0.0.0:7447 (then `monitor --run NAME --remote tcp/HOST:7447` there).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub remote: Option<String>,
+    /// Zenoh's own configuration file (JSON5) for the bridge, passed through unchanged (TLS,
+    /// access control, ...; docs/remote.md).
+    #[arg(long, value_name = "FILE", requires = "remote")]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+/// The bridge's endpoint and Zenoh file, checked before anything of the run exists. The bridge
+/// gets the file by an absolute path: its working folder need not be ours.
+#[cfg(feature = "remote")]
+fn remote_link(endpoint: &str, zenoh_config: Option<&Path>) -> Result<RemoteLink, Failure> {
+    use crate::process::remote::session::{self, Side};
+    let zenoh_config = zenoh_config
+        .map(|file| {
+            std::fs::canonicalize(file)
+                .map_err(|e| Failure::bad_input(format!("--zenoh-config {}: {e}", file.display())))
+        })
+        .transpose()?;
+    session::config(Side::Bridge, "--remote", endpoint, zenoh_config.as_deref())
+        .map_err(Failure::bad_input)?;
+    Ok(RemoteLink {
+        endpoint: endpoint.to_string(),
+        zenoh_config,
+    })
+}
+
+#[cfg(not(feature = "remote"))]
+fn remote_link(_: &str, _: Option<&Path>) -> Result<RemoteLink, Failure> {
+    Err(Failure::bad_input(
+        "--remote: this build has no bridge (build with the cargo feature `remote`)",
+    ))
+}
+
+/// The scenario as this run goes: `--seed` and `--duration` applied (bad input when out of range).
+fn scenario_of(args: &SupervisorArgs) -> Result<Scenario, Failure> {
+    let mut scenario = load_scenario(&args.config)?;
+    scenario.seed = args.seed.unwrap_or(scenario.seed);
+    if let Some(duration) = args.duration {
+        if run_ticks(duration, scenario.timing.period_s).is_none() {
+            return Err(Failure::bad_input(format!(
+                "--duration {duration}: must be at least one period and at most {MAX_TICKS} periods"
+            )));
+        }
+        scenario.timing.duration_s = duration;
+    }
+    Ok(scenario)
+}
+
+/// Runs the scenario through the process set until it ends; `Done` when it finished or
+/// diverged, `Interrupted` after Ctrl-C or SIGTERM, a failure when a child failed.
+pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
+    let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
+    let remote = args
+        .remote
+        .as_ref()
+        .map(|endpoint| remote_link(endpoint, args.zenoh_config.as_deref()))
+        .transpose()?;
+    let scenario = scenario_of(args)?;
+    crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
+    claim_run(&run)?;
+    let stop = stop_flag()?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| run_folder::default_run_dir(run.as_str()));
+    let created_out = !out.exists();
+    run_folder::create(&out)?;
+    let resolved = ResolvedScenario::write(&out, &scenario, scenario.seed)?;
+
+    let node = bus::node(&run, "supervisor")?;
+    let services = bus::create_services(
+        &node,
+        &RunDescription {
+            run: run.to_string(),
+            scenario: args.config.display().to_string(),
+            seed: resolved.seed(),
+            period_s: scenario.timing.period_s,
+            lockstep: args.lockstep,
+            controller: scenario.controller.kind.as_str(),
+        },
+    )?;
+    let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
+    let mode = if args.lockstep {
+        "lockstep"
+    } else {
+        "real time"
+    };
+    say!(
+        "run `{run}`: {} controller, seed {}, {} s in {mode}; writing {}",
+        scenario.controller.kind.as_str(),
+        resolved.seed(),
+        scenario.timing.duration_s,
+        out.display()
+    );
+    // Real time: keep the CPUs out of deep idle states for as long as the run goes.
+    let dma_hold = scenario
+        .realtime
+        .cpu_dma_latency_us
+        .filter(|_| !args.lockstep)
+        .map(|us| DmaLatencyHold::hold(us, "supervisor"));
+    let started = Instant::now();
+    let started_set = ProcessSet::start(&LaunchPlan {
+        scenario: resolved,
+        run: run.clone(),
+        out: out.clone(),
+        lockstep: args.lockstep,
+        controller_command: scenario.supervision.controller.command.clone(),
+        remote,
+    });
+    let mut set = match started_set {
+        Ok(set) => set,
+        Err(failure) => {
+            // What was started is stopped already; the run's files go too, and so does what
+            // was written of its folder: a run that never started has none.
+            drop((statuses, services, node));
+            release_run(&run)?;
+            discard_run_folder(&out, created_out);
+            return Err(failure);
+        }
+    };
+    let dma_report = dma_hold.as_ref().map(|h| h.report.clone());
+    let realtime = |set: &ProcessSet| match args.lockstep {
+        true => RealtimeSummary::off(),
+        false => RealtimeSummary::applied(dma_report.clone(), set.realtime_reports()),
+    };
+    say!("{}", realtime(&set).line());
+    if !args.lockstep {
+        say!("machine: {}", MachineFacts::read().line());
+    }
+    let cpu_times_at_start = CpuTimes::read();
+    let mut watch = Watch {
+        run: &run,
+        node: &node,
+        stop: &stop,
+        statuses: &statuses,
+        run_states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
+        final_seen: false,
+        checkpoints: CheckpointKeeper::open(&node)?,
+        supervision: &scenario.supervision,
+        ticks: scenario.ticks(),
+        period: scenario.timing.period_s,
+        restarts: Vec::new(),
+    };
+    let ending = watch.watch(&mut set);
+    set.stop_all();
+    let restarts = std::mem::take(&mut watch.restarts);
+    drop(watch);
+    drop((statuses, services, node));
+    release_run(&run)?;
+    drop(dma_hold);
+    let realtime_summary = realtime(&set).with_spin(set.spin_reports());
+    let steal_percent = match (args.lockstep, cpu_times_at_start, CpuTimes::read()) {
+        (false, Some(start), Some(end)) => end.steal_percent_since(&start),
+        _ => None,
+    };
+    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime_summary, steal_percent)?;
+    let elapsed = started.elapsed().as_secs_f64();
+    match ending? {
+        Ending::Completed => {
+            if let Some(summary) = summary {
+                print_human_summary(&summary, &out);
+            }
+            say!("took {elapsed:.2} s");
+            Ok(ProgramExit::Done)
+        }
+        Ending::Interrupted => {
+            say!(
+                "interrupted after {elapsed:.2} s; partial run folder: {}",
+                out.display()
+            );
+            Ok(ProgramExit::Interrupted)
+        }
+        Ending::ChildFailed(message) => Err(Failure::runtime(format!(
+            "{message}; the run was stopped (folder: {})",
+            out.display()
+        ))),
+    }
+}
