@@ -69,27 +69,134 @@ impl fmt::Display for RunName {
     }
 }
 
-/// Something on the bus failed; the message says what, for which run and service.
-#[derive(Debug, Clone, PartialEq)]
-pub struct BusError(pub String);
-
-impl fmt::Display for BusError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+/// Something on the bus failed: what was being done, on which service, node or run, and the
+/// text of iceoryx2's own error (its `Debug` form: the variant's name, e.g.
+/// `ExceedsMaxSupportedPublishers`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BusError {
+    /// The run's iceoryx2 configuration: its prefix, or its text for the tools.
+    #[error("{part} of run {run}: {error}")]
+    RunConfig {
+        part: &'static str,
+        run: String,
+        error: String,
+    },
+    /// A name iceoryx2 does not accept.
+    #[error("{kind} {name}: {error}")]
+    Name {
+        kind: &'static str,
+        name: String,
+        error: String,
+    },
+    #[error("creating node {node} of run {run}: {error}")]
+    CreateNode {
+        node: String,
+        run: String,
+        error: String,
+    },
+    #[error("listing the nodes of run {run}: {error}")]
+    ListNodes { run: String, error: String },
+    #[error("creating a waitset: {error}")]
+    CreateWaitset { error: String },
+    #[error("waiting on a waitset: {error}")]
+    WaitOnWaitset { error: String },
+    /// The supervisor creating a service of the run.
+    #[error("creating service {service}: {error}")]
+    CreateService {
+        service: &'static str,
+        error: String,
+    },
+    #[error("opening service {service}: {error}")]
+    OpenService {
+        service: &'static str,
+        error: String,
+    },
+    #[error("opening event service {service}: {error}")]
+    OpenEventService {
+        service: &'static str,
+        error: String,
+    },
+    /// A publisher port (refused above all when the service's publishers are all taken).
+    #[error("publishing on {service} (at most {max_publishers} publisher(s) per run): {error}")]
+    Publish {
+        service: &'static str,
+        max_publishers: usize,
+        error: String,
+    },
+    #[error("subscribing to {service}: {error}")]
+    Subscribe {
+        service: &'static str,
+        error: String,
+    },
+    #[error("notifier of {service}: {error}")]
+    Notifier {
+        service: &'static str,
+        error: String,
+    },
+    #[error("listener of {service}: {error}")]
+    Listener {
+        service: &'static str,
+        error: String,
+    },
+    #[error("loaning on {service}: {error}")]
+    Loan {
+        service: &'static str,
+        error: String,
+    },
+    #[error("sending on {service}: {error}")]
+    Send {
+        service: &'static str,
+        error: String,
+    },
+    #[error("notifying {service}: {error}")]
+    Notify {
+        service: &'static str,
+        error: String,
+    },
+    #[error("receiving on {service}: {error}")]
+    Receive {
+        service: &'static str,
+        error: String,
+    },
+    #[error("waiting on {service}: {error}")]
+    Wait {
+        service: &'static str,
+        error: String,
+    },
+    #[error("attaching {service} to a waitset: {error}")]
+    Attach {
+        service: &'static str,
+        error: String,
+    },
+    #[error("{service} was subscribed without a listener: nothing to attach to a waitset")]
+    NoListener { service: &'static str },
+    /// A service's attribute (its description, [`RunDescription`]).
+    #[error("{what}: {error}")]
+    Attribute { what: String, error: String },
 }
 
-impl std::error::Error for BusError {}
+/// iceoryx2's error as the messages show it.
+fn iox(error: impl Debug) -> String {
+    format!("{error:?}")
+}
 
+/// An attribute of a service that iceoryx2 refused (`what` names it).
 fn bus_error(what: impl fmt::Display, error: impl Debug) -> BusError {
-    BusError(format!("{what}: {error:?}"))
+    BusError::Attribute {
+        what: what.to_string(),
+        error: iox(error),
+    }
 }
 
 /// The iceoryx2 configuration of a run: its own prefix, so runs never see each other.
 pub fn config(run: &RunName) -> Result<Config, BusError> {
     let mut config = Config::default();
-    config.global.prefix = FileName::new(run.prefix().as_bytes())
-        .map_err(|e| bus_error(format!("prefix of run {run}"), e))?;
+    config.global.prefix =
+        FileName::new(run.prefix().as_bytes()).map_err(|e| BusError::RunConfig {
+            part: "prefix",
+            run: run.to_string(),
+            error: iox(e),
+        })?;
     Ok(config)
 }
 
@@ -101,8 +208,11 @@ pub const TOOL_CONFIG_FILE: &str = "config/iceoryx2.toml";
 /// The run's iceoryx2 configuration as a config file, whole (prefix, root path and every other
 /// setting exactly as the processes use them).
 pub fn tool_config_text(run: &RunName) -> Result<String, BusError> {
-    let settings =
-        toml::to_string(&config(run)?).map_err(|e| bus_error(format!("config of run {run}"), e))?;
+    let settings = toml::to_string(&config(run)?).map_err(|e| BusError::RunConfig {
+        part: "config",
+        run: run.to_string(),
+        error: iox(e),
+    })?;
     Ok(format!(
         "# iceoryx2 configuration of run `{run}`, written when the run started. Tools of iceoryx2\n\
          # run in this folder use it: `iox2 service list`, `iox2 service details SERVICE`,\n\
@@ -128,15 +238,21 @@ pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
     // iceoryx2 warns on stderr when it cleans up after a dead node, which a supervised restart
     // does on purpose; errors still show. IOX2_LOG_LEVEL overrides this.
     set_log_level_from_env_or(LogLevel::Error);
-    let node_name: NodeName = name
-        .try_into()
-        .map_err(|e| bus_error(format!("node name {name}"), e))?;
+    let node_name: NodeName = name.try_into().map_err(|e| BusError::Name {
+        kind: "node name",
+        name: name.to_string(),
+        error: iox(e),
+    })?;
     NodeBuilder::new()
         .name(&node_name)
         .config(&config(run)?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| bus_error(format!("creating node {name} of run {run}"), e))
+        .map_err(|e| BusError::CreateNode {
+            node: name.to_string(),
+            run: run.to_string(),
+            error: iox(e),
+        })
 }
 
 /// A WaitSet that leaves signals to the process.
@@ -144,7 +260,7 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, BusError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| bus_error("creating a waitset", e))
+        .map_err(|e| BusError::CreateWaitset { error: iox(e) })
 }
 
 /// Sleeps until a topic attached to `waitset` wakes it, `timeout` passes or a signal arrives
@@ -153,7 +269,7 @@ pub fn wait_for_wakeup(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Re
     waitset
         .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
         .map(|_| ())
-        .map_err(|e| bus_error("waiting on a waitset", e))
+        .map_err(|e| BusError::WaitOnWaitset { error: iox(e) })
 }
 
 /// One topic: its service name, payload type, how many may publish, and what it says about
@@ -242,6 +358,8 @@ pub const LOGGER_PROGRESS: Topic<samples::LoggerProgress> = Topic::new(
 
 /// Estimator checkpoints from the controller; the supervisor keeps the latest for a restart.
 pub const CHECKPOINT: &str = "neuroadaptive/checkpoint";
+/// Who may publish checkpoints: the controller, and the supervisor handing one over.
+const CHECKPOINT_PUBLISHERS: usize = 2;
 /// What the checkpoint service says about itself.
 const CHECKPOINT_ABOUT: &str = "estimator checkpoint: the adaptive controller's network weights z and covariance P, every supervision.checkpoint_every_ticks ticks; the supervisor keeps the latest and hands it to a restarted controller";
 const CHECKPOINT_LAYOUT: &str = "user header: tick u64; stamp_ns u64; v f64; w f64 (the command sent on that tick). payload: [f64]: the weights z, then P's upper triangle row by row";
@@ -256,8 +374,11 @@ type CheckpointService = iceoryx2::service::port_factory::publish_subscribe::Por
 >;
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {
-    name.try_into()
-        .map_err(|e| bus_error(format!("service name {name}"), e))
+    name.try_into().map_err(|e| BusError::Name {
+        kind: "service name",
+        name: name.to_string(),
+        error: iox(e),
+    })
 }
 
 type PubSubBuilder<T> = iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>;
@@ -301,7 +422,7 @@ fn checkpoint_builder(node: &Node<ipc::Service>) -> Result<CheckpointBuilder, Bu
         .service_builder(&service_name(CHECKPOINT)?)
         .publish_subscribe::<[f64]>()
         .user_header::<samples::CheckpointHeader>()
-        .max_publishers(2)
+        .max_publishers(CHECKPOINT_PUBLISHERS)
         .max_subscribers(4)
         .max_nodes(MAX_NODES)
         .history_size(1)
@@ -315,26 +436,35 @@ fn open_pubsub<T: Debug + Copy + ZeroCopySend + 'static>(
 ) -> Result<PubSub<T>, BusError> {
     pubsub_builder(node, topic)?
         .open_or_create()
-        .map_err(|e| bus_error(format!("opening service {}", topic.name), e))
+        .map_err(|e| BusError::OpenService {
+            service: topic.name,
+            error: iox(e),
+        })
 }
 
 fn open_event<T>(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<EventService, BusError> {
     event_builder(node, topic)?
         .open_or_create()
-        .map_err(|e| bus_error(format!("opening event service {}", topic.name), e))
+        .map_err(|e| BusError::OpenEventService {
+            service: topic.name,
+            error: iox(e),
+        })
 }
 
 fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointService, BusError> {
     checkpoint_builder(node)?
         .open_or_create()
-        .map_err(|e| bus_error(format!("opening service {CHECKPOINT}"), e))
+        .map_err(|e| BusError::OpenService {
+            service: CHECKPOINT,
+            error: iox(e),
+        })
 }
 
 /// A service just created with the run's attributes, or, when some other program created it
 /// before the run (a tool waiting for it), the existing one opened as it is, without them (then
 /// the flag is true).
 fn created_or_existing<S, E: Debug>(
-    name: &str,
+    name: &'static str,
     created: Result<S, E>,
     already_exists: impl FnOnce(&E) -> bool,
     open: impl FnOnce() -> Result<S, BusError>,
@@ -342,7 +472,10 @@ fn created_or_existing<S, E: Debug>(
     match created {
         Ok(service) => Ok((service, false)),
         Err(e) if already_exists(&e) => Ok((open()?, true)),
-        Err(e) => Err(bus_error(format!("creating service {name}"), e)),
+        Err(e) => Err(BusError::CreateService {
+            service: name,
+            error: iox(e),
+        }),
     }
 }
 
@@ -435,7 +568,11 @@ impl CheckpointPublisher {
             .publisher_builder()
             .initial_max_slice_len(len)
             .create()
-            .map_err(|e| bus_error(format!("publishing on {CHECKPOINT}"), e))?;
+            .map_err(|e| BusError::Publish {
+                service: CHECKPOINT,
+                max_publishers: CHECKPOINT_PUBLISHERS,
+                error: iox(e),
+            })?;
         Ok(CheckpointPublisher {
             publisher,
             _service: service,
@@ -443,15 +580,21 @@ impl CheckpointPublisher {
     }
 
     pub fn send(&self, header: samples::CheckpointHeader, state: &[f64]) -> Result<(), BusError> {
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(state.len())
-            .map_err(|e| bus_error(format!("loaning on {CHECKPOINT}"), e))?;
+        let mut sample =
+            self.publisher
+                .loan_slice_uninit(state.len())
+                .map_err(|e| BusError::Loan {
+                    service: CHECKPOINT,
+                    error: iox(e),
+                })?;
         *sample.user_header_mut() = header;
         sample
             .write_from_slice(state)
             .send()
-            .map_err(|e| bus_error(format!("sending on {CHECKPOINT}"), e))?;
+            .map_err(|e| BusError::Send {
+                service: CHECKPOINT,
+                error: iox(e),
+            })?;
         Ok(())
     }
 }
@@ -465,10 +608,14 @@ pub struct CheckpointSubscriber {
 impl CheckpointSubscriber {
     pub fn open(node: &Node<ipc::Service>) -> Result<Self, BusError> {
         let service = open_checkpoint_service(node)?;
-        let subscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| bus_error(format!("subscribing to {CHECKPOINT}"), e))?;
+        let subscriber =
+            service
+                .subscriber_builder()
+                .create()
+                .map_err(|e| BusError::Subscribe {
+                    service: CHECKPOINT,
+                    error: iox(e),
+                })?;
         Ok(CheckpointSubscriber {
             subscriber,
             _service: service,
@@ -482,10 +629,10 @@ impl CheckpointSubscriber {
     ) -> Result<Option<samples::CheckpointHeader>, BusError> {
         let mut header = None;
         loop {
-            let received = self
-                .subscriber
-                .receive()
-                .map_err(|e| bus_error(format!("receiving on {CHECKPOINT}"), e))?;
+            let received = self.subscriber.receive().map_err(|e| BusError::Receive {
+                service: CHECKPOINT,
+                error: iox(e),
+            })?;
             let Some(sample) = received else { break };
             state.clear();
             state.extend_from_slice(sample.payload());
@@ -521,19 +668,21 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
     pub fn open(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
         let service = open_pubsub(node, topic)?;
         let event = open_event(node, topic)?;
-        let publisher = service.publisher_builder().create().map_err(|e| {
-            bus_error(
-                format!(
-                    "publishing on {} (at most {} publisher(s) per run)",
-                    topic.name, topic.max_publishers
-                ),
-                e,
-            )
-        })?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| BusError::Publish {
+                service: topic.name,
+                max_publishers: topic.max_publishers,
+                error: iox(e),
+            })?;
         let notifier = event
             .notifier_builder()
             .create()
-            .map_err(|e| bus_error(format!("notifier of {}", topic.name), e))?;
+            .map_err(|e| BusError::Notifier {
+                service: topic.name,
+                error: iox(e),
+            })?;
         Ok(Publisher {
             name: topic.name,
             publisher,
@@ -551,9 +700,10 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
 
     /// Wakes the listeners (a system call per listener).
     pub fn notify(&self) -> Result<(), BusError> {
-        self.notifier
-            .notify()
-            .map_err(|e| bus_error(format!("notifying {}", self.name), e))?;
+        self.notifier.notify().map_err(|e| BusError::Notify {
+            service: self.name,
+            error: iox(e),
+        })?;
         Ok(())
     }
 
@@ -562,7 +712,10 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
     pub fn send_quietly(&self, sample: T) -> Result<(), BusError> {
         self.publisher
             .send_copy(sample)
-            .map_err(|e| bus_error(format!("sending on {}", self.name), e))?;
+            .map_err(|e| BusError::Send {
+                service: self.name,
+                error: iox(e),
+            })?;
         Ok(())
     }
 }
@@ -597,16 +750,23 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
     ) -> Result<Self, BusError> {
         let service = open_pubsub(node, topic)?;
         let event = open_event(node, topic)?;
-        let subscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| bus_error(format!("subscribing to {}", topic.name), e))?;
+        let subscriber =
+            service
+                .subscriber_builder()
+                .create()
+                .map_err(|e| BusError::Subscribe {
+                    service: topic.name,
+                    error: iox(e),
+                })?;
         let listener = if woken {
             Some(
                 event
                     .listener_builder()
                     .create()
-                    .map_err(|e| bus_error(format!("listener of {}", topic.name), e))?,
+                    .map_err(|e| BusError::Listener {
+                        service: topic.name,
+                        error: iox(e),
+                    })?,
             )
         } else {
             None
@@ -632,7 +792,10 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
         match self.subscriber.receive() {
             Ok(Some(sample)) => Ok(Some(*sample)),
             Ok(None) => Ok(None),
-            Err(e) => Err(bus_error(format!("receiving on {}", self.name), e)),
+            Err(e) => Err(BusError::Receive {
+                service: self.name,
+                error: iox(e),
+            }),
         }
     }
 
@@ -644,7 +807,10 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
         listener
             .try_wait(|_| {})
             .map(|_| ())
-            .map_err(|e| bus_error(format!("listener of {}", self.name), e))
+            .map_err(|e| BusError::Wait {
+                service: self.name,
+                error: iox(e),
+            })
     }
 
     /// Blocks until a wake-up arrives, `timeout` passes or a signal interrupts the wait,
@@ -663,7 +829,10 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
         };
         match listener.timed_wait(|_| {}, timeout) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(bus_error(format!("waiting on {}", self.name), e)),
+            Err(e) => Err(BusError::Wait {
+                service: self.name,
+                error: iox(e),
+            }),
         }
     }
 
@@ -673,15 +842,16 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
         &'s self,
         waitset: &'w WaitSet<ipc::Service>,
     ) -> Result<WaitSetGuard<'w, 's, ipc::Service>, BusError> {
-        let listener = self.listener.as_ref().ok_or_else(|| {
-            BusError(format!(
-                "{} was subscribed without a listener: nothing to attach to a waitset",
-                self.name
-            ))
-        })?;
+        let listener = self
+            .listener
+            .as_ref()
+            .ok_or(BusError::NoListener { service: self.name })?;
         waitset
             .attach_notification(listener)
-            .map_err(|e| bus_error(format!("attaching {} to a waitset", self.name), e))
+            .map_err(|e| BusError::Attach {
+                service: self.name,
+                error: iox(e),
+            })
     }
 }
 
@@ -699,7 +869,10 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| bus_error(format!("listing the nodes of run {run}"), e))?;
+    .map_err(|e| BusError::ListNodes {
+        run: run.to_string(),
+        error: iox(e),
+    })?;
     Ok(alive)
 }
 
@@ -745,7 +918,10 @@ pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, BusError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| bus_error(format!("listing the nodes of run {run}"), e))?;
+    .map_err(|e| BusError::ListNodes {
+        run: run.to_string(),
+        error: iox(e),
+    })?;
     Ok(cleaned)
 }
 
@@ -814,6 +990,43 @@ mod tests {
         assert!(text.contains("prefix = \"na_tools-7_\""), "{text}");
         let parsed: Config = toml::from_str(&text).expect("iceoryx2 reads it back");
         assert_eq!(parsed, config(&run).unwrap());
+    }
+
+    #[test]
+    fn a_second_publisher_is_refused_with_the_service_and_the_limit() {
+        let run = RunName::new(&format!("bus-error-{}", std::process::id())).unwrap();
+        {
+            let node = node(&run, "supervisor").unwrap();
+            let _first = Publisher::open(&node, &COMMAND).unwrap();
+            let Err(error) = Publisher::open(&node, &COMMAND) else {
+                panic!("a second publisher of the command was accepted");
+            };
+            let BusError::Publish {
+                service,
+                max_publishers,
+                error: iceoryx2_error,
+            } = &error
+            else {
+                panic!("not a publishing error: {error:?}");
+            };
+            assert_eq!((*service, *max_publishers), (COMMAND.name, 1));
+            assert!(iceoryx2_error.contains("Publisher"), "{iceoryx2_error}");
+            assert_eq!(
+                error.to_string(),
+                format!(
+                    "publishing on neuroadaptive/command (at most 1 publisher(s) per run): {iceoryx2_error}"
+                )
+            );
+            let polled = Subscriber::open_polled(&node, &COMMAND).unwrap();
+            let waitset = waitset().unwrap();
+            assert_eq!(
+                polled.attach_to(&waitset).err(),
+                Some(BusError::NoListener {
+                    service: COMMAND.name
+                })
+            );
+        }
+        remove_run_files(&run).unwrap();
     }
 
     #[test]

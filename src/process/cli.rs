@@ -185,7 +185,7 @@ pub fn announce_ready() {
 
 impl From<crate::process::bus::BusError> for Failure {
     fn from(e: crate::process::bus::BusError) -> Self {
-        Failure::runtime(e.0)
+        Failure::runtime(e.to_string())
     }
 }
 

@@ -56,7 +56,7 @@ impl Watch<'_> {
             policy.max_restarts
         );
         // Free what the dead process held (its publisher slot above all) before the new one opens.
-        bus::cleanup_dead_nodes(self.run).map_err(|e| e.0)?;
+        bus::cleanup_dead_nodes(self.run).map_err(|e| e.to_string())?;
         let plan = match resume {
             true => slot.plan.resumed(),
             false => slot.plan.clone(),
