@@ -2,6 +2,7 @@
 //! turning errors into a one-line message and one of the documented exit statuses
 //! ([`ProgramExit`]: 0 done, 1 failure, 2 bad input, 130 interrupted).
 
+use std::fmt;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -53,17 +54,18 @@ pub struct Failure {
     pub status: ProgramExit,
 }
 
+/// Messages are text or typed errors (their `Display` is the message).
 impl Failure {
-    pub fn bad_input(message: impl Into<String>) -> Self {
+    pub fn bad_input(message: impl fmt::Display) -> Self {
         Failure {
-            message: message.into(),
+            message: message.to_string(),
             status: ProgramExit::BadInput,
         }
     }
 
-    pub fn runtime(message: impl Into<String>) -> Self {
+    pub fn runtime(message: impl fmt::Display) -> Self {
         Failure {
-            message: message.into(),
+            message: message.to_string(),
             status: ProgramExit::Failed,
         }
     }
@@ -71,14 +73,14 @@ impl Failure {
 
 impl From<std::io::Error> for Failure {
     fn from(e: std::io::Error) -> Self {
-        Failure::runtime(e.to_string())
+        Failure::runtime(e)
     }
 }
 
 /// A scenario that cannot be used is bad input.
 impl From<ConfigError> for Failure {
     fn from(e: ConfigError) -> Self {
-        Failure::bad_input(e.to_string())
+        Failure::bad_input(e)
     }
 }
 
@@ -185,7 +187,7 @@ pub fn announce_ready() {
 
 impl From<crate::process::bus::BusError> for Failure {
     fn from(e: crate::process::bus::BusError) -> Self {
-        Failure::runtime(e.to_string())
+        Failure::runtime(e)
     }
 }
 

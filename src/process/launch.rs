@@ -11,7 +11,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::process::cli::READY_LINE;
+use crate::process::cli::{Failure, READY_LINE};
 use crate::process::realtime::{ProcessReport, REPORT_PREFIX};
 use crate::process::spin::{SPIN_REPORT_PREFIX, SpinReport};
 
@@ -50,6 +50,38 @@ fn signal_name(signal: i32) -> &'static str {
     }
 }
 
+/// A child that could not be started, or did not get ready.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The project's program is not next to the running one.
+    #[error("{} not found next to {} (build all binaries: cargo build --release)", .path.display(), .exe.display())]
+    MissingSibling { path: PathBuf, exe: PathBuf },
+    #[error("finding the running program: {0}")]
+    CurrentExe(std::io::Error),
+    #[error("starting {name} ({}): {source}", .program.display())]
+    Spawn {
+        name: &'static str,
+        program: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{name}: no stdout pipe")]
+    NoStdout { name: &'static str },
+    #[error("{name} exited before it was ready ({})", .exit.describe())]
+    ExitedBeforeReady { name: &'static str, exit: Exit },
+    #[error("{name} was not ready within {timeout:?}")]
+    NotReady {
+        name: &'static str,
+        timeout: Duration,
+    },
+}
+
+/// A child that could not start is a failure while running.
+impl From<LaunchError> for Failure {
+    fn from(e: LaunchError) -> Self {
+        Failure::runtime(e.to_string())
+    }
+}
+
 fn put<T>(slot: &std::sync::Mutex<Option<T>>, value: Option<T>) {
     if let Ok(mut slot) = slot.lock() {
         *slot = value;
@@ -57,8 +89,8 @@ fn put<T>(slot: &std::sync::Mutex<Option<T>>, value: Option<T>) {
 }
 
 /// The program `name` next to the running executable (how the supervisor finds its siblings).
-pub fn sibling_binary(name: &str) -> std::io::Result<PathBuf> {
-    let exe = std::env::current_exe()?;
+pub fn sibling_binary(name: &str) -> Result<PathBuf, LaunchError> {
+    let exe = std::env::current_exe().map_err(LaunchError::CurrentExe)?;
     let path = exe
         .parent()
         .map(|dir| dir.join(name))
@@ -66,14 +98,7 @@ pub fn sibling_binary(name: &str) -> std::io::Result<PathBuf> {
     if path.is_file() {
         Ok(path)
     } else {
-        Err(std::io::Error::new(
-            std::io::ErrorKind::NotFound,
-            format!(
-                "{} not found next to {} (build all binaries: cargo build --release)",
-                path.display(),
-                exe.display()
-            ),
-        ))
+        Err(LaunchError::MissingSibling { path, exe })
     }
 }
 
@@ -94,7 +119,7 @@ pub const COMMAND_READY_TIMEOUT: Duration = Duration::from_secs(300);
 
 impl Program {
     /// The project's binary `name`, next to the running executable.
-    pub fn sibling(name: &str) -> std::io::Result<Self> {
+    pub fn sibling(name: &str) -> Result<Self, LaunchError> {
         Ok(Program {
             path: sibling_binary(name)?,
             leading_args: Vec::new(),
@@ -114,7 +139,7 @@ impl Program {
 
     /// What runs in slot `name`: the scenario's `command` for it if there is one (only the
     /// controller slot takes one), else the project's binary of that name.
-    pub fn for_slot(name: &str, command: Option<&[String]>) -> std::io::Result<Self> {
+    pub fn for_slot(name: &str, command: Option<&[String]>) -> Result<Self, LaunchError> {
         match command {
             Some(command) => Ok(Program::command(command)),
             None => Program::sibling(name),
@@ -122,7 +147,11 @@ impl Program {
     }
 
     /// Starts it with `args` after its leading arguments, and waits for its `ready`.
-    pub fn start(&self, name: &'static str, args: &[OsString]) -> Result<ChildProcess, String> {
+    pub fn start(
+        &self,
+        name: &'static str,
+        args: &[OsString],
+    ) -> Result<ChildProcess, LaunchError> {
         let all: Vec<OsString> = self.leading_args.iter().chain(args).cloned().collect();
         ChildProcess::start(name, &self.path, &all, self.ready_timeout)
     }
@@ -150,7 +179,7 @@ impl ChildProcess {
         program: &Path,
         args: &[OsString],
         ready_timeout: Duration,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, LaunchError> {
         let mut child = Command::new(program)
             .args(args)
             .stdin(Stdio::null())
@@ -158,11 +187,12 @@ impl ChildProcess {
             .stderr(Stdio::inherit())
             .process_group(0)
             .spawn()
-            .map_err(|e| format!("starting {name} ({}): {e}", program.display()))?;
-        let stdout = child
-            .stdout
-            .take()
-            .ok_or_else(|| format!("{name}: no stdout pipe"))?;
+            .map_err(|source| LaunchError::Spawn {
+                name,
+                program: program.to_path_buf(),
+                source,
+            })?;
+        let stdout = child.stdout.take().ok_or(LaunchError::NoStdout { name })?;
         let (ready_tx, ready_rx) = mpsc::channel();
         let realtime = std::sync::Arc::new(std::sync::Mutex::new(None));
         let spin = std::sync::Arc::new(std::sync::Mutex::new(None));
@@ -196,14 +226,14 @@ impl ChildProcess {
                 | Err(mpsc::RecvTimeoutError::Timeout) => {}
             }
             if let Some(exit) = process.try_reap() {
-                return Err(format!(
-                    "{name} exited before it was ready ({})",
-                    exit.describe()
-                ));
+                return Err(LaunchError::ExitedBeforeReady { name, exit });
             }
             if started.elapsed() > ready_timeout {
                 process.stop(Duration::from_secs(1));
-                return Err(format!("{name} was not ready within {ready_timeout:?}"));
+                return Err(LaunchError::NotReady {
+                    name,
+                    timeout: ready_timeout,
+                });
             }
         }
     }
@@ -298,5 +328,63 @@ impl ChildProcess {
                 return exit;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const READY: Duration = Duration::from_secs(20);
+
+    #[test]
+    fn a_program_that_cannot_start_is_named_with_its_path() {
+        let missing = Path::new("/nonexistent/neuroadaptive-no-such-program");
+        let error = ChildProcess::start("controller", missing, &[], READY).unwrap_err();
+        assert!(
+            matches!(
+                error,
+                LaunchError::Spawn {
+                    name: "controller",
+                    ..
+                }
+            ),
+            "{error:?}"
+        );
+        let message = error.to_string();
+        assert!(
+            message
+                .starts_with("starting controller (/nonexistent/neuroadaptive-no-such-program): "),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn a_program_that_exits_before_ready_says_how_it_ended() {
+        let error = ChildProcess::start("plant", Path::new("false"), &[], READY).unwrap_err();
+        let LaunchError::ExitedBeforeReady { name, exit } = &error else {
+            panic!("{error:?}");
+        };
+        assert_eq!((*name, exit.status.code()), ("plant", Some(1)));
+        assert_eq!(
+            error.to_string(),
+            "plant exited before it was ready (exit status 1)"
+        );
+        let failure = Failure::from(error);
+        assert_eq!(failure.status, crate::process::cli::ProgramExit::Failed);
+    }
+
+    #[test]
+    fn a_missing_sibling_says_how_to_build_it() {
+        let error = sibling_binary("neuroadaptive-no-such-sibling").unwrap_err();
+        assert!(
+            matches!(error, LaunchError::MissingSibling { .. }),
+            "{error:?}"
+        );
+        assert!(error.to_string().contains("not found next to"), "{error}");
+        assert!(
+            error.to_string().contains("cargo build --release"),
+            "{error}"
+        );
     }
 }

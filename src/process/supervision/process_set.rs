@@ -160,7 +160,7 @@ impl LaunchPlan {
             .controller_command
             .as_deref()
             .filter(|_| role == Role::Controller);
-        Program::for_slot(role.as_str(), command).map_err(|e| Failure::runtime(e.to_string()))
+        Ok(Program::for_slot(role.as_str(), command)?)
     }
 
     /// Each child, in start order. In lockstep the plant, the reference and the logger follow
@@ -217,9 +217,7 @@ impl Slot {
 
 /// Starts `program` as `child` and waits for its `ready`.
 pub fn start_child(program: &Program, child: &ChildPlan) -> Result<ChildProcess, Failure> {
-    program
-        .start(child.role().as_str(), &child.args())
-        .map_err(Failure::runtime)
+    Ok(program.start(child.role().as_str(), &child.args())?)
 }
 
 /// The processes of the run, in start order.
