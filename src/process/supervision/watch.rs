@@ -67,7 +67,7 @@ impl Watch<'_> {
         let checkpoint_tick = if role == Role::Controller {
             self.checkpoints
                 .hand_over(self.node)
-                .map_err(|f| f.message)?
+                .map_err(|e| format!("{failed}; {e}"))?
         } else {
             None
         };
