@@ -969,6 +969,25 @@ fn remove_prefixed(dir: &std::path::Path, prefix: &str, recursive: bool) -> std:
     Ok(removed)
 }
 
+/// A run of its own for a unit test (`tag` and the test process's id name it); its files are
+/// removed when it is dropped, after a failed assertion too.
+#[cfg(test)]
+pub(crate) struct TestRun(pub RunName);
+
+#[cfg(test)]
+impl TestRun {
+    pub(crate) fn new(tag: &str) -> Self {
+        TestRun(RunName::new(&format!("{tag}-{}", std::process::id())).expect("a valid tag"))
+    }
+}
+
+#[cfg(test)]
+impl Drop for TestRun {
+    fn drop(&mut self) {
+        let _ = remove_run_files(&self.0);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -994,9 +1013,9 @@ mod tests {
 
     #[test]
     fn a_second_publisher_is_refused_with_the_service_and_the_limit() {
-        let run = RunName::new(&format!("bus-error-{}", std::process::id())).unwrap();
+        let run = TestRun::new("bus-error");
         {
-            let node = node(&run, "supervisor").unwrap();
+            let node = node(&run.0, "supervisor").unwrap();
             let _first = Publisher::open(&node, &COMMAND).unwrap();
             let Err(error) = Publisher::open(&node, &COMMAND) else {
                 panic!("a second publisher of the command was accepted");
@@ -1026,7 +1045,6 @@ mod tests {
                 })
             );
         }
-        remove_run_files(&run).unwrap();
     }
 
     #[test]

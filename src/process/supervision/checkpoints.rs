@@ -75,7 +75,7 @@ impl CheckpointKeeper {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::process::bus::{self, RunName};
+    use crate::process::bus::{self, TestRun};
 
     const HEADER: samples::CheckpointHeader = samples::CheckpointHeader {
         tick: 5,
@@ -86,17 +86,14 @@ mod tests {
 
     /// A run of its own for one test, its files removed at the end.
     fn with_run(tag: &str, test: impl FnOnce(&Node<ipc::Service>)) {
-        let run = RunName::new(&format!("ckpt-{tag}-{}", std::process::id())).unwrap();
-        {
-            let node = bus::node(&run, "supervisor").unwrap();
-            test(&node);
-        }
-        bus::remove_run_files(&run).unwrap();
+        let run = TestRun::new(tag);
+        let node = bus::node(&run.0, "supervisor").unwrap();
+        test(&node);
     }
 
     #[test]
     fn the_latest_checkpoint_is_handed_to_a_new_subscriber() {
-        with_run("hand", |node| {
+        with_run("ckpt-hand", |node| {
             let mut keeper = CheckpointKeeper::open(node).unwrap();
             let controller = CheckpointPublisher::open(node, 3).unwrap();
             controller.send(HEADER, &[1.0, 2.0, 3.0]).unwrap();
@@ -113,7 +110,7 @@ mod tests {
 
     #[test]
     fn a_hand_over_refused_by_the_bus_names_the_tick_and_the_service() {
-        with_run("full", |node| {
+        with_run("ckpt-full", |node| {
             let mut keeper = CheckpointKeeper::open(node).unwrap();
             // Both publisher places taken: the supervisor's hand-over finds none.
             let controller = CheckpointPublisher::open(node, 3).unwrap();
