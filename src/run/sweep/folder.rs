@@ -443,7 +443,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Plan, SweepError> {
         }
     }
     let study_path = shards[0].join(STUDY_FILE);
-    let plan = Plan::from_study(&whole(first), &study_path).map_err(refuse)?;
+    let plan = Plan::from_study(&whole(first), &study_path).map_err(|e| refuse(e.to_string()))?;
     if out.join(STUDY_FILE).exists() {
         return Err(refuse(format!("{} already holds a sweep", out.display())));
     }
@@ -453,7 +453,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Plan, SweepError> {
     let header = header(&plan);
     for (dir, study) in shards.iter().zip(&studies) {
         let index = Shard::parse(study.shard.as_deref().unwrap_or("0/1"))
-            .map_err(refuse)?
+            .map_err(|e| refuse(e.to_string()))?
             .index;
         let path = dir.join(SWEEP_FILE);
         let file = File::open(&path).map_err(|e| with_path(&path, e))?;

@@ -7,6 +7,69 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{ConfigError, Scenario};
 
+/// A study that cannot be planned: a flag (`--set`, `--seeds`, `--shard`, `--keep`), a grid
+/// point the scenario refuses, or a `sweep.toml` that cannot be read. Names the flag or file, the
+/// field and the value.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("--set {text}: expected FIELD=V1,V2,...")]
+    SetSyntax { text: String },
+    #[error("--set {text}: `{field}` is not a field path such as controller.poles[0]")]
+    NotAFieldPath { text: String, field: String },
+    #[error("--set {text}: the seed is swept by --seeds")]
+    SeedIsSwept { text: String },
+    #[error(
+        "--set {text}: field `{field}` = {written}: a swept value must be a number, a boolean or a word"
+    )]
+    NotASweptValue {
+        text: String,
+        field: String,
+        written: String,
+    },
+    #[error(
+        "--set {field}: the field is given twice ({first} and {again}); give all its values in one --set"
+    )]
+    FieldTwice {
+        field: String,
+        first: String,
+        again: String,
+    },
+    #[error("the grid has more than {MAX_POINTS} points")]
+    TooManyPoints,
+    #[error("--set {field}: {}: field `{field}`: no such element in the scenario", .file.display())]
+    NoSuchElement { field: String, file: PathBuf },
+    /// A grid point the scenario's validation refuses; `culprit` is the `--set` at fault.
+    #[error("{}{error}", .culprit.as_ref().map_or(String::new(), |c| format!("--set {c}: ")))]
+    Point {
+        culprit: Option<String>,
+        error: ConfigError,
+    },
+    /// The scenario as TOML (it always is one: a failure here is a bug, still not a panic).
+    #[error("the scenario as TOML: {0}")]
+    Toml(String),
+    #[error("`{text}` is not a shard I/N with 0 <= I < N (e.g. 0/3, 1/3, 2/3)")]
+    Shard { text: String },
+    #[error("`{text}` is not a range A-B")]
+    SeedRange { text: String },
+    #[error("`{seed}` in `{text}`: {error}")]
+    Seed {
+        seed: String,
+        text: String,
+        error: std::num::ParseIntError,
+    },
+    #[error("`{text}`: the first seed is larger than the last")]
+    SeedOrder { text: String },
+    #[error("`{text}` is not a number of run folders (or `all`)")]
+    Keep { text: String },
+    #[error("{}: {error}", .path.display())]
+    ReadStudy {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{}: {message}", .path.display())]
+    StudyFile { path: PathBuf, message: String },
+}
+
 /// One `--set`: a scenario field by its dotted path (as config errors name it) and its values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Axis {
@@ -65,31 +128,32 @@ fn value_text(value: &toml::Value) -> Option<String> {
 
 impl Axis {
     /// Parses `FIELD=V1,V2,...`.
-    pub fn parse(text: &str) -> Result<Axis, String> {
-        let (field, values) = text
-            .split_once('=')
-            .ok_or_else(|| format!("--set {text}: expected FIELD=V1,V2,..."))?;
+    pub fn parse(text: &str) -> Result<Axis, PlanError> {
+        let (field, values) = text.split_once('=').ok_or_else(|| PlanError::SetSyntax {
+            text: text.to_string(),
+        })?;
         let field = field.trim();
-        let path = parse_path(field).ok_or_else(|| {
-            format!("--set {text}: `{field}` is not a field path such as controller.poles[0]")
+        let path = parse_path(field).ok_or_else(|| PlanError::NotAFieldPath {
+            text: text.to_string(),
+            field: field.to_string(),
         })?;
         if field == "seed" {
-            return Err(format!("--set {text}: the seed is swept by --seeds"));
+            return Err(PlanError::SeedIsSwept {
+                text: text.to_string(),
+            });
         }
         let parsed: Vec<toml::Value> = values.split(',').map(|v| parse_value(v.trim())).collect();
         let values = parsed
             .iter()
             .zip(values.split(','))
             .map(|(value, written)| {
-                value_text(value).ok_or_else(|| {
-                    format!(
-                        "--set {text}: field `{field}` = {}: a swept value must be a number, a \
-                         boolean or a word",
-                        written.trim()
-                    )
+                value_text(value).ok_or_else(|| PlanError::NotASweptValue {
+                    text: text.to_string(),
+                    field: field.to_string(),
+                    written: written.trim().to_string(),
                 })
             })
-            .collect::<Result<Vec<String>, String>>()?;
+            .collect::<Result<Vec<String>, PlanError>>()?;
         Ok(Axis {
             field: field.to_string(),
             values,
@@ -98,37 +162,34 @@ impl Axis {
         })
     }
 
-    /// Writes value `v` into the scenario's TOML at this axis's path.
-    fn apply(&self, root: &mut toml::Value, v: usize) -> Result<(), String> {
+    /// Writes value `v` into the scenario's TOML at this axis's path (None: the path names no
+    /// element of the scenario).
+    fn apply(&self, root: &mut toml::Value, v: usize) -> Option<()> {
         let mut node = root;
-        let missing = || format!("field `{}`: no such element in the scenario", self.field);
         for (depth, segment) in self.path.iter().enumerate() {
             let last = depth + 1 == self.path.len();
             node = match segment {
                 Segment::Key(key) => {
-                    let table = node.as_table_mut().ok_or_else(missing)?;
+                    let table = node.as_table_mut()?;
                     if last {
                         table.insert(key.clone(), self.parsed[v].clone());
-                        return Ok(());
+                        return Some(());
                     }
                     table
                         .entry(key.clone())
                         .or_insert_with(|| toml::Value::Table(toml::Table::new()))
                 }
                 Segment::Index(i) => {
-                    let element = node
-                        .as_array_mut()
-                        .and_then(|a| a.get_mut(*i))
-                        .ok_or_else(missing)?;
+                    let element = node.as_array_mut().and_then(|a| a.get_mut(*i))?;
                     if last {
                         *element = self.parsed[v].clone();
-                        return Ok(());
+                        return Some(());
                     }
                     element
                 }
             };
         }
-        Ok(())
+        Some(())
     }
 }
 
@@ -142,15 +203,15 @@ pub struct Shard {
 impl Shard {
     pub const WHOLE: Shard = Shard { index: 0, count: 1 };
 
-    pub fn parse(text: &str) -> Result<Shard, String> {
+    pub fn parse(text: &str) -> Result<Shard, PlanError> {
         let parsed = text
             .split_once('/')
             .and_then(|(i, n)| Some((i.trim().parse().ok()?, n.trim().parse().ok()?)));
         match parsed {
             Some((index, count)) if index < count => Ok(Shard { index, count }),
-            _ => Err(format!(
-                "`{text}` is not a shard I/N with 0 <= I < N (e.g. 0/3, 1/3, 2/3)"
-            )),
+            _ => Err(PlanError::Shard {
+                text: text.to_string(),
+            }),
         }
     }
 
@@ -239,42 +300,43 @@ impl Plan {
         seeds: (u64, u64),
         shard: Shard,
         keep: Keep,
-    ) -> Result<Plan, String> {
+    ) -> Result<Plan, PlanError> {
         for (i, axis) in axes.iter().enumerate() {
             if let Some(again) = axes[i + 1..].iter().find(|other| other.path == axis.path) {
-                return Err(format!(
-                    "--set {}: the field is given twice ({} and {}); give all its values in one \
-                     --set",
-                    axis.field,
-                    axis.values.join(","),
-                    again.values.join(",")
-                ));
+                return Err(PlanError::FieldTwice {
+                    field: axis.field.clone(),
+                    first: axis.values.join(","),
+                    again: again.values.join(","),
+                });
             }
         }
         let count = axes
             .iter()
             .try_fold(1usize, |n, a| n.checked_mul(a.values.len()))
             .filter(|n| *n <= MAX_POINTS)
-            .ok_or_else(|| format!("the grid has more than {MAX_POINTS} points"))?;
-        let root = toml::Value::try_from(&base).map_err(|e| e.to_string())?;
+            .ok_or(PlanError::TooManyPoints)?;
+        let root = toml::Value::try_from(&base).map_err(|e| PlanError::Toml(e.to_string()))?;
         let mut points = Vec::with_capacity(count);
         for p in 0..count {
             let choice = Self::choice(&axes, p);
             let mut value = root.clone();
             for (axis, &v) in axes.iter().zip(&choice) {
                 axis.apply(&mut value, v)
-                    .map_err(|e| format!("--set {}: {}: {e}", axis.field, file.display()))?;
+                    .ok_or_else(|| PlanError::NoSuchElement {
+                        field: axis.field.clone(),
+                        file: file.to_path_buf(),
+                    })?;
             }
-            let text = toml::to_string(&value).map_err(|e| e.to_string())?;
-            let scenario = Scenario::from_toml(&text, file).map_err(|e: ConfigError| {
+            let text = toml::to_string(&value).map_err(|e| PlanError::Toml(e.to_string()))?;
+            let scenario = Scenario::from_toml(&text, file).map_err(|error: ConfigError| {
                 let culprit = axes
                     .iter()
                     .zip(&choice)
-                    .find(|(a, _)| e.field.starts_with(&a.field) || a.field.starts_with(&e.field))
-                    .map_or(String::new(), |(a, &v)| {
-                        format!("--set {}={}: ", a.field, a.values[v])
-                    });
-                format!("{culprit}{e}")
+                    .find(|(a, _)| {
+                        error.field.starts_with(&a.field) || a.field.starts_with(&error.field)
+                    })
+                    .map(|(a, &v)| format!("{}={}", a.field, a.values[v]));
+                PlanError::Point { culprit, error }
             })?;
             let values = axes.iter().zip(&choice).map(|(a, &v)| a.values[v].clone());
             points.push(GridPoint {
@@ -375,30 +437,33 @@ pub struct StudyFile {
 }
 
 /// Parses `A-B`.
-pub fn parse_seed_range(text: &str) -> Result<(u64, u64), String> {
-    let (a, b) = text
-        .split_once('-')
-        .ok_or_else(|| format!("`{text}` is not a range A-B"))?;
+pub fn parse_seed_range(text: &str) -> Result<(u64, u64), PlanError> {
+    let (a, b) = text.split_once('-').ok_or_else(|| PlanError::SeedRange {
+        text: text.to_string(),
+    })?;
     let parse = |s: &str| {
-        s.trim()
-            .parse::<u64>()
-            .map_err(|e| format!("`{s}` in `{text}`: {e}"))
+        s.trim().parse::<u64>().map_err(|error| PlanError::Seed {
+            seed: s.to_string(),
+            text: text.to_string(),
+            error,
+        })
     };
     let (a, b) = (parse(a)?, parse(b)?);
     if a > b {
-        return Err(format!("`{text}`: the first seed is larger than the last"));
+        return Err(PlanError::SeedOrder {
+            text: text.to_string(),
+        });
     }
     Ok((a, b))
 }
 
 /// Parses `--keep N` or `all`.
-pub fn parse_keep(text: &str) -> Result<Keep, String> {
+pub fn parse_keep(text: &str) -> Result<Keep, PlanError> {
     match text {
         "all" => Ok(Keep::All),
-        n => n
-            .parse()
-            .map(Keep::Count)
-            .map_err(|_| format!("`{text}` is not a number of run folders (or `all`)")),
+        n => n.parse().map(Keep::Count).map_err(|_| PlanError::Keep {
+            text: text.to_string(),
+        }),
     }
 }
 
@@ -420,7 +485,7 @@ impl Plan {
     }
 
     /// Rebuilds the plan a `sweep.toml` describes (`file` names it in errors).
-    pub fn from_study(study: &StudyFile, file: &Path) -> Result<Plan, String> {
+    pub fn from_study(study: &StudyFile, file: &Path) -> Result<Plan, PlanError> {
         let axes = study
             .set
             .iter()
@@ -437,9 +502,15 @@ impl Plan {
 }
 
 /// Reads a folder's `sweep.toml`.
-pub fn read_study(path: &PathBuf) -> Result<StudyFile, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))
+pub fn read_study(path: &PathBuf) -> Result<StudyFile, PlanError> {
+    let text = std::fs::read_to_string(path).map_err(|error| PlanError::ReadStudy {
+        path: path.clone(),
+        error,
+    })?;
+    toml::from_str(&text).map_err(|e| PlanError::StudyFile {
+        path: path.clone(),
+        message: e.message().to_string(),
+    })
 }
 
 #[cfg(test)]
@@ -451,13 +522,16 @@ mod tests {
         Scenario::load(&path).expect("paper.toml loads")
     }
 
+    /// The plan of a grid on paper.toml, or its error's message.
     fn plan(set: &[&str]) -> Result<Plan, String> {
         let axes = set
             .iter()
             .map(|s| Axis::parse(s))
-            .collect::<Result<_, _>>()?;
+            .collect::<Result<_, _>>()
+            .map_err(|e| e.to_string())?;
         let file = Path::new("paper.toml");
         Plan::new(paper(), file, axes, (0, 9), Shard::WHOLE, Keep::Count(4))
+            .map_err(|e| e.to_string())
     }
 
     #[test]
@@ -501,6 +575,30 @@ mod tests {
         let e = plan(&["controller.ekf.p0=five"]).unwrap_err();
         assert!(e.contains("controller.ekf.p0") && e.contains("five"), "{e}");
         assert!(plan(&["controller.poles=[1,2]"]).is_err());
+    }
+
+    #[test]
+    fn bad_flags_are_typed_and_named_in_their_message() {
+        let error = Axis::parse("seed=1,2").unwrap_err();
+        assert!(matches!(error, PlanError::SeedIsSwept { .. }), "{error:?}");
+        assert_eq!(
+            error.to_string(),
+            "--set seed=1,2: the seed is swept by --seeds"
+        );
+        let error = parse_seed_range("5-3").unwrap_err();
+        assert!(matches!(error, PlanError::SeedOrder { .. }), "{error:?}");
+        assert_eq!(
+            error.to_string(),
+            "`5-3`: the first seed is larger than the last"
+        );
+        let error = parse_seed_range("0-x").unwrap_err();
+        assert!(error.to_string().starts_with("`x` in `0-x`: "), "{error}");
+        let error = plan(&["plant.model_changes[3].period_scale=2"]).unwrap_err();
+        assert_eq!(
+            error,
+            "--set plant.model_changes[3].period_scale: paper.toml: field \
+             `plant.model_changes[3].period_scale`: no such element in the scenario"
+        );
     }
 
     #[test]
