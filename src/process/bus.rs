@@ -40,16 +40,25 @@ pub const LOGGER_WINDOW: u64 = SUBSCRIBER_BUFFER as u64 / 2;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunName(String);
 
+/// A `--run` name that cannot name a run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "run name `{name}` is not valid: use 1 to 40 ASCII letters, digits and '-' (it names shared-memory files)"
+)]
+pub struct InvalidRunName {
+    pub name: String,
+}
+
 impl RunName {
-    pub fn new(name: &str) -> Result<Self, String> {
+    pub fn new(name: &str) -> Result<Self, InvalidRunName> {
         let valid = (1..=40).contains(&name.len())
             && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-');
         if valid {
             Ok(RunName(name.to_string()))
         } else {
-            Err(format!(
-                "run name `{name}` is not valid: use 1 to 40 ASCII letters, digits and '-' (it names shared-memory files)"
-            ))
+            Err(InvalidRunName {
+                name: name.to_string(),
+            })
         }
     }
 
@@ -998,7 +1007,8 @@ mod tests {
         assert!(RunName::new("test-42-abc").is_ok());
         for bad in ["", "a_b", "a.b", "a/b", "spaced name", "é", &"x".repeat(41)] {
             let error = RunName::new(bad).unwrap_err();
-            assert!(error.contains("not valid"), "{error}");
+            assert_eq!(error.name, bad);
+            assert!(error.to_string().contains("not valid"), "{error}");
         }
     }
 
