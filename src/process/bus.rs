@@ -1058,6 +1058,13 @@ mod tests {
     }
 
     #[test]
+    fn every_role_of_the_set_makes_a_run_running() {
+        for role in crate::config::Role::ALL {
+            assert!(RUN_PROCESS_NODES.contains(&role.as_str()), "{role}");
+        }
+    }
+
+    #[test]
     fn no_run_prefix_is_a_prefix_of_another() {
         let a = RunName::new("a").unwrap().prefix();
         let ab = RunName::new("a-b").unwrap().prefix();
