@@ -531,7 +531,7 @@ fn bad_flag_values_are_usage_errors() {
 fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
     use neuroadaptive::process::bus::{self, Publisher, RunName, Subscriber};
     use neuroadaptive::process::clock::monotonic_ns;
-    use neuroadaptive::wire::samples::{self, RUN_FINISHED, RUN_RUNNING};
+    use neuroadaptive::wire::samples::{self, RunPhase};
 
     let test = TestRun::new("bad-samples");
     let mut controller = test.spawn_logged(
@@ -548,12 +548,12 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
     let references = Publisher::open(&node, &bus::REFERENCE).unwrap();
     let states = Publisher::open(&node, &bus::RUN_STATE).unwrap();
     let statuses = Subscriber::open(&node, &bus::STATUS).unwrap();
-    let state = |state| samples::RunState {
+    let state = |phase: RunPhase| samples::RunState {
         stamp_ns: monotonic_ns(),
-        state,
+        state: phase.code(),
         ..Default::default()
     };
-    states.send(state(RUN_RUNNING)).unwrap();
+    states.send(state(RunPhase::Running)).unwrap();
 
     let scenario = Scenario::load(&common::repo_file("configs/paper.toml")).unwrap();
     let mut generator = neuroadaptive::paper::reference::ReferenceGenerator::new(
@@ -635,7 +635,7 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
         );
         assert!(status.e.iter().all(|e| e.is_finite()), "{status:?}");
     }
-    states.send(state(RUN_FINISHED)).unwrap();
+    states.send(state(RunPhase::Finished)).unwrap();
     let exit = common::wait_bounded(&mut controller, TIMEOUT, "controller");
     assert!(exit.success(), "{:?}", test.log("controller"));
 }

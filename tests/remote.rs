@@ -16,7 +16,7 @@ use common::{TestRun, binary, repo_file, run_bounded, send_signal, sim_trace, te
 use neuroadaptive::process::bus::RunName;
 use neuroadaptive::process::remote::keys::{RemoteTopic, bridge_token};
 use neuroadaptive::process::remote::session::{self, Side};
-use neuroadaptive::wire::samples::{self, Command as CommandSample, Pose, RUN_FINISHED, RunState};
+use neuroadaptive::wire::samples::{self, Command as CommandSample, Pose, RunPhase, RunState};
 use zenoh::Wait;
 
 const PAPER: &str = "configs/paper.toml";
@@ -241,7 +241,7 @@ fn puts_from_a_remote_peer_reach_nothing_in_the_run() {
         ..CommandSample::default()
     };
     let finished = RunState {
-        state: RUN_FINISHED,
+        state: RunPhase::Finished.code(),
         ..RunState::default()
     };
     let key = |suffix: &str| format!("neuroadaptive/{}/{suffix}", test.name);

@@ -5,7 +5,7 @@
 use crate::config::Scenario;
 use crate::paper::flags;
 use crate::paper::plant::{CommandHold, Plant};
-use crate::wire::samples;
+use crate::wire::samples::{self, RunPhase};
 
 /// Command k as it arrived, with its round trip from pose k's stamp to its receipt.
 #[derive(Debug, Clone, Copy)]
@@ -111,13 +111,13 @@ impl PlantNode {
     }
 
     /// The run's state after `last_tick`, for the controller, the logger and the supervisor.
-    pub fn run_state(&self, last_tick: u64, state: u32, stamp_ns: u64) -> samples::RunState {
+    pub fn run_state(&self, last_tick: u64, phase: RunPhase, stamp_ns: u64) -> samples::RunState {
         samples::RunState {
             stamp_ns,
             last_tick,
             ticks_planned: self.ticks_planned,
             deadline_misses: self.hold.total_misses(),
-            state,
+            state: phase.code(),
             _pad: 0,
         }
     }
@@ -185,10 +185,7 @@ mod tests {
         let back = node.apply(Some(&arrival(4, 0.2, 0.0, 0)), 12).sample;
         assert_eq!((back.v, back.flags), (0.2, 0));
         assert_eq!(node.pose(13).flags, 0);
-        assert_eq!(
-            node.run_state(4, samples::RUN_RUNNING, 14).deadline_misses,
-            3
-        );
+        assert_eq!(node.run_state(4, RunPhase::Running, 14).deadline_misses, 3);
     }
 
     #[test]

@@ -30,7 +30,7 @@ use crate::config::Scenario;
 use crate::paper::flags;
 use crate::run::sim::RunOutcome;
 use crate::run::trace::TraceRow;
-use crate::wire::samples::{self, Applied, Command, Pose, Reference, RunState, Status};
+use crate::wire::samples::{Applied, Command, Pose, Reference, RunPhase, RunState, Status};
 use crate::wire::schema::{Logged, Role};
 
 /// What a message field holds.
@@ -344,7 +344,7 @@ pub fn write_run(path: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::
     let ticks_planned = scenario.ticks();
     log.write(&RunState {
         ticks_planned,
-        state: samples::RUN_RUNNING,
+        state: RunPhase::Running.code(),
         ..RunState::default()
     })?;
     let mut rejected = 0;
@@ -359,17 +359,17 @@ pub fn write_run(path: &Path, scenario: &Scenario, outcome: &RunOutcome) -> io::
     }
     let last = outcome.rows.last();
     let state = if summary.diverged_at_s.is_some() {
-        samples::RUN_DIVERGED
+        RunPhase::Diverged
     } else if summary.completed {
-        samples::RUN_FINISHED
+        RunPhase::Finished
     } else {
-        samples::RUN_INTERRUPTED
+        RunPhase::Interrupted
     };
     log.write(&RunState {
         stamp_ns: last.map_or(0, |r| simulated_stamp(r.t)),
         last_tick: last.map_or(0, |r| r.tick),
         ticks_planned,
-        state,
+        state: state.code(),
         ..RunState::default()
     })?;
     log.finish()
@@ -404,7 +404,7 @@ mod tests {
             assert!(names.contains(&column), "{column} in {names:?}");
         }
         let run_state = message(&RunState {
-            state: samples::RUN_DIVERGED,
+            state: RunPhase::Diverged.code(),
             ..RunState::default()
         });
         assert_eq!(

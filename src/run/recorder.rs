@@ -16,7 +16,7 @@ use crate::run::run_folder;
 use crate::run::stats::DurationHistogram;
 use crate::run::summary::{ProcessSetSummary, SummaryBuilder};
 use crate::run::trace::TraceWriter;
-use crate::wire::samples::{self, RUN_RUNNING, run_state_name};
+use crate::wire::samples::{self, run_state_name};
 
 /// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
 const FIGURE_ROWS: usize = 5000;
@@ -153,7 +153,7 @@ impl Recorder {
         self.count("run_state");
         self.mcap.write(&state)?;
         self.deadline_misses = self.deadline_misses.max(state.deadline_misses);
-        if state.state != RUN_RUNNING {
+        if !state.is_running() {
             self.final_state = Some(state);
         }
         Ok(())
@@ -299,7 +299,7 @@ mod tests {
             last_tick: last,
             ticks_planned: last + 1,
             deadline_misses: 0,
-            state: samples::RUN_FINISHED,
+            state: samples::RunPhase::Finished.code(),
             _pad: 0,
         })?;
         assert!(recorder.run_ended());

@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::config::Scenario;
+use crate::config::{Role, Scenario};
 use crate::node::controller::{ControllerNode, Mode, RestoreError};
 use crate::run::mcap_read::{LogReadError, read_run_logs};
 use crate::run::run_folder::{self, CheckpointFileError, SCENARIO_FILE, SUMMARY_FILE};
@@ -128,7 +128,7 @@ fn controller_restarts(dir: &Path) -> Result<Vec<Restart>, ReplayError> {
     }
     let mut restarts = Vec::new();
     for restart in facts.restarts {
-        if restart["process"] == "controller" {
+        if restart["process"] == Role::Controller.as_str() {
             restarts.push(
                 serde_json::from_value(restart)
                     .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?,

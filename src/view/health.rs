@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::wire::samples::{RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RunState};
+use crate::wire::samples::{RunPhase, RunState};
 
 /// Name of every monitor's node (monitors do not count as a run being there).
 pub const NODE_NAME: &str = "monitor";
@@ -126,12 +126,12 @@ pub fn vanished_message(run: &str, silent: Duration, last_tick: Option<u64>) -> 
 
 /// How the monitor announces the end of a run (any state but running).
 pub fn ending_message(run: &str, state: &RunState) -> String {
-    let how = match state.state {
-        RUN_FINISHED => "finished",
-        RUN_DIVERGED => "diverged",
-        RUN_INTERRUPTED => "was interrupted",
-        RUN_FAILED => "failed (the plant got no command in time)",
-        _ => "ended",
+    let how = match state.phase() {
+        Some(RunPhase::Finished) => "finished",
+        Some(RunPhase::Diverged) => "diverged",
+        Some(RunPhase::Interrupted) => "was interrupted",
+        Some(RunPhase::Failed) => "failed (the plant got no command in time)",
+        Some(RunPhase::Running) | None => "ended",
     };
     format!(
         "run `{run}` {how} at tick {} of {}; {} deadline miss(es)",
@@ -216,16 +216,19 @@ pub(super) mod tests {
     fn ending_messages_name_the_state_and_tick() {
         let cases = [
             (
-                RUN_FINISHED,
+                RunPhase::Finished.code(),
                 "run `r` finished at tick 399 of 400; 3 deadline miss(es)",
             ),
             (
-                RUN_DIVERGED,
+                RunPhase::Diverged.code(),
                 "run `r` diverged at tick 399 of 400; 3 deadline miss(es)",
             ),
-            (RUN_INTERRUPTED, "run `r` was interrupted at tick 399"),
             (
-                RUN_FAILED,
+                RunPhase::Interrupted.code(),
+                "run `r` was interrupted at tick 399",
+            ),
+            (
+                RunPhase::Failed.code(),
                 "run `r` failed (the plant got no command in time) at tick 399",
             ),
             (99, "run `r` ended at tick 399"),

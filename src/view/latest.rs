@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use super::health::Health;
 use super::history::History;
 use crate::run::stats::{DurationHistogram, Percentiles};
-use crate::wire::samples::{Pose, RUN_RUNNING, Reference, RunState, Status};
+use crate::wire::samples::{Pose, Reference, RunState, Status};
 
 /// Span of the windowed statistics, in CLOCK_MONOTONIC ns of the samples' stamps.
 pub const WINDOW_NS: u64 = 1_000_000_000;
@@ -126,7 +126,7 @@ impl RunView {
 
     /// The run's final state, once the plant announced one.
     pub fn ended(&self) -> Option<&RunState> {
-        self.state.as_ref().filter(|s| s.state != RUN_RUNNING)
+        self.state.as_ref().filter(|s| !s.is_running())
     }
 
     pub fn last_tick(&self) -> Option<u64> {
@@ -269,7 +269,7 @@ fn percentiles_text(percentiles: Option<Percentiles>) -> String {
 mod tests {
     use super::*;
     use crate::view::health::tests::state;
-    use crate::wire::samples::RUN_FINISHED;
+    use crate::wire::samples::RunPhase;
 
     const MS: u64 = 1_000_000;
 
@@ -314,9 +314,9 @@ mod tests {
     #[test]
     fn the_run_ends_on_any_state_but_running() {
         let mut view = RunView::new("r", 0.01);
-        view.push_run_state(state(RUN_RUNNING, 100, 2));
+        view.push_run_state(state(RunPhase::Running.code(), 100, 2));
         assert!(view.ended().is_none());
-        view.push_run_state(state(RUN_FINISHED, 399, 3));
+        view.push_run_state(state(RunPhase::Finished.code(), 399, 3));
         assert_eq!(view.ended().map(|s| s.last_tick), Some(399));
         assert_eq!(view.deadline_misses, 3);
     }
@@ -340,7 +340,7 @@ mod tests {
             });
         }
         view.push_pose(pose(5, 120, 0));
-        view.push_run_state(state(RUN_RUNNING, 5, 0));
+        view.push_run_state(state(RunPhase::Running.code(), 5, 0));
         view.push_status(Status {
             tick: 5,
             e: [0.1, -0.2, 0.3],

@@ -123,7 +123,7 @@ mod tests {
     use crate::paper::flags;
     use crate::view::charts::{CHANGE_SYMBOL, DEADLINE_COLOR, DEADLINE_SYMBOL, MISS_SYMBOL};
     use crate::view::path::{REFERENCE_OLD_COLOR, ROBOT_COLOR, ROBOT_OLD_COLOR, ROBOT_SYMBOL};
-    use crate::wire::samples::{Pose, RUN_RUNNING, Reference, RunState, Status};
+    use crate::wire::samples::{Pose, Reference, RunPhase, RunState, Status};
 
     const PERIOD: f64 = 0.01;
     const CHANGE_TICK: u64 = 1250;
@@ -135,7 +135,7 @@ mod tests {
         let mut view = RunView::new("demo", PERIOD);
         view.push_run_state(RunState {
             ticks_planned: 2500,
-            state: RUN_RUNNING,
+            state: RunPhase::Running.code(),
             ..RunState::default()
         });
         for tick in from..to {

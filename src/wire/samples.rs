@@ -128,7 +128,7 @@ wire_samples! {
         pub last_tick: u64 as Count "",
         pub ticks_planned: u64 as Count "",
         pub deadline_misses: u64 as Count "",
-        /// One of the `RUN_*` constants.
+        /// A [`RunPhase`]'s code.
         pub state: u32 as Named("state_name", run_state_name)
             "(1 running, 2 finished, 3 diverged, 4 interrupted, 5 failed)",
         pub _pad: u32 as Padding "",
@@ -159,25 +159,66 @@ wire_samples! {
     }
 }
 
-pub const RUN_RUNNING: u32 = 1;
-/// Every planned tick ran.
-pub const RUN_FINISHED: u32 = 2;
-/// The controller reported divergence; the run stopped there.
-pub const RUN_DIVERGED: u32 = 3;
-/// Stopped by a signal (Ctrl-C, SIGTERM) before the end.
-pub const RUN_INTERRUPTED: u32 = 4;
-/// The plant gave up (lockstep: no command within the timeout).
-pub const RUN_FAILED: u32 = 5;
+/// The state of a run, as the plant announces it: [`RunState::state`] holds its code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RunPhase {
+    Running = 1,
+    /// Every planned tick ran.
+    Finished = 2,
+    /// The controller reported divergence; the run stopped there.
+    Diverged = 3,
+    /// Stopped by a signal (Ctrl-C, SIGTERM) before the end.
+    Interrupted = 4,
+    /// The plant gave up (lockstep: no command within the timeout).
+    Failed = 5,
+}
 
-/// Name of a `RUN_*` state, for summaries and messages.
+impl RunPhase {
+    pub const ALL: [RunPhase; 5] = [
+        RunPhase::Running,
+        RunPhase::Finished,
+        RunPhase::Diverged,
+        RunPhase::Interrupted,
+        RunPhase::Failed,
+    ];
+
+    /// The code on the wire.
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The phase of a code; None for a code this version does not know.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|phase| phase.code() == code)
+    }
+
+    /// The phase's name in summaries, logs and messages.
+    pub const fn name(self) -> &'static str {
+        match self {
+            RunPhase::Running => "running",
+            RunPhase::Finished => "finished",
+            RunPhase::Diverged => "diverged",
+            RunPhase::Interrupted => "interrupted",
+            RunPhase::Failed => "failed",
+        }
+    }
+}
+
+/// Name of a run state's code, for summaries and messages (`unknown` for a code this version
+/// does not know).
 pub fn run_state_name(state: u32) -> &'static str {
-    match state {
-        RUN_RUNNING => "running",
-        RUN_FINISHED => "finished",
-        RUN_DIVERGED => "diverged",
-        RUN_INTERRUPTED => "interrupted",
-        RUN_FAILED => "failed",
-        _ => "unknown",
+    RunPhase::from_code(state).map_or("unknown", RunPhase::name)
+}
+
+impl RunState {
+    pub fn phase(&self) -> Option<RunPhase> {
+        RunPhase::from_code(self.state)
+    }
+
+    /// The run goes on (any other code, a known end or not, means it is over).
+    pub fn is_running(&self) -> bool {
+        self.phase() == Some(RunPhase::Running)
     }
 }
 
@@ -379,5 +420,27 @@ mod tests {
                 .layout()
                 .contains("; _pad u32; t_hat_over_t [f64; 2]")
         );
+    }
+
+    #[test]
+    fn run_phases_keep_their_wire_codes_and_names() {
+        let pinned = [
+            (1, "running"),
+            (2, "finished"),
+            (3, "diverged"),
+            (4, "interrupted"),
+            (5, "failed"),
+        ];
+        for (phase, (code, name)) in RunPhase::ALL.into_iter().zip(pinned) {
+            assert_eq!((phase.code(), phase.name()), (code, name));
+            assert_eq!(RunPhase::from_code(code), Some(phase));
+        }
+        assert_eq!(run_state_name(9), "unknown");
+        let state = |state| RunState {
+            state,
+            ..Default::default()
+        };
+        assert!(state(1).is_running());
+        assert!(!state(2).is_running() && !state(9).is_running());
     }
 }

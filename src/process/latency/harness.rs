@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
+use crate::config::Role;
 use crate::node::plant::PlantNode;
 use crate::node::reference::ReferenceNode;
 use crate::process::bus::{self, Publisher, RunName, Subscriber};
@@ -19,7 +20,7 @@ use crate::process::spin::{SpinMeter, SpinReport};
 use crate::process::supervision::report::RealtimeSummary;
 use crate::run::stats::DurationHistogram;
 use crate::say;
-use crate::wire::samples::{RUN_FINISHED, RUN_RUNNING};
+use crate::wire::samples::RunPhase;
 
 use super::LatencyArgs as Args;
 use super::floor_first::measure_floor;
@@ -71,7 +72,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     };
     let attached = bus::alive_nodes(&run)?
         .iter()
-        .any(|(name, _)| name == "controller");
+        .any(|(name, _)| name == Role::Controller.as_str());
     let mut controller = None;
     if !attached {
         crate::process::cargo_run::build_siblings("latency").map_err(Failure::runtime)?;
@@ -150,7 +151,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
         DurationHistogram::default(),
     );
     let mut unanswered = 0;
-    states.send(plant.run_state(0, RUN_RUNNING, monotonic_ns()))?;
+    states.send(plant.run_state(0, RunPhase::Running, monotonic_ns()))?;
     let (loop_started_ns, harness_cpu_before) = (monotonic_ns(), cpu_time_ns(libc::RUSAGE_SELF));
     let machine_cpu_before = CpuTimes::read();
     let period = Duration::from_secs_f64(args.period_ms / 1e3);
@@ -207,7 +208,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let steal_percent = machine_cpu_before
         .zip(CpuTimes::read())
         .and_then(|(before, after)| after.steal_percent_since(&before));
-    states.send(plant.run_state(ticks.saturating_sub(1), RUN_FINISHED, monotonic_ns()))?;
+    states.send(plant.run_state(ticks.saturating_sub(1), RunPhase::Finished, monotonic_ns()))?;
     let mut spin_reports: BTreeMap<&'static str, SpinReport> = BTreeMap::new();
     if let Some(meter) = &spin {
         spin_reports.insert("harness (as plant)", meter.report());

@@ -25,7 +25,7 @@ use crate::process::bus::{self, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup, stop_flag};
 use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
 use crate::say;
-use crate::wire::samples::{self, Pose, RUN_RUNNING, Reference, RunState, Status};
+use crate::wire::samples::{self, Pose, Reference, RunState, Status};
 
 /// Longest sleep, so that SIGTERM is seen promptly whatever the tick period.
 const LONGEST_SLEEP_NS: u64 = 100_000_000;
@@ -93,7 +93,7 @@ pub fn serve(
         forward(&feeds.references, RemoteTopic::Reference, &forwarder)?;
         forward(&feeds.statuses, RemoteTopic::Status, &forwarder)?;
         let state = forward(&feeds.states, RemoteTopic::RunState, &forwarder)?;
-        if state.is_some_and(|s| s.state != RUN_RUNNING) {
+        if state.is_some_and(|s| !s.is_running()) {
             break;
         }
         // Next look: the middle of the next tick (of the pose grid once a pose has come).

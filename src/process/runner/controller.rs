@@ -6,12 +6,13 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::config::Role;
 use crate::node::controller::{ControllerNode, Mode};
 use crate::process::bus::{self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
 use crate::process::clock::{monotonic_ns, sleep_until_ns};
 use crate::process::spin::SpinMeter;
-use crate::wire::samples::{self, RUN_RUNNING};
+use crate::wire::samples;
 
 /// How long a resuming controller waits for the checkpoint.
 const CHECKPOINT_WAIT: Duration = Duration::from_secs(2);
@@ -60,7 +61,7 @@ pub fn run(
     stop: &AtomicBool,
 ) -> Result<(), Failure> {
     let scenario = &setup.scenario;
-    let node = bus::node(&setup.run, "controller")?;
+    let node = bus::node(&setup.run, Role::Controller.as_str())?;
     let commands = Publisher::open(&node, &bus::COMMAND).map_err(|e| {
         Failure::runtime(format!(
             "run `{}` already has a controller (only one may command the plant): {e}",
@@ -84,7 +85,7 @@ pub fn run(
     } else {
         None
     };
-    setup.announce_ready("controller");
+    setup.announce_ready(Role::Controller.as_str());
     if let Some(source) = &checkpoint_source {
         resume(source, &mut controller)?;
     }
@@ -149,7 +150,7 @@ pub fn run(
             }
         }
         while let Some(state) = states.receive()? {
-            if state.state != RUN_RUNNING {
+            if !state.is_running() {
                 report_spin(spin.as_ref());
                 return Ok(());
             }

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::config::Role;
 use crate::process::bus::{self, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
 use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
@@ -40,7 +41,7 @@ pub fn run(
     stop: &AtomicBool,
 ) -> Result<PathBuf, Failure> {
     let lockstep = options.timing == Timing::Lockstep;
-    let node = bus::node(&setup.run, "logger")?;
+    let node = bus::node(&setup.run, Role::Logger.as_str())?;
     let poses = Subscriber::open_polled(&node, &bus::POSE)?;
     let references = Subscriber::open_polled(&node, &bus::REFERENCE)?;
     let commands = Subscriber::open_polled(&node, &bus::COMMAND)?;
@@ -69,7 +70,7 @@ pub fn run(
     if !options.resume {
         bus::write_tool_config(&setup.run, out)?;
     }
-    setup.announce_ready("logger");
+    setup.announce_ready(Role::Logger.as_str());
 
     let period_ns = (setup.scenario.timing.period_s * 1e9).round() as u64;
     let mut drain_at = monotonic_ns();

@@ -5,6 +5,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::config::Role;
 use crate::node::plant::PlantNode;
 use crate::process::bus::{self, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
@@ -12,9 +13,7 @@ use crate::process::clock::{TickClock, monotonic_ns};
 use crate::process::pacing::{Pacing, await_command};
 use crate::process::runner::Timing;
 use crate::process::spin::SpinMeter;
-use crate::wire::samples::{
-    self, RUN_DIVERGED, RUN_FAILED, RUN_FINISHED, RUN_INTERRUPTED, RUN_RUNNING,
-};
+use crate::wire::samples::{self, RunPhase};
 
 /// What the plant's command line chooses besides the common flags.
 #[derive(Debug, Clone, Copy)]
@@ -54,7 +53,7 @@ fn keep_within_logger_window(
 pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Result<(), Failure> {
     let scenario = &setup.scenario;
     let period = scenario.timing.period_s;
-    let node = bus::node(&setup.run, "plant")?;
+    let node = bus::node(&setup.run, Role::Plant.as_str())?;
     let poses = Publisher::open(&node, &bus::POSE)?;
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
     let applied_commands = Publisher::open(&node, &bus::APPLIED)?;
@@ -68,7 +67,7 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
     let mut plant = PlantNode::new(scenario, setup.seed, options.ticks);
     let lockstep_timeout = Duration::from_secs_f64(scenario.realtime.lockstep_timeout_s);
     let ticks_per_second = (1.0 / period).round().max(1.0) as u64;
-    setup.announce_ready("plant");
+    setup.announce_ready(Role::Plant.as_str());
 
     let mut clock = TickClock::starting_now(Duration::from_secs_f64(period));
     if setup.realtime {
@@ -81,12 +80,12 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
         .then(|| scenario.realtime.plant.spin_window())
         .flatten()
         .map(SpinMeter::new);
-    let (mut outcome, mut last_tick) = (RUN_FINISHED, 0);
-    states.send(plant.run_state(0, RUN_RUNNING, monotonic_ns()))?;
+    let (mut outcome, mut last_tick) = (RunPhase::Finished, 0);
+    states.send(plant.run_state(0, RunPhase::Running, monotonic_ns()))?;
     while plant.tick() < plant.ticks_planned() {
         let tick = plant.tick();
         if stop.load(Ordering::SeqCst) {
-            outcome = RUN_INTERRUPTED;
+            outcome = RunPhase::Interrupted;
             break;
         }
         if let Some(progress) = &logger_progress
@@ -101,7 +100,7 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
         poses.send(pose)?;
         last_tick = tick;
         if tick.is_multiple_of(ticks_per_second) && tick > 0 {
-            states.send(plant.run_state(tick, RUN_RUNNING, monotonic_ns()))?;
+            states.send(plant.run_state(tick, RunPhase::Running, monotonic_ns()))?;
         }
         let pacing = match options.timing {
             Timing::Lockstep => Pacing::Arrival {
@@ -115,16 +114,16 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
         let arrival = await_command(&commands, tick, pose.stamp_ns, pacing, spin.as_mut(), stop)?;
         if options.timing == Timing::Lockstep && arrival.is_none() {
             outcome = if stop.load(Ordering::SeqCst) {
-                RUN_INTERRUPTED
+                RunPhase::Interrupted
             } else {
-                RUN_FAILED
+                RunPhase::Failed
             };
             break;
         }
         let applied = plant.apply(arrival.as_ref(), monotonic_ns());
         applied_commands.send_quietly(applied.sample)?;
         if applied.diverged {
-            outcome = RUN_DIVERGED;
+            outcome = RunPhase::Diverged;
             break;
         }
     }
@@ -133,7 +132,7 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
         meter.print_report();
     }
     match outcome {
-        RUN_FAILED => Err(Failure::runtime(format!(
+        RunPhase::Failed => Err(Failure::runtime(format!(
             "no command for tick {last_tick} within {} s (lockstep): is the controller running for run `{}`?",
             scenario.realtime.lockstep_timeout_s, setup.run
         ))),

@@ -9,12 +9,13 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use crate::config::Role;
 use crate::node::reference::ReferenceNode;
 use crate::process::bus::{self, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
 use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
 use crate::process::runner::Timing;
-use crate::wire::samples::{self, RUN_RUNNING};
+use crate::wire::samples;
 
 /// Real time: how many ticks ahead of the newest pose the reference is published (a late wake-up
 /// of up to a period and a half costs nothing).
@@ -25,7 +26,7 @@ const SLICE_NS: u64 = 100_000_000;
 /// True once the plant has announced the end of the run.
 fn run_over(states: &Subscriber<samples::RunState>) -> Result<bool, Failure> {
     while let Some(state) = states.receive()? {
-        if state.state != RUN_RUNNING {
+        if !state.is_running() {
             return Ok(true);
         }
     }
@@ -35,7 +36,7 @@ fn run_over(states: &Subscriber<samples::RunState>) -> Result<bool, Failure> {
 /// The reference of a run, until the plant announces the end or a stop is requested.
 pub fn run(setup: &ProcessSetup, timing: Timing, stop: &AtomicBool) -> Result<(), Failure> {
     let period_ns = (setup.scenario.timing.period_s * 1e9).round() as u64;
-    let node = bus::node(&setup.run, "reference")?;
+    let node = bus::node(&setup.run, Role::Reference.as_str())?;
     let mut reference = ReferenceNode::new(&setup.scenario);
     let references = Publisher::open(&node, &bus::REFERENCE)?;
     let lockstep = timing == Timing::Lockstep;
@@ -57,7 +58,7 @@ pub fn run(setup: &ProcessSetup, timing: Timing, stop: &AtomicBool) -> Result<()
     let states = Subscriber::open_polled(&node, &bus::RUN_STATE)?;
     let lead = if lockstep { 1 } else { LEAD };
     publish(reference.through(lead - 1, LEAD, monotonic_ns()))?;
-    setup.announce_ready("reference");
+    setup.announce_ready(Role::Reference.as_str());
     let mut wake_at = monotonic_ns() + period_ns;
     while !stop.load(Ordering::SeqCst) {
         if lockstep {

@@ -112,7 +112,7 @@ impl Watch<'_> {
                 latest = Some(status);
             }
             while let Some(state) = self.run_states.receive()? {
-                self.final_seen |= state.state != samples::RUN_RUNNING;
+                self.final_seen |= !state.is_running();
             }
             self.checkpoints.poll()?;
             if report_due {
