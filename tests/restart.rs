@@ -53,6 +53,28 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
         max[0].as_f64().unwrap() < 0.3 && max[1].as_f64().unwrap() < 0.3,
         "{summary}"
     );
+    // The folder keeps the checkpoint handed over, and the run replays across the restart:
+    // the restarted controller computed from it exactly what it sent.
+    assert!(
+        test.out()
+            .join(format!("checkpoint-{checkpoint}.json"))
+            .exists()
+    );
+    let replay = common::run_bounded(
+        binary("sim").arg("replay").arg(test.out()),
+        Duration::from_secs(60),
+    );
+    let replayed = text(&replay.stdout);
+    assert!(
+        replay.status.success(),
+        "{replayed}{}",
+        text(&replay.stderr)
+    );
+    assert!(
+        replayed.contains("two controller instances (a restart)"),
+        "{replayed}"
+    );
+    assert!(replayed.contains("reproduced bit for bit"), "{replayed}");
     test.assert_left_nothing();
 }
 

@@ -235,6 +235,7 @@ fn replay_folder(folder: &Path) -> Result<(), Failure> {
     }
     let instances = match found.instances {
         1 => "one controller".to_string(),
+        2 => "two controller instances (a restart)".to_string(),
         n => format!("{n} controller instances ({} restarts)", n - 1),
     };
     let unlogged = match found.commands_not_logged {

@@ -1,9 +1,12 @@
 //! The latest estimator checkpoint (weights and P), kept for a controller restart.
 
+use std::path::{Path, PathBuf};
+
 use iceoryx2::prelude::{Node, ipc};
 
 use crate::process::bus::{BusError, CheckpointPublisher, CheckpointSubscriber};
 use crate::process::cli::Failure;
+use crate::run::run_folder;
 use crate::wire::samples;
 
 /// Keeping or handing over the controller's checkpoint failed on the bus.
@@ -24,7 +27,10 @@ impl From<CheckpointError> for Failure {
     }
 }
 
+/// Keeps the controller's latest checkpoint; each one handed over also goes into the run folder
+/// (`checkpoint-<tick>.json`), so that `sim replay` can follow the run across the restart.
 pub struct CheckpointKeeper {
+    run_folder: PathBuf,
     subscriber: CheckpointSubscriber,
     publisher: Option<CheckpointPublisher>,
     state: Vec<f64>,
@@ -32,8 +38,9 @@ pub struct CheckpointKeeper {
 }
 
 impl CheckpointKeeper {
-    pub fn open(node: &Node<ipc::Service>) -> Result<Self, CheckpointError> {
+    pub fn open(node: &Node<ipc::Service>, run_folder: &Path) -> Result<Self, CheckpointError> {
         Ok(CheckpointKeeper {
+            run_folder: run_folder.to_path_buf(),
             subscriber: CheckpointSubscriber::open(node).map_err(CheckpointError::Subscribe)?,
             publisher: None,
             state: Vec::new(),
@@ -68,6 +75,10 @@ impl CheckpointKeeper {
         if let Some(publisher) = &self.publisher {
             publisher.send(header, &self.state).map_err(hand_over)?;
         }
+        // The run goes on without it: only its replay would stop at this restart.
+        if let Err(e) = run_folder::write_checkpoint(&self.run_folder, &header, &self.state) {
+            eprintln!("supervisor: keeping the handed-over checkpoint: {e}");
+        }
         Ok(Some(header.tick))
     }
 }
@@ -94,7 +105,8 @@ mod tests {
     #[test]
     fn the_latest_checkpoint_is_handed_to_a_new_subscriber() {
         with_run("ckpt-hand", |node| {
-            let mut keeper = CheckpointKeeper::open(node).unwrap();
+            let folder = tempfile::tempdir().unwrap();
+            let mut keeper = CheckpointKeeper::open(node, folder.path()).unwrap();
             let controller = CheckpointPublisher::open(node, 3).unwrap();
             controller.send(HEADER, &[1.0, 2.0, 3.0]).unwrap();
             keeper.poll().unwrap();
@@ -105,13 +117,17 @@ mod tests {
             let mut state = Vec::new();
             assert_eq!(restarted.latest(&mut state).unwrap(), Some(HEADER));
             assert_eq!(state, [1.0, 2.0, 3.0]);
+            // The run folder keeps what was handed over, for the run's replay.
+            let kept = run_folder::read_checkpoint(folder.path(), 5).unwrap();
+            assert_eq!(kept, (HEADER, vec![1.0, 2.0, 3.0]));
         });
     }
 
     #[test]
     fn a_hand_over_refused_by_the_bus_names_the_tick_and_the_service() {
         with_run("ckpt-full", |node| {
-            let mut keeper = CheckpointKeeper::open(node).unwrap();
+            let folder = tempfile::tempdir().unwrap();
+            let mut keeper = CheckpointKeeper::open(node, folder.path()).unwrap();
             // Both publisher places taken: the supervisor's hand-over finds none.
             let controller = CheckpointPublisher::open(node, 3).unwrap();
             let _intruder = CheckpointPublisher::open(node, 3).unwrap();

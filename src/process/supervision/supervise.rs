@@ -179,7 +179,7 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         statuses: &statuses,
         run_states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
         final_seen: false,
-        checkpoints: CheckpointKeeper::open(&node)?,
+        checkpoints: CheckpointKeeper::open(&node, &out)?,
         supervision: &scenario.supervision,
         ticks: scenario.ticks(),
         period: scenario.timing.period_s,
