@@ -230,13 +230,7 @@ impl RealtimeConfig {
         )?;
         for name in ["plant", "controller", "reference", "logger", "bridge"] {
             if let Some(profile) = self.profile(name) {
-                profile
-                    .check(name, period_s)
-                    .map_err(|(field, value, reason)| Invalid {
-                        field,
-                        value,
-                        reason,
-                    })?;
+                profile.check(name, period_s)?;
             }
         }
         Ok(())

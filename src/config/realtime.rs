@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::Invalid;
+
 /// Longest spin before a deadline accepted, in µs.
 pub const MAX_DEADLINE_SPIN_US: u32 = 1000;
 
@@ -109,116 +111,112 @@ impl ProcessProfile {
     }
 
     /// Checks `wait` and `spin_window_us` of `[realtime.<process>]` for a loop of `period_s`.
-    fn check_wait(&self, process: &str, period_s: f64) -> Result<(), (String, String, String)> {
+    fn check_wait(&self, process: &str, period_s: f64) -> Result<(), Invalid> {
         let field = |name: &str| format!("realtime.{process}.{name}");
         let spin = self.wait == Some(WaitStrategy::Spin);
         if let Some(wait) = self.wait
             && !LOOP_PROCESSES.contains(&process)
         {
-            return Err((
-                field("wait"),
-                format!("\"{}\"", wait.as_str()),
-                "only the controller and the plant wait on the loop's critical path".into(),
-            ));
+            return Err(Invalid {
+                field: field("wait"),
+                value: format!("\"{}\"", wait.as_str()),
+                reason: "only the controller and the plant wait on the loop's critical path".into(),
+            });
         }
         match self.spin_window_us {
-            None if spin => Err((
-                field("wait"),
-                "\"spin\"".into(),
-                "give the window too: spin_window_us (µs)".into(),
-            )),
-            Some(us) if !spin => Err((
-                field("spin_window_us"),
-                us.to_string(),
-                "goes with wait = \"spin\"".into(),
-            )),
+            None if spin => Err(Invalid {
+                field: field("wait"),
+                value: "\"spin\"".into(),
+                reason: "give the window too: spin_window_us (µs)".into(),
+            }),
+            Some(us) if !spin => Err(Invalid {
+                field: field("spin_window_us"),
+                value: us.to_string(),
+                reason: "goes with wait = \"spin\"".into(),
+            }),
             Some(us)
                 if us == 0 || us > MAX_SPIN_WINDOW_US || 2.0 * f64::from(us) * 1e-6 >= period_s =>
             {
-                Err((
-                    field("spin_window_us"),
-                    us.to_string(),
-                    format!(
+                Err(Invalid {
+                    field: field("spin_window_us"),
+                    value: us.to_string(),
+                    reason: format!(
                         "must be from 1 to {MAX_SPIN_WINDOW_US} µs and less than half of timing.period_s"
                     ),
-                ))
+                })
             }
             _ => Ok(()),
         }
     }
 
-    /// Checks the profile of `[realtime.<process>]`; Err((field, value, reason)).
-    pub(super) fn check(
-        &self,
-        process: &str,
-        period_s: f64,
-    ) -> Result<(), (String, String, String)> {
+    /// Checks the profile of `[realtime.<process>]`.
+    pub(super) fn check(&self, process: &str, period_s: f64) -> Result<(), Invalid> {
         self.check_wait(process, period_s)?;
         let field = |name: &str| format!("realtime.{process}.{name}");
         let class = self.scheduler.unwrap_or(SchedulingClass::Other);
         if let Some(priority) = self.priority {
             if !class.is_realtime() {
-                return Err((
-                    field("priority"),
-                    priority.to_string(),
-                    "a priority goes with scheduler = \"fifo\" or \"rr\" (use nice for the others)"
+                return Err(Invalid {
+                    field: field("priority"),
+                    value: priority.to_string(),
+                    reason: "a priority goes with scheduler = \"fifo\" or \"rr\" (use nice for the others)"
                         .into(),
-                ));
+                });
             }
             if !(1..=99).contains(&priority) {
-                return Err((
-                    field("priority"),
-                    priority.to_string(),
-                    "must be from 1 to 99".into(),
-                ));
+                return Err(Invalid {
+                    field: field("priority"),
+                    value: priority.to_string(),
+                    reason: "must be from 1 to 99".into(),
+                });
             }
         } else if class.is_realtime() {
-            return Err((
-                field("scheduler"),
-                format!("\"{}\"", class.as_str()),
-                "a real-time class needs a priority (1-99)".into(),
-            ));
+            return Err(Invalid {
+                field: field("scheduler"),
+                value: format!("\"{}\"", class.as_str()),
+                reason: "a real-time class needs a priority (1-99)".into(),
+            });
         }
         if let Some(nice) = self.nice {
             if class.is_realtime() || class == SchedulingClass::Idle {
-                return Err((
-                    field("nice"),
-                    nice.to_string(),
-                    "nice goes with scheduler = \"other\" or \"batch\"".into(),
-                ));
+                return Err(Invalid {
+                    field: field("nice"),
+                    value: nice.to_string(),
+                    reason: "nice goes with scheduler = \"other\" or \"batch\"".into(),
+                });
             }
             if !(-20..=19).contains(&nice) {
-                return Err((
-                    field("nice"),
-                    nice.to_string(),
-                    "must be from -20 to 19".into(),
-                ));
+                return Err(Invalid {
+                    field: field("nice"),
+                    value: nice.to_string(),
+                    reason: "must be from -20 to 19".into(),
+                });
             }
         }
         if let Some(cpus) = &self.cpus {
             if cpus.is_empty() {
-                return Err((
-                    field("cpus"),
-                    "[]".into(),
-                    "name at least one CPU (leave the key out for all)".into(),
-                ));
+                return Err(Invalid {
+                    field: field("cpus"),
+                    value: "[]".into(),
+                    reason: "name at least one CPU (leave the key out for all)".into(),
+                });
             }
             if let Some(cpu) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
-                return Err((
-                    field("cpus"),
-                    cpu.to_string(),
-                    format!("CPU numbers go from 0 to {}", libc::CPU_SETSIZE - 1),
-                ));
+                return Err(Invalid {
+                    field: field("cpus"),
+                    value: cpu.to_string(),
+                    reason: format!("CPU numbers go from 0 to {}", libc::CPU_SETSIZE - 1),
+                });
             }
         }
         if let Some(slack) = self.timer_slack_ns
             && !(1..=1_000_000_000).contains(&slack)
         {
-            return Err((
-                field("timer_slack_ns"),
-                slack.to_string(),
-                "must be from 1 ns to 1 s".into(),
-            ));
+            return Err(Invalid {
+                field: field("timer_slack_ns"),
+                value: slack.to_string(),
+                reason: "must be from 1 ns to 1 s".into(),
+            });
         }
         Ok(())
     }
