@@ -339,7 +339,7 @@ mod tests {
 
     #[test]
     fn a_program_that_cannot_start_is_named_with_its_path() {
-        let missing = Path::new("/nonexistent/neuroadaptive-no-such-program");
+        let missing = Path::new("no-such-folder/neuroadaptive-no-such-program");
         let error = ChildProcess::start("controller", missing, &[], READY).unwrap_err();
         assert!(
             matches!(
@@ -353,8 +353,9 @@ mod tests {
         );
         let message = error.to_string();
         assert!(
-            message
-                .starts_with("starting controller (/nonexistent/neuroadaptive-no-such-program): "),
+            message.starts_with(
+                "starting controller (no-such-folder/neuroadaptive-no-such-program): "
+            ),
             "{message}"
         );
     }
