@@ -79,7 +79,13 @@ fn the_python_controller_runs_the_set_in_real_time() {
         s["missing_ticks"].as_u64().unwrap(),
     );
     assert_eq!(rows + missing, 300, "{s}");
-    assert!(s["controller_compute_us"]["count"].as_u64().unwrap() >= rows);
+    // Every row has the controller's status, but for the ticks it left silent (flagged so).
+    let silent = s["flag_counts"]["controller_silent"].as_u64().unwrap_or(0);
+    assert_eq!(
+        s["controller_compute_us"]["count"].as_u64().unwrap() + silent,
+        rows,
+        "{s}"
+    );
     // Without a miss or a gap, the trace is sim's.
     if s["deadline_misses"] == 0 && missing == 0 {
         let sim: Vec<String> = sim_trace(NOMINAL, "0")
