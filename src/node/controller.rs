@@ -96,6 +96,13 @@ impl ControllerNode {
         }
     }
 
+    /// A node that takes no checkpoints (a loop in one process, which nothing restarts: the
+    /// copy of P every `checkpoint_every_ticks` would be work for nothing).
+    pub fn without_checkpoints(mut self) -> Self {
+        self.checkpoint = Vec::new();
+        self
+    }
+
     /// Length of the checkpoints this node takes (0: it takes none).
     pub fn checkpoint_len(&self) -> usize {
         self.checkpoint.len()

@@ -59,7 +59,7 @@ pub fn drive(scenario: &Scenario, seed: u64, mut each: impl FnMut(&TickSamples))
     let period_ns = (scenario.timing.period_s * 1e9).round() as u64;
     let mut plant = PlantNode::new(scenario, seed, scenario.ticks());
     let mut reference = ReferenceNode::new(scenario);
-    let mut controller = ControllerNode::new(scenario, seed, Mode::Control);
+    let mut controller = ControllerNode::new(scenario, seed, Mode::Control).without_checkpoints();
     while plant.tick() < plant.ticks_planned() {
         let now_ns = (plant.tick() + 1) * period_ns;
         let clock = || now_ns;
