@@ -9,17 +9,7 @@ use common::{TestRun, binary, run_bounded, text};
 
 /// Runs the paper's scenario through the process set for `duration` s into the test's folder.
 fn process_set_run(test: &TestRun, duration: &str, lockstep: bool) {
-    let mut supervisor = binary("supervisor");
-    supervisor
-        .args([
-            "configs/paper.toml",
-            "--run",
-            &test.name,
-            "--duration",
-            duration,
-        ])
-        .arg("--out")
-        .arg(test.out());
+    let mut supervisor = test.supervisor(duration);
     if lockstep {
         supervisor.arg("--lockstep");
     }

@@ -86,16 +86,8 @@ fn run_killing(
     after: Duration,
     program: &str,
 ) -> std::process::Output {
-    let mut supervisor = binary("supervisor")
-        .args([
-            "configs/paper.toml",
-            "--run",
-            &test.name,
-            "--duration",
-            duration,
-            "--out",
-        ])
-        .arg(test.out())
+    let mut supervisor = test
+        .supervisor(duration)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -93,6 +93,23 @@ pub struct TestRun {
 }
 
 impl TestRun {
+    /// The supervisor of this test's run of the paper's scenario, `duration` s long, writing its
+    /// folder to [`TestRun::out`].
+    pub fn supervisor(&self, duration: &str) -> Command {
+        let mut supervisor = binary("supervisor");
+        supervisor
+            .args([
+                "configs/paper.toml",
+                "--run",
+                &self.name,
+                "--duration",
+                duration,
+            ])
+            .arg("--out")
+            .arg(self.out());
+        supervisor
+    }
+
     pub fn new(label: &str) -> Self {
         use std::sync::atomic::{AtomicU32, Ordering};
         static COUNTER: AtomicU32 = AtomicU32::new(0);
