@@ -46,19 +46,12 @@ pub struct Finished<'a> {
 }
 
 /// Why a checkpoint could not be restored.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("checkpoint of tick {tick}: {reason}")]
 pub struct RestoreError {
     pub tick: u64,
     pub reason: String,
 }
-
-impl std::fmt::Display for RestoreError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "checkpoint of tick {}: {}", self.tick, self.reason)
-    }
-}
-
-impl std::error::Error for RestoreError {}
 
 /// The controller of a run, one tick at a time.
 #[derive(Debug, Clone)]

@@ -9,13 +9,16 @@ use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
 use crate::wire::schema::{FieldType, Logged, Role};
 
 /// Why a log could not be read.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum LogReadError {
     /// The folder holds no `run.mcap`.
+    #[error("{}: no such file", .0.display())]
     Missing(PathBuf),
+    #[error("{path}: {reason}", path = .0.display(), reason = .1)]
     Io(PathBuf, std::io::Error),
     /// A message that is not its channel's sample: the file, the channel, the message's index
     /// in the file and what was wrong.
+    #[error("{}: message {index} of {channel}: {reason}", file.display())]
     Message {
         file: PathBuf,
         channel: String,
@@ -23,27 +26,6 @@ pub enum LogReadError {
         reason: String,
     },
 }
-
-impl std::fmt::Display for LogReadError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            LogReadError::Missing(path) => write!(f, "{}: no such file", path.display()),
-            LogReadError::Io(path, e) => write!(f, "{}: {e}", path.display()),
-            LogReadError::Message {
-                file,
-                channel,
-                index,
-                reason,
-            } => write!(
-                f,
-                "{}: message {index} of {channel}: {reason}",
-                file.display()
-            ),
-        }
-    }
-}
-
-impl std::error::Error for LogReadError {}
 
 /// The samples of a run's log, per topic in the order they were logged.
 #[derive(Debug, Default)]

@@ -17,6 +17,7 @@ use crate::run::stats::DurationHistogram;
 use crate::run::summary::{ProcessSetSummary, SummaryBuilder};
 use crate::run::trace::TraceWriter;
 use crate::wire::samples::{self, run_state_name};
+use crate::wire::schema::Logged;
 
 /// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
 const FIGURE_ROWS: usize = 5000;
@@ -107,13 +108,14 @@ impl Recorder {
         })
     }
 
-    fn count(&mut self, topic: &'static str) {
-        *self.received.entry(topic).or_insert(0) += 1;
+    /// Counts a sample under its topic (summary.json's `samples_received`) and logs it.
+    fn log<S: Logged>(&mut self, sample: &S) -> io::Result<()> {
+        *self.received.entry(S::SCHEMA.topic).or_insert(0) += 1;
+        self.mcap.write(sample)
     }
 
     pub fn pose(&mut self, pose: samples::Pose) -> io::Result<()> {
-        self.count("pose");
-        self.mcap.write(&pose)?;
+        self.log(&pose)?;
         self.newest_pose = Some(pose);
         if pose.command_latency_ns > 0 {
             self.latency.record_ns(pose.command_latency_ns);
@@ -124,34 +126,29 @@ impl Recorder {
     }
 
     pub fn reference(&mut self, reference: samples::Reference) -> io::Result<()> {
-        self.count("reference");
-        self.mcap.write(&reference)?;
+        self.log(&reference)?;
         self.assembler.push_reference(reference);
         Ok(())
     }
 
     pub fn status(&mut self, status: samples::Status) -> io::Result<()> {
-        self.count("status");
-        self.mcap.write(&status)?;
+        self.log(&status)?;
         self.assembler.push_status(status);
         Ok(())
     }
 
     pub fn command(&mut self, command: samples::Command) -> io::Result<()> {
-        self.count("command");
-        self.mcap.write(&command)
+        self.log(&command)
     }
 
     pub fn applied(&mut self, applied: samples::Applied) -> io::Result<()> {
-        self.count("applied");
-        self.mcap.write(&applied)?;
+        self.log(&applied)?;
         self.assembler.push_applied(applied);
         Ok(())
     }
 
     pub fn run_state(&mut self, state: samples::RunState) -> io::Result<()> {
-        self.count("run_state");
-        self.mcap.write(&state)?;
+        self.log(&state)?;
         self.deadline_misses = self.deadline_misses.max(state.deadline_misses);
         if !state.is_running() {
             self.final_state = Some(state);

@@ -57,54 +57,38 @@ pub struct Replayed {
 }
 
 /// Why a folder could not be replayed.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    Log(LogReadError),
+    #[error(transparent)]
+    Log(#[from] LogReadError),
     /// scenario.toml or summary.json missing or unreadable.
+    #[error("{path}: {reason}", path = .0.display(), reason = .1)]
     Folder(PathBuf, String),
     /// The run's controller was another program (`supervision.controller.command`).
+    #[error(
+        "the run's controller was `{0}` (supervision.controller.command), not the project's: nothing to replay it with"
+    )]
     NotTheProjectsController(String),
     /// A sim folder: its loop is sim's own, there is no process to check.
+    #[error(
+        "{}: a folder of `sim`, whose loop is sim's own; replay checks a process-set run's controller",
+        .0.display()
+    )]
     NotAProcessSetRun(PathBuf),
     /// The controller answered a tick whose pose or reference the log lacks.
-    InputMissing {
-        tick: u64,
-        topic: &'static str,
-    },
-    Checkpoint(CheckpointFileError),
-    Restore(RestoreError),
+    #[error("the controller answered tick {tick}, but the log has no {topic} of it")]
+    InputMissing { tick: u64, topic: &'static str },
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointFileError),
+    #[error(transparent)]
+    Restore(#[from] RestoreError),
 }
 
-impl std::fmt::Display for ReplayError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ReplayError::Log(e) => write!(f, "{e}"),
-            ReplayError::Folder(path, e) => write!(f, "{}: {e}", path.display()),
-            ReplayError::NotTheProjectsController(command) => write!(
-                f,
-                "the run's controller was `{command}` (supervision.controller.command), not the project's: nothing to replay it with"
-            ),
-            ReplayError::NotAProcessSetRun(dir) => write!(
-                f,
-                "{}: a folder of `sim`, whose loop is sim's own; replay checks a process-set run's controller",
-                dir.display()
-            ),
-            ReplayError::InputMissing { tick, topic } => write!(
-                f,
-                "the controller answered tick {tick}, but the log has no {topic} of it"
-            ),
-            ReplayError::Checkpoint(e) => write!(f, "{e}"),
-            ReplayError::Restore(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-impl std::error::Error for ReplayError {}
-
-/// A controller restart of the run: the instance that starts after `after_tick`, from the
-/// checkpoint of `checkpoint_tick` (none: from the initial weights).
-#[derive(Debug, Clone, Copy, serde::Deserialize)]
+/// A restart of the run (summary.json's `restarts`); for the controller: the instance that
+/// starts after `after_tick`, from the checkpoint of `checkpoint_tick` (none: the initial weights).
+#[derive(Debug, Clone, serde::Deserialize)]
 struct Restart {
+    process: String,
     after_tick: Option<u64>,
     checkpoint_tick: Option<u64>,
 }
@@ -114,28 +98,22 @@ struct Restart {
 struct RunFacts {
     mode: Option<String>,
     #[serde(default)]
-    restarts: Vec<serde_json::Value>,
+    restarts: Vec<Restart>,
 }
 
 fn controller_restarts(dir: &Path) -> Result<Vec<Restart>, ReplayError> {
     let path = dir.join(SUMMARY_FILE);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?;
-    let facts: RunFacts = serde_json::from_str(&text)
-        .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?;
+    let unreadable = |e: &dyn std::fmt::Display| ReplayError::Folder(path.clone(), e.to_string());
+    let text = std::fs::read_to_string(&path).map_err(|e| unreadable(&e))?;
+    let facts: RunFacts = serde_json::from_str(&text).map_err(|e| unreadable(&e))?;
     if facts.mode.is_none() {
         return Err(ReplayError::NotAProcessSetRun(dir.to_path_buf()));
     }
-    let mut restarts = Vec::new();
-    for restart in facts.restarts {
-        if restart["process"] == Role::Controller.as_str() {
-            restarts.push(
-                serde_json::from_value(restart)
-                    .map_err(|e| ReplayError::Folder(path.clone(), e.to_string()))?,
-            );
-        }
-    }
-    Ok(restarts)
+    Ok(facts
+        .restarts
+        .into_iter()
+        .filter(|restart| restart.process == Role::Controller.as_str())
+        .collect())
 }
 
 /// The first sample of each tick (a sample logged twice, by two logger instances, is the same).
@@ -156,7 +134,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
         return Err(ReplayError::NotTheProjectsController(command.join(" ")));
     }
     let mut restarts = controller_restarts(dir)?.into_iter().peekable();
-    let log = read_run_logs(dir).map_err(ReplayError::Log)?;
+    let log = read_run_logs(dir)?;
     let poses: BTreeMap<u64, Pose> = by_tick(&log.poses, |p| p.tick);
     let references: BTreeMap<u64, Reference> = by_tick(&log.references, |r| r.tick);
     let applied: BTreeMap<u64, Applied> = by_tick(&log.applied, |a| a.tick);

@@ -232,19 +232,12 @@ pub fn checkpoint_path(dir: &Path, tick: u64) -> PathBuf {
 }
 
 /// Why a kept checkpoint could not be written or read.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {reason}", path.display())]
 pub struct CheckpointFileError {
     pub path: PathBuf,
     pub reason: String,
 }
-
-impl std::fmt::Display for CheckpointFileError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}: {}", self.path.display(), self.reason)
-    }
-}
-
-impl std::error::Error for CheckpointFileError {}
 
 #[derive(Serialize, serde::Deserialize)]
 struct CheckpointFile {
