@@ -131,8 +131,11 @@ mod tests {
         assert!(monotonic_ns() >= until);
         let report = meter.report();
         assert_eq!((report.windows, report.caught, report.missed), (2, 1, 1));
+        // Both windows are timed: the one that ran out (until `until`, asserted above) spun
+        // longer than the one its fifth poll ended. Its length is timing, not asserted: it is
+        // timed from its own start, a moment after `until` was set.
         let spin = report.spin_us.unwrap();
-        assert!(spin.max >= 300.0, "{spin:?}");
+        assert!(spin.count == 2 && spin.max > spin.p50, "{spin:?}");
         assert!(report.cpu_percent > 0.0 && report.cpu_percent <= 100.0);
     }
 }
