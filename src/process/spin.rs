@@ -34,9 +34,12 @@ pub struct SpinReport {
     pub windows: u64,
     pub caught: u64,
     pub missed: u64,
-    /// Polling time per window.
+    /// Each window's length on the wall clock, from its first poll to its end.
     pub spin_us: Option<Percentiles>,
-    /// Polling time over the time since the process started its loop, in % of one CPU.
+    /// Polling time over the time since the process started its loop, in % of one CPU. A
+    /// window counts here at most up to its deadline: the loop checks the deadline after every
+    /// poll, so wall time past it is time the process did not run (preempted, or stopped by a
+    /// signal), not polling.
     pub cpu_percent: f64,
 }
 
@@ -70,21 +73,21 @@ impl SpinMeter {
         let start = monotonic_ns();
         loop {
             if let Some(found) = poll()? {
-                self.record(start, true);
+                self.record(start, until_ns, true);
                 return Ok(Some(found));
             }
             if monotonic_ns() >= until_ns {
-                self.record(start, false);
+                self.record(start, until_ns, false);
                 return Ok(None);
             }
             std::hint::spin_loop();
         }
     }
 
-    fn record(&mut self, start_ns: u64, caught: bool) {
+    fn record(&mut self, start_ns: u64, until_ns: u64, caught: bool) {
         let spent = monotonic_ns().saturating_sub(start_ns);
         self.spin.record_ns(spent);
-        self.total_ns += spent;
+        self.total_ns += spent.min(until_ns.saturating_sub(start_ns));
         if caught {
             self.caught += 1;
         } else {
@@ -137,5 +140,22 @@ mod tests {
         let spin = report.spin_us.unwrap();
         assert!(spin.count == 2 && spin.max > spin.p50, "{spin:?}");
         assert!(report.cpu_percent > 0.0 && report.cpu_percent <= 100.0);
+    }
+
+    #[test]
+    fn time_a_window_was_not_running_past_its_deadline_is_not_charged_as_polling() {
+        // A process stopped mid-window (here: one poll that sleeps 50 ms, as a SIGSTOP would
+        // hold it) ends that window long after its 300 µs: the window's length says so, its
+        // share of the CPU counts the 300 µs at most.
+        let mut meter = SpinMeter::new(Duration::from_micros(300));
+        let until = monotonic_ns() + 300_000;
+        let caught: Result<Option<u32>, ()> = meter.spin(until, || {
+            std::thread::sleep(Duration::from_millis(50));
+            Ok(Some(1))
+        });
+        assert_eq!(caught, Ok(Some(1)));
+        let report = meter.report();
+        assert!(report.spin_us.unwrap().max >= 50_000.0, "{report:?}");
+        assert!(report.cpu_percent < 1.0, "{report:?}");
     }
 }
