@@ -157,6 +157,145 @@ fn three_shards_merged_equal_the_unsharded_sweep() {
     );
 }
 
+/// `sim merge SHARDS --out OUT`, to its end; returns (exit code, stderr).
+fn merge(shards: &[PathBuf], out: &Path, env: &[(&str, &str)]) -> (Option<i32>, String) {
+    let output = run_bounded(
+        binary("sim")
+            .arg("merge")
+            .args(shards)
+            .arg("--out")
+            .arg(out)
+            .envs(env.iter().copied()),
+        LIMIT,
+    );
+    (output.status.code(), text(&output.stderr))
+}
+
+/// The names in `dir`, hidden ones included.
+fn entries(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn a_refused_merge_leaves_nothing_behind_and_a_rerun_replaces_only_its_own_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = ["configs/nominal.toml", "--seeds", "0-7", "--keep", "2"];
+    let whole = dir.path().join("whole");
+    let (status, _, stderr) = sim(&study, &whole);
+    assert_eq!(status, Some(0), "{stderr}");
+    let shards: Vec<PathBuf> = (0..2)
+        .map(|i| dir.path().join(format!("shard-{i}")))
+        .collect();
+    for (i, shard) in shards.iter().enumerate() {
+        let index = format!("{i}/2");
+        let args: Vec<&str> = study.iter().copied().chain(["--shard", &index]).collect();
+        let (status, _, stderr) = sim(&args, shard);
+        assert_eq!(status, Some(0), "{stderr}");
+    }
+    // Shard 1 as a killed task leaves it: its last row not written yet, no sweep.png.
+    let csv = shards[1].join("sweep.csv");
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    let cut = rows.trim_end().rfind('\n').unwrap() + 1;
+    std::fs::write(&csv, &rows[..cut]).unwrap();
+    std::fs::remove_file(shards[1].join("sweep.png")).unwrap();
+    let before = entries(dir.path());
+    let merged = dir.path().join("merged");
+    let (status, stderr) = merge(&shards, &merged, &[]);
+    assert_eq!(status, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("shard-1") && stderr.contains("not finished"),
+        "{stderr}"
+    );
+    assert_eq!(
+        entries(dir.path()),
+        before,
+        "a refused merge leaves nothing"
+    );
+
+    // Resumed, the shard is finished, and the merge goes through; again, it replaces its own.
+    let resumed: Vec<&str> = study
+        .iter()
+        .copied()
+        .chain(["--shard", "1/2", "--resume"])
+        .collect();
+    let (status, _, stderr) = sim(&resumed, &shards[1]);
+    assert_eq!(status, Some(0), "{stderr}");
+    for _ in 0..2 {
+        let (status, stderr) = merge(&shards, &merged, &[("SLURM_CPUS_PER_TASK", "1")]);
+        assert_eq!(status, Some(0), "{stderr}");
+        assert_same_folder(&whole, &merged);
+    }
+    let mut after = before.clone();
+    after.push("merged".into());
+    after.sort();
+    assert_eq!(entries(dir.path()), after, "nothing else is left beside it");
+
+    // Another study's folder, or one that is not a sweep's, is refused and left as it was.
+    std::fs::write(dir.path().join("notes.txt"), "mine").unwrap();
+    let other = dir.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    for (target, says) in [
+        (&shards[0], "another sweep"),
+        (&other, "not a sweep folder"),
+    ] {
+        let kept = contents(target);
+        let (status, stderr) = merge(&shards, target, &[]);
+        assert_eq!(status, Some(2), "{stderr}");
+        assert!(stderr.contains(says), "{stderr}");
+        assert!(contents(target) == kept, "{} untouched", target.display());
+    }
+    let (status, stderr) = merge(&shards, &merged, &[("SLURM_CPUS_PER_TASK", "two")]);
+    assert_eq!(status, Some(2), "{stderr}");
+    assert!(stderr.contains("SLURM_CPUS_PER_TASK=two"), "{stderr}");
+}
+
+#[test]
+fn the_threads_a_sweep_runs_on_are_said_and_change_nothing_in_its_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = ["configs/nominal.toml", "--seeds", "0-5", "--keep", "2"];
+    let (status, _, stderr) = sim(&study, &dir.path().join("default"));
+    assert_eq!(status, Some(0), "{stderr}");
+    for (extra, env, says) in [
+        (
+            vec!["--threads", "1"],
+            ("SLURM_CPUS_PER_TASK", "2"),
+            "on 1 thread (--threads)",
+        ),
+        (
+            vec![],
+            ("SLURM_CPUS_PER_TASK", "1"),
+            "on 1 thread (SLURM_CPUS_PER_TASK=1",
+        ),
+    ] {
+        let out = dir.path().join(format!("threads-{}", says.len()));
+        let output = run_bounded(
+            binary("sim")
+                .args(study)
+                .args(&extra)
+                .arg("--out")
+                .arg(&out)
+                .env(env.0, env.1),
+            LIMIT,
+        );
+        let stderr = text(&output.stderr);
+        assert_eq!(output.status.code(), Some(0), "{stderr}");
+        assert!(stderr.contains(says), "{stderr}");
+        assert_same_folder(&dir.path().join("default"), &out);
+    }
+    let (status, _, stderr) = sim(
+        &["configs/nominal.toml", "--seeds", "0-5", "--threads", "0"],
+        &dir.path().join("zero"),
+    );
+    assert_eq!(status, Some(2), "{stderr}");
+    assert!(stderr.contains("--threads"), "{stderr}");
+}
+
 fn data_rows(csv: &Path) -> usize {
     std::fs::read_to_string(csv)
         .map(|t| t.lines().count().saturating_sub(1))

@@ -2,6 +2,7 @@
 //! or a Monte-Carlo study over seeds and a grid of scenario fields (`--set`), compact, resumable
 //! and in shards (`sim merge`).
 
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 
 use crate::config::Scenario;
@@ -11,7 +12,9 @@ use crate::run::run_folder;
 use crate::run::sim;
 use crate::run::summary::Summary;
 use crate::run::sweep::folder::{self, SweepError};
+use crate::run::sweep::merge;
 use crate::run::sweep::plan::{self, Axis, Keep, Plan, Shard};
+use crate::run::sweep::report::Report;
 use crate::say;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -59,6 +62,10 @@ pub struct SimArgs {
     /// Continue the sweep in --out: run only what is missing.
     #[arg(long, requires = "seeds")]
     pub resume: bool,
+    /// Threads a sweep runs on (default: the CPUs this process may use, at most
+    /// SLURM_CPUS_PER_TASK when Slurm set it).
+    #[arg(long, requires = "seeds")]
+    pub threads: Option<NonZeroUsize>,
     /// Run folder (default: runs/<timestamp>-sim-<config>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -71,9 +78,12 @@ pub enum Command {
         /// The shard folders (all N of them, in any order).
         #[arg(required = true)]
         shards: Vec<PathBuf>,
-        /// The merged sweep folder.
+        /// The merged sweep folder (a merged folder of the same study there is replaced).
         #[arg(long)]
         out: PathBuf,
+        /// Threads that write the kept run folders (default as for a sweep).
+        #[arg(long)]
+        threads: Option<NonZeroUsize>,
     },
     /// Replays a process-set run's controller from its run folder (the inputs it answered, from
     /// run.mcap) and checks that every command and status it sent is reproduced bit for bit;
@@ -142,15 +152,51 @@ fn progress_bar(runs: u64) -> ProgressBar {
     bar
 }
 
-fn threads() -> usize {
-    std::thread::available_parallelism().map_or(2, |n| n.get())
+/// The threads a study runs on, and why that many.
+struct Threads {
+    count: usize,
+    why: String,
 }
 
-/// Finishes a sweep folder whose rows are all written and prints its table.
-fn finish(plan: &Plan, out: &Path) -> Result<(), Failure> {
-    let report = folder::finish(plan, out, threads()).map_err(sweep_failure)?;
+/// `--threads`, else the CPUs this process may use (its CPU affinity and cgroup quota), at most
+/// `SLURM_CPUS_PER_TASK` when Slurm set it: without a task plugin that confines it, a Slurm task
+/// sees every CPU of the node whatever it was given.
+fn threads(asked: Option<NonZeroUsize>) -> Result<Threads, Failure> {
+    if let Some(n) = asked {
+        return Ok(Threads {
+            count: n.get(),
+            why: "--threads".into(),
+        });
+    }
+    let usable = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let Some(slurm) = std::env::var_os(SLURM_CPUS) else {
+        return Ok(Threads {
+            count: usable,
+            why: "the CPUs this process may use".into(),
+        });
+    };
+    let given = slurm
+        .to_str()
+        .and_then(|s| s.trim().parse::<NonZeroUsize>().ok())
+        .ok_or_else(|| {
+            Failure::bad_input(format!(
+                "{SLURM_CPUS}={}: not a positive number of CPUs (give --threads N)",
+                slurm.to_string_lossy()
+            ))
+        })?;
+    Ok(Threads {
+        count: usable.min(given.get()),
+        why: format!("{SLURM_CPUS}={given}, {usable} usable"),
+    })
+}
+
+/// The CPUs Slurm gave the task (set when the job asked for `--cpus-per-task`).
+const SLURM_CPUS: &str = "SLURM_CPUS_PER_TASK";
+
+/// Prints a finished sweep folder's table and what it holds.
+fn print_finished(plan: &Plan, report: &Report, out: &Path) {
     say!("{}", report.table(plan).trim_end());
-    let kept: Vec<String> = folder::kept_runs(plan, &report)
+    let kept: Vec<String> = folder::kept_runs(plan, report)
         .iter()
         .map(|run| plan.folder_name(*run))
         .collect();
@@ -164,15 +210,25 @@ fn finish(plan: &Plan, out: &Path) -> Result<(), Failure> {
         out.display(),
         run_folder::SWEEP_FIGURE_FILE,
     );
-    Ok(())
 }
 
-fn sweep(plan: &Plan, out: &Path, resume: bool) -> Result<(), Failure> {
+fn sweep(plan: &Plan, out: &Path, resume: bool, threads: &Threads) -> Result<(), Failure> {
     let opened = folder::open(plan, out, resume).map_err(sweep_failure)?;
-    let progress = progress_bar(plan.share() - opened.done);
-    folder::run_share(plan, out, opened, threads(), || progress.inc(1)).map_err(sweep_failure)?;
+    let left = plan.share() - opened.done;
+    let plural = if threads.count == 1 { "" } else { "s" };
+    eprintln!(
+        "sim: {left} of {} runs to go, on {} thread{plural} ({})",
+        plan.share(),
+        threads.count,
+        threads.why
+    );
+    let progress = progress_bar(left);
+    folder::run_share(plan, out, opened, threads.count, || progress.inc(1))
+        .map_err(sweep_failure)?;
     progress.finish_and_clear();
-    finish(plan, out)
+    let report = folder::finish(plan, out, threads.count).map_err(sweep_failure)?;
+    print_finished(plan, &report, out);
+    Ok(())
 }
 
 fn study(args: &SimArgs, config: &Path, seeds: (u64, u64)) -> Result<(), Failure> {
@@ -194,14 +250,20 @@ fn study(args: &SimArgs, config: &Path, seeds: (u64, u64)) -> Result<(), Failure
         .out
         .clone()
         .unwrap_or_else(|| run_folder::default_run_dir(&format!("sweep-{}", config_stem(config))));
-    sweep(&plan, &out, args.resume)
+    sweep(&plan, &out, args.resume, &threads(args.threads)?)
 }
 
 /// The `sim` program: one run, a study, or the merge of a study's shards.
 pub fn run(args: SimArgs) -> Result<(), Failure> {
-    if let Some(Command::Merge { shards, out }) = &args.command {
-        let plan = folder::merge(shards, out).map_err(sweep_failure)?;
-        return finish(&plan, out);
+    if let Some(Command::Merge {
+        shards,
+        out,
+        threads: asked,
+    }) = &args.command
+    {
+        let merged = merge::merge(shards, out, threads(*asked)?.count).map_err(sweep_failure)?;
+        print_finished(&merged.plan, &merged.report, out);
+        return Ok(());
     }
     if let Some(Command::Replay { folder }) = &args.command {
         return replay_folder(folder);

@@ -4,11 +4,11 @@
 //! written under a temporary name and renamed when complete.
 
 use std::fs::{File, OpenOptions};
-use std::io::{self, BufRead, BufReader, BufWriter, Seek, SeekFrom, Write};
-use std::path::{Path, PathBuf};
+use std::io::{self, BufRead, BufReader, Seek, SeekFrom, Write};
+use std::path::Path;
 
 use super::parallel::for_each_ordered;
-use super::plan::{Keep, Plan, RunId, Shard, read_study};
+use super::plan::{Keep, Plan, RunId};
 use super::report::Report;
 use crate::run::figure::{self, GridSeries, GridSpread, GridStat, SeedSpread};
 use crate::run::run_folder::{self, STUDY_FILE, SWEEP_FIGURE_FILE, SWEEP_FILE, SWEEP_HEADER};
@@ -37,7 +37,7 @@ impl std::fmt::Display for SweepError {
     }
 }
 
-fn with_path(path: &Path, e: io::Error) -> io::Error {
+pub(super) fn with_path(path: &Path, e: io::Error) -> io::Error {
     io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
@@ -146,7 +146,7 @@ pub fn free_bytes(dir: &Path) -> io::Result<u64> {
 }
 
 /// Refuses a sweep whose estimated output would not fit on the disk.
-fn check_space(plan: &Plan, dir: &Path, runs: u64) -> Result<(), SweepError> {
+pub(super) fn check_space(plan: &Plan, dir: &Path, runs: u64) -> Result<(), SweepError> {
     let estimate = SizeEstimate::new(plan, runs);
     let free = free_bytes(dir)?;
     if estimate.total() <= free {
@@ -168,11 +168,22 @@ fn check_space(plan: &Plan, dir: &Path, runs: u64) -> Result<(), SweepError> {
     )))
 }
 
-fn study_text(plan: &Plan) -> io::Result<String> {
+pub(super) fn study_text(plan: &Plan) -> io::Result<String> {
     let text = toml::to_string(&plan.study_file()).map_err(io::Error::other)?;
     Ok(format!(
         "# The study of this sweep folder: `sim ... --resume` checks it, `sim merge` reads it.\n{text}"
     ))
+}
+
+/// `: it has `LINE`, this command `LINE``: where a folder's study differs from this one's.
+pub(super) fn first_difference(existing: &str, study: &str) -> String {
+    existing
+        .lines()
+        .zip(study.lines())
+        .find(|(a, b)| a != b)
+        .map_or(String::new(), |(a, b)| {
+            format!(": it has `{a}`, this command `{b}`")
+        })
 }
 
 /// Reopens `sweep.csv` after its last complete row; returns it and the rows already there.
@@ -232,16 +243,10 @@ pub fn open(plan: &Plan, dir: &Path, resume: bool) -> Result<Opened, SweepError>
         let existing =
             std::fs::read_to_string(&study_path).map_err(|e| with_path(&study_path, e))?;
         if existing != study {
-            let differs = existing
-                .lines()
-                .zip(study.lines())
-                .find(|(a, b)| a != b)
-                .map_or(String::new(), |(a, b)| {
-                    format!(": it has `{a}`, this command `{b}`")
-                });
             return Err(SweepError::Refused(format!(
-                "{} holds another study{differs}",
-                study_path.display()
+                "{} holds another study{}",
+                study_path.display(),
+                first_difference(&existing, &study)
             )));
         }
         let (csv, done) = resume_csv(&csv_path, &header(plan))?;
@@ -331,7 +336,8 @@ pub fn kept_runs(plan: &Plan, report: &Report) -> Vec<RunId> {
 }
 
 /// Ends a sweep whose rows are all in `sweep.csv`: reads it back, writes the kept folders that
-/// are not there yet (the worst runs are known only now) and `sweep.png`.
+/// are not there yet (the worst runs are known only now) and, last, `sweep.png`: a sweep folder
+/// that has it is finished.
 pub fn finish(plan: &Plan, dir: &Path, threads: usize) -> Result<Report, SweepError> {
     let report = Report::read(plan, &dir.join(SWEEP_FILE))?;
     let missing: Vec<RunId> = kept_runs(plan, &report)
@@ -340,7 +346,13 @@ pub fn finish(plan: &Plan, dir: &Path, threads: usize) -> Result<Report, SweepEr
         .collect();
     let write = |k: u64| write_kept(plan, dir, missing[k as usize]).map(drop);
     for_each_ordered(0..missing.len() as u64, threads, write, |_, done| done)?;
-    write_figure(plan, &report, &dir.join(SWEEP_FIGURE_FILE))?;
+    // Under a temporary name, renamed when complete: a folder with `sweep.png` is finished.
+    let (partial, figure) = (
+        dir.join(format!(".{SWEEP_FIGURE_FILE}.partial")),
+        dir.join(SWEEP_FIGURE_FILE),
+    );
+    write_figure(plan, &report, &partial)?;
+    std::fs::rename(&partial, &figure).map_err(|e| with_path(&figure, e))?;
     Ok(report)
 }
 
@@ -395,101 +407,4 @@ fn write_figure(plan: &Plan, report: &Report, path: &Path) -> io::Result<()> {
         series: &series,
     };
     figure::write_grid_figure(path, &spread)
-}
-
-/// Combines the shard folders of one study into `out`, exactly as one machine would have
-/// written it: `sweep.toml` of the whole study and `sweep.csv` with every row in study order
-/// (then [`finish`] writes the kept folders and `sweep.png`). Returns the whole study's plan.
-pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Plan, SweepError> {
-    let refuse = |m: String| SweepError::Refused(m);
-    let mut studies = Vec::new();
-    for dir in shards {
-        let study = read_study(&dir.join(STUDY_FILE))
-            .map_err(|e| refuse(format!("{} is not a sweep folder: {e}", dir.display())))?;
-        studies.push(study);
-    }
-    let Some(first) = studies.first() else {
-        return Err(refuse("no shard folder given".into()));
-    };
-    let whole = |s: &super::plan::StudyFile| super::plan::StudyFile {
-        shard: None,
-        ..s.clone()
-    };
-    let count = shards.len() as u64;
-    let mut seen = vec![false; shards.len()];
-    for (dir, study) in shards.iter().zip(&studies) {
-        if whole(study) != whole(first) {
-            return Err(refuse(format!(
-                "{} is a shard of another study than {}",
-                dir.display(),
-                shards[0].display()
-            )));
-        }
-        let shard = study
-            .shard
-            .as_deref()
-            .map_or(Ok(Shard::WHOLE), Shard::parse);
-        match shard {
-            Ok(s) if s.count == count && !seen[s.index as usize] => seen[s.index as usize] = true,
-            _ => {
-                return Err(refuse(format!(
-                    "{}: shard {} does not fit: a study in {count} shards needs the folders of \
-                     shards 0/{count} to {}/{count}, each once",
-                    dir.display(),
-                    study.shard.as_deref().unwrap_or("(none)"),
-                    count - 1
-                )));
-            }
-        }
-    }
-    let study_path = shards[0].join(STUDY_FILE);
-    let plan = Plan::from_study(&whole(first), &study_path).map_err(|e| refuse(e.to_string()))?;
-    if out.join(STUDY_FILE).exists() {
-        return Err(refuse(format!("{} already holds a sweep", out.display())));
-    }
-    check_space(&plan, out, plan.total())?;
-    // Row j of shard I is run I + j N: interleave the shards' rows round robin.
-    let mut readers = Vec::new();
-    let header = header(&plan);
-    for (dir, study) in shards.iter().zip(&studies) {
-        let index = Shard::parse(study.shard.as_deref().unwrap_or("0/1"))
-            .map_err(|e| refuse(e.to_string()))?
-            .index;
-        let path = dir.join(SWEEP_FILE);
-        let file = File::open(&path).map_err(|e| with_path(&path, e))?;
-        let mut lines = BufReader::new(file).lines();
-        if lines.next().transpose()?.as_deref() != Some(header.as_str()) {
-            return Err(refuse(format!(
-                "{}: its header is not this study's",
-                path.display()
-            )));
-        }
-        readers.push((index, path, lines));
-    }
-    readers.sort_by_key(|r| r.0);
-    run_folder::create(out)?;
-    std::fs::write(out.join(STUDY_FILE), study_text(&plan)?)?;
-    let csv_path = out.join(SWEEP_FILE);
-    let mut csv = BufWriter::new(File::create(&csv_path).map_err(|e| with_path(&csv_path, e))?);
-    writeln!(csv, "{header}")?;
-    for i in 0..plan.total() {
-        let (_, path, lines) = &mut readers[(i % count) as usize];
-        let Some(line) = lines.next().transpose()? else {
-            return Err(refuse(format!(
-                "{}: the shard is not finished (run it again with --resume)",
-                path.display()
-            )));
-        };
-        writeln!(csv, "{line}")?;
-    }
-    for (_, path, lines) in &mut readers {
-        if lines.next().is_some() {
-            return Err(refuse(format!(
-                "{}: more rows than the study has",
-                path.display()
-            )));
-        }
-    }
-    csv.flush()?;
-    Ok(plan)
 }
