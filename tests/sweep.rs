@@ -4,43 +4,16 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
 
 use common::{
-    binary, run_bounded, send_signal, text, wait_bounded, wait_until, with_closed_stdout,
+    assert_same_folder, binary, contents, run_bounded, send_signal, text, wait_bounded, wait_until,
+    with_closed_stdout,
 };
 
 const LIMIT: Duration = Duration::from_secs(600);
-
-/// Every file under `dir` by its relative path, with its bytes.
-fn contents(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(folder) = stack.pop() {
-        for entry in std::fs::read_dir(&folder).expect("a readable folder") {
-            let path = entry.expect("an entry").path();
-            if path.is_dir() {
-                stack.push(path);
-            } else {
-                let relative = path.strip_prefix(dir).unwrap().to_path_buf();
-                files.insert(relative, std::fs::read(&path).unwrap());
-            }
-        }
-    }
-    files
-}
-
-fn assert_same_folder(a: &Path, b: &Path) {
-    let (a_files, b_files) = (contents(a), contents(b));
-    let names = |m: &BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
-    assert_eq!(names(&a_files), names(&b_files), "the same files");
-    for (name, bytes) in &a_files {
-        assert!(bytes == &b_files[name], "{} differs", name.display());
-    }
-}
 
 /// `sim ARGS --out OUT`, to its end; returns (exit code, stdout, stderr).
 fn sim(args: &[&str], out: &Path) -> (Option<i32>, String, String) {

@@ -397,3 +397,32 @@ fn install_iox2() {
         .status();
     eprintln!("installing iceoryx2-cli {IOX2_CLI_VERSION} into target/tools: {status:?}");
 }
+
+/// Every file under `dir` by its relative path, with its bytes.
+pub fn contents(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(folder) = stack.pop() {
+        for entry in std::fs::read_dir(&folder).expect("a readable folder") {
+            let path = entry.expect("an entry").path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                let relative = path.strip_prefix(dir).unwrap().to_path_buf();
+                files.insert(relative, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    files
+}
+
+/// Asserts that the two folders hold the same files with the same bytes.
+pub fn assert_same_folder(a: &Path, b: &Path) {
+    let (a_files, b_files) = (contents(a), contents(b));
+    let names =
+        |m: &std::collections::BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(names(&a_files), names(&b_files), "the same files");
+    for (name, bytes) in &a_files {
+        assert!(bytes == &b_files[name], "{} differs", name.display());
+    }
+}
