@@ -30,13 +30,21 @@ const STUDY: [&str; 7] = [
 ];
 const SHARDS: usize = 4;
 
-/// Says why the test cannot run here and that it is skipped (never a silent pass).
+/// Says why the test cannot run here and that it is skipped (never a silent pass): straight to
+/// stderr, past the test harness's capture, so that it shows in every run.
 fn skipped(why: &str) {
-    eprintln!("SKIPPED: {why}");
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED: {why}");
 }
 
-/// The Debian packages (`.ci/install-slurm`), installed when missing; why not, if they cannot be.
+/// The Debian packages (`.ci/install-slurm`), installed when missing (once for all the tests
+/// here: two package installs at once would fight over dpkg's lock); why not, if they cannot be.
 fn slurm_installed() -> Result<(), String> {
+    static INSTALLED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    INSTALLED.get_or_init(install_slurm).clone()
+}
+
+fn install_slurm() -> Result<(), String> {
     // SAFETY: a plain syscall.
     if unsafe { libc::geteuid() } != 0 {
         return Err(
