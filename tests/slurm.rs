@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use common::{assert_same_folder, binary, repo_file, run_bounded, text, wait_until};
+use common::{assert_same_folder, binary, data_rows, repo_file, run_bounded, text, wait_until};
 
 const LIMIT: Duration = Duration::from_secs(600);
 
@@ -140,23 +140,16 @@ impl Cluster {
             "munged",
             Command::new("munged")
                 .args(["--foreground", "--force"])
-                .arg(format!("--socket={}", socket.display()))
-                .arg(format!(
-                    "--key-file={}",
-                    cluster.path("munge/munge.key").display()
-                ))
-                .arg(format!(
-                    "--log-file={}",
-                    cluster.path("log/munged.log").display()
-                ))
-                .arg(format!(
-                    "--pid-file={}",
-                    cluster.path("munge/munged.pid").display()
-                ))
-                .arg(format!(
-                    "--seed-file={}",
-                    cluster.path("munge/munged.seed").display()
-                )),
+                .args(
+                    [
+                        ("socket", "munge/munge.sock"),
+                        ("key-file", "munge/munge.key"),
+                        ("log-file", "log/munged.log"),
+                        ("pid-file", "munge/munged.pid"),
+                        ("seed-file", "munge/munged.seed"),
+                    ]
+                    .map(|(option, file)| format!("--{option}={}", cluster.path(file).display())),
+                ),
         );
         wait_until(LIMIT, "munged's socket", || socket.exists());
         let conf = cluster.path("slurm.conf");
@@ -289,12 +282,6 @@ fn array_id(report: &str) -> String {
     after.split(')').next().unwrap().to_string()
 }
 
-fn data_rows(csv: &Path) -> usize {
-    std::fs::read_to_string(csv)
-        .map(|t| t.lines().count().saturating_sub(1))
-        .unwrap_or(0)
-}
-
 #[test]
 fn a_study_on_a_real_slurm_recovers_from_cancelled_tasks_and_merges_to_the_unsharded_folder() {
     if let Err(why) = slurm_installed() {
@@ -376,6 +363,17 @@ const PARALLEL_LINE: &str = "parallel ./target/release/sim configs/nominal.toml 
      merge runs/parallel-demo/shard-* --out runs/parallel-demo/merged";
 const PARALLEL_STUDY: [&str; 3] = ["configs/nominal.toml", "--seeds", "0-199"];
 
+/// Asserts that `merged` is what `sim` writes for [`PARALLEL_STUDY`] unsharded (into `work`).
+fn assert_unsharded(merged: &Path, work: &Path) {
+    let whole = work.join("whole");
+    let output = run_bounded(
+        binary("sim").args(PARALLEL_STUDY).arg("--out").arg(&whole),
+        LIMIT,
+    );
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    assert_same_folder(&whole, merged);
+}
+
 #[test]
 fn the_gnu_parallel_line_of_the_docs_gives_the_unsharded_folder() {
     let docs = std::fs::read_to_string(repo_file("docs/shards.md")).unwrap();
@@ -404,13 +402,7 @@ fn the_gnu_parallel_line_of_the_docs_gives_the_unsharded_folder() {
         LIMIT,
     );
     assert!(output.status.success(), "{line}: {}", text(&output.stderr));
-    let whole = work.path().join("whole");
-    let output = run_bounded(
-        binary("sim").args(PARALLEL_STUDY).arg("--out").arg(&whole),
-        LIMIT,
-    );
-    assert!(output.status.success(), "{}", text(&output.stderr));
-    assert_same_folder(&whole, &study.join("merged"));
+    assert_unsharded(&study.join("merged"), work.path());
 }
 
 /// The `sh -c` commands of the docs' Kubernetes manifests: the shards' Job, then the merge's.
@@ -457,11 +449,5 @@ fn the_kubernetes_commands_of_the_docs_give_the_unsharded_folder() {
         sh(&commands[0], Some(index));
     }
     sh(&commands[1], None);
-    let whole = work.path().join("whole");
-    let output = run_bounded(
-        binary("sim").args(PARALLEL_STUDY).arg("--out").arg(&whole),
-        LIMIT,
-    );
-    assert!(output.status.success(), "{}", text(&output.stderr));
-    assert_same_folder(&whole, &volume.join("merged"));
+    assert_unsharded(&volume.join("merged"), work.path());
 }

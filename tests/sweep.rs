@@ -9,8 +9,8 @@ use std::process::Stdio;
 use std::time::Duration;
 
 use common::{
-    assert_same_folder, binary, contents, run_bounded, send_signal, text, wait_bounded, wait_until,
-    with_closed_stdout,
+    assert_same_folder, binary, contents, data_rows, run_bounded, send_signal, text, wait_bounded,
+    wait_until, with_closed_stdout,
 };
 
 const LIMIT: Duration = Duration::from_secs(600);
@@ -267,12 +267,6 @@ fn the_threads_a_sweep_runs_on_are_said_and_change_nothing_in_its_folder() {
     );
     assert_eq!(status, Some(2), "{stderr}");
     assert!(stderr.contains("--threads"), "{stderr}");
-}
-
-fn data_rows(csv: &Path) -> usize {
-    std::fs::read_to_string(csv)
-        .map(|t| t.lines().count().saturating_sub(1))
-        .unwrap_or(0)
 }
 
 #[test]

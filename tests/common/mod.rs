@@ -426,3 +426,10 @@ pub fn assert_same_folder(a: &Path, b: &Path) {
         assert!(bytes == &b_files[name], "{} differs", name.display());
     }
 }
+
+/// The data rows of a CSV file (its lines after the header); 0 if it is not there yet.
+pub fn data_rows(csv: &Path) -> usize {
+    std::fs::read_to_string(csv)
+        .map(|t| t.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
