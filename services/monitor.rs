@@ -38,6 +38,10 @@ struct Args {
     /// access control, ... (docs/remote.md). The endpoint of --remote is set over it.
     #[arg(long, value_name = "FILE", requires = "remote")]
     zenoh_config: Option<PathBuf>,
+    /// Serve the run over the Foxglove WebSocket protocol on ADDR:PORT instead of showing it
+    /// (open `ws://ADDR:PORT` in Foxglove or Lichtblick); one line a second on stdout, as --plain.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    foxglove: Option<String>,
 }
 
 fn options(args: Args) -> Result<MonitorOptions, Failure> {
@@ -56,8 +60,19 @@ fn options(args: Args) -> Result<MonitorOptions, Failure> {
         }
         None => None,
     };
+    let foxglove = args
+        .foxglove
+        .map(|a| {
+            a.parse().map_err(|e| {
+                Failure::bad_input(format!(
+                    "--foxglove {a}: not an ADDR:PORT ({e}), e.g. 127.0.0.1:8765"
+                ))
+            })
+        })
+        .transpose()?;
     Ok(MonitorOptions {
         run,
+        foxglove,
         plain: args.plain,
         wait,
         period: args.period,

@@ -10,6 +10,7 @@
 //! - [`monitor`]: the `monitor` program; [`monitor_source`]: where it gets what it shows (the
 //!   view is [`crate::view`])
 //! - `remote` (cargo feature `remote`): the run over Zenoh, for monitors on other machines
+//! - `foxglove` (cargo feature `foxglove`): a monitor that serves the run to Foxglove
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect;
 //!   [`machine`]: what the machine is (CPU, hypervisor, idle states, kernel), named with every figure
 //! - [`supervision`]: starting, watching, restarting and stopping the set (the `supervisor`)
@@ -19,6 +20,8 @@ pub mod cargo_run;
 pub mod cli;
 pub mod clock;
 pub mod floor;
+#[cfg(feature = "foxglove")]
+pub mod foxglove;
 pub mod latency;
 pub mod launch;
 pub mod machine;

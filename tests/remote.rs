@@ -40,31 +40,10 @@ fn start_run(test: &TestRun, config: &Path, endpoint: &str, extra: &[&str]) -> C
     )
 }
 
-/// Side B: `monitor --plain --remote` in a mount namespace of its own, with a private, empty
-/// /dev/shm. The script fails (exit 97) unless that /dev/shm is still empty after the monitor.
+/// Side B: `monitor --plain --remote` as on another machine (a private /dev/shm).
 fn start_side_b(test: &TestRun, endpoint: &str) -> Child {
-    let script = r#"mount -t tmpfs none /dev/shm || exit 98
-"$@"; status=$?
-[ -z "$(ls -A /dev/shm)" ] || { echo "side B /dev/shm: $(ls -A /dev/shm)" >&2; exit 97; }
-exit $status"#;
-    let mut command = Command::new("unshare");
-    // As root a mount namespace is enough; otherwise map the user to root in a user namespace.
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } != 0 {
-        command.arg("--map-root-user");
-    }
-    command
-        .args([
-            "--mount",
-            "--propagation",
-            "private",
-            "sh",
-            "-c",
-            script,
-            "side-b",
-        ])
-        .arg(binary("monitor").get_program())
-        .args(["--plain", "--run", &test.name, "--remote", endpoint]);
+    let mut command =
+        common::side_b_monitor(&["--plain", "--run", &test.name, "--remote", endpoint]);
     test.spawn_logged(&mut command, "side-b")
 }
 
@@ -297,17 +276,6 @@ fn paper_with_bridge_policy(dir: &Path, policy: &str) -> PathBuf {
     path
 }
 
-/// The run was not disturbed by what happened to its bridge: it finished, every tick is in the
-/// log, and the plant never had to brake.
-fn assert_run_undisturbed(test: &TestRun, planned: u64) -> serde_json::Value {
-    let summary = test.summary();
-    assert_eq!(summary["run_state"], "finished", "{summary}");
-    assert_eq!(summary["ticks"], planned, "{summary}");
-    assert_eq!(summary["missing_ticks"], 0, "{summary}");
-    assert_eq!(summary["flag_counts"]["braking"], 0, "{summary}");
-    summary
-}
-
 /// Starts a real-time run of `config` for `duration` s with its bridge, watches it from side B,
 /// and SIGKILLs the bridge once B shows the run live; returns the supervisor and side B.
 fn kill_the_bridge_while_watched(test: &TestRun, config: &Path, duration: &str) -> (Child, Child) {
@@ -331,7 +299,7 @@ fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
     assert!(status.success(), "{sup_out}\n{sup_err}");
     assert_says(&sup_err, "bridge (pid");
     assert_says(&sup_err, "the run goes on without it");
-    let summary = assert_run_undisturbed(&test, 400);
+    let summary = test.assert_undisturbed(400);
     assert_eq!(
         summary["restarts"].as_array().map(Vec::len),
         Some(0),
@@ -362,7 +330,7 @@ fn a_restarted_bridge_brings_the_link_back() {
     let back = b_out.find(&format!("link to run `{}` back", test.name));
     let finished = b_out.find("finished at tick 499 of 500");
     assert!(lost.is_some() && lost < back && back < finished, "{b_out}");
-    let summary = assert_run_undisturbed(&test, 500);
+    let summary = test.assert_undisturbed(500);
     assert_eq!(summary["restarts"][0]["process"], "bridge", "{summary}");
     test.assert_left_nothing();
 }
@@ -785,7 +753,7 @@ fn a_stalled_link_costs_samples_oldest_first_never_the_loop() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("the bridge's closing line: {sup_out}"));
     assert!(dropped > 0, "nothing dropped: {sup_out}");
-    assert_run_undisturbed(&test, 1500);
+    test.assert_undisturbed(1500);
     common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
     test.assert_left_nothing();
 }

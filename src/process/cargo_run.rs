@@ -105,6 +105,9 @@ fn enabled_features() -> Vec<&'static str> {
     if cfg!(feature = "remote") {
         features.push("remote");
     }
+    if cfg!(feature = "foxglove") {
+        features.push("foxglove");
+    }
     features
 }
 
@@ -294,8 +297,11 @@ mod tests {
             target.path().display().to_string(),
             "--no-default-features".into(),
         ];
-        if cfg!(feature = "remote") {
-            expected.extend(["--features".into(), "remote".into()]);
+        match (cfg!(feature = "remote"), cfg!(feature = "foxglove")) {
+            (true, true) => expected.extend(["--features".into(), "remote,foxglove".into()]),
+            (true, false) => expected.extend(["--features".into(), "remote".into()]),
+            (false, true) => expected.extend(["--features".into(), "foxglove".into()]),
+            (false, false) => {}
         }
         assert_eq!(args, expected);
         // What cargo run set is taken out of the nested build's environment.

@@ -16,6 +16,7 @@
 
 pub mod display;
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -23,7 +24,9 @@ use std::time::{Duration, Instant};
 use crate::process::bus::RunName;
 use crate::process::cli::{Failure, stop_flag};
 use crate::process::clock::monotonic_ns;
-use crate::process::monitor_source::{Delivery, LocalSource, SampleSource, run_is_present};
+use crate::process::monitor_source::{
+    Delivery, LocalSource, SampleSource, SampleTap, Topics, run_is_present,
+};
 use crate::say;
 use crate::view::{
     Health, PoseAges, RunView, SILENCE_LIMIT, ending_message, no_run_message, vanished_message,
@@ -44,6 +47,8 @@ pub struct MonitorOptions {
     pub remote: Option<String>,
     /// Zenoh's own configuration file for `remote`, passed through unchanged.
     pub zenoh_config: Option<PathBuf>,
+    /// Serve the run to Foxglove on this address instead of showing it.
+    pub foxglove: Option<SocketAddr>,
 }
 
 /// How often the view is refreshed.
@@ -84,17 +89,24 @@ fn link_change(
     }
 }
 
+/// Where a followed run goes: shown on `display`, and every sample to `tap` (a Foxglove server).
+struct Outputs<'a> {
+    display: &'a mut dyn Display,
+    tap: Option<&'a mut (dyn SampleTap + 'static)>,
+}
+
 /// Follows the run until it ends, the user quits, or it vanishes (an error); the poses' ages go
 /// to `ages`.
 fn follow(
     run: &RunName,
     source: &mut dyn SampleSource,
-    display: &mut dyn Display,
+    outputs: Outputs,
     stop: &AtomicBool,
     chosen_period: Option<f64>,
     ages: &mut PoseAges,
     wait: Option<Duration>,
 ) -> Result<Ending, Failure> {
+    let Outputs { display, mut tap } = outputs;
     let first_period = chosen_period
         .or_else(|| source.period_s())
         .unwrap_or(DEFAULT_PERIOD_S);
@@ -116,6 +128,7 @@ fn follow(
         let mut delivery = Delivery {
             view: &mut view,
             ages: &mut *ages,
+            tap: tap.as_deref_mut(),
         };
         // The run's own period, unless --period gave one (a remote source learns it with the
         // link).
@@ -205,7 +218,11 @@ fn open_source(
     match &options.remote {
         None => {
             await_local_run(run, options.wait, stop)?;
-            Ok(Box::new(LocalSource::open(run)?))
+            let topics = match options.foxglove {
+                Some(_) => Topics::Logged,
+                None => Topics::Viewed,
+            };
+            Ok(Box::new(LocalSource::open(run, topics)?))
         }
         #[cfg(feature = "remote")]
         Some(endpoint) => Ok(Box::new(
@@ -227,15 +244,23 @@ fn open_source(
 pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
     let (run, wait, period) = (&options.run, options.wait, options.period);
     let stop = stop_flag()?;
+    if let Some(address) = options.foxglove {
+        check_can_serve(address)?;
+    }
     let mut source = open_source(options, &stop)?;
     let mut ages = PoseAges::default();
-    let ending = if options.plain {
+    let ending = if let Some(address) = options.foxglove {
+        serve_foxglove(options, source.as_mut(), address, &stop, &mut ages)
+    } else if options.plain {
         say!("monitor: {}", source.attached_line());
-        let mut plain = Plain::default();
+        let outputs = Outputs {
+            display: &mut Plain::default(),
+            tap: None,
+        };
         follow(
             run,
             source.as_mut(),
-            &mut plain,
+            outputs,
             &stop,
             period,
             &mut ages,
@@ -243,11 +268,14 @@ pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
         )
     } else {
         // The screen is dropped (the terminal restored) before anything is printed.
-        let mut screen = Screen::open()?;
+        let outputs = Outputs {
+            display: &mut Screen::open()?,
+            tap: None,
+        };
         follow(
             run,
             source.as_mut(),
-            &mut screen,
+            outputs,
             &stop,
             period,
             &mut ages,
@@ -263,4 +291,71 @@ pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
         say!("monitor: {message}");
     }
     Ok(())
+}
+
+/// Fails at once, before waiting for the run, when `address` cannot be served (a port in use,
+/// an address not of this machine): the server itself binds it once the run is there.
+fn check_can_serve(address: SocketAddr) -> Result<(), Failure> {
+    std::net::TcpListener::bind(address)
+        .map(drop)
+        .map_err(|e| Failure::runtime(format!("--foxglove {address}: cannot serve there: {e}")))
+}
+
+/// Follows the run as `--plain` does, every sample served to Foxglove on `address`; says where
+/// it serves, and at the end how many clients it had and what it refused.
+#[cfg(feature = "foxglove")]
+fn serve_foxglove(
+    options: &MonitorOptions,
+    source: &mut dyn SampleSource,
+    address: SocketAddr,
+    stop: &AtomicBool,
+    ages: &mut PoseAges,
+) -> Result<Ending, Failure> {
+    use crate::process::foxglove::server::FoxgloveServer;
+    let mut server = FoxgloveServer::start(address, &source.description())?;
+    say!("monitor: {}", source.attached_line());
+    say!(
+        "monitor: serving Foxglove on ws://{} (Foxglove: Open connection, Foxglove WebSocket)",
+        server.address()
+    );
+    let outputs = Outputs {
+        display: &mut Plain::default(),
+        tap: Some(&mut server),
+    };
+    let ending = follow(
+        &options.run,
+        source,
+        outputs,
+        stop,
+        options.period,
+        ages,
+        options.wait,
+    );
+    let address = server.address();
+    let (clients, cut_off) = server.finish();
+    say!(
+        "monitor: served ws://{address} to {} client(s), at most {} at once; {} client input(s) refused{}",
+        clients.ever,
+        clients.peak,
+        clients.refused,
+        if cut_off {
+            "; clients that had stopped reading were cut off"
+        } else {
+            ""
+        }
+    );
+    ending
+}
+
+#[cfg(not(feature = "foxglove"))]
+fn serve_foxglove(
+    _options: &MonitorOptions,
+    _source: &mut dyn SampleSource,
+    _address: SocketAddr,
+    _stop: &AtomicBool,
+    _ages: &mut PoseAges,
+) -> Result<Ending, Failure> {
+    Err(Failure::bad_input(
+        "--foxglove: this build has no Foxglove server (build with the cargo feature `foxglove`)",
+    ))
 }

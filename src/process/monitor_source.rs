@@ -1,7 +1,8 @@
 //! Where a monitor's samples come from: the run's own iceoryx2 topics on its machine
 //! ([`LocalSource`]) or, from another machine, the run's bridge over Zenoh
 //! (`remote::source::RemoteSource`, cargo feature `remote`). Both fill the same
-//! [`RunView`], so a remote monitor shows exactly what a local one does.
+//! [`RunView`], so a remote monitor shows exactly what a local one does; a [`SampleTap`] (the
+//! Foxglove server) gets every sample as it came.
 
 use std::fmt::Debug;
 use std::time::Duration;
@@ -11,35 +12,79 @@ use iceoryx2::prelude::{LogLevel, Node, ZeroCopySend, ipc, set_log_level};
 use crate::process::bus::{self, RunName, Subscriber};
 use crate::process::cli::Failure;
 use crate::view::{Health, NODE_NAME, PoseAges, Presence, RunView, judge, no_run_message};
-use crate::wire::samples::{Pose, Reference, RunState, Status};
+use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
 
-/// Where the samples a source takes in go: the view, and the poses' ages on arrival.
+/// One sample of any of the run's logged topics, as a source took it in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AnySample {
+    Pose(Pose),
+    Reference(Reference),
+    Status(Status),
+    RunState(RunState),
+    Command(Command),
+    Applied(Applied),
+}
+
+/// Takes every sample a source delivers, in the order it came.
+pub trait SampleTap {
+    fn take(&mut self, sample: AnySample);
+}
+
+/// Which topics a source takes in: those the view shows (pose, reference, status, run state),
+/// or every logged one (also command and applied, which only a Foxglove server forwards: the
+/// terminal monitor adds no subscriber to the controller's command).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topics {
+    Viewed,
+    Logged,
+}
+
+/// Where the samples a source takes in go: the view, the poses' ages on arrival, and the tap.
 pub struct Delivery<'a> {
     pub view: &'a mut RunView,
     pub ages: &'a mut PoseAges,
+    pub tap: Option<&'a mut (dyn SampleTap + 'static)>,
 }
 
 impl Delivery<'_> {
+    fn tap(&mut self, sample: AnySample) {
+        if let Some(tap) = self.tap.as_mut() {
+            tap.take(sample);
+        }
+    }
+
     pub fn pose(&mut self, pose: Pose) {
         self.view.push_pose(pose);
+        self.tap(AnySample::Pose(pose));
     }
 
     /// A pose the transport handed over at `arrived_ns` (CLOCK_MONOTONIC), whose age then counts.
     pub fn pose_arrived(&mut self, pose: Pose, arrived_ns: u64) {
         self.ages.record_arrival(pose.stamp_ns, arrived_ns);
-        self.view.push_pose(pose);
+        self.pose(pose);
     }
 
     pub fn reference(&mut self, reference: Reference) {
         self.view.push_reference(reference);
+        self.tap(AnySample::Reference(reference));
     }
 
     pub fn status(&mut self, status: Status) {
         self.view.push_status(status);
+        self.tap(AnySample::Status(status));
     }
 
     pub fn run_state(&mut self, state: RunState) {
         self.view.push_run_state(state);
+        self.tap(AnySample::RunState(state));
+    }
+
+    pub fn command(&mut self, command: Command) {
+        self.tap(AnySample::Command(command));
+    }
+
+    pub fn applied(&mut self, applied: Applied) {
+        self.tap(AnySample::Applied(applied));
     }
 }
 
@@ -55,6 +100,9 @@ pub trait SampleSource {
     fn period_s(&self) -> Option<f64> {
         None
     }
+    /// What the source knows of the run (name, scenario, seed, period, controller), as names
+    /// and values.
+    fn description(&self) -> Vec<(String, String)>;
     /// Moves every pending sample into `into`; true when any arrived.
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure>;
     /// Waits up to `timeout`, less when the run state changes (or a signal comes).
@@ -74,6 +122,9 @@ pub struct LocalSource {
     references: Subscriber<Reference>,
     statuses: Subscriber<Status>,
     states: Subscriber<RunState>,
+    /// With [`Topics::Logged`].
+    commands: Option<Subscriber<Command>>,
+    applied: Option<Subscriber<Applied>>,
     /// From the services' `period` attribute, which the supervisor wrote from the scenario.
     period_s: Option<f64>,
     _node: Node<ipc::Service>,
@@ -90,8 +141,8 @@ pub fn run_is_present(run: &RunName) -> Result<bool, Failure> {
 }
 
 impl LocalSource {
-    /// Attaches to `run`; an error when no such run is going.
-    pub fn open(run: &RunName) -> Result<Self, Failure> {
+    /// Attaches to `run`'s `topics`; an error when no such run is going.
+    pub fn open(run: &RunName, topics: Topics) -> Result<Self, Failure> {
         // Look before opening anything: opening a service of a run that is not there creates it.
         if presence(run)? == Presence::Absent {
             return Err(Failure::runtime(no_run_message(run.as_str())));
@@ -102,12 +153,19 @@ impl LocalSource {
             .attribute("period")
             .as_deref()
             .and_then(bus::period_from_attribute);
+        let logged = topics == Topics::Logged;
         Ok(LocalSource {
             run: run.clone(),
             poses,
             references: Subscriber::open_polled(&node, &bus::REFERENCE)?,
             statuses: Subscriber::open_polled(&node, &bus::STATUS)?,
             states: Subscriber::open(&node, &bus::RUN_STATE)?,
+            commands: logged
+                .then(|| Subscriber::open_polled(&node, &bus::COMMAND))
+                .transpose()?,
+            applied: logged
+                .then(|| Subscriber::open_polled(&node, &bus::APPLIED))
+                .transpose()?,
             period_s,
             _node: node,
         })
@@ -136,12 +194,31 @@ impl SampleSource for LocalSource {
         self.period_s
     }
 
+    fn description(&self) -> Vec<(String, String)> {
+        // The services' attributes, which the supervisor wrote (bus::RunDescription).
+        let mut known = vec![("run".to_string(), self.run.to_string())];
+        known.extend(
+            ["scenario", "seed", "period", "controller"]
+                .into_iter()
+                .filter_map(|key| Some((key.to_string(), self.poses.attribute(key)?))),
+        );
+        known
+    }
+
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {
         let poses = take_all(&self.poses, |s| into.pose(s))?;
         let references = take_all(&self.references, |s| into.reference(s))?;
         let statuses = take_all(&self.statuses, |s| into.status(s))?;
+        let mut others = false;
+        if let Some(commands) = &self.commands {
+            others |= take_all(commands, |s| into.command(s))?;
+        }
+        if let Some(applied) = &self.applied {
+            others |= take_all(applied, |s| into.applied(s))?;
+        }
+        // The run state last: the final state comes after the run's last samples.
         let states = take_all(&self.states, |s| into.run_state(s))?;
-        Ok(poses || references || statuses || states)
+        Ok(poses || references || statuses || others || states)
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), Failure> {

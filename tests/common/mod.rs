@@ -232,6 +232,17 @@ impl TestRun {
         assert!(self.files().is_empty(), "files left: {:?}", self.files());
     }
 
+    /// The run finished with every one of its `planned` ticks logged and the plant never
+    /// braking (whatever a monitor, a bridge or a client did); its summary.
+    pub fn assert_undisturbed(&self, planned: u64) -> serde_json::Value {
+        let summary = self.summary();
+        assert_eq!(summary["run_state"], "finished", "{summary}");
+        assert_eq!(summary["ticks"], planned, "{summary}");
+        assert_eq!(summary["missing_ticks"], 0, "{summary}");
+        assert_eq!(summary["flag_counts"]["braking"], 0, "{summary}");
+        summary
+    }
+
     /// The run folder's summary.json.
     pub fn summary(&self) -> serde_json::Value {
         serde_json::from_str(&self.read("summary.json")).expect("summary.json is JSON")
@@ -291,6 +302,35 @@ pub fn with_closed_stdout(command: &mut Command, limit: Duration) -> (Option<i32
     let mut stderr = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
     (status.code(), stderr)
+}
+
+/// `monitor MONITOR_ARGS` as on another machine ("side B"): in a mount namespace of its own,
+/// with a private, empty /dev/shm. The script fails (exit 97) unless that /dev/shm is still
+/// empty after the monitor.
+pub fn side_b_monitor(monitor_args: &[&str]) -> Command {
+    let script = r#"mount -t tmpfs none /dev/shm || exit 98
+"$@"; status=$?
+[ -z "$(ls -A /dev/shm)" ] || { echo "side B /dev/shm: $(ls -A /dev/shm)" >&2; exit 97; }
+exit $status"#;
+    let mut command = Command::new("unshare");
+    // As root a mount namespace is enough; otherwise map the user to root in a user namespace.
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        command.arg("--map-root-user");
+    }
+    command
+        .args([
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+            script,
+            "side-b",
+        ])
+        .arg(binary("monitor").get_program())
+        .args(monitor_args);
+    command
 }
 
 /// Polls `condition` every 20 ms; panics with `what` if it is not true within `timeout`.

@@ -2,8 +2,8 @@
 //! remote monitors (`monitor --remote`). Started by `supervisor --remote ENDPOINT` as one more
 //! process of the set.
 //!
-//! On the iceoryx2 side it is a plain polled subscriber of pose, reference, status and run state:
-//! it opens no publisher, and the loop's publishers notify nobody for it. It wakes once a tick, at
+//! On the iceoryx2 side it is a plain polled subscriber of pose, reference, status, run state,
+//! command and applied: it opens no publisher, and the loop's publishers notify nobody for it. It wakes once a tick, at
 //! the middle of the tick (away from the loop's critical instant: pose out, command back), takes
 //! what is new and queues it for a sending thread; a slow network costs samples (oldest first),
 //! never the loop. On the Zenoh side it declares only publishers and liveliness tokens: no
@@ -25,7 +25,7 @@ use crate::process::bus::{self, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup, stop_flag};
 use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
 use crate::say;
-use crate::wire::samples::{self, Pose, Reference, RunState, Status};
+use crate::wire::samples::{self, Applied, Command, Pose, Reference, RunState, Status};
 
 /// Longest sleep, so that SIGTERM is seen promptly whatever the tick period.
 const LONGEST_SLEEP_NS: u64 = 100_000_000;
@@ -33,12 +33,14 @@ const LONGEST_SLEEP_NS: u64 = 100_000_000;
 /// out before the session closes (well inside the supervisor's 3 s between SIGTERM and SIGKILL).
 const LINGER: Duration = Duration::from_millis(200);
 
-/// The run's read-only topics, polled.
+/// The run's topics it forwards, polled.
 struct Feeds {
     poses: Subscriber<Pose>,
     references: Subscriber<Reference>,
     statuses: Subscriber<Status>,
     states: Subscriber<RunState>,
+    commands: Subscriber<Command>,
+    applied: Subscriber<Applied>,
 }
 
 /// Queues every pending sample of one topic; returns the newest.
@@ -70,6 +72,8 @@ pub fn serve(
         references: Subscriber::open_polled(&node, &bus::REFERENCE)?,
         statuses: Subscriber::open_polled(&node, &bus::STATUS)?,
         states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
+        commands: Subscriber::open_polled(&node, &bus::COMMAND)?,
+        applied: Subscriber::open_polled(&node, &bus::APPLIED)?,
     };
     let session = session::open(Side::Bridge, "--listen", listen, zenoh_config)?;
     let forwarder = Forwarder::start(&session, &setup.run).map_err(Failure::runtime)?;
@@ -92,6 +96,9 @@ pub fn serve(
         newest_pose = forward(&feeds.poses, RemoteTopic::Pose, &forwarder)?.or(newest_pose);
         forward(&feeds.references, RemoteTopic::Reference, &forwarder)?;
         forward(&feeds.statuses, RemoteTopic::Status, &forwarder)?;
+        forward(&feeds.commands, RemoteTopic::Command, &forwarder)?;
+        forward(&feeds.applied, RemoteTopic::Applied, &forwarder)?;
+        // The run state last: the final state follows the run's last samples.
         let state = forward(&feeds.states, RemoteTopic::RunState, &forwarder)?;
         if state.is_some_and(|s| !s.is_running()) {
             break;

@@ -4,27 +4,32 @@
 use zenoh::bytes::Encoding;
 
 use crate::process::bus::RunName;
-use crate::wire::samples::{Pose, Reference, RunState, Status};
+use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
 use crate::wire::schema::{Schema, WireSample};
 
 /// First chunk of every key of the project.
 pub const ROOT: &str = "neuroadaptive";
 
-/// The read-only topics a bridge forwards (never command, applied, checkpoints).
+/// The topics a bridge forwards, read-only: what a remote monitor shows or serves to Foxglove
+/// (never checkpoints or the logger's progress; nothing goes the other way).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum RemoteTopic {
     Pose,
     Reference,
     Status,
     RunState,
+    Command,
+    Applied,
 }
 
 impl RemoteTopic {
-    pub const ALL: [RemoteTopic; 4] = [
+    pub const ALL: [RemoteTopic; 6] = [
         RemoteTopic::Pose,
         RemoteTopic::Reference,
         RemoteTopic::Status,
         RemoteTopic::RunState,
+        RemoteTopic::Command,
+        RemoteTopic::Applied,
     ];
 
     /// The sample's schema: its topic, type name and size.
@@ -34,6 +39,8 @@ impl RemoteTopic {
             RemoteTopic::Reference => &Reference::SCHEMA,
             RemoteTopic::Status => &Status::SCHEMA,
             RemoteTopic::RunState => &RunState::SCHEMA,
+            RemoteTopic::Command => &Command::SCHEMA,
+            RemoteTopic::Applied => &Applied::SCHEMA,
         }
     }
 
@@ -124,7 +131,9 @@ mod tests {
                 "neuroadaptive/lab-3/pose",
                 "neuroadaptive/lab-3/reference",
                 "neuroadaptive/lab-3/status",
-                "neuroadaptive/lab-3/run_state"
+                "neuroadaptive/lab-3/run_state",
+                "neuroadaptive/lab-3/command",
+                "neuroadaptive/lab-3/applied"
             ]
         );
         assert_eq!(bridge_token(&run), "neuroadaptive/lab-3/bridge");

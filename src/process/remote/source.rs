@@ -24,7 +24,7 @@ use crate::process::cli::Failure;
 use crate::process::clock::monotonic_ns;
 use crate::process::monitor_source::{Delivery, SampleSource};
 use crate::view::{Health, Presence, judge};
-use crate::wire::samples::{Pose, Reference, RunState, Status, from_bytes};
+use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status, from_bytes};
 
 /// Samples kept between two looks (oldest dropped first): 40 s of a 100 Hz run's four topics,
 /// and the monitor looks every 100 ms.
@@ -155,6 +155,8 @@ impl RemoteSource {
                 }
                 RemoteTopic::Status => from_bytes::<Status>(&bytes).map(|s| into.status(s)),
                 RemoteTopic::RunState => from_bytes::<RunState>(&bytes).map(|s| into.run_state(s)),
+                RemoteTopic::Command => from_bytes::<Command>(&bytes).map(|s| into.command(s)),
+                RemoteTopic::Applied => from_bytes::<Applied>(&bytes).map(|s| into.applied(s)),
             }
             .is_some();
         if !delivered {
@@ -217,6 +219,17 @@ impl SampleSource for RemoteSource {
     /// What the bridge's period token said, once it has come.
     fn period_s(&self) -> Option<f64> {
         self.period_s
+    }
+
+    fn description(&self) -> Vec<(String, String)> {
+        let mut known = vec![
+            ("run".to_string(), self.run.to_string()),
+            ("bridge".to_string(), self.endpoint.clone()),
+        ];
+        if let Some(period) = self.period_s {
+            known.push(("period".to_string(), format!("{period} s per tick")));
+        }
+        known
     }
 
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {

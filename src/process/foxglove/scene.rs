@@ -1,0 +1,214 @@
+//! The run as Foxglove's 3D panel shows it: the robot and the reference as poses in the
+//! `world` frame, their paths so far, and the transform `world` → `robot`. Made from the pose
+//! and reference samples; sent on channels of their own (`/scene/...`, `/tf`) next to the
+//! log's, which they do not change. A unicycle moves in the plane: z = 0, and θ is a rotation
+//! about z.
+
+use std::sync::Arc;
+
+use foxglove::messages::{
+    FrameTransform, FrameTransforms, Pose as ScenePose, PoseInFrame, PosesInFrame, Quaternion,
+    Timestamp, Vector3,
+};
+use foxglove::{Channel, Context};
+
+use crate::wire::json::sec_nsec;
+use crate::wire::samples::{Pose, Reference};
+
+/// The fixed frame the robot moves in.
+pub const WORLD_FRAME: &str = "world";
+/// The robot's own frame.
+pub const ROBOT_FRAME: &str = "robot";
+/// Points a path keeps at most: when full, every other one goes (the path stays whole, coarser).
+pub const PATH_POINTS: usize = 2048;
+/// A path is sent every this many poses (twice a second at the paper's 100 Hz): a full path is
+/// about 140 kB, so that a client gets at most about 600 kB/s of paths.
+const PATH_EVERY: u64 = 50;
+
+/// The rotation by `theta` about z.
+pub fn yaw(theta: f64) -> Quaternion {
+    let half = theta / 2.0;
+    Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: half.sin(),
+        w: half.cos(),
+    }
+}
+
+/// A CLOCK_MONOTONIC ns stamp as Foxglove's timestamp.
+pub fn timestamp(ns: u64) -> Timestamp {
+    let (sec, nsec) = sec_nsec(ns);
+    Timestamp::new(u32::try_from(sec).unwrap_or(u32::MAX), nsec as u32)
+}
+
+fn scene_pose(x: f64, y: f64, theta: f64) -> ScenePose {
+    ScenePose {
+        position: Some(Vector3 { x, y, z: 0.0 }),
+        orientation: Some(yaw(theta)),
+    }
+}
+
+/// A path so far, thinned by halves so that it never holds more than [`PATH_POINTS`].
+#[derive(Debug, Default)]
+pub struct Path {
+    points: Vec<(f64, f64, f64)>,
+    /// Only every `stride`-th point offered is kept.
+    stride: u64,
+    offered: u64,
+}
+
+impl Path {
+    pub fn push(&mut self, x: f64, y: f64, theta: f64) {
+        let stride = self.stride.max(1);
+        if self.offered.is_multiple_of(stride) {
+            if self.points.len() == PATH_POINTS {
+                let mut i = 0;
+                self.points.retain(|_| {
+                    i += 1;
+                    i % 2 == 1
+                });
+                self.stride = stride * 2;
+            }
+            self.points.push((x, y, theta));
+        }
+        self.offered += 1;
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    fn message(&self, stamp_ns: u64) -> PosesInFrame {
+        PosesInFrame {
+            timestamp: Some(timestamp(stamp_ns)),
+            frame_id: WORLD_FRAME.into(),
+            poses: self
+                .points
+                .iter()
+                .map(|&(x, y, theta)| scene_pose(x, y, theta))
+                .collect(),
+        }
+    }
+}
+
+/// The scene's channels and the paths so far.
+pub struct Scene {
+    robot: Channel<PoseInFrame>,
+    reference: Channel<PoseInFrame>,
+    robot_path: Channel<PosesInFrame>,
+    reference_path: Channel<PosesInFrame>,
+    transforms: Channel<FrameTransforms>,
+    robot_points: Path,
+    reference_points: Path,
+    poses: u64,
+}
+
+impl Scene {
+    pub fn new(context: &Arc<Context>) -> Scene {
+        Scene {
+            robot: context.channel_builder("/scene/robot").build(),
+            reference: context.channel_builder("/scene/reference").build(),
+            robot_path: context.channel_builder("/scene/robot_path").build(),
+            reference_path: context.channel_builder("/scene/reference_path").build(),
+            transforms: context.channel_builder("/tf").build(),
+            robot_points: Path::default(),
+            reference_points: Path::default(),
+            poses: 0,
+        }
+    }
+
+    pub fn pose(&mut self, pose: &Pose) {
+        let stamp = pose.stamp_ns;
+        let in_frame = PoseInFrame {
+            timestamp: Some(timestamp(stamp)),
+            frame_id: WORLD_FRAME.into(),
+            pose: Some(scene_pose(pose.x, pose.y, pose.theta)),
+        };
+        self.robot.log_with_time(&in_frame, stamp);
+        let transform = FrameTransform {
+            timestamp: Some(timestamp(stamp)),
+            parent_frame_id: WORLD_FRAME.into(),
+            child_frame_id: ROBOT_FRAME.into(),
+            translation: Some(Vector3 {
+                x: pose.x,
+                y: pose.y,
+                z: 0.0,
+            }),
+            rotation: Some(yaw(pose.theta)),
+        };
+        self.transforms.log_with_time(
+            &FrameTransforms {
+                transforms: vec![transform],
+            },
+            stamp,
+        );
+        self.robot_points.push(pose.x, pose.y, pose.theta);
+        if self.poses.is_multiple_of(PATH_EVERY) {
+            self.robot_path
+                .log_with_time(&self.robot_points.message(stamp), stamp);
+            self.reference_path
+                .log_with_time(&self.reference_points.message(stamp), stamp);
+        }
+        self.poses += 1;
+    }
+
+    pub fn reference(&mut self, reference: &Reference) {
+        let stamp = reference.stamp_ns;
+        let in_frame = PoseInFrame {
+            timestamp: Some(timestamp(stamp)),
+            frame_id: WORLD_FRAME.into(),
+            pose: Some(scene_pose(reference.x, reference.y, reference.theta)),
+        };
+        self.reference.log_with_time(&in_frame, stamp);
+        self.reference_points
+            .push(reference.x, reference.y, reference.theta);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_heading_is_a_rotation_about_z() {
+        let q = yaw(std::f64::consts::PI);
+        assert_eq!((q.x, q.y), (0.0, 0.0));
+        assert!((q.z - 1.0).abs() < 1e-15 && q.w.abs() < 1e-15, "{q:?}");
+        let q = yaw(0.0);
+        assert_eq!((q.z, q.w), (0.0, 1.0));
+    }
+
+    #[test]
+    fn a_timestamp_splits_ns_exactly() {
+        assert_eq!(timestamp(12_345_678_901), Timestamp::new(12, 345_678_901));
+    }
+
+    #[test]
+    fn a_path_thins_by_halves_and_keeps_its_ends_and_its_order() {
+        let mut path = Path::default();
+        let offered = 3 * PATH_POINTS as u64;
+        for i in 0..offered {
+            path.push(i as f64, 0.0, 0.0);
+        }
+        assert!(
+            path.len() <= PATH_POINTS && path.len() > PATH_POINTS / 2,
+            "{}",
+            path.len()
+        );
+        let xs: Vec<f64> = path.points.iter().map(|p| p.0).collect();
+        assert_eq!(xs[0], 0.0);
+        assert!(
+            xs.windows(2).all(|w| w[1] - w[0] == 4.0),
+            "an even stride after two halvings"
+        );
+        assert!(
+            offered as f64 - 1.0 - xs[xs.len() - 1] < 4.0,
+            "the newest point is near the end"
+        );
+    }
+}
