@@ -401,8 +401,8 @@ fn what_a_client_sends_is_refused_counted_and_never_reaches_the_run() {
         .filter(|r| r["op"] == "status")
         .count();
     assert!(
-        errors >= 2,
-        "the garbage was answered with errors: {:?}",
+        errors >= 4,
+        "the publish and the garbage answered with errors: {:?}",
         client.replies
     );
     // Nothing the client sent reached the run: every tick has the controller's one command,

@@ -1,16 +1,16 @@
-//! What Foxglove clients send, refused and counted. The server is read-only: a client's
-//! publish (its channel advertised, then its messages), a write of a parameter and whatever the
-//! WebSocket server itself turns down with an error status (a frame that is not the protocol's,
-//! a subscription to a channel that does not exist, a request for a capability the server does
-//! not offer) are counted here; nothing a client sends reaches the run. Service calls are
+//! What Foxglove clients send, refused and counted. The server is read-only: it offers no
+//! `clientPublish`, so a client's publish (its channel advertised, then its messages) is turned
+//! down by the WebSocket server with an error status, as is a frame that is not the protocol's
+//! or a subscription to a channel that does not exist; those statuses are counted here, with
+//! every write of a parameter. Nothing a client sends reaches the run. Service calls are
 //! answered by the server with a failure (it offers no services).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use foxglove::websocket::{
-    AnyClient, Client, ClientChannel, GetParametersResponder, Parameter, ParameterHandler,
-    ServerListener, SetParametersResponder,
+    AnyClient, GetParametersResponder, Parameter, ParameterHandler, ServerListener,
+    SetParametersResponder,
 };
 
 /// The server's clients and what they sent that was refused.
@@ -46,7 +46,7 @@ impl ClientCounts {
     }
 }
 
-/// The server's listener: counts clients coming and going, refuses their publishes.
+/// The server's listener: counts clients coming and going.
 pub struct Gatekeeper {
     pub counts: Arc<ClientCounts>,
 }
@@ -60,14 +60,6 @@ impl ServerListener for Gatekeeper {
 
     fn on_client_disconnect(&self) {
         self.counts.now.fetch_sub(1, Ordering::Relaxed);
-    }
-
-    fn on_client_advertise(&self, _client: Client, _channel: &ClientChannel) {
-        self.counts.refuse();
-    }
-
-    fn on_message_data(&self, _client: Client, _channel: &ClientChannel, _payload: &[u8]) {
-        self.counts.refuse();
     }
 }
 

@@ -97,7 +97,7 @@ impl FoxgloveServer {
             .websocket_server()
             .name(concat!("neuroadaptive ", env!("CARGO_PKG_VERSION")))
             .bind(address.ip().to_string(), address.port())
-            .capabilities([Capability::Time, Capability::ClientPublish])
+            .capabilities([Capability::Time])
             .listener(Arc::new(Gatekeeper {
                 counts: counts.clone(),
             }))
