@@ -537,3 +537,34 @@ fn an_address_that_cannot_be_served_is_refused_before_any_run() {
     );
     test.assert_left_nothing();
 }
+
+#[test]
+fn sigterm_ends_the_server_and_leaves_the_run_alone() {
+    let test = TestRun::new("foxglove-term");
+    let mut supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
+    let mut monitor = start_foxglove_monitor(&test, "monitor", &[]);
+    let address = served_address(&test, "monitor");
+    let mut client = FoxgloveClient::connect(address, Duration::from_secs(10));
+    client.await_channels(&LOGGED, Duration::from_secs(10));
+    client.subscribe_all();
+    while client.on("/pose").len() < 50 {
+        assert!(!client.closed, "closed before 50 poses");
+        client.read_one();
+    }
+    common::send_signal(monitor.id(), libc::SIGTERM);
+    let status = common::wait_bounded(&mut monitor, Duration::from_secs(10), "the monitor");
+    let (out, err) = test.log("monitor");
+    assert!(status.success(), "{status:?}\n{out}\n{err}");
+    assert!(out.contains("to 1 client(s), at most 1 at once"), "{out}");
+    client.read_to_end(Duration::from_secs(10));
+    assert!(common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run").success());
+    test.assert_undisturbed(400);
+    let last = json(client.on("/pose").last().unwrap())["tick"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        last < 399,
+        "the client's last pose ({last}) came before the run's end"
+    );
+    test.assert_left_nothing();
+}
