@@ -363,18 +363,26 @@ fn clients_at_the_start_and_mid_run_receive_the_log_and_a_stalled_one_costs_noth
     test.assert_left_nothing();
 }
 
-#[test]
-fn what_a_client_sends_is_refused_counted_and_never_reaches_the_run() {
-    let test = TestRun::new("foxglove-refuse");
-    let mut supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
-    let mut monitor = start_foxglove_monitor(&test, "monitor", &[]);
-    let address = served_address(&test, "monitor");
+/// A 4 s run of the paper's scenario served by a monitor, and a client subscribed to everything
+/// that has received `poses` poses: the supervisor, the monitor and the client.
+fn watched_run(test: &TestRun, poses: usize) -> (Child, Child, FoxgloveClient) {
+    let supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
+    let monitor = start_foxglove_monitor(test, "monitor", &[]);
+    let address = served_address(test, "monitor");
     let mut client = FoxgloveClient::connect(address, Duration::from_secs(10));
     client.await_channels(&LOGGED, Duration::from_secs(10));
     client.subscribe_all();
-    while client.on("/pose").is_empty() {
+    while client.on("/pose").len() < poses {
+        assert!(!client.closed, "closed before {poses} poses");
         client.read_one();
     }
+    (supervisor, monitor, client)
+}
+
+#[test]
+fn what_a_client_sends_is_refused_counted_and_never_reaches_the_run() {
+    let test = TestRun::new("foxglove-refuse");
+    let (mut supervisor, mut monitor, mut client) = watched_run(&test, 1);
     // While the run goes: a publish on the command's own topic, a parameter write, garbage text and binary frames.
     client.publish("/command", br#"{"tick": 5, "v": 100.0, "w": 100.0}"#);
     client.set_parameter("seed", "7");
@@ -541,16 +549,7 @@ fn an_address_that_cannot_be_served_is_refused_before_any_run() {
 #[test]
 fn sigterm_ends_the_server_and_leaves_the_run_alone() {
     let test = TestRun::new("foxglove-term");
-    let mut supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
-    let mut monitor = start_foxglove_monitor(&test, "monitor", &[]);
-    let address = served_address(&test, "monitor");
-    let mut client = FoxgloveClient::connect(address, Duration::from_secs(10));
-    client.await_channels(&LOGGED, Duration::from_secs(10));
-    client.subscribe_all();
-    while client.on("/pose").len() < 50 {
-        assert!(!client.closed, "closed before 50 poses");
-        client.read_one();
-    }
+    let (mut supervisor, mut monitor, mut client) = watched_run(&test, 50);
     common::send_signal(monitor.id(), libc::SIGTERM);
     let status = common::wait_bounded(&mut monitor, Duration::from_secs(10), "the monitor");
     let (out, err) = test.log("monitor");
