@@ -49,6 +49,15 @@ fn scene_pose(x: f64, y: f64, theta: f64) -> ScenePose {
     }
 }
 
+/// A pose at `stamp_ns` in the `world` frame.
+fn in_world(stamp_ns: u64, x: f64, y: f64, theta: f64) -> PoseInFrame {
+    PoseInFrame {
+        timestamp: Some(timestamp(stamp_ns)),
+        frame_id: WORLD_FRAME.into(),
+        pose: Some(scene_pose(x, y, theta)),
+    }
+}
+
 /// A path so far, thinned by halves so that it never holds more than [`PATH_POINTS`].
 #[derive(Debug, Default)]
 pub struct Path {
@@ -105,7 +114,6 @@ pub struct Scene {
     transforms: Channel<FrameTransforms>,
     robot_points: Path,
     reference_points: Path,
-    poses: u64,
 }
 
 impl Scene {
@@ -118,18 +126,13 @@ impl Scene {
             transforms: context.channel_builder("/tf").build(),
             robot_points: Path::default(),
             reference_points: Path::default(),
-            poses: 0,
         }
     }
 
     pub fn pose(&mut self, pose: &Pose) {
         let stamp = pose.stamp_ns;
-        let in_frame = PoseInFrame {
-            timestamp: Some(timestamp(stamp)),
-            frame_id: WORLD_FRAME.into(),
-            pose: Some(scene_pose(pose.x, pose.y, pose.theta)),
-        };
-        self.robot.log_with_time(&in_frame, stamp);
+        self.robot
+            .log_with_time(&in_world(stamp, pose.x, pose.y, pose.theta), stamp);
         let transform = FrameTransform {
             timestamp: Some(timestamp(stamp)),
             parent_frame_id: WORLD_FRAME.into(),
@@ -147,23 +150,20 @@ impl Scene {
             },
             stamp,
         );
+        // The paths go out with the first pose and every PATH_EVERY-th after it.
+        let paths_due = self.robot_points.offered.is_multiple_of(PATH_EVERY);
         self.robot_points.push(pose.x, pose.y, pose.theta);
-        if self.poses.is_multiple_of(PATH_EVERY) {
+        if paths_due {
             self.robot_path
                 .log_with_time(&self.robot_points.message(stamp), stamp);
             self.reference_path
                 .log_with_time(&self.reference_points.message(stamp), stamp);
         }
-        self.poses += 1;
     }
 
     pub fn reference(&mut self, reference: &Reference) {
         let stamp = reference.stamp_ns;
-        let in_frame = PoseInFrame {
-            timestamp: Some(timestamp(stamp)),
-            frame_id: WORLD_FRAME.into(),
-            pose: Some(scene_pose(reference.x, reference.y, reference.theta)),
-        };
+        let in_frame = in_world(stamp, reference.x, reference.y, reference.theta);
         self.reference.log_with_time(&in_frame, stamp);
         self.reference_points
             .push(reference.x, reference.y, reference.theta);
