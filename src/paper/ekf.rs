@@ -7,12 +7,19 @@
 //! - The gain is never formed. With S = ∇P∇ᵀ + R = LLᵀ (Cholesky) and N = L⁻¹∇P, eq (31)'s
 //!   K i equals Nᵀ(L⁻¹ i) and eq (29)'s K∇P equals NᵀN, a rank-3, exactly symmetric downdate.
 //! - One pass over P per tick: the downdate of tick k is applied in the same pass that forms
-//!   M = ∇_{k+1} P for the next tick ([`WeightEkf::prepare`]). The controller runs that pass after
-//!   its command has gone out, so it is off the latency path.
+//!   M = ∇_{k+1} P for the next tick ([`WeightEkf::prepare`]). P is stored in column panels
+//!   ([`panels`]), so the pass streams through memory in order and keeps its share of M in
+//!   registers; each M entry is still summed row by row, so the numbers do not depend on it.
+//! - Everything that does not need the measurement (S, L and N) is done in that pass too. The
+//!   controller runs it after its command has gone out, so all that is left on the latency path
+//!   ([`WeightEkf::update`]) is a 3×3 triangular solve and ẑ += Nᵀy.
+
+mod panels;
 
 use nalgebra::{Matrix3, Vector3};
 
 use crate::paper::networks::ERROR_DIM;
+use panels::{PanelMatrix, WIDTH};
 
 /// Why an update was not applied as it stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,16 +40,22 @@ pub struct WeightEkf {
     /// q of Q = q·I, added to P between updates (0: the paper).
     q: f64,
     z: Vec<f64>,
-    /// P, row-major a×a, exactly symmetric, *before* the pending downdate.
-    p: Vec<f64>,
+    /// P, exactly symmetric, *before* the pending downdate.
+    p: PanelMatrix,
     /// ∇ of the coming update, row-major 3×a.
     jacobian: Vec<f64>,
-    /// M = ∇P (with the pending downdate applied), row-major 3×a.
+    /// M = ∇P (with the pending downdate applied), 3 rows of [`PanelMatrix::padded_len`].
     projected: Vec<f64>,
-    /// N = L⁻¹M of the last update, whose NᵀN is still to be subtracted from `p`.
+    /// N = L⁻¹M of the prepared update, laid out as `projected`; after that update, its NᵀN is
+    /// still to be subtracted from `p`.
     downdate: Vec<f64>,
+    /// L, the Cholesky factor of the prepared update's S.
+    l: Matrix3<f64>,
     downdate_pending: bool,
     prepared: bool,
+    /// A fault found while preparing (S not positive definite, N not finite), reported by the
+    /// next update.
+    pending_fault: Option<EkfFault>,
     /// Ticks passed without a prepare since the last one (a gap): the next time update adds
     /// their Q too.
     missed_ticks: u64,
@@ -52,18 +65,22 @@ impl WeightEkf {
     /// Filter with initial weights `z0`, P0 = p0·I and measurement noise R = r_variance·I3.
     pub fn new(z0: Vec<f64>, p0: f64, r_variance: f64) -> Self {
         let a = z0.len();
+        let p = PanelMatrix::zeros(a);
+        let stride = p.padded_len();
         let mut filter = WeightEkf {
             a,
             p0,
             r: Matrix3::identity() * r_variance,
             q: 0.0,
             z: z0,
-            p: vec![0.0; a * a],
+            p,
             jacobian: vec![0.0; ERROR_DIM * a],
-            projected: vec![0.0; ERROR_DIM * a],
-            downdate: vec![0.0; ERROR_DIM * a],
+            projected: vec![0.0; ERROR_DIM * stride],
+            downdate: vec![0.0; ERROR_DIM * stride],
+            l: Matrix3::identity(),
             downdate_pending: false,
             prepared: false,
+            pending_fault: None,
             missed_ticks: 0,
         };
         filter.reset_covariance();
@@ -86,17 +103,28 @@ impl WeightEkf {
 
     /// P as it stands after the last update (allocates: for tests and checkpoints).
     pub fn covariance(&self) -> Vec<f64> {
-        let mut p = self.p.clone();
+        let a = self.a;
+        let mut p = self.p.to_row_major();
         if self.downdate_pending {
-            apply_downdate(&mut p, &self.downdate, self.a);
+            let (n0, n1, n2) = rows3(&self.downdate, self.stride());
+            for (r, row) in p.chunks_exact_mut(a).enumerate() {
+                for c in 0..a {
+                    row[c] -= n0[r] * n0[c] + n1[r] * n1[c] + n2[r] * n2[c];
+                }
+            }
         }
         p
+    }
+
+    /// Length of a row of N and M (a, padded to whole panels of P).
+    fn stride(&self) -> usize {
+        self.p.padded_len()
     }
 
     /// Mean of diag(P) after the last update (the paper's Figure 1 (g)).
     pub fn mean_diag(&self) -> f64 {
         let a = self.a;
-        let stored: f64 = (0..a).map(|i| self.p[i * a + i]).sum();
+        let stored: f64 = (0..a).map(|i| self.p.get(i, i)).sum();
         let pending: f64 = if self.downdate_pending {
             self.downdate.iter().map(|n| n * n).sum()
         } else {
@@ -112,88 +140,61 @@ impl WeightEkf {
     }
 
     /// Sets ∇ for the next update: `fill(z, ∇)` writes the 3×a row-major Jacobian at the
-    /// current weights. Then the time update P ← P + Q (times the ticks since the last one) and
-    /// one pass over P that applies the pending downdate and forms M = ∇P.
+    /// current weights. Then the time update P ← P + Q (times the ticks since the last one), one
+    /// pass over P that applies the pending downdate and forms M = ∇P, and everything of eqs
+    /// (29)-(31) that does not need the measurement: S = M∇ᵀ + R, its Cholesky factor L and
+    /// N = L⁻¹M. What is left for [`Self::update`] is a 3×3 solve and ẑ += Nᵀy.
     pub fn prepare(&mut self, fill: impl FnOnce(&[f64], &mut [f64])) {
         fill(&self.z, &mut self.jacobian);
         let a = self.a;
         let q = self.q * (1 + std::mem::take(&mut self.missed_ticks)) as f64;
         if q > 0.0 {
-            for i in 0..a {
-                self.p[i * a + i] += q;
-            }
+            self.p.add_to_diagonal(q);
         }
-        self.projected.fill(0.0);
-        let (m0, rest) = self.projected.split_at_mut(a);
-        let (m1, m2) = rest.split_at_mut(a);
-        let (n0, n1, n2) = rows3(&self.downdate, a);
-        let (g0, g1, g2) = rows3(&self.jacobian, a);
-        let pending = if self.downdate_pending { 1.0 } else { 0.0 };
-        // Two rows per sweep over the columns: the N and M rows are loaded once for both.
-        let mut rows = self.p.chunks_exact_mut(2 * a);
-        for (pair, rows2) in (&mut rows).enumerate() {
-            let (row0, row1) = rows2.split_at_mut(a);
-            let (r0, r1) = (2 * pair, 2 * pair + 1);
-            let d0 = [n0[r0] * pending, n1[r0] * pending, n2[r0] * pending];
-            let d1 = [n0[r1] * pending, n1[r1] * pending, n2[r1] * pending];
-            let (j0, j1) = ([g0[r0], g1[r0], g2[r0]], [g0[r1], g1[r1], g2[r1]]);
-            for c in 0..a {
-                let p0 = row0[c] - (d0[0] * n0[c] + d0[1] * n1[c] + d0[2] * n2[c]);
-                let p1 = row1[c] - (d1[0] * n0[c] + d1[1] * n1[c] + d1[2] * n2[c]);
-                row0[c] = p0;
-                row1[c] = p1;
-                m0[c] = m0[c] + j0[0] * p0 + j1[0] * p1;
-                m1[c] = m1[c] + j0[1] * p0 + j1[1] * p1;
-                m2[c] = m2[c] + j0[2] * p0 + j1[2] * p1;
-            }
-        }
-        let last = rows.into_remainder();
-        if !last.is_empty() {
-            let r = a - 1;
-            let d = [n0[r] * pending, n1[r] * pending, n2[r] * pending];
-            let j = [g0[r], g1[r], g2[r]];
-            for c in 0..a {
-                let p = last[c] - (d[0] * n0[c] + d[1] * n1[c] + d[2] * n2[c]);
-                last[c] = p;
-                m0[c] += j[0] * p;
-                m1[c] += j[1] * p;
-                m2[c] += j[2] * p;
-            }
+        if !self.downdate_pending {
+            // N = 0 downdates nothing: p − (0·0 + 0·0 + 0·0) = p, bit for bit.
+            self.downdate.fill(0.0);
         }
         self.downdate_pending = false;
+        let stride = self.stride();
+        let n = rows3(&self.downdate, stride);
+        let g = rows3(&self.jacobian, a);
+        let (m0, rest) = self.projected.split_at_mut(stride);
+        let (m1, m2) = rest.split_at_mut(stride);
+        let m = [m0, m1, m2].map(|row| row.chunks_exact_mut(WIDTH));
+        let [mut m0, mut m1, mut m2] = m;
+        for (b, panel) in self.p.panels_mut().enumerate() {
+            let out = [&mut m0, &mut m1, &mut m2].map(|m| m.next().expect("one block a panel"));
+            pass_over_panel(panel, b * WIDTH, n, g, out);
+        }
+        self.pending_fault = self.factor_innovation_covariance().err();
         self.prepared = true;
     }
 
-    /// Measurement update with innovation i = e_k − h(ẑ_k), eqs (29)-(32).
-    pub fn update(&mut self, innovation: &Vector3<f64>) -> Result<(), EkfFault> {
-        if !self.prepared {
-            return Err(EkfFault::NotPrepared);
-        }
-        if !innovation.iter().all(|v| v.is_finite()) {
-            return Err(EkfFault::NonFiniteInnovation);
-        }
-        self.prepared = false;
+    /// S = M∇ᵀ + R (eq 31's innovation covariance), S = LLᵀ, and N = L⁻¹M, column by column
+    /// (forward substitution), into `downdate`. An S that is not positive definite, or an N that
+    /// is not finite, is a fault the update reports (and resets P on).
+    fn factor_innovation_covariance(&mut self) -> Result<(), EkfFault> {
         let a = self.a;
-        let (m0, m1, m2) = rows3(&self.projected, a);
+        let (m0, m1, m2) = rows3(&self.projected, self.stride());
         let (g0, g1, g2) = rows3(&self.jacobian, a);
-        // S = ∇P∇ᵀ + R, the innovation covariance of eq (31).
-        let dot = |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(x, y)| x * y).sum() };
         let (ms, gs) = ([m0, m1, m2], [g0, g1, g2]);
-        let s = Matrix3::from_fn(|i, j| dot(ms[i], gs[j])) + self.r;
+        let mut s = Matrix3::zeros();
+        for c in 0..a {
+            for i in 0..ERROR_DIM {
+                for j in 0..ERROR_DIM {
+                    s[(i, j)] += ms[i][c] * gs[j][c];
+                }
+            }
+        }
+        let s = s + self.r;
         let s = (s + s.transpose()) * 0.5;
-        let Some(cholesky) = s.cholesky() else {
-            self.reset_covariance();
-            return Err(EkfFault::Reset);
-        };
-        let l = cholesky.l();
-        let y = l
-            .solve_lower_triangular(innovation)
-            .unwrap_or_else(Vector3::zeros);
-        // N = L⁻¹M, column by column (forward substitution).
+        let l = s.cholesky().ok_or(EkfFault::Reset)?.l();
         let (inv0, inv1, inv2) = (1.0 / l[(0, 0)], 1.0 / l[(1, 1)], 1.0 / l[(2, 2)]);
         let (l10, l20, l21) = (l[(1, 0)], l[(2, 0)], l[(2, 1)]);
-        let (n0, rest) = self.downdate.split_at_mut(a);
-        let (n1, n2) = rest.split_at_mut(a);
+        let stride = self.stride();
+        let (n0, rest) = self.downdate.split_at_mut(stride);
+        let (n1, n2) = rest.split_at_mut(stride);
         let mut finite = true;
         for c in 0..a {
             let x0 = m0[c] * inv0;
@@ -204,10 +205,29 @@ impl WeightEkf {
             n2[c] = x2;
             finite &= (x0 + x1 + x2).is_finite();
         }
-        if !finite {
-            self.reset_covariance();
-            return Err(EkfFault::Reset);
+        self.l = l;
+        if finite { Ok(()) } else { Err(EkfFault::Reset) }
+    }
+
+    /// Measurement update with innovation i = e_k − h(ẑ_k), eqs (29)-(32): with y = L⁻¹i,
+    /// eq (31)'s K i is Nᵀy.
+    pub fn update(&mut self, innovation: &Vector3<f64>) -> Result<(), EkfFault> {
+        if !self.prepared {
+            return Err(EkfFault::NotPrepared);
         }
+        if !innovation.iter().all(|v| v.is_finite()) {
+            return Err(EkfFault::NonFiniteInnovation);
+        }
+        self.prepared = false;
+        if let Some(fault) = self.pending_fault.take() {
+            self.reset_covariance();
+            return Err(fault);
+        }
+        let y = self
+            .l
+            .solve_lower_triangular(innovation)
+            .unwrap_or_else(Vector3::zeros);
+        let (n0, n1, n2) = rows3(&self.downdate, self.stride());
         // ẑ ← ẑ + K i = ẑ + Nᵀ y, eq (30).
         for (c, z) in self.z.iter_mut().enumerate() {
             *z += n0[c] * y.x + n1[c] * y.y + n2[c] * y.z;
@@ -237,13 +257,13 @@ impl WeightEkf {
         let a = self.a;
         let (weights, triangle) = out.split_at_mut(a);
         weights.copy_from_slice(&self.z);
-        let (n0, n1, n2) = rows3(&self.downdate, a);
+        let (n0, n1, n2) = rows3(&self.downdate, self.stride());
         let pending = if self.downdate_pending { 1.0 } else { 0.0 };
         let mut i = 0;
         for r in 0..a {
             for c in r..a {
                 let downdate = n0[r] * n0[c] + n1[r] * n1[c] + n2[r] * n2[c];
-                triangle[i] = self.p[r * a + c] - pending * downdate;
+                triangle[i] = self.p.get(r, c) - pending * downdate;
                 i += 1;
             }
         }
@@ -259,8 +279,7 @@ impl WeightEkf {
         let mut i = 0;
         for r in 0..a {
             for c in r..a {
-                self.p[r * a + c] = triangle[i];
-                self.p[c * a + r] = triangle[i];
+                self.p.set_symmetric(r, c, triangle[i]);
                 i += 1;
             }
         }
@@ -273,14 +292,11 @@ impl WeightEkf {
 
     /// P ← P0 = p0·I, forgetting any pending downdate; the weights are kept.
     pub fn reset_covariance(&mut self) {
-        let a = self.a;
-        self.p.fill(0.0);
-        for i in 0..a {
-            self.p[i * a + i] = self.p0;
-        }
+        self.p.set_identity(self.p0);
         self.downdate.fill(0.0);
         self.downdate_pending = false;
         self.prepared = false;
+        self.pending_fault = None;
     }
 }
 
@@ -298,18 +314,46 @@ pub(crate) fn check_checkpoint(data: &[f64], expected_len: usize) -> Result<(), 
     Ok(())
 }
 
-fn rows3(matrix: &[f64], a: usize) -> (&[f64], &[f64], &[f64]) {
-    let (r0, rest) = matrix.split_at(a);
-    let (r1, r2) = rest.split_at(a);
-    (r0, r1, &r2[..a])
+/// The three rows of a 3×`stride` row-major matrix.
+fn rows3(matrix: &[f64], stride: usize) -> (&[f64], &[f64], &[f64]) {
+    let (r0, rest) = matrix.split_at(stride);
+    let (r1, r2) = rest.split_at(stride);
+    (r0, r1, &r2[..stride])
 }
 
-fn apply_downdate(p: &mut [f64], n: &[f64], a: usize) {
-    let (n0, n1, n2) = rows3(n, a);
-    for (r, row) in p.chunks_exact_mut(a).enumerate() {
-        for c in 0..a {
-            row[c] -= n0[r] * n0[c] + n1[r] * n1[c] + n2[r] * n2[c];
+/// One panel of the pass over P (its columns `start..start + WIDTH`): for each row r in order,
+/// p[r, c] −= Σ_k N[k, r] N[k, c] (the pending downdate), then M[j, c] += ∇[j, r] p[r, c]. M's
+/// block stays in registers through the sweep, and each M entry is summed over r in the same
+/// order as a row-by-row pass would.
+fn pass_over_panel(
+    panel: &mut [f64],
+    start: usize,
+    (n0, n1, n2): (&[f64], &[f64], &[f64]),
+    (g0, g1, g2): (&[f64], &[f64], &[f64]),
+    out: [&mut [f64]; ERROR_DIM],
+) {
+    let block = |row: &[f64]| -> [f64; WIDTH] {
+        row[start..start + WIDTH]
+            .try_into()
+            .expect("N is padded to whole panels")
+    };
+    let n = [block(n0), block(n1), block(n2)];
+    let mut m = [[0.0; WIDTH]; ERROR_DIM];
+    let rows = panel.len() / WIDTH;
+    let (d0, d1, d2) = (&n0[..rows], &n1[..rows], &n2[..rows]);
+    let (g0, g1, g2) = (&g0[..rows], &g1[..rows], &g2[..rows]);
+    for (r, row) in panel.chunks_exact_mut(WIDTH).enumerate() {
+        let (d, g) = ([d0[r], d1[r], d2[r]], [g0[r], g1[r], g2[r]]);
+        for k in 0..WIDTH {
+            let value = row[k] - (d[0] * n[0][k] + d[1] * n[1][k] + d[2] * n[2][k]);
+            row[k] = value;
+            for j in 0..ERROR_DIM {
+                m[j][k] = m[j][k] + g[j] * value;
+            }
         }
+    }
+    for (out, m) in out.into_iter().zip(&m) {
+        out.copy_from_slice(m);
     }
 }
 
@@ -400,6 +444,59 @@ pub(crate) mod tests {
         }
         let mean_diag = (0..a).map(|i| p[(i, i)]).sum::<f64>() / a as f64;
         assert!((ekf.mean_diag() - mean_diag).abs() < 1e-10);
+    }
+
+    /// The panel pass gives, bit for bit, what the plain row-major pass gives (downdate each
+    /// entry, then M summed over the rows in order; then S, L, N and ẑ += Nᵀy), for a size that
+    /// needs two full panels and a padded one.
+    #[test]
+    fn the_panel_pass_is_bit_identical_to_a_row_major_pass() {
+        let a = 2 * WIDTH + 3;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let normal = Normal::new(0.0, 1.0).unwrap();
+        let z0: Vec<f64> = (0..a).map(|_| normal.sample(&mut rng)).collect();
+        let mut ekf = WeightEkf::new(z0.clone(), 2.0, 0.1);
+        let (mut z, mut p) = (z0, vec![0.0; a * a]);
+        (0..a).for_each(|i| p[i * a + i] = 2.0);
+        let mut n = vec![0.0; 3 * a];
+        for tick in 0..6 {
+            let jac: Vec<f64> = (0..3 * a).map(|_| normal.sample(&mut rng)).collect();
+            let innovation = Vector3::from_fn(|_, _| normal.sample(&mut rng));
+            ekf.prepare(|_, out| out.copy_from_slice(&jac));
+            ekf.update(&innovation).unwrap();
+            let mut m = vec![0.0; 3 * a];
+            for r in 0..a {
+                for c in 0..a {
+                    let pending = if tick > 0 { 1.0 } else { 0.0 };
+                    let d: f64 = (0..3).map(|k| pending * n[k * a + r] * n[k * a + c]).sum();
+                    p[r * a + c] -= d;
+                    for j in 0..3 {
+                        m[j * a + c] += jac[j * a + r] * p[r * a + c];
+                    }
+                }
+            }
+            let s = Matrix3::from_fn(|i, j| {
+                let dot: f64 = (0..a).map(|c| m[i * a + c] * jac[j * a + c]).sum();
+                dot + if i == j { 0.1 } else { 0.0 }
+            });
+            let l = ((s + s.transpose()) * 0.5).cholesky().unwrap().l();
+            let y = l.solve_lower_triangular(&innovation).unwrap();
+            for c in 0..a {
+                let x0 = m[c] * (1.0 / l[(0, 0)]);
+                let x1 = (m[a + c] - l[(1, 0)] * x0) * (1.0 / l[(1, 1)]);
+                let x2 = (m[2 * a + c] - l[(2, 0)] * x0 - l[(2, 1)] * x1) * (1.0 / l[(2, 2)]);
+                (n[c], n[a + c], n[2 * a + c]) = (x0, x1, x2);
+                z[c] += x0 * y.x + x1 * y.y + x2 * y.z;
+            }
+        }
+        assert_eq!(ekf.weights(), z.as_slice());
+        let mut expected = p.clone();
+        for r in 0..a {
+            for c in 0..a {
+                expected[r * a + c] -= (0..3).map(|k| n[k * a + r] * n[k * a + c]).sum::<f64>();
+            }
+        }
+        assert_eq!(ekf.covariance(), expected);
     }
 
     #[test]
