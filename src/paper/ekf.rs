@@ -348,7 +348,7 @@ fn pass_over_panel(
             let value = row[k] - (d[0] * n[0][k] + d[1] * n[1][k] + d[2] * n[2][k]);
             row[k] = value;
             for j in 0..ERROR_DIM {
-                m[j][k] = m[j][k] + g[j] * value;
+                m[j][k] += g[j] * value;
             }
         }
     }
