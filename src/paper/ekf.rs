@@ -49,6 +49,8 @@ pub struct WeightEkf {
     /// N = L⁻¹M of the prepared update, laid out as `projected`; after that update, its NᵀN is
     /// still to be subtracted from `p`.
     downdate: Vec<f64>,
+    /// tr P as stored and tr NᵀN (see [`Self::refresh_traces`]).
+    traces: (f64, f64),
     /// L, the Cholesky factor of the prepared update's S.
     l: Matrix3<f64>,
     downdate_pending: bool,
@@ -77,6 +79,7 @@ impl WeightEkf {
             jacobian: vec![0.0; ERROR_DIM * a],
             projected: vec![0.0; ERROR_DIM * stride],
             downdate: vec![0.0; ERROR_DIM * stride],
+            traces: (0.0, 0.0),
             l: Matrix3::identity(),
             downdate_pending: false,
             prepared: false,
@@ -123,14 +126,17 @@ impl WeightEkf {
 
     /// Mean of diag(P) after the last update (the paper's Figure 1 (g)).
     pub fn mean_diag(&self) -> f64 {
-        let a = self.a;
-        let stored: f64 = (0..a).map(|i| self.p.get(i, i)).sum();
-        let pending: f64 = if self.downdate_pending {
-            self.downdate.iter().map(|n| n * n).sum()
-        } else {
-            0.0
-        };
-        (stored - pending) / a as f64
+        let (stored, downdate) = self.traces;
+        let pending = if self.downdate_pending { downdate } else { 0.0 };
+        (stored - pending) / self.a as f64
+    }
+
+    /// The traces [`Self::mean_diag`] reads, once P or N has changed: tr P as stored, and
+    /// tr NᵀN, what the downdate of the prepared update takes from it.
+    fn refresh_traces(&mut self) {
+        let stored: f64 = (0..self.a).map(|i| self.p.get(i, i)).sum();
+        let downdate: f64 = self.downdate.iter().map(|n| n * n).sum();
+        self.traces = (stored, downdate);
     }
 
     /// `ticks` ticks passed with no measurement and no prepare (a gap): z_{k+1} = z_k + w_k
@@ -168,6 +174,7 @@ impl WeightEkf {
             pass_over_panel(panel, b * WIDTH, n, g, out);
         }
         self.pending_fault = self.factor_innovation_covariance().err();
+        self.refresh_traces();
         self.prepared = true;
     }
 
@@ -287,6 +294,7 @@ impl WeightEkf {
         self.downdate_pending = false;
         self.prepared = false;
         self.missed_ticks = 0;
+        self.refresh_traces();
         Ok(())
     }
 
@@ -297,6 +305,7 @@ impl WeightEkf {
         self.downdate_pending = false;
         self.prepared = false;
         self.pending_fault = None;
+        self.refresh_traces();
     }
 }
 
