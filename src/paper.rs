@@ -6,7 +6,7 @@
 //! - [`reference`](mod@reference): the figure of eight (eq 37), one step ahead
 //! - [`mlp`], [`networks`]: the sigmoidal MLPs and their Jacobians (eqs 8-27)
 //! - [`ekf`]: the weight estimator (eqs 28-32); [`ukf`]: the square-root UKF beyond the paper;
-//!   [`estimator`]: the choice between them; [`sigma_points`]: the networks as the UKF's model
+//!   [`estimator`]: the choice between them
 //! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`streams`]: the seeded random streams; [`flags`]: the per-tick flag bits
@@ -20,6 +20,5 @@ pub mod networks;
 pub mod plant;
 pub mod reference;
 pub mod robot;
-pub mod sigma_points;
 pub mod streams;
 pub mod ukf;

@@ -12,7 +12,6 @@ use crate::paper::flags;
 use crate::paper::networks::{Activations, ErrorModelNetworks, ModelEstimate};
 use crate::paper::reference::ReferenceSample;
 use crate::paper::robot::{Command, Pose, error_model, tracking_error};
-use crate::paper::sigma_points::SigmaScratch;
 use crate::paper::streams;
 
 /// Smallest |v_r| the e2 gain divides by (the figure of eight never comes near it).
@@ -217,11 +216,9 @@ pub struct AdaptiveController {
     t_hat_range: (f64, f64),
     /// Activations at this tick's inputs x_k, with the weights after this tick's update.
     activations: Activations,
-    /// Activations for a warm-up's rehearsal of the step.
+    /// Activations at the UKF's sigma points (the deferred work's own buffer, and the
     /// warm-up's).
-    rehearsal_activations: Activations,
-    /// The UKF's sigma points' hidden layers.
-    sigma_scratch: SigmaScratch,
+    sigma_activations: Activations,
     /// The model's prediction of e_{k+1}, whose error is the next innovation.
     prediction: Option<Prediction>,
     /// The last tick this controller stepped on (or its checkpoint was taken at).
@@ -257,8 +254,7 @@ impl AdaptiveController {
                 c.t_hat_guard.max_factor * period,
             ),
             activations: networks.activations_buffer(),
-            rehearsal_activations: networks.activations_buffer(),
-            sigma_scratch: SigmaScratch::new(&networks),
+            sigma_activations: networks.activations_buffer(),
             prediction: None,
             last_tick: None,
             saturation: Saturation::new(c.limits),
@@ -330,14 +326,9 @@ impl AdaptiveController {
         };
         let e = self.prediction.map_or(inputs.e, |p| p.e_next);
         let z = self.estimator.weights();
-        self.networks.activate(
-            z,
-            &e,
-            inputs.v_r,
-            inputs.w_r,
-            &mut self.rehearsal_activations,
-        );
-        let estimate = self.networks.estimate(z, &self.rehearsal_activations);
+        self.networks
+            .activate(z, &e, inputs.v_r, inputs.w_r, &mut self.sigma_activations);
+        let estimate = self.networks.estimate(z, &self.sigma_activations);
         let terms = LawTerms::from_model(&estimate.f_increment, &estimate.g);
         let (command, _) = control_law(
             &e,
@@ -375,7 +366,7 @@ impl AdaptiveController {
             self.estimator.prepare(
                 &self.networks,
                 &self.activations,
-                &mut self.sigma_scratch,
+                &mut self.sigma_activations,
                 &inputs,
             );
         }

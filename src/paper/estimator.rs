@@ -11,7 +11,6 @@ use nalgebra::{Vector2, Vector3};
 use crate::config::{ControllerConfig, EstimatorKind};
 use crate::paper::ekf::{EkfFault, WeightEkf};
 use crate::paper::networks::{Activations, ErrorModelNetworks};
-use crate::paper::sigma_points::{NetworkSigmaModel, SigmaScratch};
 use crate::paper::ukf::WeightUkf;
 
 /// The inputs of the coming update's measurement model h(x_k, u_k, z): e_k, v_r, w_r and u_k.
@@ -64,23 +63,22 @@ impl WeightEstimator {
     }
 
     /// The deferred work for the next update, whose model is h(x_k, u_k, ·): the EKF's Jacobian
-    /// and pass over P, or the UKF's sigma points (`scratch` holds their hidden layers).
+    /// and pass over P, or the UKF's sigma points (`scratch` holds their activations).
     pub fn prepare(
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut SigmaScratch,
+        scratch: &mut Activations,
         inputs: &ModelInputs,
     ) {
         match self {
             WeightEstimator::Ekf(ekf) => {
                 ekf.prepare(|z, jacobian| networks.jacobian(z, activations, &inputs.u, jacobian))
             }
-            WeightEstimator::Ukf(ukf) => {
-                let i = inputs;
-                let model_inputs = (i.e, i.v_r, i.w_r, i.u);
-                ukf.prepare(&mut NetworkSigmaModel::new(networks, scratch, model_inputs))
-            }
+            WeightEstimator::Ukf(ukf) => ukf.prepare(|z| {
+                networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, scratch);
+                networks.estimate(z, scratch).predict(&inputs.e, &inputs.u)
+            }),
         }
     }
 

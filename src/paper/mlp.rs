@@ -35,23 +35,11 @@ impl MlpShape {
 
     /// Hidden-layer outputs φ_i = σ(s_iᵀ x), eqs (10)-(11).
     pub fn activations(&self, weights: &[f64], x: &[f64], phi: &mut [f64]) {
-        self.activations_from(weights, x, phi, 0);
-    }
-
-    /// φ_i for the sigmoids i ≥ `from` only; the others are left as they are.
-    pub fn activations_from(&self, weights: &[f64], x: &[f64], phi: &mut [f64], from: usize) {
         debug_assert_eq!(x.len(), self.inputs);
-        for (i, phi_i) in phi.iter_mut().enumerate().take(self.hidden).skip(from) {
+        for (i, phi_i) in phi.iter_mut().enumerate().take(self.hidden) {
             let s = self.sigmoid_params(weights, i);
             *phi_i = sigmoid(s.iter().zip(x).map(|(s, x)| s * x).sum());
         }
-    }
-
-    /// The first sigmoid whose parameters include a weight at index `first` or later: the
-    /// sigmoids before it do not change when only those weights do.
-    pub fn first_sigmoid_at_or_after(&self, first: usize) -> usize {
-        let params = self.outputs * self.hidden;
-        (first.saturating_sub(params) / self.inputs).min(self.hidden)
     }
 
     /// Network output y_o = w_oᵀ φ, eqs (14)-(15).

@@ -57,8 +57,7 @@ impl ErrorModelNetworks {
         self.f.weight_count() + self.g.weight_count()
     }
 
-    /// z split into NN_f's weights and NN_G's.
-    pub fn split<'a>(&self, z: &'a [f64]) -> (&'a [f64], &'a [f64]) {
+    fn split<'a>(&self, z: &'a [f64]) -> (&'a [f64], &'a [f64]) {
         z.split_at(self.f.weight_count())
     }
 
@@ -72,14 +71,10 @@ impl ErrorModelNetworks {
         }
     }
 
-    /// The networks' inputs (8)-(9), x_f = [e3 v_r w_r 1] and x_G = [e1 e2 1].
-    pub fn inputs(e: &Vector3<f64>, v_r: f64, w_r: f64) -> ([f64; 4], [f64; 3]) {
-        ([e.z, v_r, w_r, 1.0], [e.x, e.y, 1.0])
-    }
-
     /// Evaluates both hidden layers at inputs (8)-(9) built from e, v_r, w_r.
     pub fn activate(&self, z: &[f64], e: &Vector3<f64>, v_r: f64, w_r: f64, act: &mut Activations) {
-        (act.x_f, act.x_g) = Self::inputs(e, v_r, w_r);
+        act.x_f = [e.z, v_r, w_r, 1.0];
+        act.x_g = [e.x, e.y, 1.0];
         let (z_f, z_g) = self.split(z);
         self.f.activations(z_f, &act.x_f, &mut act.phi_f);
         self.g.activations(z_g, &act.x_g, &mut act.phi_g);

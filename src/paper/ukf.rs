@@ -34,52 +34,6 @@ use crate::config::UkfConfig;
 use crate::paper::ekf::{EkfFault, check_checkpoint};
 use crate::paper::networks::ERROR_DIM;
 
-/// The measurement model h a UKF update runs its sigma points through.
-pub trait SigmaModel {
-    /// h(ẑ) at the sigma points' centre; [`Self::pair`] is about this ẑ.
-    fn centre(&mut self, z: &[f64]) -> Vector3<f64>;
-    /// (h(ẑ + d), h(ẑ − d)) for d = `scale`·`column` from row `first` on (zero above it).
-    fn pair(&mut self, first: usize, column: &[f64], scale: f64) -> (Vector3<f64>, Vector3<f64>);
-}
-
-/// Any h(z), evaluated at each sigma point from scratch.
-#[cfg(test)]
-pub(crate) struct Pointwise<F> {
-    h: F,
-    centre: Vec<f64>,
-    point: Vec<f64>,
-}
-
-#[cfg(test)]
-impl<F: FnMut(&[f64]) -> Vector3<f64>> Pointwise<F> {
-    pub(crate) fn new(h: F) -> Self {
-        Pointwise {
-            h,
-            centre: Vec::new(),
-            point: Vec::new(),
-        }
-    }
-}
-
-#[cfg(test)]
-impl<F: FnMut(&[f64]) -> Vector3<f64>> SigmaModel for Pointwise<F> {
-    fn centre(&mut self, z: &[f64]) -> Vector3<f64> {
-        self.centre = z.to_vec();
-        (self.h)(z)
-    }
-
-    fn pair(&mut self, first: usize, column: &[f64], scale: f64) -> (Vector3<f64>, Vector3<f64>) {
-        let mut at = |sign: f64| {
-            self.point.clone_from(&self.centre);
-            for (x, s) in self.point[first..].iter_mut().zip(column) {
-                *x += sign * (scale * s);
-            }
-            (self.h)(&self.point)
-        };
-        (at(1.0), at(-1.0))
-    }
-}
-
 #[derive(Debug, Clone)]
 pub struct WeightUkf {
     a: usize,
@@ -93,7 +47,8 @@ pub struct WeightUkf {
     gain_root: Vec<f64>,
     /// B of the prepared update, row-major a×3, then V = B L_y⁻ᵀ in place.
     cross: Vec<f64>,
-    /// The three work vectors of the downdate.
+    /// One sigma point, and the three work vectors of the downdate.
+    sigma: Vec<f64>,
     work: Vec<f64>,
     /// L_y, the square root of P_yy, and δ = ŷ − Y_0 of the prepared update.
     l_y: Matrix3<f64>,
@@ -127,6 +82,7 @@ impl WeightUkf {
             s: vec![0.0; a * a],
             gain_root: vec![0.0; ERROR_DIM * a],
             cross: vec![0.0; a * ERROR_DIM],
+            sigma: vec![0.0; a],
             work: vec![0.0; ERROR_DIM * a],
             l_y: Matrix3::identity(),
             mean_offset: Vector3::zeros(),
@@ -178,7 +134,7 @@ impl WeightUkf {
     /// Prepares the next update from the measurement model `h` (the prediction of e at given
     /// weights, for the inputs of the coming update): applies the pending downdate, adds Q, and
     /// runs the unscented transform through the 2a+1 sigma points. Allocates nothing.
-    pub fn prepare(&mut self, h: &mut impl SigmaModel) {
+    pub fn prepare(&mut self, mut h: impl FnMut(&[f64]) -> Vector3<f64>) {
         self.prepared = false;
         if !self.apply_pending_downdate() {
             self.reset_to_fault();
@@ -186,14 +142,24 @@ impl WeightUkf {
         }
         self.add_process_noise();
         let a = self.a;
-        let y0 = h.centre(&self.z);
+        let y0 = h(&self.z);
         let gamma = self.gamma;
         let mut second_moment = Matrix3::zeros();
         let mut sum = Vector3::zeros();
+        self.sigma.copy_from_slice(&self.z);
         for j in 0..a {
             let column = &self.s[j * a + j..(j + 1) * a];
-            let (plus, minus) = h.pair(j, column, gamma);
-            let (plus, minus) = (plus - y0, minus - y0);
+            let point = &mut self.sigma[j..];
+            for (x, s) in point.iter_mut().zip(column) {
+                *x += gamma * s;
+            }
+            let plus = h(&self.sigma) - y0;
+            let point = &mut self.sigma[j..];
+            for ((x, s), z) in point.iter_mut().zip(column).zip(&self.z[j..]) {
+                *x = z - gamma * s;
+            }
+            let minus = h(&self.sigma) - y0;
+            self.sigma[j..].copy_from_slice(&self.z[j..]);
             second_moment += plus * plus.transpose() + minus * minus.transpose();
             sum += plus + minus;
             let b = (plus - minus) / (2.0 * gamma);
@@ -280,11 +246,9 @@ impl WeightUkf {
         self.z.iter().chain(&self.gain_root).sum()
     }
 
-    /// S ← cholupdate(S, U_m, −1) for the three columns of U, fused into one pass over S: for
-    /// column k, the three rotations come from its diagonal first, then each entry below it
-    /// goes through the three in turn (the same operations, in the same order, as three
-    /// separate downdates). False if P lost positive definiteness (S is then half-updated and
-    /// must be reset).
+    /// S ← cholupdate(S, U_m, −1) for the three columns of U, fused into one pass over S (column
+    /// k of S is final once the three downdates have passed it). False if P lost positive
+    /// definiteness (S is then half-updated and must be reset).
     fn apply_pending_downdate(&mut self) -> bool {
         if !self.downdate_pending {
             return true;
@@ -292,39 +256,25 @@ impl WeightUkf {
         self.downdate_pending = false;
         let a = self.a;
         self.work.copy_from_slice(&self.gain_root);
-        let (x0, rest) = self.work.split_at_mut(a);
-        let (x1, x2) = rest.split_at_mut(a);
         let mut trace = 0.0;
         for k in 0..a {
             let column = &mut self.s[k * a + k..(k + 1) * a];
-            // Rotation m: (c, s) from the diagonal as downdates 0..m left it.
-            let mut rotations = [(0.0, 0.0, 0.0); ERROR_DIM];
-            for (m, x) in [x0[k], x1[k], x2[k]].into_iter().enumerate() {
+            for m in 0..ERROR_DIM {
+                let x = &mut self.work[m * a + k..(m + 1) * a];
                 let diag = column[0];
-                let squared = diag * diag - x * x;
+                let squared = diag * diag - x[0] * x[0];
                 if !(squared > 0.0 && squared.is_finite()) {
                     return false;
                 }
                 let root = squared.sqrt();
-                let (c, s) = (root / diag, x / diag);
+                let (c, s) = (root / diag, x[0] / diag);
                 column[0] = root;
-                rotations[m] = (c, s, 1.0 / c);
-            }
-            let below = (k + 1)..a;
-            let (x0, x1, x2) = (
-                &mut x0[below.clone()],
-                &mut x1[below.clone()],
-                &mut x2[below],
-            );
-            let [(c0, s0, i0), (c1, s1, i1), (c2, s2, i2)] = rotations;
-            for (i, l) in column[1..].iter_mut().enumerate() {
-                let l0 = (*l - s0 * x0[i]) * i0;
-                x0[i] = c0 * x0[i] - s0 * l0;
-                let l1 = (l0 - s1 * x1[i]) * i1;
-                x1[i] = c1 * x1[i] - s1 * l1;
-                let l2 = (l1 - s2 * x2[i]) * i2;
-                x2[i] = c2 * x2[i] - s2 * l2;
-                *l = l2;
+                let inv_c = 1.0 / c;
+                for (l, x) in column[1..].iter_mut().zip(&mut x[1..]) {
+                    let updated = (*l - s * *x) * inv_c;
+                    *l = updated;
+                    *x = c * *x - s * updated;
+                }
             }
             trace += column.iter().map(|l| l * l).sum::<f64>();
         }
@@ -467,7 +417,7 @@ mod tests {
                     let y = &h_matrix * DVector::from_column_slice(w) + &offset;
                     Vector3::new(y[0], y[1], y[2])
                 };
-                ukf.prepare(&mut Pointwise::new(model));
+                ukf.prepare(model);
                 let plain = model(ukf.weights());
                 let m = Vector3::new(measured[0], measured[1], measured[2]);
                 ukf.update(&(m - plain)).unwrap();
@@ -497,13 +447,13 @@ mod tests {
         let q = 0.03;
         let mut ukf = WeightUkf::new(vec![0.2; a], tuning(1.0, 0.1, q));
         let model = |w: &[f64]| Vector3::new(w[0] + w[1], (w[2] * w[3]).sin(), w[4].tanh());
-        ukf.prepare(&mut Pointwise::new(model));
+        ukf.prepare(model);
         let plain = model(ukf.weights());
         ukf.update(&(Vector3::new(0.5, -0.3, 0.1) - plain)).unwrap();
         let before = ukf.covariance();
         let mean_before = ukf.mean_diag();
         // The next prepare applies the time update (then the unscented transform).
-        ukf.prepare(&mut Pointwise::new(model));
+        ukf.prepare(model);
         let mut grown = ukf.clone();
         grown.prepared = false;
         let after = grown.covariance();
@@ -518,13 +468,13 @@ mod tests {
         assert!((grown.mean_diag() - mean_before - q).abs() < 1e-12);
         // Without Q nothing grows.
         let mut still = WeightUkf::new(vec![0.2; a], tuning(1.0, 0.1, 0.0));
-        still.prepare(&mut Pointwise::new(model));
+        still.prepare(model);
         let plain = model(still.weights());
         still
             .update(&(Vector3::new(0.5, -0.3, 0.1) - plain))
             .unwrap();
         let before = still.covariance();
-        still.prepare(&mut Pointwise::new(model));
+        still.prepare(model);
         assert_eq!(still.covariance(), before);
     }
 
@@ -556,7 +506,7 @@ mod tests {
         for _ in 0..1500 {
             let x = inputs.sample(&mut rng);
             let measured = output(&truth, x) + Vector3::from_fn(|_, _| noise.sample(&mut rng));
-            ukf.prepare(&mut Pointwise::new(|w| output(w, x)));
+            ukf.prepare(|w| output(w, x));
             let plain = measured - output(ukf.weights(), x);
             ukf.update(&plain).unwrap();
         }
@@ -567,7 +517,7 @@ mod tests {
     fn a_checkpoint_restores_weights_and_square_root_exactly() {
         let mut ukf = WeightUkf::new(vec![0.1, -0.2, 0.3, 0.4], tuning(5.0, 1e-4, 1e-6));
         for x in [0.3, -1.2, 0.8] {
-            ukf.prepare(&mut Pointwise::new(|z| model(z, x)));
+            ukf.prepare(|z| model(z, x));
             let plain = model(&[0.7, -1.3, 2.1, 0.8], x) - model(ukf.weights(), x);
             ukf.update(&plain).unwrap();
         }
@@ -598,31 +548,29 @@ mod tests {
     #[test]
     fn non_finite_innovation_is_rejected_and_changes_nothing() {
         let mut ukf = WeightUkf::new(vec![0.5; 4], tuning(5.0, 1e-4, 0.0));
-        ukf.prepare(&mut Pointwise::new(|z| model(z, 0.3)));
+        ukf.prepare(|z| model(z, 0.3));
         assert_eq!(
             ukf.update(&Vector3::new(f64::NAN, 0.0, 0.0)),
             Err(EkfFault::NonFiniteInnovation)
         );
         assert_eq!(ukf.weights(), &[0.5; 4]);
         assert_eq!(ukf.mean_diag(), 5.0);
-        ukf.prepare(&mut Pointwise::new(|z| model(z, 0.3)));
+        ukf.prepare(|z| model(z, 0.3));
         assert_eq!(ukf.mean_diag(), 5.0, "no downdate without its update");
     }
 
     #[test]
     fn a_non_finite_model_resets_the_covariance_and_is_flagged() {
         let mut ukf = WeightUkf::new(vec![0.5; 4], tuning(5.0, 1e-4, 0.0));
-        ukf.prepare(&mut Pointwise::new(|z| model(z, 0.3)));
+        ukf.prepare(|z| model(z, 0.3));
         ukf.update(&Vector3::new(0.1, 0.2, 0.0)).unwrap();
-        ukf.prepare(&mut Pointwise::new(|_| {
-            Vector3::new(f64::INFINITY, 0.0, 0.0)
-        }));
+        ukf.prepare(|_| Vector3::new(f64::INFINITY, 0.0, 0.0));
         assert_eq!(
             ukf.update(&Vector3::new(0.1, 0.0, 0.0)),
             Err(EkfFault::Reset)
         );
         assert_eq!(ukf.mean_diag(), 5.0);
-        ukf.prepare(&mut Pointwise::new(|z| model(z, 0.3)));
+        ukf.prepare(|z| model(z, 0.3));
         assert_eq!(ukf.update(&Vector3::new(0.1, 0.0, 0.0)), Ok(()));
     }
 }
