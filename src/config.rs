@@ -24,6 +24,13 @@ pub const MAX_LOCKSTEP_TIMEOUT_S: f64 = 3600.0;
 /// Largest covariance P the EKF may hold (64 MiB: a ≤ 2896 weights, e.g. hidden_f ≤ 412 with
 /// hidden_g = 1). Larger networks are refused by the config instead of exhausting memory.
 pub const MAX_COVARIANCE_BYTES: usize = 64 << 20;
+/// Largest amplitude of the figure of eight, in metres (1000 km: every position, error and axis
+/// of the figure stays a finite number).
+pub const MAX_AMPLITUDE_M: f64 = 1e6;
+/// Largest σ of the initial weights (the paper's is 0.01; sigmoids saturate long before this).
+pub const MAX_INITIAL_WEIGHT_SIGMA: f64 = 1e3;
+/// Largest scenario file read, in bytes (the shipped ones are under 4 KiB).
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 
 /// The ticks of a run of `duration_s` at `period_s`, if that is a valid run length: finite, at
 /// least one period and at most [`MAX_TICKS`] periods.
@@ -464,11 +471,11 @@ impl Scenario {
     /// are made absolute against the file's folder, so a copy of the scenario elsewhere (the run
     /// folder's `scenario.toml`) still names the same program.
     pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_bounded(path).map_err(|reason| ConfigError {
             file: path.to_path_buf(),
             field: String::new(),
             value: None,
-            reason: format!("cannot read the file: {e}"),
+            reason,
         })?;
         let mut scenario = Scenario::from_toml(&text, path)?;
         if let Some(command) = &mut scenario.supervision.controller.command {
@@ -551,9 +558,9 @@ impl Scenario {
             &format!("must be at most {MAX_TICKS} periods (timing.period_s)"),
         )?;
         let r = &self.reference;
-        positive("reference.amplitude_x_m", r.amplitude_x_m)?;
+        at_most("reference.amplitude_x_m", r.amplitude_x_m, MAX_AMPLITUDE_M)?;
         positive("reference.omega_x_rad_s", r.omega_x_rad_s)?;
-        positive("reference.amplitude_y_m", r.amplitude_y_m)?;
+        at_most("reference.amplitude_y_m", r.amplitude_y_m, MAX_AMPLITUDE_M)?;
         positive("reference.omega_y_rad_s", r.omega_y_rad_s)?;
         non_negative("plant.noise_variance", self.plant.noise_variance)?;
         let mut previous_at = f64::NEG_INFINITY;
@@ -600,6 +607,12 @@ impl Scenario {
         non_negative(
             "controller.network.initial_weight_sigma",
             n.initial_weight_sigma,
+        )?;
+        check(
+            "controller.network.initial_weight_sigma",
+            Number(n.initial_weight_sigma),
+            n.initial_weight_sigma <= MAX_INITIAL_WEIGHT_SIGMA,
+            &format!("must be at most {MAX_INITIAL_WEIGHT_SIGMA}"),
         )?;
         positive("controller.ekf.p0", c.ekf.p0)?;
         positive(
@@ -773,6 +786,49 @@ fn positive(field: &str, value: f64) -> Result<(), Invalid> {
         value.is_finite() && value > 0.0,
         "must be a finite number > 0",
     )
+}
+
+/// The file's text, if it is at most [`MAX_SCENARIO_BYTES`] long (read through a bound, so a
+/// file that grows while it is read is caught too).
+fn read_bounded(path: &Path) -> Result<String, String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read the file: {e}"))?;
+    let mut text = String::new();
+    file.take(MAX_SCENARIO_BYTES + 1)
+        .read_to_string(&mut text)
+        .map_err(|e| format!("cannot read the file: {e}"))?;
+    if text.len() as u64 > MAX_SCENARIO_BYTES {
+        return Err(format!(
+            "the file is longer than the {} KiB a scenario may be",
+            MAX_SCENARIO_BYTES >> 10
+        ));
+    }
+    Ok(text)
+}
+
+/// A finite number in (0, max].
+fn at_most(field: &str, value: f64, max: f64) -> Result<(), Invalid> {
+    positive(field, value)?;
+    check(
+        field,
+        Number(value),
+        value <= max,
+        &format!("must be at most {max}"),
+    )
+}
+
+/// A number as an error shows it: in exponent form when the digits would run long (1e308).
+struct Number(f64);
+
+impl fmt::Display for Number {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let magnitude = self.0.abs();
+        if magnitude >= 1e15 || (magnitude > 0.0 && magnitude < 1e-6) {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
+    }
 }
 
 fn non_negative(field: &str, value: f64) -> Result<(), Invalid> {

@@ -416,6 +416,23 @@ fn a_run_name_iceoryx2_cannot_take_is_refused_by_every_binary() {
                 "{program} made a run folder for a bad name"
             );
         }
+        // A name that starts with '-' would read as a flag where it is passed on.
+        for name in ["-x", "--lockstep", "-"] {
+            let out = run_bounded(
+                binary(program).args(["configs/paper.toml", &format!("--run={name}")]),
+                TIMEOUT,
+            );
+            let stderr = text(&out.stderr);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{program} --run={name}: {stderr}"
+            );
+            assert!(
+                stderr.contains("not starting with '-'"),
+                "{program} --run={name}: the rule is not named: {stderr}"
+            );
+        }
         // 40 characters is the limit, not past it: the name passes its check and the program
         // gets as far as the config (which is missing here).
         let out = run_bounded(
@@ -638,6 +655,61 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
     states.send(state(RunPhase::Finished)).unwrap();
     let exit = common::wait_bounded(&mut controller, TIMEOUT, "controller");
     assert!(exit.success(), "{:?}", test.log("controller"));
+}
+
+/// Numbers no figure can draw (the axis of a 2e308 m wide figure of eight has no finite width)
+/// and scenario files past 1 MiB are refused before anything runs, naming what was wrong.
+#[test]
+fn numbers_beyond_the_figure_and_oversized_files_are_refused_with_what_was_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            "amplitude_x_m = 2.0",
+            "amplitude_x_m = 1e308",
+            "reference.amplitude_x_m",
+            "at most 1000000",
+        ),
+        (
+            "initial_weight_sigma = 0.01",
+            "initial_weight_sigma = 1e308",
+            "controller.network.initial_weight_sigma",
+            "at most 1000",
+        ),
+    ];
+    for (i, (line, replaced, field, rule)) in cases.into_iter().enumerate() {
+        assert!(PAPER_TEXT.contains(line), "{line}");
+        let config = dir.path().join(format!("case{i}.toml"));
+        std::fs::write(&config, PAPER_TEXT.replace(line, replaced)).unwrap();
+        let out = run_bounded(
+            binary("sim")
+                .arg(&config)
+                .arg("--out")
+                .arg(dir.path().join("run")),
+            TIMEOUT,
+        );
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        for expected in [field, "1e308", rule] {
+            assert!(stderr.contains(expected), "{expected} missing: {stderr}");
+        }
+    }
+    // The paper's scenario padded with a comment to just over 1 MiB.
+    let padded = format!("{PAPER_TEXT}\n#{}\n", "x".repeat(1 << 20));
+    let config = dir.path().join("long.toml");
+    std::fs::write(&config, padded).unwrap();
+    let out = run_bounded(
+        binary("sim")
+            .arg(&config)
+            .arg("--out")
+            .arg(dir.path().join("run")),
+        TIMEOUT,
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    for expected in ["long.toml", "longer than the 1024 KiB a scenario may be"] {
+        assert!(stderr.contains(expected), "{expected} missing: {stderr}");
+    }
+    assert!(!dir.path().join("run").exists(), "nothing was run");
 }
 
 #[test]

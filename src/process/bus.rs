@@ -44,7 +44,7 @@ pub struct RunName(String);
 /// A `--run` name that cannot name a run.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "run name `{name}` is not valid: use 1 to 40 ASCII letters, digits and '-' (it names shared-memory files)"
+    "run name `{name}` is not valid: use 1 to 40 ASCII letters, digits and '-', not starting with '-' (it names shared-memory files and is passed on as an argument)"
 )]
 pub struct InvalidRunName {
     pub name: String,
@@ -53,6 +53,7 @@ pub struct InvalidRunName {
 impl RunName {
     pub fn new(name: &str) -> Result<Self, InvalidRunName> {
         let valid = (1..=40).contains(&name.len())
+            && !name.starts_with('-')
             && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-');
         if valid {
             Ok(RunName(name.to_string()))

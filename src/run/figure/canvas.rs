@@ -172,15 +172,23 @@ pub fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
         })
 }
 
-/// `lo..hi` widened by 6 % on each side (and opened up when it is a single value).
+/// `lo..hi` widened by 6 % on each side (and opened up when it is a single value). A span too
+/// wide for an f64 (ends near ±1.8e308) is narrowed to ±f64::MAX/4, so an axis's width and ticks
+/// stay finite numbers.
 pub fn padded((lo, hi): (f64, f64)) -> Range<f64> {
+    const WIDEST: f64 = f64::MAX / 4.0;
     let width = hi - lo;
     let pad = if width > 1e-12 * hi.abs().max(lo.abs()).max(1e-300) {
         0.06 * width
     } else {
         0.1 * lo.abs().max(1e-3)
     };
-    lo - pad..hi + pad
+    let (start, end) = (lo - pad, hi + pad);
+    if (end - start).is_finite() {
+        start..end
+    } else {
+        lo.max(-WIDEST)..hi.min(WIDEST)
+    }
 }
 
 /// A tick label on a linear axis spanning `span`: as many decimals as the ticks need, no `-0`.
@@ -480,6 +488,17 @@ mod tests {
             Some((-1.0, 2.0))
         );
         assert_eq!(span([f64::NAN]), None);
+    }
+
+    #[test]
+    fn padded_keeps_the_widest_spans_finite() {
+        for span in [(-1e308, 1e308), (-f64::MAX, f64::MAX), (1e308, 1e308)] {
+            let r = padded(span);
+            assert!(
+                (r.end - r.start).is_finite() && r.end > r.start,
+                "{span:?}: {r:?}"
+            );
+        }
     }
 
     #[test]
