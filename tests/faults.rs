@@ -161,6 +161,35 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
     test.assert_left_nothing();
 }
 
+/// A SIGKILLed supervisor takes its set with it: each child gets SIGTERM from the kernel and
+/// ends its part as on Ctrl-C (the plant announces the run interrupted, the logger writes the
+/// summary), instead of running unsupervised to the planned end.
+#[test]
+fn children_end_with_their_supervisor_when_it_is_killed() {
+    let test = TestRun::new("orphans");
+    let mut supervisor = test.spawn_logged(
+        &mut supervisor(&test, &test.out(), &["--duration", "600"]),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(1500));
+    send_signal(supervisor.id(), libc::SIGKILL);
+    wait_bounded(&mut supervisor, STOP_TIMEOUT, "killed supervisor");
+    common::wait_until(
+        STOP_TIMEOUT,
+        "every child of the killed supervisor gone",
+        || test.processes().is_empty(),
+    );
+    let summary = test.summary();
+    assert_eq!(summary["interrupted"], true, "{summary}");
+    assert_eq!(summary["completed"], false, "{summary}");
+    let rows = trace_rows(&test);
+    assert!(
+        rows > 100 && rows < 60_000,
+        "{rows} rows: the run ended early"
+    );
+}
+
 /// Runs `sim` on `config` with `seed`; returns its trace.csv.
 fn sim_trace(test: &TestRun, config: &Path, seed: &str) -> String {
     let out = test.dir.path().join("sim");

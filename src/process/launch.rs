@@ -157,6 +157,29 @@ impl Program {
     }
 }
 
+/// The child gets SIGTERM when this process ends, however it ends (a SIGKILLed supervisor
+/// included), and ends its part of the run as on Ctrl-C: the plant announces the run
+/// interrupted, the logger writes the summary. Linux sends it when the thread that started the
+/// child ends: children are started from the supervisor's main thread, which lives as long as
+/// the supervisor. If the supervisor died between fork and exec, the child never starts.
+fn end_with_this_process(command: &mut Command) {
+    let parent = std::process::id();
+    // SAFETY: the closure runs in the child between fork and exec and calls only prctl(2) and
+    // getppid(2), which are async-signal-safe, and allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() as u32 != parent {
+                // The supervisor is gone already: the child ends here, before exec.
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
+    }
+}
+
 /// A child process of the run.
 #[derive(Debug)]
 pub struct ChildProcess {
@@ -180,18 +203,19 @@ impl ChildProcess {
         args: &[OsString],
         ready_timeout: Duration,
     ) -> Result<Self, LaunchError> {
-        let mut child = Command::new(program)
+        let mut command = Command::new(program);
+        command
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
-            .process_group(0)
-            .spawn()
-            .map_err(|source| LaunchError::Spawn {
-                name,
-                program: program.to_path_buf(),
-                source,
-            })?;
+            .process_group(0);
+        end_with_this_process(&mut command);
+        let mut child = command.spawn().map_err(|source| LaunchError::Spawn {
+            name,
+            program: program.to_path_buf(),
+            source,
+        })?;
         let stdout = child.stdout.take().ok_or(LaunchError::NoStdout { name })?;
         let (ready_tx, ready_rx) = mpsc::channel();
         let realtime = std::sync::Arc::new(std::sync::Mutex::new(None));
