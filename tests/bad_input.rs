@@ -5,6 +5,7 @@
 mod common;
 
 use std::path::Path;
+use std::process::Command;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
@@ -378,6 +379,17 @@ fn an_unknown_flag_is_a_usage_error_for_every_binary() {
     );
 }
 
+/// `command` exits 2 with a message that names `rule`.
+fn assert_refused(command: &mut Command, what: &str, rule: &str) {
+    let out = run_bounded(command, TIMEOUT);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{what}: {stderr}");
+    assert!(
+        stderr.contains(rule),
+        "{what}: the rule is not named: {stderr}"
+    );
+}
+
 #[test]
 fn a_run_name_iceoryx2_cannot_take_is_refused_by_every_binary() {
     let too_long = "x".repeat(41);
@@ -400,16 +412,11 @@ fn a_run_name_iceoryx2_cannot_take_is_refused_by_every_binary() {
             if matches!(program, "supervisor" | "logger") {
                 command.arg("--out").arg(&out_dir);
             }
-            let out = run_bounded(&mut command, TIMEOUT);
-            let stderr = text(&out.stderr);
-            assert_eq!(
-                out.status.code(),
-                Some(2),
-                "{program} --run {name:?}: {stderr}"
-            );
-            assert!(
-                stderr.contains("is not valid: use 1 to 40 ASCII letters, digits and '-'"),
-                "{program} --run {name:?}: the rule is not named: {stderr}"
+            let what = format!("{program} --run {name:?}");
+            assert_refused(
+                &mut command,
+                &what,
+                "is not valid: use 1 to 40 ASCII letters, digits and '-'",
             );
             assert!(
                 !out_dir.exists(),
@@ -418,19 +425,13 @@ fn a_run_name_iceoryx2_cannot_take_is_refused_by_every_binary() {
         }
         // A name that starts with '-' would read as a flag where it is passed on.
         for name in ["-x", "--lockstep", "-"] {
-            let out = run_bounded(
-                binary(program).args(["configs/paper.toml", &format!("--run={name}")]),
-                TIMEOUT,
-            );
-            let stderr = text(&out.stderr);
-            assert_eq!(
-                out.status.code(),
-                Some(2),
-                "{program} --run={name}: {stderr}"
-            );
-            assert!(
-                stderr.contains("not starting with '-'"),
-                "{program} --run={name}: the rule is not named: {stderr}"
+            let run = format!("--run={name}");
+            let mut command = binary(program);
+            command.args(["configs/paper.toml", &run]);
+            assert_refused(
+                &mut command,
+                &format!("{program} {run}"),
+                "not starting with '-'",
             );
         }
         // 40 characters is the limit, not past it: the name passes its check and the program
@@ -680,36 +681,26 @@ fn numbers_beyond_the_figure_and_oversized_files_are_refused_with_what_was_wrong
         assert!(PAPER_TEXT.contains(line), "{line}");
         let config = dir.path().join(format!("case{i}.toml"));
         std::fs::write(&config, PAPER_TEXT.replace(line, replaced)).unwrap();
-        let out = run_bounded(
-            binary("sim")
-                .arg(&config)
-                .arg("--out")
-                .arg(dir.path().join("run")),
-            TIMEOUT,
-        );
-        let stderr = text(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{stderr}");
-        for expected in [field, "1e308", rule] {
-            assert!(stderr.contains(expected), "{expected} missing: {stderr}");
-        }
+        sim_refuses(&config, &dir.path().join("run"), &[field, "1e308", rule]);
     }
     // The paper's scenario padded with a comment to just over 1 MiB.
     let padded = format!("{PAPER_TEXT}\n#{}\n", "x".repeat(1 << 20));
     let config = dir.path().join("long.toml");
     std::fs::write(&config, padded).unwrap();
-    let out = run_bounded(
-        binary("sim")
-            .arg(&config)
-            .arg("--out")
-            .arg(dir.path().join("run")),
-        TIMEOUT,
-    );
+    let expected = ["long.toml", "longer than the 1024 KiB a scenario may be"];
+    sim_refuses(&config, &dir.path().join("run"), &expected);
+}
+
+/// `sim CONFIG --out OUT` exits 2 with one line that says each of `expected`, and runs nothing.
+fn sim_refuses(config: &Path, out_dir: &Path, expected: &[&str]) {
+    let out = run_bounded(binary("sim").arg(config).arg("--out").arg(out_dir), TIMEOUT);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    for expected in ["long.toml", "longer than the 1024 KiB a scenario may be"] {
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    for expected in expected {
         assert!(stderr.contains(expected), "{expected} missing: {stderr}");
     }
-    assert!(!dir.path().join("run").exists(), "nothing was run");
+    assert!(!out_dir.exists(), "nothing was run");
 }
 
 #[test]
@@ -725,24 +716,12 @@ fn networks_whose_covariance_would_exceed_the_bound_are_refused_with_the_field_n
         PAPER_TEXT.replace("hidden_f = 18", "hidden_f = 1000"),
     )
     .unwrap();
-    let out = run_bounded(
-        binary("sim")
-            .arg(&config)
-            .arg("--out")
-            .arg(dir.path().join("run")),
-        TIMEOUT,
-    );
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    for expected in [
+    let expected = [
         "huge.toml",
         "controller.network.hidden_f",
         "1000",
         "374 MiB",
         "at most 64 MiB",
-    ] {
-        assert!(stderr.contains(expected), "{expected} missing: {stderr}");
-    }
-    assert!(!dir.path().join("run").exists(), "nothing was run");
+    ];
+    sim_refuses(&config, &dir.path().join("run"), &expected);
 }

@@ -27,6 +27,15 @@ fn supervisor(test: &TestRun, out: &Path, extra: &[&str]) -> Command {
     command
 }
 
+/// A real-time run of `duration` seconds with its four children up, `settle_ms` after they are.
+fn running_set(test: &TestRun, duration: &str, settle_ms: u64) -> std::process::Child {
+    let mut command = supervisor(test, &test.out(), &["--duration", duration]);
+    let child = test.spawn_logged(&mut command, "supervisor");
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(settle_ms));
+    child
+}
+
 /// trace.csv parses: the header, then rows of 18 numeric cells with ticks 0, 1, 2, ...
 fn trace_rows(test: &TestRun) -> usize {
     let trace = test.read("trace.csv");
@@ -50,12 +59,7 @@ fn trace_rows(test: &TestRun) -> usize {
 /// others, removes every file of the run and exits 1; the logger's partial trace is readable.
 fn kill_one_child_mid_run(victim: &str) {
     let test = TestRun::new(&format!("kill-{victim}"));
-    let mut supervisor = test.spawn_logged(
-        &mut supervisor(&test, &test.out(), &["--duration", "5"]),
-        "supervisor",
-    );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
-    std::thread::sleep(Duration::from_millis(1500));
+    let mut supervisor = running_set(&test, "5", 1500);
     assert!(
         supervisor.try_wait().unwrap().is_none(),
         "the run ended before the fault: {:?}",
@@ -167,12 +171,7 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
 #[test]
 fn children_end_with_their_supervisor_when_it_is_killed() {
     let test = TestRun::new("orphans");
-    let mut supervisor = test.spawn_logged(
-        &mut supervisor(&test, &test.out(), &["--duration", "600"]),
-        "supervisor",
-    );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
-    std::thread::sleep(Duration::from_millis(1500));
+    let mut supervisor = running_set(&test, "600", 1500);
     send_signal(supervisor.id(), libc::SIGKILL);
     wait_bounded(&mut supervisor, STOP_TIMEOUT, "killed supervisor");
     common::wait_until(
@@ -276,12 +275,7 @@ fn as_nobody(args: &[&str]) -> Option<std::process::Output> {
 fn a_running_runs_iceoryx2_files_are_private_to_its_user() {
     use std::os::unix::fs::PermissionsExt;
     let test = TestRun::new("perms");
-    let mut supervisor = test.spawn_logged(
-        &mut supervisor(&test, &test.out(), &["--duration", "4"]),
-        "supervisor",
-    );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
-    std::thread::sleep(Duration::from_millis(800));
+    let mut supervisor = running_set(&test, "4", 800);
     let files = test.files();
     assert!(
         files.iter().any(|f| f.starts_with("/dev/shm"))
