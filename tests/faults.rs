@@ -115,12 +115,15 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
     let mut first = test.spawn_logged(&mut supervisor(&test, &first_out, &[]), "first");
     test.wait_for_processes(&CHILDREN, START_TIMEOUT);
     std::thread::sleep(Duration::from_millis(1000));
-    let victims = test.named_processes();
+    let mut victims = test.named_processes();
     assert_eq!(
         victims.len(),
         5,
         "supervisor and four children: {victims:?}"
     );
+    // The supervisor last: killed first, it would have the kernel SIGTERM its children, which
+    // would then end cleanly instead of being killed.
+    victims.sort_by_key(|(pid, _)| *pid == first.id());
     for (pid, _) in &victims {
         send_signal(*pid, libc::SIGKILL);
     }

@@ -324,8 +324,16 @@ fn a_monitor_notices_a_run_killed_without_a_final_state() {
     let (mut supervisor, _supervisor_lines) = start_supervisor(&test, "30");
     let mut monitor = Monitor::start(&test);
     assert!(monitor.wait_for("| tick ", READY), "{:?}", monitor.seen);
-    let monitor_pid = monitor.child.id();
-    for pid in test.processes().into_iter().filter(|&p| p != monitor_pid) {
+    let (monitor_pid, supervisor_pid) = (monitor.child.id(), supervisor.id());
+    // The supervisor last: killed first, it would have the kernel SIGTERM its children, and the
+    // plant would announce the run interrupted before its own SIGKILL came.
+    let mut victims: Vec<u32> = test
+        .processes()
+        .into_iter()
+        .filter(|&p| p != monitor_pid)
+        .collect();
+    victims.sort_by_key(|&pid| pid == supervisor_pid);
+    for pid in victims {
         let _ = std::process::Command::new("kill")
             .args(["-9", &pid.to_string()])
             .status();
