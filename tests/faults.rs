@@ -1,6 +1,6 @@
 //! Faults injected into the real process set: a child killed with SIGKILL mid-run, everything
 //! killed and the run started again under the same name, a second controller for a running run,
-//! and who may touch a running run's shared memory.
+//! a damaged transport file. What other users can do to a run: tests/adversary.rs.
 
 mod common;
 
@@ -260,80 +260,38 @@ fn a_second_controller_is_refused_and_the_run_goes_on() {
     test.assert_left_nothing();
 }
 
-/// Runs `args` as user `nobody` (only when this test runs as root and `setpriv` exists).
-fn as_nobody(args: &[&str]) -> Option<std::process::Output> {
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } != 0 {
-        return None;
-    }
-    let mut command = Command::new("setpriv");
-    command
-        .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
-        .args(args)
-        .current_dir("/");
-    command.output().ok()
-}
-
+/// A damaged node counter (emptied: iceoryx2 then waits on it without end, deaf to signals)
+/// stops the run within seconds of a restart that needs it, naming the file, and the folder
+/// still gets its summary.
 #[test]
-fn a_running_runs_iceoryx2_files_are_private_to_its_user() {
-    use std::os::unix::fs::PermissionsExt;
-    let test = TestRun::new("perms");
-    let mut supervisor = running_set(&test, "4", 800);
-    let files = test.files();
-    assert!(
-        files.iter().any(|f| f.starts_with("/dev/shm"))
-            && files.iter().any(|f| f.starts_with("/tmp/iceoryx2")),
-        "{files:?}"
+fn a_damaged_node_counter_stops_the_run_naming_it_instead_of_hanging() {
+    let test = TestRun::new("damaged");
+    let mut supervisor = running_set(&test, "600", 1000);
+    let counter = test
+        .files()
+        .into_iter()
+        .find(|f| f.to_string_lossy().ends_with(".global_mgmt"))
+        .expect("the run's node counter");
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&counter)
+        .and_then(|file| file.set_len(0))
+        .expect("the test empties the node counter");
+    send_signal(test.process("controller").unwrap(), libc::SIGKILL);
+    let status = wait_bounded(
+        &mut supervisor,
+        Duration::from_secs(45),
+        "supervisor after a damaged node counter",
     );
-    let mut private = Vec::new();
-    for file in &files {
-        let meta = std::fs::metadata(file).unwrap();
-        let mode = meta.permissions().mode() & 0o777;
-        if file.to_string_lossy().ends_with(".global_mgmt") {
-            // iceoryx2 creates this one for every user on purpose (enable_global_access, with or
-            // without `dev_permissions`): one per prefix, holding only a node counter.
-            assert!(
-                meta.len() <= 16,
-                "{} is {} bytes",
-                file.display(),
-                meta.len()
-            );
-            continue;
-        }
-        assert_eq!(mode & 0o006, 0, "{} has mode {mode:o}", file.display());
-        let dir = file.parent().unwrap();
-        if dir.starts_with("/tmp/iceoryx2") {
-            let dir_mode = std::fs::metadata(dir).unwrap().permissions().mode();
-            assert_eq!(
-                dir_mode & 0o002,
-                0,
-                "{} has mode {dir_mode:o}",
-                dir.display()
-            );
-        }
-        private.push(file.clone());
-    }
-    assert!(private.len() > 20, "{} private files", private.len());
-
-    // Another user can neither read them, nor signal the processes, nor join the run.
-    let plant = test.process("plant").unwrap().to_string();
-    if let Some(out) = as_nobody(&["kill", "-0", &plant]) {
-        assert!(!out.status.success(), "nobody may signal the plant");
-        for file in &private {
-            let out = as_nobody(&["head", "-c1", &file.to_string_lossy()]).unwrap();
-            assert!(!out.status.success(), "nobody read {}", file.display());
-        }
-        let controller = env!("CARGO_BIN_EXE_controller");
-        let config = repo_file(PAPER);
-        let out = as_nobody(&[controller, &config.to_string_lossy(), "--run", &test.name]).unwrap();
-        assert!(!out.status.success(), "nobody joined the run: {out:?}");
-    }
-    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
-    assert!(status.success(), "{:?}", test.log("supervisor"));
-    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
-    assert_eq!(summary["run_state"], "finished");
-    assert_eq!(summary["missing_ticks"], 0);
-    test.assert_left_nothing();
+    let (_, stderr) = test.log("supervisor");
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{} is 0 bytes", counter.display())),
+        "{stderr}"
+    );
+    assert!(test.processes().is_empty(), "{:?}", test.named_processes());
+    let summary = test.summary();
+    assert_eq!(summary["completed"], false, "{summary}");
 }
 
 #[test]

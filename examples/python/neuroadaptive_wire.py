@@ -8,6 +8,7 @@ apart.
 """
 
 import ctypes
+import os
 import time
 
 import iceoryx2 as iox2
@@ -126,9 +127,11 @@ def monotonic_ns() -> int:
 
 
 def run_config(run: str):
-    """The iceoryx2 configuration of run `run`: its own prefix `na_<run>_`."""
+    """The iceoryx2 configuration of run `run`: its own prefix `na_<run>_`, and the root path of
+    this user's runs, `/tmp/neuroadaptive-iox2-<uid>/` (the supervisor has created it, 0700)."""
     config = iox2.config.default()
     config.global_cfg.prefix = iox2.FileName.new(f"na_{run}_")
+    config.global_cfg.root_path = iox2.Path.new(f"/tmp/neuroadaptive-iox2-{os.geteuid()}/")
     return config
 
 

@@ -19,6 +19,8 @@ use crate::wire::schema::WireSample;
 
 mod attributes;
 pub use attributes::{RunDescription, ServiceInfo, parse_period, period_from_attribute};
+mod private;
+pub use private::{ForeignFile, PrivacyError, SHARED_MEMORY_DIR, current_uid, transport_root_of};
 
 /// The run name `--run` defaults to.
 pub const DEFAULT_RUN: &str = "main";
@@ -184,6 +186,19 @@ pub enum BusError {
     /// A service's attribute (its description, [`RunDescription`]).
     #[error("{what}: {error}")]
     Attribute { what: String, error: String },
+    /// Cleaning up after dead nodes did not end in time (iceoryx2 waits on a file of the run).
+    #[error(
+        "cleaning up after the dead processes of run {run} did not end within {seconds} s: \
+         iceoryx2 is stuck on a file of the run ({suspect})"
+    )]
+    Stuck {
+        run: String,
+        seconds: u64,
+        suspect: String,
+    },
+    /// A transport file or folder of the run that is not this user's own.
+    #[error(transparent)]
+    Privacy(#[from] PrivacyError),
 }
 
 /// iceoryx2's error as the messages show it.
@@ -199,15 +214,22 @@ fn bus_error(what: impl fmt::Display, error: impl Debug) -> BusError {
     }
 }
 
-/// The iceoryx2 configuration of a run: its own prefix, so runs never see each other.
+/// The iceoryx2 configuration of a run: its own prefix, so runs never see each other, and this
+/// user's own root path (see [`private`]), so other users see none of them.
 pub fn config(run: &RunName) -> Result<Config, BusError> {
     let mut config = Config::default();
-    config.global.prefix =
-        FileName::new(run.prefix().as_bytes()).map_err(|e| BusError::RunConfig {
-            part: "prefix",
+    let part = |part: &'static str| {
+        move |e| BusError::RunConfig {
+            part,
             run: run.to_string(),
             error: iox(e),
-        })?;
+        }
+    };
+    config.global.prefix = FileName::new(run.prefix().as_bytes()).map_err(part("prefix"))?;
+    let root = format!("{}/", private::transport_root()?.display());
+    config
+        .global
+        .set_root_path(&Path::new(root.as_bytes()).map_err(part("root path"))?);
     Ok(config)
 }
 
@@ -263,6 +285,10 @@ pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
             node: name.to_string(),
             run: run.to_string(),
             error: iox(e),
+        })
+        .and_then(|node| {
+            private::make_private(&run.prefix())?;
+            Ok(node)
         })
 }
 
@@ -893,42 +919,82 @@ fn is_zombie(pid: u32) -> bool {
         .unwrap_or(false)
 }
 
+/// How long cleaning up after dead nodes may take. It takes milliseconds; iceoryx2 waits without
+/// end on a damaged node counter (an empty `…global_mgmt` file), deaf to signals.
+pub const CLEANUP_DEADLINE: Duration = Duration::from_secs(5);
+
 /// Removes what dead nodes of the run left behind (a process killed with SIGKILL).
-/// Returns how many dead nodes were cleaned up.
+/// Returns how many dead nodes were cleaned up. Bounded by [`CLEANUP_DEADLINE`]: past it the
+/// work is left to a thread that ends with the process, and the error says which file is
+/// suspect.
 pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, BusError> {
-    let mut cleaned = 0;
-    Node::<ipc::Service>::list(&config(run)?, |state| {
-        if let NodeState::Dead(view) = state
-            && view.try_remove_stale_resources().is_ok()
-        {
-            cleaned += 1;
-        }
-        CallbackProgression::Continue
+    let config = config(run)?;
+    let listed = run.clone();
+    let (done, result) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("cleanup".into())
+        .spawn(move || {
+            let mut cleaned = 0;
+            let listing = Node::<ipc::Service>::list(&config, |state| {
+                if let NodeState::Dead(view) = state
+                    && view.try_remove_stale_resources().is_ok()
+                {
+                    cleaned += 1;
+                }
+                CallbackProgression::Continue
+            });
+            let _ = done.send(listing.map(|_| cleaned).map_err(|e| BusError::ListNodes {
+                run: listed.to_string(),
+                error: iox(e),
+            }));
+        })
+        .map_err(|e| BusError::ListNodes {
+            run: run.to_string(),
+            error: e.to_string(),
+        })?;
+    result.recv_timeout(CLEANUP_DEADLINE).unwrap_or_else(|_| {
+        Err(BusError::Stuck {
+            run: run.to_string(),
+            seconds: CLEANUP_DEADLINE.as_secs(),
+            suspect: private::damaged_node_counter(&run.prefix()),
+        })
     })
-    .map_err(|e| BusError::ListNodes {
-        run: run.to_string(),
-        error: iox(e),
-    })?;
-    Ok(cleaned)
+}
+
+/// Where a run's files are: shared memory, and its user's root path (searched below it).
+fn run_file_places() -> Result<[(std::path::PathBuf, bool); 2], BusError> {
+    Ok([
+        (std::path::PathBuf::from(SHARED_MEMORY_DIR), false),
+        (private::transport_root()?, true),
+    ])
 }
 
 /// Deletes every file of the run in shared memory and under iceoryx2's root path. Only for a run
 /// with no live node left (the supervisor at the very end, or before a restart after SIGKILL).
+/// Files of the run's name that another user owns are left alone ([`foreign_run_files`] names
+/// them).
 pub fn remove_run_files(run: &RunName) -> std::io::Result<usize> {
     let prefix = run.prefix();
-    let root = config(run)
-        .map_err(std::io::Error::other)?
-        .global
-        .root_path()
-        .to_string();
-    let mut removed = remove_prefixed(std::path::Path::new("/dev/shm"), &prefix, false)?;
-    removed += remove_prefixed(std::path::Path::new(&root), &prefix, true)?;
+    let mut removed = 0;
+    for (dir, recursive) in run_file_places().map_err(std::io::Error::other)? {
+        removed += remove_prefixed(&dir, &prefix, recursive)?;
+    }
     Ok(removed)
 }
 
-/// Removes files named `prefix*` in `dir` (and below it when `recursive`), then the folders
-/// that this left empty. A missing folder is not an error.
+/// Files under the run's prefix that another user owns: someone else holds the run's name.
+pub fn foreign_run_files(run: &RunName) -> Result<Vec<private::ForeignFile>, BusError> {
+    let prefix = run.prefix();
+    Ok(run_file_places()?
+        .iter()
+        .flat_map(|(dir, recursive)| private::foreign_files(dir, &prefix, *recursive))
+        .collect())
+}
+
+/// Removes this user's files named `prefix*` in `dir` (and below it when `recursive`), then the
+/// folders that this left empty. A missing folder is not an error.
 fn remove_prefixed(dir: &std::path::Path, prefix: &str, recursive: bool) -> std::io::Result<usize> {
+    use std::os::unix::fs::MetadataExt;
     let entries = match std::fs::read_dir(dir) {
         Ok(entries) => entries,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
@@ -937,19 +1003,29 @@ fn remove_prefixed(dir: &std::path::Path, prefix: &str, recursive: bool) -> std:
     let mut removed = 0;
     for entry in entries.flatten() {
         let path = entry.path();
-        let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
-        if is_dir && recursive {
+        let Ok(meta) = path.symlink_metadata() else {
+            continue;
+        };
+        if meta.is_dir() && recursive {
             let inside = remove_prefixed(&path, prefix, true)?;
             removed += inside;
             if inside > 0 {
                 // Only folders this run emptied; a folder still in use is not empty and stays.
                 let _ = std::fs::remove_dir(&path);
             }
-        } else if !is_dir && entry.file_name().to_string_lossy().starts_with(prefix) {
+        } else if !meta.is_dir()
+            && meta.uid() == current_uid()
+            && entry.file_name().to_string_lossy().starts_with(prefix)
+        {
             match std::fs::remove_file(&path) {
                 Ok(()) => removed += 1,
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => return Err(e),
+                Err(e) => {
+                    return Err(std::io::Error::new(
+                        e.kind(),
+                        format!("{}: {e}", path.display()),
+                    ));
+                }
             }
         }
     }

@@ -178,7 +178,9 @@ impl TestRun {
     pub fn files(&self) -> Vec<PathBuf> {
         let prefix = format!("na_{}_", self.name);
         let mut found = Vec::new();
-        let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
+        // SAFETY: geteuid has no preconditions.
+        let root = format!("/tmp/neuroadaptive-iox2-{}", unsafe { libc::geteuid() });
+        let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from(root)];
         while let Some(dir) = stack.pop() {
             for entry in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
                 let path = entry.path();

@@ -32,6 +32,9 @@ pub fn claim_run(run: &RunName) -> Result<(), Failure> {
             describe_nodes(&running)
         )));
     }
+    if let Some(first) = bus::foreign_run_files(run)?.first() {
+        return Err(Failure::runtime(first.error()));
+    }
     let mut stale = bus::cleanup_dead_nodes(run)?;
     if bus::alive_nodes(run)?.is_empty() {
         stale += bus::remove_run_files(run)?;
@@ -62,6 +65,9 @@ pub fn release_run(run: &RunName) -> Result<(), Failure> {
     let still_attached = bus::alive_nodes(run)?;
     if still_attached.is_empty() {
         bus::remove_run_files(run)?;
+        for file in bus::foreign_run_files(run)? {
+            eprintln!("supervisor: left {} (not yours)", file.error());
+        }
     } else {
         eprintln!(
             "supervisor: {} still attached to run `{run}`; leaving its files to them",
