@@ -20,6 +20,7 @@ use crate::wire::schema::WireSample;
 mod attributes;
 pub use attributes::{RunDescription, ServiceInfo, parse_period, period_from_attribute};
 mod private;
+mod sigbus;
 pub use private::{ForeignFile, PrivacyError, SHARED_MEMORY_DIR, current_uid, transport_root_of};
 
 /// The run name `--run` defaults to.
@@ -271,6 +272,7 @@ pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
     // iceoryx2 warns on stderr when it cleans up after a dead node, which a supervised restart
     // does on purpose; errors still show. IOX2_LOG_LEVEL overrides this.
     set_log_level_from_env_or(LogLevel::Error);
+    sigbus::name_sigbus();
     let node_name: NodeName = name.try_into().map_err(|e| BusError::Name {
         kind: "node name",
         name: name.to_string(),

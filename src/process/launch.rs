@@ -46,6 +46,9 @@ fn signal_name(signal: i32) -> &'static str {
         libc::SIGSEGV => "SIGSEGV",
         libc::SIGABRT => "SIGABRT",
         libc::SIGHUP => "SIGHUP",
+        libc::SIGBUS => {
+            "SIGBUS: a page of shared memory or of a mapped file could not be had; /dev/shm is probably full"
+        }
         _ => "other",
     }
 }

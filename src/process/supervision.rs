@@ -10,6 +10,8 @@
 //! - [`report`]: the supervisor's fields in `summary.json` and its printed lines
 //! - [`run_files`]: the run's iceoryx2 files (stale ones cleared, its own released) and the
 //!   folder of a set that never started
+//! - [`space`]: room in shared memory and on the folder's disk, checked before a start or a
+//!   restart, and the room kept back for the summary
 //! - [`supervise`]: a supervised run from its set-up to its ending (the `supervisor` program)
 
 pub mod checkpoints;
@@ -17,6 +19,7 @@ pub mod decision;
 pub mod process_set;
 pub mod report;
 pub mod run_files;
+pub mod space;
 pub mod supervise;
 pub mod watch;
 

@@ -143,12 +143,20 @@ impl McapLog {
         self.writer.finish().map_err(|e| in_file(&self.path, e))?;
         let path = self.path.clone();
         let mut out = self.writer.into_inner();
-        out.flush().map_err(|e| in_file(&path, e))
+        out.flush()
+            .map_err(|e| in_file(&path, mcap::McapError::Io(e)))
     }
 }
 
-fn in_file(path: &Path, e: impl std::fmt::Display) -> io::Error {
-    io::Error::other(format!("{}: {e}", path.display()))
+/// An error of the MCAP writer on `path`; an I/O error keeps its kind and its own words (a full
+/// disk says "No space left on device", not the writer's "I/O error from writing").
+fn in_file(path: &Path, e: mcap::McapError) -> io::Error {
+    match e {
+        mcap::McapError::Io(inner) => {
+            io::Error::new(inner.kind(), format!("{}: {inner}", path.display()))
+        }
+        other => io::Error::other(format!("{}: {other}", path.display())),
+    }
 }
 
 /// Bits of [`crate::paper::flags`] the plant sets (the rest are the controller's).

@@ -182,23 +182,46 @@ impl RealtimeSummary {
     }
 }
 
+/// What only the supervisor knows of a run, for `summary.json`.
+pub struct SupervisorFacts<'a> {
+    pub restarts: &'a [Restart],
+    pub realtime: &'a RealtimeSummary,
+    pub steal_percent: Option<f64>,
+    /// Why the run was stopped, when a process failed.
+    pub failure: Option<&'a str>,
+}
+
+/// The summary a run gets when its logger wrote none (it died and could not be restarted, or its
+/// disk filled up): what the supervisor knows, so that every run folder says what happened.
+fn summary_without_logger() -> serde_json::Value {
+    serde_json::json!({
+        "completed": false,
+        "interrupted": false,
+        "run_state": "failed",
+        "written_by": "supervisor (the logger wrote no summary)",
+    })
+}
+
 /// Adds each process's peak RSS, its RSS at the first and last report, the restarts, what the
-/// real-time profile took effect as, the machine and the CPU time the hypervisor stole from it
-/// while the run went (`steal_percent`, real-time runs) to the logger's summary.json; returns
-/// the summary (None when the logger wrote none).
+/// real-time profile took effect as, the machine, the CPU time the hypervisor stole from it
+/// while the run went (`steal_percent`, real-time runs) and why the run was stopped (`failure`)
+/// to the logger's summary.json, or to one of its own when the logger wrote none; returns the
+/// summary (None when there is no run folder).
 pub fn add_supervisor_fields(
     out: &Path,
     set: &ProcessSet,
-    restarts: &[Restart],
-    realtime: &RealtimeSummary,
-    steal_percent: Option<f64>,
+    facts: &SupervisorFacts,
 ) -> Result<Option<serde_json::Value>, Failure> {
     let path = out.join(run_folder::SUMMARY_FILE);
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(None);
+    let mut summary = match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str::<serde_json::Value>(&text)
+            .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?,
+        Err(_) if !out.is_dir() => return Ok(None),
+        Err(_) => summary_without_logger(),
     };
-    let mut summary: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| Failure::runtime(format!("{}: {e}", path.display())))?;
+    if let Some(failure) = facts.failure {
+        summary["failure"] = failure.into();
+    }
     let rss: serde_json::Map<String, serde_json::Value> = set
         .slots
         .iter()
@@ -217,13 +240,13 @@ pub fn add_supervisor_fields(
         .collect();
     summary["rss_kib"] = samples.into();
     summary["restarts"] =
-        serde_json::to_value(restarts).map_err(|e| Failure::runtime(e.to_string()))?;
+        serde_json::to_value(facts.restarts).map_err(|e| Failure::runtime(e.to_string()))?;
     summary["realtime"] =
-        serde_json::to_value(realtime).map_err(|e| Failure::runtime(e.to_string()))?;
+        serde_json::to_value(facts.realtime).map_err(|e| Failure::runtime(e.to_string()))?;
     // The machine the run's timing figures hold for.
     summary["machine"] = serde_json::to_value(crate::process::machine::MachineFacts::read())
         .map_err(|e| Failure::runtime(e.to_string()))?;
-    if let Some(steal) = steal_percent {
+    if let Some(steal) = facts.steal_percent {
         summary["steal_percent"] = steal.into();
     }
     run_folder::write_summary(out, &summary)?;

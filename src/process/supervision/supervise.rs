@@ -7,8 +7,9 @@ use std::time::Instant;
 
 use super::checkpoints::CheckpointKeeper;
 use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario};
-use super::report::{RealtimeSummary, add_supervisor_fields, print_human_summary};
+use super::report::{RealtimeSummary, SupervisorFacts, add_supervisor_fields, print_human_summary};
 use super::run_files::{claim_run, discard_run_folder, release_run};
+use super::space::{self, SummaryReserve};
 use super::{Ending, Watch};
 use crate::config::{MAX_TICKS, Scenario, run_ticks};
 use crate::process::bus::{self, RunDescription, RunName, Subscriber};
@@ -107,8 +108,10 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         .out
         .clone()
         .unwrap_or_else(|| run_folder::default_run_dir(run.as_str()));
+    space::check_start(&out, scenario.ticks()).map_err(Failure::runtime)?;
     let created_out = !out.exists();
     run_folder::create(&out)?;
+    let reserve = SummaryReserve::hold(&out)?;
     let resolved = ResolvedScenario::write(&out, &scenario, scenario.seed)?;
 
     let node = bus::node(&run, "supervisor")?;
@@ -158,6 +161,7 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
             // was written of its folder: a run that never started has none.
             drop((statuses, services, node));
             release_run(&run)?;
+            reserve.release();
             discard_run_folder(&out, created_out);
             return Err(failure);
         }
@@ -197,7 +201,22 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         (false, Some(start), Some(end)) => end.steal_percent_since(&start),
         _ => None,
     };
-    let summary = add_supervisor_fields(&out, &set, &restarts, &realtime_summary, steal_percent)?;
+    reserve.release();
+    let failure = match &ending {
+        Ok(Ending::ChildFailed(message)) => Some(message.as_str()),
+        Err(failure) => Some(failure.message.as_str()),
+        _ => None,
+    };
+    let summary = add_supervisor_fields(
+        &out,
+        &set,
+        &SupervisorFacts {
+            restarts: &restarts,
+            realtime: &realtime_summary,
+            steal_percent,
+            failure,
+        },
+    )?;
     let elapsed = started.elapsed().as_secs_f64();
     match ending? {
         Ending::Completed => {

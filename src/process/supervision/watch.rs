@@ -10,6 +10,7 @@ use super::checkpoints::CheckpointKeeper;
 use super::decision::{self, Ending, LOGGER_GRACE, OnExit, RunProgress};
 use super::process_set::{ProcessSet, STOP_GRACE, start_child};
 use super::report::{Restart, progress_line};
+use super::space;
 use crate::config::{Role, SupervisionConfig};
 use crate::process::bus::{self, RunName, Subscriber};
 use crate::process::cli::Failure;
@@ -57,6 +58,7 @@ impl Watch<'_> {
         );
         // Free what the dead process held (its publisher slot above all) before the new one opens.
         bus::cleanup_dead_nodes(self.run).map_err(|e| e.to_string())?;
+        space::check_restart(role.as_str()).map_err(|e| format!("{failed}; not restarted: {e}"))?;
         let plan = match resume {
             true => slot.plan.resumed(),
             false => slot.plan.clone(),
