@@ -13,14 +13,15 @@ use neuroadaptive::process::runner::{
     Timing,
     logger::{self, LoggerOptions},
 };
-use neuroadaptive::run::run_folder;
+use neuroadaptive::run::run_folder::{self, OutFolder};
 
 /// Records a run of the process set into a run folder.
 #[derive(Parser, Debug)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
-    /// Run folder (default: runs/<timestamp>-<run>).
+    /// Run folder (default: runs/<timestamp>-<run>): a new or empty folder, or the folder
+    /// whose scenario.toml is CONFIG (the supervisor's run folder).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Planned run length in seconds, as given to the plant (default: the scenario's).
@@ -31,7 +32,7 @@ struct Args {
     lockstep: bool,
     /// Continue the run folder of a logger that died (the supervisor's restart): append to its
     /// trace, count the ticks it missed, write the samples to the next free run.N.mcap.
-    #[arg(long)]
+    #[arg(long, requires = "out")]
     resume: bool,
 }
 
@@ -40,9 +41,12 @@ fn run(args: Args) -> Result<(), Failure> {
     if let Some(duration) = args.duration {
         setup.scenario.timing.duration_s = duration;
     }
-    let out = args
-        .out
-        .unwrap_or_else(|| run_folder::default_run_dir(setup.run.as_str()));
+    // The supervisor made the run folder and wrote the scenario there; a logger restarted with
+    // --resume continues its folder. Otherwise the folder is this logger's to claim.
+    let out = match args.out {
+        Some(out) if args.resume || run_folder::holds_scenario(&out, &args.process.config) => out,
+        out => OutFolder::new(out, false, setup.run.as_str()).claim()?.dir,
+    };
     let options = LoggerOptions {
         timing: Timing::lockstep(args.lockstep),
         resume: args.resume,

@@ -14,6 +14,8 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 
+use crate::run::run_folder;
+pub use crate::run::run_folder::TOOL_CONFIG_FILE;
 use crate::wire::samples;
 use crate::wire::schema::WireSample;
 
@@ -211,11 +213,6 @@ pub fn config(run: &RunName) -> Result<Config, BusError> {
     Ok(config)
 }
 
-/// Where the transport's own tools (the `iox2` command line) look for their configuration,
-/// relative to the directory they run in: a run folder holds its run's, so that
-/// `cd RUNFOLDER && iox2 service list` shows that run.
-pub const TOOL_CONFIG_FILE: &str = "config/iceoryx2.toml";
-
 /// The run's iceoryx2 configuration as a config file, whole (prefix, root path and every other
 /// setting exactly as the processes use them).
 pub fn tool_config_text(run: &RunName) -> Result<String, BusError> {
@@ -231,16 +228,15 @@ pub fn tool_config_text(run: &RunName) -> Result<String, BusError> {
     ))
 }
 
-/// Writes [`TOOL_CONFIG_FILE`] into the run folder `dir`.
+/// Writes [`TOOL_CONFIG_FILE`] into the run folder `dir` (its folder is new: a run folder holds
+/// no other).
 pub fn write_tool_config(run: &RunName, dir: &std::path::Path) -> std::io::Result<()> {
     let path = dir.join(TOOL_CONFIG_FILE);
     let text = tool_config_text(run).map_err(std::io::Error::other)?;
-    let in_path =
-        |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
     if let Some(folder) = path.parent() {
-        std::fs::create_dir_all(folder).map_err(in_path)?;
+        run_folder::create_new_dir(folder)?;
     }
-    std::fs::write(&path, text).map_err(in_path)
+    run_folder::write_file(&path, run_folder::Open::New, &text)
 }
 
 /// A node of the run. Signal handling is left to the process (ctrlc): iceoryx2's own handler is

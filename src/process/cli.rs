@@ -77,6 +77,16 @@ impl From<std::io::Error> for Failure {
     }
 }
 
+/// A run folder that holds something is bad input.
+impl From<crate::run::run_folder::FolderError> for Failure {
+    fn from(e: crate::run::run_folder::FolderError) -> Self {
+        match e {
+            crate::run::run_folder::FolderError::Refused(message) => Failure::bad_input(message),
+            crate::run::run_folder::FolderError::Io(e) => Failure::runtime(e),
+        }
+    }
+}
+
 /// A scenario that cannot be used is bad input.
 impl From<ConfigError> for Failure {
     fn from(e: ConfigError) -> Self {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::config::Scenario;
 use crate::process::cli::{Failure, load_scenario};
 use crate::run::replay::{self, ReplayError};
-use crate::run::run_folder;
+use crate::run::run_folder::{self, OutFolder};
 use crate::run::sim;
 use crate::run::summary::Summary;
 use crate::run::sweep::folder::{self, SweepError};
@@ -60,15 +60,19 @@ pub struct SimArgs {
     #[arg(long, value_parser = Shard::parse, requires = "seeds")]
     pub shard: Option<Shard>,
     /// Continue the sweep in --out: run only what is missing.
-    #[arg(long, requires = "seeds")]
+    #[arg(long, requires_all = ["seeds", "out"])]
     pub resume: bool,
     /// Threads a sweep runs on (default: the CPUs this process may use, at most
     /// SLURM_CPUS_PER_TASK when Slurm set it).
     #[arg(long, requires = "seeds")]
     pub threads: Option<NonZeroUsize>,
-    /// Run folder (default: runs/<timestamp>-sim-<config>).
+    /// Run folder (default: runs/<timestamp>-sim-<config>); a new or empty folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// --out may hold an earlier run or sweep: its files are removed first (anything else
+    /// there is still refused).
+    #[arg(long, requires = "out", conflicts_with = "resume")]
+    pub replace: bool,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -127,7 +131,8 @@ fn config_stem(path: &Path) -> String {
         .map_or("run".into(), |s| s.to_string_lossy().into_owned())
 }
 
-fn single(scenario: &Scenario, seed: u64, out: PathBuf) -> Result<(), Failure> {
+fn single(scenario: &Scenario, seed: u64, out: &OutFolder) -> Result<(), Failure> {
+    let out = out.claim()?.dir;
     let outcome = sim::run(scenario, seed);
     run_folder::write_run(&out, scenario, &outcome)?;
     say!("{}", describe(&outcome.summary));
@@ -212,8 +217,9 @@ fn print_finished(plan: &Plan, report: &Report, out: &Path) {
     );
 }
 
-fn sweep(plan: &Plan, out: &Path, resume: bool, threads: &Threads) -> Result<(), Failure> {
+fn sweep(plan: &Plan, out: &OutFolder, resume: bool, threads: &Threads) -> Result<(), Failure> {
     let opened = folder::open(plan, out, resume).map_err(sweep_failure)?;
+    let out = opened.dir.clone();
     let left = plan.share() - opened.done;
     let plural = if threads.count == 1 { "" } else { "s" };
     eprintln!(
@@ -223,11 +229,10 @@ fn sweep(plan: &Plan, out: &Path, resume: bool, threads: &Threads) -> Result<(),
         threads.why
     );
     let progress = progress_bar(left);
-    folder::run_share(plan, out, opened, threads.count, || progress.inc(1))
-        .map_err(sweep_failure)?;
+    folder::run_share(plan, opened, threads.count, || progress.inc(1)).map_err(sweep_failure)?;
     progress.finish_and_clear();
-    let report = folder::finish(plan, out, threads.count).map_err(sweep_failure)?;
-    print_finished(plan, &report, out);
+    let report = folder::finish(plan, &out, threads.count).map_err(sweep_failure)?;
+    print_finished(plan, &report, &out);
     Ok(())
 }
 
@@ -246,10 +251,8 @@ fn study(args: &SimArgs, config: &Path, seeds: (u64, u64)) -> Result<(), Failure
     };
     let shard = args.shard.unwrap_or(Shard::WHOLE);
     let plan = Plan::new(scenario, config, axes, seeds, shard, keep).map_err(Failure::bad_input)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| run_folder::default_run_dir(&format!("sweep-{}", config_stem(config))));
+    let name = format!("sweep-{}", config_stem(config));
+    let out = OutFolder::new(args.out.clone(), args.replace, &name);
     sweep(&plan, &out, args.resume, &threads(args.threads)?)
 }
 
@@ -274,11 +277,12 @@ pub fn run(args: SimArgs) -> Result<(), Failure> {
     }
     let scenario = load_scenario(config)?;
     let seed = args.seed.unwrap_or(scenario.seed);
-    let out = args.out.clone().unwrap_or_else(|| {
-        let stem = config_stem(config);
-        run_folder::default_run_dir(&format!("sim-{stem}-seed{seed}"))
-    });
-    single(&scenario, seed, out)
+    let name = format!("sim-{}-seed{seed}", config_stem(config));
+    single(
+        &scenario,
+        seed,
+        &OutFolder::new(args.out.clone(), args.replace, &name),
+    )
 }
 
 /// `sim replay`: the run's controller computed again from its inputs.

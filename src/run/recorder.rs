@@ -47,8 +47,10 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates the run folder `out` (or, `resume`, continues the folder of a logger that died:
-    /// its rows so far feed the summary and the figure, its samples go to the next run.N.mcap).
+    /// Starts writing the run into the folder `out`, which is there already (new, empty, or the
+    /// supervisor's with the scenario only); or, `resume`, continues the folder of a logger that
+    /// died: its rows so far feed the summary and the figure, its samples go to the next
+    /// run.N.mcap.
     pub fn create(
         out: &Path,
         scenario: &Scenario,
@@ -56,18 +58,19 @@ impl Recorder {
         lockstep: bool,
         resume: bool,
     ) -> io::Result<Self> {
-        run_folder::create(out)?;
         let (trace, weights, earlier) = if resume {
             let resumed = run_folder::resume_run(out)?;
             let earlier = resumed.rows.into_iter().zip(resumed.tracked_weights);
             (resumed.trace, resumed.weights, earlier.collect())
         } else {
-            run_folder::write_scenario(out, scenario, seed)?;
-            (
+            // The new files first: a folder that holds an earlier run is refused before
+            // anything of it is written over.
+            let (trace, weights) = (
                 run_folder::trace_writer(out)?,
                 run_folder::weights_writer(out)?,
-                Vec::new(),
-            )
+            );
+            run_folder::write_scenario(out, scenario, seed)?;
+            (trace, weights, Vec::new())
         };
         let mut summary = SummaryBuilder::new(scenario, seed);
         let mut figure = FigureRows::new(FIGURE_ROWS);
@@ -308,6 +311,9 @@ mod tests {
         let (scenario, seed) = (short_scenario(), 4);
         let folder = tempfile::tempdir().unwrap();
         let (logged, simulated) = (folder.path().join("logged"), folder.path().join("sim"));
+        for dir in [&logged, &simulated] {
+            std::fs::create_dir(dir).unwrap();
+        }
         let mut recorder = Recorder::create(&logged, &scenario, seed, true, false).unwrap();
         record(&mut recorder, &ticks_of(&scenario, seed), 7, &[]).unwrap();
         assert!(recorder.all_rows_written());
@@ -331,9 +337,9 @@ mod tests {
     fn a_tick_the_controller_never_answered_keeps_its_row_flagged_silent() {
         let (scenario, seed) = (short_scenario(), 4);
         let folder = tempfile::tempdir().unwrap();
-        let out = folder.path().join("run");
+        let out = folder.path();
         let ticks = ticks_of(&scenario, seed);
-        let mut recorder = Recorder::create(&out, &scenario, seed, true, false).unwrap();
+        let mut recorder = Recorder::create(out, &scenario, seed, true, false).unwrap();
         record(&mut recorder, &ticks, 10, &[40, 41]).unwrap();
         recorder.finish(false).unwrap();
         let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();

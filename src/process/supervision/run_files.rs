@@ -74,18 +74,8 @@ pub fn release_run(run: &RunName) -> Result<(), Failure> {
 /// What a set that could not start wrote of its run folder, removed: the whole folder when this
 /// supervisor created it, else the run's files in it (the folder and anything else stay).
 pub fn discard_run_folder(out: &Path, created: bool) {
-    if created {
-        let _ = std::fs::remove_dir_all(out);
-        return;
-    }
-    for file in [
-        run_folder::SCENARIO_FILE,
-        run_folder::TRACE_FILE,
-        run_folder::WEIGHTS_FILE,
-        run_folder::SUMMARY_FILE,
-        run_folder::FIGURE_FILE,
-        run_folder::MCAP_FILE,
-    ] {
-        let _ = std::fs::remove_file(out.join(file));
-    }
+    let _ = match created {
+        true => std::fs::remove_dir_all(out),
+        false => run_folder::remove_run_files(out),
+    };
 }

@@ -15,7 +15,7 @@ use crate::process::bus::{self, RunDescription, RunName, Subscriber};
 use crate::process::cli::{Failure, ProgramExit, load_scenario, stop_flag};
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::realtime::DmaLatencyHold;
-use crate::run::run_folder;
+use crate::run::run_folder::OutFolder;
 use crate::say;
 
 /// The supervisor's flags.
@@ -30,9 +30,13 @@ pub struct SupervisorArgs {
     /// Seed of every random draw (default: the scenario's `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run folder (default: runs/<timestamp>-<run>).
+    /// Run folder (default: runs/<timestamp>-<run>); a new or empty folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// --out may hold an earlier run: its files are removed first (anything else there is
+    /// still refused).
+    #[arg(long, requires = "out")]
+    pub replace: bool,
     /// The plant waits for command k instead of the clock.
     #[arg(long)]
     pub lockstep: bool,
@@ -103,12 +107,8 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
     crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
     claim_run(&run)?;
     let stop = stop_flag()?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| run_folder::default_run_dir(run.as_str()));
-    let created_out = !out.exists();
-    run_folder::create(&out)?;
+    let claimed = OutFolder::new(args.out.clone(), args.replace, run.as_str()).claim()?;
+    let (out, created_out) = (claimed.dir, claimed.created);
     let resolved = ResolvedScenario::write(&out, &scenario, scenario.seed)?;
 
     let node = bus::node(&run, "supervisor")?;

@@ -2,7 +2,6 @@
 //! panel (curves on axes, or a note where a panel has nothing to show).
 
 use std::error::Error;
-use std::fs::File;
 use std::io::{self, BufWriter};
 use std::ops::Range;
 use std::path::Path;
@@ -17,6 +16,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
 use super::band::Band;
+use crate::run::run_folder::{self, Open};
 
 /// Rows drawn at a time (the figure is drawn once per band: a small buffer, not the whole picture).
 const BAND_ROWS: u32 = 320;
@@ -78,8 +78,7 @@ pub fn write_png(
     register_fonts()?;
     let drawing_failed = |e: Box<dyn Error>| io::Error::other(format!("drawing failed: {e}"));
     let in_path = |e: png::EncodingError| io::Error::other(format!("{}: {e}", path.display()));
-    let file = File::create(path)
-        .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+    let file = run_folder::open_file(path, Open::Replace)?;
     let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);

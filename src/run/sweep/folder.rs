@@ -3,15 +3,17 @@
 //! loses at most the runs in flight: each row is one write of a whole line, each kept folder is
 //! written under a temporary name and renamed when complete.
 
-use std::fs::{File, OpenOptions};
+use std::fs::File;
 use std::io::{self, BufRead, BufReader, Seek, SeekFrom, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::parallel::for_each_ordered;
 use super::plan::{Keep, Plan, RunId};
 use super::report::Report;
 use crate::run::figure::{self, GridSeries, GridSpread, GridStat, SeedSpread};
-use crate::run::run_folder::{self, STUDY_FILE, SWEEP_FIGURE_FILE, SWEEP_FILE, SWEEP_HEADER};
+use crate::run::run_folder::{
+    self, FolderError, Open, OutFolder, STUDY_FILE, SWEEP_FIGURE_FILE, SWEEP_FILE, SWEEP_HEADER,
+};
 use crate::run::sim;
 use crate::run::summary::Summary;
 
@@ -25,6 +27,15 @@ pub enum SweepError {
 impl From<io::Error> for SweepError {
     fn from(e: io::Error) -> Self {
         SweepError::Io(e)
+    }
+}
+
+impl From<FolderError> for SweepError {
+    fn from(e: FolderError) -> Self {
+        match e {
+            FolderError::Refused(message) => SweepError::Refused(message),
+            FolderError::Io(e) => SweepError::Io(e),
+        }
     }
 }
 
@@ -188,11 +199,7 @@ pub(super) fn first_difference(existing: &str, study: &str) -> String {
 
 /// Reopens `sweep.csv` after its last complete row; returns it and the rows already there.
 fn resume_csv(path: &Path, header: &str) -> Result<(File, u64), SweepError> {
-    let mut file = OpenOptions::new()
-        .read(true)
-        .write(true)
-        .open(path)
-        .map_err(|e| with_path(path, e))?;
+    let mut file = run_folder::open_file(path, Open::Continue)?;
     let mut reader = BufReader::new(&file);
     let mut line = Vec::new();
     let (mut end, mut rows) = (0u64, 0u64);
@@ -224,19 +231,25 @@ fn resume_csv(path: &Path, header: &str) -> Result<(File, u64), SweepError> {
 
 /// A sweep folder ready to take rows: `sweep.csv` open after the rows already written.
 pub struct Opened {
+    pub dir: PathBuf,
     pub csv: File,
     pub done: u64,
 }
 
-/// Creates the sweep folder (or with `resume` reopens it) after checking that the output fits
-/// on the disk and, when resuming, that the folder holds this very study.
-pub fn open(plan: &Plan, dir: &Path, resume: bool) -> Result<Opened, SweepError> {
+/// Creates the sweep folder (see [`OutFolder::claim`]), or with `resume` reopens the sweep
+/// folder `--out` holds, after checking that the output fits on the disk and, when resuming,
+/// that the folder holds this very study.
+pub fn open(plan: &Plan, out: &OutFolder, resume: bool) -> Result<Opened, SweepError> {
+    let dir = out.path();
     let (study_path, csv_path) = (dir.join(STUDY_FILE), dir.join(SWEEP_FILE));
     let study = study_text(plan)?;
-    if study_path.exists() {
+    let holds_a_sweep = matches!(out, OutFolder::Given { replace: false, .. })
+        && std::fs::symlink_metadata(&study_path).is_ok();
+    if holds_a_sweep {
         if !resume {
             return Err(SweepError::Refused(format!(
-                "{} already holds a sweep ({STUDY_FILE}): --resume continues it; or choose another --out",
+                "--out {} already holds a sweep ({STUDY_FILE}): --resume continues it, --replace \
+                 removes it first; or choose another --out",
                 dir.display()
             )));
         }
@@ -257,14 +270,20 @@ pub fn open(plan: &Plan, dir: &Path, resume: bool) -> Result<Opened, SweepError>
             )));
         }
         check_space(plan, dir, plan.share() - done)?;
-        return Ok(Opened { csv, done });
+        return Ok(Opened {
+            dir: dir.to_path_buf(),
+            csv,
+            done,
+        });
     }
     check_space(plan, dir, plan.share())?;
-    run_folder::create(dir)?;
-    std::fs::write(&study_path, study).map_err(|e| with_path(&study_path, e))?;
-    let mut csv = File::create(&csv_path).map_err(|e| with_path(&csv_path, e))?;
-    csv.write_all(format!("{}\n", header(plan)).as_bytes())?;
-    Ok(Opened { csv, done: 0 })
+    let dir = out.claim()?.dir;
+    run_folder::write_file(&dir.join(STUDY_FILE), Open::New, &study)?;
+    let csv_path = dir.join(SWEEP_FILE);
+    let mut csv = run_folder::open_file(&csv_path, Open::New)?;
+    csv.write_all(format!("{}\n", header(plan)).as_bytes())
+        .map_err(|e| with_path(&csv_path, e))?;
+    Ok(Opened { dir, csv, done: 0 })
 }
 
 /// Runs a run and writes its folder in the sweep folder (under a temporary name, renamed
@@ -273,12 +292,13 @@ fn write_kept(plan: &Plan, dir: &Path, run: RunId) -> io::Result<Summary> {
     let scenario = &plan.points[run.point].scenario;
     let outcome = sim::run(scenario, run.seed);
     let name = plan.folder_name(run);
-    let (partial, done) = (dir.join(format!(".{name}.partial")), dir.join(&name));
+    let (partial, done) = (dir.join(run_folder::partial_name(&name)), dir.join(&name));
     for stale in [&partial, &done] {
-        if stale.exists() {
+        if std::fs::symlink_metadata(stale).is_ok() {
             std::fs::remove_dir_all(stale).map_err(|e| with_path(stale, e))?;
         }
     }
+    run_folder::create_new_dir(&partial)?;
     run_folder::write_run(&partial, scenario, &outcome)?;
     std::fs::rename(&partial, &done).map_err(|e| with_path(&done, e))?;
     Ok(outcome.summary)
@@ -289,12 +309,12 @@ fn write_kept(plan: &Plan, dir: &Path, run: RunId) -> io::Result<Summary> {
 /// is called after each row.
 pub fn run_share(
     plan: &Plan,
-    dir: &Path,
     opened: Opened,
     threads: usize,
     progress: impl Fn(),
 ) -> Result<(), SweepError> {
-    let Opened { mut csv, done } = opened;
+    let Opened { dir, mut csv, done } = opened;
+    let dir = dir.as_path();
     let work = |j: u64| -> io::Result<String> {
         let run = plan.shard_run(j);
         let summary = if plan.kept_first(run) {
@@ -348,7 +368,7 @@ pub fn finish(plan: &Plan, dir: &Path, threads: usize) -> Result<Report, SweepEr
     for_each_ordered(0..missing.len() as u64, threads, write, |_, done| done)?;
     // Under a temporary name, renamed when complete: a folder with `sweep.png` is finished.
     let (partial, figure) = (
-        dir.join(format!(".{SWEEP_FIGURE_FILE}.partial")),
+        dir.join(run_folder::partial_name(SWEEP_FIGURE_FILE)),
         dir.join(SWEEP_FIGURE_FILE),
     );
     write_figure(plan, &report, &partial)?;

@@ -13,7 +13,7 @@ use super::folder::{
 };
 use super::plan::{Plan, Shard, StudyFile, read_study};
 use super::report::Report;
-use crate::run::run_folder::{self, STUDY_FILE, SWEEP_FILE};
+use crate::run::run_folder::{self, Open, STUDY_FILE, SWEEP_FILE};
 
 /// A merged sweep folder, in place: the whole study and its report.
 pub struct Merged {
@@ -180,10 +180,10 @@ fn write_rows(
         readers.push((shard_of(study)?.index, path, lines));
     }
     readers.sort_by_key(|r| r.0);
-    run_folder::create(dir)?;
-    std::fs::write(dir.join(STUDY_FILE), study)?;
+    run_folder::create_new_dir(dir)?;
+    run_folder::write_file(&dir.join(STUDY_FILE), Open::New, study)?;
     let csv_path = dir.join(SWEEP_FILE);
-    let mut csv = BufWriter::new(File::create(&csv_path).map_err(|e| with_path(&csv_path, e))?);
+    let mut csv = BufWriter::new(run_folder::open_file(&csv_path, Open::New)?);
     writeln!(csv, "{header}")?;
     let count = shards.len() as u64;
     for i in 0..plan.total() {
