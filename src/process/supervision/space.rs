@@ -7,6 +7,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 
 use crate::process::bus::SHARED_MEMORY_DIR;
+use crate::run::run_folder;
 use crate::run::sweep::folder::{free_bytes, human_bytes};
 
 /// Shared memory a whole run takes, with room to spare: its eight publisher segments and their
@@ -20,8 +21,6 @@ const FOLDER_BYTES_PER_TICK: u64 = 1024;
 const FOLDER_BYTES_FIXED: u64 = 1 << 20;
 /// What the run folder keeps back for the end: a summary is a few kB.
 const RESERVE_BYTES: usize = 256 << 10;
-/// The file that keeps it, hidden and removed before the summary is written.
-const RESERVE_FILE: &str = ".summary-reserve";
 
 /// Refuses when `dir` has less than `needed` bytes free: `why` says what for.
 fn require(dir: &Path, needed: u64, why: &str, advice: &str) -> Result<(), String> {
@@ -71,9 +70,9 @@ pub struct SummaryReserve {
 impl SummaryReserve {
     /// Writes the reserve into `out` (created already).
     pub fn hold(out: &Path) -> io::Result<SummaryReserve> {
-        let path = out.join(RESERVE_FILE);
-        std::fs::write(&path, vec![0u8; RESERVE_BYTES])
-            .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+        let path = out.join(run_folder::SUMMARY_RESERVE_FILE);
+        let zeros = "\0".repeat(RESERVE_BYTES);
+        run_folder::write_file(&path, run_folder::Open::New, &zeros)?;
         Ok(SummaryReserve { path })
     }
 

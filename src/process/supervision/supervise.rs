@@ -16,7 +16,7 @@ use crate::process::bus::{self, RunDescription, RunName, Subscriber};
 use crate::process::cli::{Failure, ProgramExit, load_scenario, stop_flag};
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::realtime::DmaLatencyHold;
-use crate::run::run_folder;
+use crate::run::run_folder::OutFolder;
 use crate::say;
 
 /// The supervisor's flags.
@@ -31,9 +31,13 @@ pub struct SupervisorArgs {
     /// Seed of every random draw (default: the scenario's `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run folder (default: runs/<timestamp>-<run>).
+    /// Run folder (default: runs/<timestamp>-<run>); a new or empty folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// --out may hold an earlier run: its files are removed first (anything else there is
+    /// still refused).
+    #[arg(long, requires = "out")]
+    pub replace: bool,
     /// The plant waits for command k instead of the clock.
     #[arg(long)]
     pub lockstep: bool,
@@ -104,13 +108,10 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
     crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
     claim_run(&run)?;
     let stop = stop_flag()?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| run_folder::default_run_dir(run.as_str()));
-    space::check_start(&out, scenario.ticks()).map_err(Failure::runtime)?;
-    let created_out = !out.exists();
-    run_folder::create(&out)?;
+    space::check_start(args.out.as_deref().unwrap_or(Path::new("runs")), scenario.ticks())
+        .map_err(Failure::runtime)?;
+    let claimed = OutFolder::new(args.out.clone(), args.replace, run.as_str()).claim()?;
+    let (out, created_out) = (claimed.dir, claimed.created);
     let reserve = SummaryReserve::hold(&out)?;
     let resolved = ResolvedScenario::write(&out, &scenario, scenario.seed)?;
 
