@@ -1,8 +1,9 @@
 //! Zenoh configuration for either side of a remote link. Without a file, each side gets a
 //! configuration that talks only to the given endpoint: multicast and gossip scouting off, the
-//! monitor listening nowhere. With `--zenoh-config FILE` the file is Zenoh's own configuration,
-//! passed through unchanged (TLS, access control, ...), and the endpoint of the command line is
-//! the only key set over it.
+//! monitor listening nowhere, the bridge's pending and open links bounded. With `--zenoh-config
+//! FILE` the file is Zenoh's own configuration, passed through (TLS, buffers, ...), and the
+//! endpoint of the command line is set over it. Either way the bridge gets its access control
+//! ([`BRIDGE_ACCESS_CONTROL`]: egress only), which a file may not set.
 
 use std::path::Path;
 
@@ -23,6 +24,42 @@ pub enum Side {
 const RETRY_FIRST_MS: u32 = 250;
 const RETRY_MAX_MS: u32 = 1000;
 
+/// The bridge's Zenoh access control: egress only. A remote peer may declare subscribers and
+/// liveliness subscribers and ask which tokens there are (what a monitor does); everything else
+/// it sends is dropped on arrival: puts and deletes (so nothing it puts reaches another
+/// monitor), liveliness tokens (so it cannot pass for a bridge), queryables, queries and
+/// replies. Out go only the bridge's own puts and tokens, on the project's keys.
+pub const BRIDGE_ACCESS_CONTROL: &str = r#"{
+  enabled: true,
+  default_permission: "deny",
+  rules: [
+    {
+      id: "monitors_read",
+      messages: ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+      flows: ["ingress"],
+      permission: "allow",
+      key_exprs: ["**"],
+    },
+    {
+      id: "bridge_publishes",
+      messages: ["put", "liveliness_token"],
+      flows: ["egress"],
+      permission: "allow",
+      key_exprs: ["neuroadaptive/**"],
+    },
+  ],
+  subjects: [{ id: "every_peer" }],
+  policies: [{ rules: ["monitors_read", "bridge_publishes"], subjects: ["every_peer"] }],
+}"#;
+
+/// The bridge's bounds on links (Zenoh's defaults: 100 pending for 10 s each, 1000 sessions).
+/// A link that has not finished its handshake within ACCEPT_TIMEOUT_MS is closed; while
+/// ACCEPT_PENDING links are pending, new ones are closed at once; at most MAX_SESSIONS peers
+/// are linked at a time, each by one link.
+const ACCEPT_TIMEOUT_MS: u32 = 3000;
+const ACCEPT_PENDING: u32 = 256;
+const MAX_SESSIONS: u32 = 16;
+
 /// The settings of a side when no file is given, as Zenoh configuration keys and JSON5 values.
 fn defaults(side: Side) -> Vec<(&'static str, String)> {
     let mut keys = vec![
@@ -30,6 +67,20 @@ fn defaults(side: Side) -> Vec<(&'static str, String)> {
         ("scouting/multicast/enabled", "false".into()),
         ("scouting/gossip/enabled", "false".into()),
     ];
+    if side == Side::Bridge {
+        keys.extend([
+            (
+                "transport/unicast/accept_timeout",
+                ACCEPT_TIMEOUT_MS.to_string(),
+            ),
+            (
+                "transport/unicast/accept_pending",
+                ACCEPT_PENDING.to_string(),
+            ),
+            ("transport/unicast/max_sessions", MAX_SESSIONS.to_string()),
+            ("transport/unicast/max_links", "1".into()),
+        ]);
+    }
     if side == Side::Monitor {
         keys.extend([
             ("listen/endpoints", "[]".to_string()),
@@ -94,8 +145,23 @@ pub fn config(
 ) -> Result<Config, String> {
     check_endpoint(flag, endpoint)?;
     let mut config = match file {
-        Some(path) => Config::from_file(path)
-            .map_err(|e| format!("--zenoh-config {}: {e}", path.display()))?,
+        Some(path) => {
+            let config = Config::from_file(path)
+                .map_err(|e| format!("--zenoh-config {}: {e}", path.display()))?;
+            if side == Side::Bridge
+                && config
+                    .get_json("access_control/enabled")
+                    .is_ok_and(|enabled| enabled == "true")
+            {
+                return Err(format!(
+                    "--zenoh-config {}: access_control/enabled is true, but the bridge sets its \
+                     own access control (egress only, docs/remote.md); remove access_control \
+                     from the file",
+                    path.display()
+                ));
+            }
+            config
+        }
         None => {
             let mut config = Config::default();
             for (key, value) in defaults(side) {
@@ -106,6 +172,11 @@ pub fn config(
             config
         }
     };
+    if side == Side::Bridge {
+        config
+            .insert_json5("access_control", BRIDGE_ACCESS_CONTROL)
+            .map_err(|e| format!("the bridge's access control: {e}"))?;
+    }
     let key = match side {
         Side::Bridge => "listen/endpoints",
         Side::Monitor => "connect/endpoints",
@@ -143,7 +214,7 @@ mod tests {
     }
 
     #[test]
-    fn without_a_file_only_the_endpoint_is_used() {
+    fn without_a_file_each_side_talks_to_the_endpoint_alone() {
         let bridge = config(Side::Bridge, "--remote", "tcp/127.0.0.1:7447", None).unwrap();
         assert_eq!(
             value(&bridge, "listen/endpoints"),
@@ -157,6 +228,50 @@ mod tests {
         );
         assert_eq!(value(&monitor, "listen/endpoints"), "[]");
         assert_eq!(value(&monitor, "scouting/gossip/enabled"), "false");
+    }
+
+    #[test]
+    fn the_bridge_gets_its_access_control_and_bounded_links_and_zenoh_takes_them() {
+        let bridge = config(Side::Bridge, "--remote", "tcp/127.0.0.1:0", None).unwrap();
+        assert_eq!(value(&bridge, "access_control/enabled"), "true");
+        assert_eq!(
+            value(&bridge, "access_control/default_permission"),
+            r#""deny""#
+        );
+        assert_eq!(value(&bridge, "transport/unicast/accept_timeout"), "3000");
+        assert_eq!(value(&bridge, "transport/unicast/accept_pending"), "256");
+        assert_eq!(value(&bridge, "transport/unicast/max_sessions"), "16");
+        let monitor = config(Side::Monitor, "--remote", "tcp/127.0.0.1:9", None).unwrap();
+        assert_eq!(value(&monitor, "access_control/enabled"), "false");
+        // Zenoh checks the rules when the session opens.
+        let session = zenoh::open(bridge).wait().unwrap();
+        session.close().wait().unwrap();
+    }
+
+    #[test]
+    fn a_bridge_file_gets_the_access_control_and_may_not_bring_its_own() {
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain.json5");
+        std::fs::write(&plain, r#"{ mode: "peer" }"#).unwrap();
+        let bridge = config(Side::Bridge, "--remote", "tcp/127.0.0.1:9", Some(&plain)).unwrap();
+        assert_eq!(value(&bridge, "access_control/enabled"), "true");
+        // The file's own transport settings are its own.
+        assert_eq!(value(&bridge, "transport/unicast/accept_pending"), "100");
+        let own = dir.path().join("own-acl.json5");
+        std::fs::write(
+            &own,
+            r#"{ access_control: { enabled: true, default_permission: "allow" } }"#,
+        )
+        .unwrap();
+        let error = config(Side::Bridge, "--remote", "tcp/127.0.0.1:9", Some(&own)).unwrap_err();
+        assert!(error.starts_with("--zenoh-config "), "{error}");
+        assert!(
+            error.contains("own-acl.json5: access_control/enabled is true"),
+            "{error}"
+        );
+        // A monitor's file is its own business.
+        let monitor = config(Side::Monitor, "--remote", "tcp/127.0.0.1:9", Some(&own)).unwrap();
+        assert_eq!(value(&monitor, "access_control/enabled"), "true");
     }
 
     #[test]
