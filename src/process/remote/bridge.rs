@@ -7,8 +7,11 @@
 //! the middle of the tick (away from the loop's critical instant: pose out, command back), takes
 //! what is new and queues it for a sending thread; a slow network costs samples (oldest first),
 //! never the loop. On the Zenoh side it declares only publishers and liveliness tokens: no
-//! subscriber, no queryable, so nothing a remote peer puts can reach the run. It ends once it has
-//! forwarded the run's final state, or on SIGTERM. See docs/remote.md.
+//! subscriber, no queryable, so nothing a remote peer puts can reach the run; and its access
+//! control (session.rs) drops every put and token a remote peer sends, so none reaches another
+//! monitor either. Its samples carry its session's id, which its token
+//! `neuroadaptive/<run>/bridge/<id>` names: what monitors check. It ends once it has forwarded
+//! the run's final state, or on SIGTERM. See docs/remote.md.
 
 use std::fmt::Debug;
 use std::path::Path;
@@ -19,7 +22,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use zenoh::Wait;
 
 use super::forwarder::Forwarder;
-use super::keys::{RemoteTopic, bridge_token, period_token};
+use super::keys::{RemoteTopic, bridge_id_token, bridge_token, period_token};
 use super::session::{self, Side};
 use crate::process::bus::{self, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup, stop_flag};
@@ -77,17 +80,19 @@ pub fn serve(
     };
     let session = session::open(Side::Bridge, "--listen", listen, zenoh_config)?;
     let forwarder = Forwarder::start(&session, &setup.run).map_err(Failure::runtime)?;
-    let token = session
-        .liveliness()
-        .declare_token(bridge_token(&setup.run))
-        .wait()
-        .map_err(|e| Failure::runtime(format!("declaring the bridge's liveliness token: {e}")))?;
-    // The run's period, for the simulated time a remote monitor shows.
-    let period = session
-        .liveliness()
-        .declare_token(period_token(&setup.run, setup.scenario.timing.period_s))
-        .wait()
-        .map_err(|e| Failure::runtime(format!("declaring the period's liveliness token: {e}")))?;
+    let tokens = [
+        bridge_token(&setup.run),
+        // Who the bridge is: the id its samples carry.
+        bridge_id_token(&setup.run, &session.zid()),
+        // The run's period, for the simulated time a remote monitor shows.
+        period_token(&setup.run, setup.scenario.timing.period_s),
+    ]
+    .into_iter()
+    .map(|key| {
+        let declared = session.liveliness().declare_token(&key).wait();
+        declared.map_err(|e| Failure::runtime(format!("declaring the liveliness token {key}: {e}")))
+    })
+    .collect::<Result<Vec<_>, _>>()?;
     setup.announce_ready("bridge");
 
     let period_ns = (setup.scenario.timing.period_s * 1e9) as u64;
@@ -111,7 +116,7 @@ pub fn serve(
     }
     let totals = forwarder.finish(LINGER);
     std::thread::sleep(LINGER);
-    drop((token, period));
+    drop(tokens);
     let _ = session.close().wait();
     say!("bridge: {}", totals.line());
     Ok(())

@@ -1,6 +1,7 @@
 //! The bridge's network half: samples taken from iceoryx2 are offered to a [`DropOldest`] queue
-//! (never waiting), and a thread of its own puts them on Zenoh. A slow or lost network stalls
-//! that thread alone; the queue then drops the oldest samples.
+//! (never waiting), and a thread of its own puts them on Zenoh, each with the session's id as its
+//! attachment (the monitors' check of who put it). A slow or lost network stalls that thread
+//! alone; the queue then drops the oldest samples.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -9,11 +10,12 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
+use zenoh::bytes::ZBytes;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 
 use super::drop_oldest::DropOldest;
-use super::keys::RemoteTopic;
+use super::keys::{RemoteTopic, bridge_attachment};
 use crate::process::bus::RunName;
 
 /// Samples the queue holds (about three seconds of a 100 Hz run's four topics).
@@ -63,7 +65,8 @@ pub struct Forwarder {
 }
 
 impl Forwarder {
-    /// Declares a publisher per topic of `run` on `session` and starts the sending thread.
+    /// Declares a publisher per topic of `run` on `session` and starts the sending thread,
+    /// which puts every sample with the session's id attached.
     pub fn start(session: &zenoh::Session, run: &RunName) -> Result<Self, String> {
         let mut publishers = HashMap::new();
         for topic in RemoteTopic::ALL {
@@ -78,13 +81,14 @@ impl Forwarder {
                 .map_err(|e| format!("declaring the Zenoh publisher {key}: {e}"))?;
             publishers.insert(topic, publisher);
         }
+        let attachment = bridge_attachment(&session.zid());
         let queue = Arc::new(DropOldest::new(QUEUE_CAPACITY));
         let sent = Arc::new(Sent::default());
         let sender = {
             let (queue, sent) = (queue.clone(), sent.clone());
             std::thread::Builder::new()
                 .name("zenoh-sender".into())
-                .spawn(move || send_until_closed(&queue, &publishers, &sent))
+                .spawn(move || send_until_closed(&queue, &publishers, &attachment, &sent))
                 .map_err(|e| format!("starting the sending thread: {e}"))?
         };
         Ok(Forwarder {
@@ -124,15 +128,19 @@ impl Forwarder {
     }
 }
 
-/// Puts the queued samples one by one, oldest first: while a put waits for a slow link, the rest
-/// stay in the queue, where the oldest give way to new ones.
+/// Puts the queued samples one by one, oldest first, each with `attachment`: while a put waits
+/// for a slow link, the rest stay in the queue, where the oldest give way to new ones.
 fn send_until_closed(
     queue: &DropOldest<Outgoing>,
     publishers: &HashMap<RemoteTopic, Publisher<'static>>,
+    attachment: &ZBytes,
     sent: &Sent,
 ) {
     while let Some(item) = queue.next() {
-        match publishers[&item.topic].put(item.bytes.as_slice()).wait() {
+        let put = publishers[&item.topic]
+            .put(item.bytes.as_slice())
+            .attachment(attachment.clone());
+        match put.wait() {
             Ok(()) => {
                 sent.samples.fetch_add(1, Ordering::Relaxed);
                 sent.bytes

@@ -1,7 +1,8 @@
 //! The Zenoh side of a run: which key carries which topic, in which encoding, and the token that
 //! says the run's bridge is reachable (docs/protocol.md, "Reading a run over Zenoh").
 
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
+use zenoh::session::ZenohId;
 
 use crate::process::bus::RunName;
 use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
@@ -77,6 +78,33 @@ pub fn bridge_token(run: &RunName) -> String {
     format!("{ROOT}/{run}/bridge")
 }
 
+/// The token that names the Zenoh session of the run's bridge:
+/// `neuroadaptive/<run>/bridge/<zenoh id>`. Every sample the bridge puts carries the same id,
+/// as text, in its attachment ([`bridge_attachment`]).
+pub fn bridge_id_token(run: &RunName, id: &ZenohId) -> String {
+    format!("{ROOT}/{run}/bridge/{id}")
+}
+
+/// The bridge-id tokens of `run` (a key expression).
+pub fn bridge_id_tokens(run: &RunName) -> String {
+    format!("{ROOT}/{run}/bridge/*")
+}
+
+/// The id a bridge-id token names.
+pub fn bridge_id_of_token(key: &str) -> Option<ZenohId> {
+    key.rsplit_once("/bridge/")?.1.parse().ok()
+}
+
+/// The attachment of every sample a bridge of session `id` puts: the id as text.
+pub fn bridge_attachment(id: &ZenohId) -> ZBytes {
+    ZBytes::from(id.to_string())
+}
+
+/// The bridge id an attachment names, if it names one.
+pub fn bridge_id_of_attachment(attachment: &ZBytes) -> Option<ZenohId> {
+    attachment.try_to_string().ok()?.parse().ok()
+}
+
 /// The token that carries the run's tick period: `neuroadaptive/<run>/period/<seconds>`.
 pub fn period_token(run: &RunName, period_s: f64) -> String {
     format!("{ROOT}/{run}/period/{period_s}")
@@ -119,6 +147,33 @@ mod tests {
         assert_eq!(period_tokens(&run), "neuroadaptive/lab/period/*");
         assert_eq!(run_of_bridge_token("neuroadaptive/lab/bridge"), Some("lab"));
         assert_eq!(run_of_bridge_token("neuroadaptive/lab/period/0.01"), None);
+    }
+
+    #[test]
+    fn the_bridge_id_reads_back_from_its_token_and_its_attachment() {
+        let run = RunName::new("lab").unwrap();
+        let id: ZenohId = "38a4829bce9166ee".parse().unwrap();
+        let token = bridge_id_token(&run, &id);
+        assert_eq!(token, "neuroadaptive/lab/bridge/38a4829bce9166ee");
+        assert_eq!(bridge_id_of_token(&token), Some(id));
+        assert_eq!(bridge_id_tokens(&run), "neuroadaptive/lab/bridge/*");
+        assert_eq!(
+            run_of_bridge_token(&token),
+            None,
+            "not the run's bridge token"
+        );
+        assert_eq!(bridge_id_of_attachment(&bridge_attachment(&id)), Some(id));
+        for other in ["", "not an id", "38a4829bce9166ee0000000000000000ff"] {
+            assert_eq!(
+                bridge_id_of_attachment(&ZBytes::from(other)),
+                None,
+                "{other}"
+            );
+        }
+        assert_eq!(
+            bridge_id_of_attachment(&ZBytes::from(vec![0xff, 0xfe])),
+            None
+        );
     }
 
     #[test]

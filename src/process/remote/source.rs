@@ -1,22 +1,26 @@
-//! A remote monitor's feed: the run's keys over Zenoh, from its bridge. Each sample's encoding
-//! and length are checked before it is decoded (a peer may put anything on a key); the bridge's
-//! liveliness token tells when the link is there, lost, and back.
+//! A remote monitor's feed: the run's keys over Zenoh, from its bridge. Each sample's origin is
+//! checked first: it must carry the id of a session that holds the run's bridge-id token
+//! (`neuroadaptive/<run>/bridge/<id>`); then its encoding and length, before it is decoded (a
+//! peer may put anything on a key). The bridge's liveliness token tells when the link is there,
+//! lost, and back.
 
-use std::collections::HashSet;
+use std::collections::{HashSet, VecDeque};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
+use zenoh::bytes::ZBytes;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
+use zenoh::session::ZenohId;
 
 use super::diagnosis::{Unreached, probe_tcp};
 use super::drop_oldest::DropOldest;
 use super::keys::{
-    ANY_BRIDGE_TOKEN, RemoteTopic, bridge_token, period_of_token, period_tokens,
-    run_of_bridge_token,
+    ANY_BRIDGE_TOKEN, RemoteTopic, bridge_id_of_attachment, bridge_id_of_token, bridge_id_tokens,
+    bridge_token, period_of_token, period_tokens, run_of_bridge_token,
 };
 use super::session::{self, Side};
 use crate::process::bus::RunName;
@@ -29,6 +33,37 @@ use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status, 
 /// Samples kept between two looks (oldest dropped first): 40 s of a 100 Hz run's four topics,
 /// and the monitor looks every 100 ms.
 const QUEUE: usize = 16_384;
+
+/// How long a sample whose id is not a bridge's yet waits for that id's token (a bridge's first
+/// samples may come before its token does), in ns.
+const ORIGIN_GRACE_NS: u64 = 2_000_000_000;
+
+/// Who put a sample, as far as the monitor can tell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Origin {
+    /// A session that holds, or held, the run's bridge-id token.
+    Bridge,
+    /// A session that has not held it (yet).
+    Unknown(ZenohId),
+    /// No bridge id attached.
+    Unnamed,
+}
+
+/// The ids of the sessions that have held the run's bridge-id token while this monitor watched
+/// (kept after the token goes: a bridge's last samples may be taken after that).
+#[derive(Default)]
+struct Bridges(HashSet<ZenohId>);
+
+impl Bridges {
+    /// Who put a sample with `attachment`.
+    fn origin(&self, attachment: Option<&ZBytes>) -> Origin {
+        match attachment.and_then(bridge_id_of_attachment) {
+            Some(id) if self.0.contains(&id) => Origin::Bridge,
+            Some(id) => Origin::Unknown(id),
+            None => Origin::Unnamed,
+        }
+    }
+}
 
 /// A sample as Zenoh handed it over, and when (CLOCK_MONOTONIC ns).
 struct Arrival {
@@ -54,10 +89,17 @@ pub struct RemoteSource {
     /// The bridge's period token, and the period it carried.
     periods: Subscriber<RingChannelHandler<Sample>>,
     period_s: Option<f64>,
+    /// The bridge-id tokens, and the ids they named.
+    ids: Subscriber<RingChannelHandler<Sample>>,
+    bridges: Bridges,
+    /// Samples of ids whose token has not come (yet), oldest first.
+    unplaced: VecDeque<Arrival>,
     link: Link,
     /// Topics a sample was refused on already (each is reported once).
     refused_on: HashSet<RemoteTopic>,
     refused: u64,
+    /// Samples ignored because the run's bridge did not put them.
+    foreign: u64,
 }
 
 impl RemoteSource {
@@ -68,6 +110,19 @@ impl RemoteSource {
         zenoh_config: Option<&Path>,
     ) -> Result<Self, Failure> {
         let session = session::open(Side::Monitor, "--remote", endpoint, zenoh_config)?;
+        let watch = |key: String, capacity: usize| {
+            session
+                .liveliness()
+                .declare_subscriber(&key)
+                .history(true)
+                .with(RingChannel::new(capacity))
+                .wait()
+                .map_err(|e| Failure::runtime(format!("watching {key}: {e}")))
+        };
+        // Who the bridge is, before any sample can come.
+        let ids = watch(bridge_id_tokens(run), 64)?;
+        let bridge = watch(bridge_token(run), 64)?;
+        let periods = watch(period_tokens(run), 4)?;
         let arrivals = Arc::new(DropOldest::new(QUEUE));
         let mut feeds = Vec::new();
         for topic in RemoteTopic::ALL {
@@ -87,21 +142,6 @@ impl RemoteSource {
                 .map_err(|e| Failure::runtime(format!("subscribing to {key}: {e}")))?;
             feeds.push(subscriber);
         }
-        let token = bridge_token(run);
-        let bridge = session
-            .liveliness()
-            .declare_subscriber(token.clone())
-            .history(true)
-            .with(RingChannel::new(64))
-            .wait()
-            .map_err(|e| Failure::runtime(format!("watching {token}: {e}")))?;
-        let periods = session
-            .liveliness()
-            .declare_subscriber(period_tokens(run))
-            .history(true)
-            .with(RingChannel::new(4))
-            .wait()
-            .map_err(|e| Failure::runtime(format!("watching {}: {e}", period_tokens(run))))?;
         Ok(RemoteSource {
             run: run.clone(),
             endpoint: endpoint.to_string(),
@@ -111,6 +151,9 @@ impl RemoteSource {
             bridge,
             periods,
             period_s: None,
+            ids,
+            bridges: Bridges::default(),
+            unplaced: VecDeque::new(),
             link: Link {
                 up: false,
                 ever_up: false,
@@ -118,10 +161,18 @@ impl RemoteSource {
             },
             refused_on: HashSet::new(),
             refused: 0,
+            foreign: 0,
         })
     }
 
     fn follow_the_link(&mut self) -> Result<(), Failure> {
+        while let Some(token) = self.ids.try_recv().map_err(receive_error)? {
+            if token.kind() == SampleKind::Put {
+                self.bridges
+                    .0
+                    .extend(bridge_id_of_token(token.key_expr().as_str()));
+            }
+        }
         while let Some(token) = self.periods.try_recv().map_err(receive_error)? {
             if token.kind() == SampleKind::Put {
                 self.period_s = period_of_token(token.key_expr().as_str()).or(self.period_s);
@@ -173,6 +224,25 @@ impl RemoteSource {
             }
         }
         delivered
+    }
+}
+
+impl RemoteSource {
+    /// Counts a sample the run's bridge did not put; the first is reported.
+    fn ignore_foreign(&mut self, arrival: &Arrival, origin: Origin) {
+        self.foreign += 1;
+        if self.foreign == 1 {
+            let claim = match origin {
+                Origin::Unknown(id) => {
+                    format!("it names {id}, which holds no bridge token of the run")
+                }
+                _ => "it names no bridge".to_string(),
+            };
+            eprintln!(
+                "monitor: ignored a sample on {} not put by the run's bridge ({claim}); further ones are counted",
+                arrival.sample.key_expr()
+            );
+        }
     }
 }
 
@@ -233,10 +303,23 @@ impl SampleSource for RemoteSource {
     }
 
     fn pump(&mut self, into: &mut Delivery) -> Result<bool, Failure> {
+        // The samples first, then the tokens: a token that came before a sample is then known.
+        let arrived = self.arrivals.take_ready();
         self.follow_the_link()?;
+        let now = monotonic_ns();
         let mut any = false;
-        for arrival in self.arrivals.take_ready() {
-            any |= self.deliver(&arrival, into);
+        let waiting = std::mem::take(&mut self.unplaced);
+        for arrival in waiting.into_iter().chain(arrived) {
+            match self.bridges.origin(arrival.sample.attachment()) {
+                Origin::Bridge => any |= self.deliver(&arrival, into),
+                Origin::Unknown(_)
+                    if now.saturating_sub(arrival.at_ns) < ORIGIN_GRACE_NS
+                        && self.unplaced.len() < QUEUE =>
+                {
+                    self.unplaced.push_back(arrival)
+                }
+                origin => self.ignore_foreign(&arrival, origin),
+            }
         }
         Ok(any)
     }
@@ -276,6 +359,40 @@ impl SampleSource for RemoteSource {
                 self.refused
             );
         }
+        let foreign = self.foreign + self.unplaced.len() as u64;
+        if foreign > 0 {
+            eprintln!("monitor: {foreign} sample(s) ignored that were not put by the run's bridge");
+        }
         let _ = self.session.close().wait();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::process::remote::keys::bridge_attachment;
+
+    #[test]
+    fn only_the_ids_of_bridge_tokens_are_the_bridge() {
+        let bridge: ZenohId = "38a4829bce9166ee".parse().unwrap();
+        let other: ZenohId = "1234".parse().unwrap();
+        let bridges = Bridges(HashSet::from([bridge]));
+        assert_eq!(
+            bridges.origin(Some(&bridge_attachment(&bridge))),
+            Origin::Bridge
+        );
+        assert_eq!(
+            bridges.origin(Some(&bridge_attachment(&other))),
+            Origin::Unknown(other)
+        );
+        assert_eq!(bridges.origin(None), Origin::Unnamed);
+        assert_eq!(
+            bridges.origin(Some(&ZBytes::from("not an id"))),
+            Origin::Unnamed
+        );
+        assert_eq!(
+            Bridges::default().origin(Some(&bridge_attachment(&bridge))),
+            Origin::Unknown(bridge)
+        );
     }
 }
