@@ -103,6 +103,13 @@ fn peer(endpoint: &str) -> zenoh::Session {
     zenoh::open(config).wait().unwrap()
 }
 
+/// The same in Zenoh's client mode: the peer it links to routes for it.
+fn client(endpoint: &str) -> zenoh::Session {
+    let mut config = session::config(Side::Monitor, "--remote", endpoint, None).unwrap();
+    config.insert_json5("mode", r#""client""#).unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
 #[test]
 fn a_remote_monitor_sees_exactly_what_the_run_logged() {
     let test = TestRun::new("remote-view");
@@ -168,6 +175,7 @@ fn a_remote_monitor_sees_exactly_what_the_run_logged() {
         &format!("run `{}` finished at tick 399 of 400", test.name),
     );
     assert_says(&b_out, "pose age from the plant's stamp: on arrival p50");
+    assert!(!b_err.contains("ignored"), "{b_err}");
     let (sup_out, _) = test.log("supervisor");
     assert_says(&sup_out, "[bridge] bridge: forwarded");
     assert_says(&sup_out, "0 dropped");
@@ -263,6 +271,190 @@ fn puts_from_a_remote_peer_reach_nothing_in_the_run() {
     test.assert_left_nothing();
 }
 
+/// The run's end a rogue peer claims: far beyond the real run's 400 ticks.
+const SPOOFED_TICK: u64 = 999_999;
+
+/// Puts a well-formed `finished` run state and a pose of tick [`SPOOFED_TICK`] on `run`'s keys
+/// from `rogue`, with `attachment` (a copy of the bridge's id, say) when given.
+fn put_spoofed_end(rogue: &zenoh::Session, run: &RunName, attachment: Option<&str>) {
+    let finished = RunState {
+        stamp_ns: 1,
+        last_tick: SPOOFED_TICK,
+        ticks_planned: SPOOFED_TICK + 1,
+        deadline_misses: 12_345,
+        state: RunPhase::Finished.code(),
+        ..RunState::default()
+    };
+    let pose = Pose {
+        tick: SPOOFED_TICK,
+        x: 42.0,
+        y: -42.0,
+        ..Pose::default()
+    };
+    let puts = [
+        (RemoteTopic::Pose, samples::to_bytes(&pose).to_vec()),
+        (RemoteTopic::RunState, samples::to_bytes(&finished).to_vec()),
+    ];
+    for (topic, bytes) in puts {
+        let put = rogue.put(topic.key(run), bytes).encoding(topic.encoding());
+        match attachment {
+            Some(id) => put.attachment(id).wait().unwrap(),
+            None => put.wait().unwrap(),
+        }
+    }
+}
+
+/// Runs `put` every few milliseconds until `supervisor` ends (within [`RUN_LIMIT`]).
+fn keep_putting_until_the_end(supervisor: &mut Child, mut put: impl FnMut()) {
+    let started = Instant::now();
+    while supervisor.try_wait().unwrap().is_none() {
+        assert!(started.elapsed() < RUN_LIMIT, "the run did not end");
+        put();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A monitor's output of a 400-tick run: the real end, never the spoofed one.
+fn assert_shows_the_real_end(test: &TestRun, label: &str, monitor: &mut Child) {
+    let status = common::wait_bounded(monitor, Duration::from_secs(20), label);
+    let (out, err) = test.log(label);
+    assert!(status.success(), "{label}: {status:?}\n{out}\n{err}");
+    assert_says(
+        &out,
+        &format!("run `{}` finished at tick 399 of 400", test.name),
+    );
+    assert!(
+        !out.contains(&SPOOFED_TICK.to_string()) && !out.contains("12345"),
+        "{label} showed the spoofed samples:\n{out}"
+    );
+}
+
+#[test]
+fn a_peer_putting_a_finished_state_through_the_bridge_shows_remote_monitors_nothing() {
+    let test = TestRun::new("remote-spoof");
+    let endpoint = free_endpoint();
+    let run = RunName::new(&test.name).unwrap();
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "4"]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    // A witness with no check of its own: what the bridge passes on to any reader.
+    let witness = peer(&endpoint);
+    let channel = || zenoh::handlers::FifoChannel::new(4096);
+    let states = witness
+        .declare_subscriber(RemoteTopic::RunState.key(&run))
+        .with(channel())
+        .wait()
+        .unwrap();
+    let poses = witness
+        .declare_subscriber(RemoteTopic::Pose.key(&run))
+        .with(channel())
+        .wait()
+        .unwrap();
+    wait_for_bridge(&witness, &run);
+    let bridge_id = witness
+        .info()
+        .peers_zid()
+        .wait()
+        .next()
+        .unwrap()
+        .to_string();
+    let mut side_b = start_side_b(&test, &endpoint);
+    // The rogues: a client and a peer on the bridge's endpoint, which also claim to be bridges
+    // of the run (their tokens) and copy the bridge's id onto half of their samples.
+    let rogues = [client(&endpoint), peer(&endpoint)];
+    let mut tokens = Vec::new();
+    for rogue in &rogues {
+        wait_for_bridge(rogue, &run);
+        for key in [
+            bridge_token(&run),
+            format!("{}/{}", bridge_token(&run), rogue.zid()),
+        ] {
+            tokens.push(rogue.liveliness().declare_token(key).wait().unwrap());
+        }
+    }
+    // Another reader asking which sessions hold the run's bridge-id tokens hears of the bridge
+    // alone.
+    std::thread::sleep(Duration::from_millis(500));
+    let ids = witness
+        .liveliness()
+        .get(format!("{}/*", bridge_token(&run)))
+        .timeout(Duration::from_secs(2))
+        .wait()
+        .unwrap();
+    let holders: Vec<String> = std::iter::from_fn(|| ids.recv().ok())
+        .filter_map(|reply| Some(reply.result().ok()?.key_expr().to_string()))
+        .collect();
+    assert_eq!(holders, [format!("{}/{bridge_id}", bridge_token(&run))]);
+    keep_putting_until_the_end(&mut supervisor, || {
+        for rogue in &rogues {
+            put_spoofed_end(rogue, &run, None);
+            put_spoofed_end(rogue, &run, Some(&bridge_id));
+        }
+    });
+    let status = supervisor.wait().unwrap();
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    assert_shows_the_real_end(&test, "side-b", &mut side_b);
+    let (_, b_err) = test.log("side-b");
+    assert!(!b_err.contains("not put by"), "none came this far: {b_err}");
+    // The bridge passed none of the rogue's samples, or its tokens, on.
+    let states: Vec<RunState> = std::iter::from_fn(|| states.try_recv().ok().flatten())
+        .map(|s| samples::from_bytes(&s.payload().to_bytes()).expect("a RunState.v1"))
+        .collect();
+    assert_eq!(states.last().map(|s| s.last_tick), Some(399), "{states:?}");
+    assert!(states.iter().all(|s| s.last_tick < 400), "{states:?}");
+    let poses: Vec<Pose> = std::iter::from_fn(|| poses.try_recv().ok().flatten())
+        .map(|s| samples::from_bytes(&s.payload().to_bytes()).expect("a Pose.v1"))
+        .collect();
+    assert!(!poses.is_empty() && poses.iter().all(|p| p.tick < 400));
+    let (_, sup_err) = test.log("supervisor");
+    assert!(!sup_err.contains("panicked"), "{sup_err}");
+    test.assert_left_nothing();
+}
+
+#[test]
+fn a_remote_monitor_ignores_samples_its_bridge_did_not_put() {
+    // A monitor whose own Zenoh file also listens: a peer that links to it there, past the
+    // bridge and its access control, puts the spoofed end straight to it.
+    let test = TestRun::new("remote-origin");
+    let endpoint = free_endpoint();
+    let side_door = free_endpoint();
+    let run = RunName::new(&test.name).unwrap();
+    let file = test.dir.path().join("monitor-listens.json5");
+    std::fs::write(
+        &file,
+        format!(
+            r#"{{ mode: "peer", listen: {{ endpoints: ["{side_door}"] }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+  connect: {{ timeout_ms: -1, exit_on_failure: false,
+    retry: {{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }} }} }}"#
+        ),
+    )
+    .unwrap();
+    let mut supervisor = start_run(&test, &repo_file(PAPER), &endpoint, &["--duration", "4"]);
+    test.wait_for_processes(&["bridge"], Duration::from_secs(20));
+    let mut monitor = test.spawn_logged(
+        binary("monitor")
+            .args(["--plain", "--run", &test.name, "--remote", &endpoint])
+            .arg("--zenoh-config")
+            .arg(&file),
+        "monitor",
+    );
+    wait_for_line(&test, "monitor", "state live", Duration::from_secs(20));
+    let rogue = peer(&side_door);
+    wait_until(Duration::from_secs(20), "the rogue's link", || {
+        rogue.info().peers_zid().wait().next().is_some()
+    });
+    keep_putting_until_the_end(&mut supervisor, || {
+        put_spoofed_end(&rogue, &run, None);
+        put_spoofed_end(&rogue, &run, Some("not an id"));
+    });
+    let status = supervisor.wait().unwrap();
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    assert_shows_the_real_end(&test, "monitor", &mut monitor);
+    let (_, err) = test.log("monitor");
+    assert_says(&err, "not put by the run's bridge");
+    test.assert_left_nothing();
+}
+
 /// `configs/paper.toml` with the bridge's supervision policy replaced by `policy`.
 fn paper_with_bridge_policy(dir: &Path, policy: &str) -> PathBuf {
     let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
@@ -330,6 +522,8 @@ fn a_restarted_bridge_brings_the_link_back() {
     let back = b_out.find(&format!("link to run `{}` back", test.name));
     let finished = b_out.find("finished at tick 499 of 500");
     assert!(lost.is_some() && lost < back && back < finished, "{b_out}");
+    // The restarted bridge is another session, known by its own token.
+    assert!(!b_err.contains("ignored"), "{b_err}");
     let summary = test.assert_undisturbed(500);
     assert_eq!(summary["restarts"][0]["process"], "bridge", "{summary}");
     test.assert_left_nothing();
