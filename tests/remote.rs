@@ -572,6 +572,15 @@ fn a_bad_endpoint_or_zenoh_file_is_refused_before_the_run_starts() {
             .arg(&missing),
         "no-such.json5",
     );
+    // A bridge's file may not bring access control of its own: the bridge sets it.
+    let own = test.dir.path().join("own-acl.json5");
+    std::fs::write(&own, "{ access_control: { enabled: true } }").unwrap();
+    assert_refused(
+        supervisor()
+            .args(["--remote", "tcp/127.0.0.1:1", "--zenoh-config"])
+            .arg(&own),
+        "own-acl.json5: access_control/enabled is true",
+    );
     assert_refused(
         binary("monitor").args(["--plain", "--run", &test.name, "--remote", "nonsense"]),
         "nonsense",
