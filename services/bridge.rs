@@ -1,6 +1,6 @@
 //! `bridge`: carries a run's read-only topics (pose, reference, status, run state) to other
 //! machines over Zenoh, for remote monitors; started by `supervisor --remote ENDPOINT`. Nothing a
-//! remote peer puts reaches the run. The program is [`neuroadaptive::process::remote::bridge`];
+//! remote peer puts reaches the run or another monitor. The program is [`neuroadaptive::process::remote::bridge`];
 //! this main reads its flags. See docs/remote.md.
 
 use std::path::PathBuf;
@@ -15,10 +15,11 @@ use neuroadaptive::process::remote::bridge;
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
-    /// Zenoh endpoint to listen on for remote monitors, e.g. tcp/0.0.0.0:7447.
+    /// Zenoh endpoint to listen on for remote monitors, e.g. tcp/127.0.0.1:7447.
     #[arg(long, value_name = "ENDPOINT")]
     listen: String,
-    /// Zenoh's own configuration file (JSON5), passed through unchanged; --listen is set over it.
+    /// Zenoh's own configuration file (JSON5); --listen and the bridge's access control are
+    /// set over it.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
 }

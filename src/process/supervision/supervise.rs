@@ -40,11 +40,12 @@ pub struct SupervisorArgs {
     #[arg(long)]
     pub duration: Option<f64>,
     /// Let other machines watch the run: start its bridge, listening on this Zenoh endpoint,
-    /// e.g. tcp/0.0.0.0:7447 (then `monitor --run NAME --remote tcp/HOST:7447` there).
+    /// e.g. tcp/127.0.0.1:7447 (reached through an SSH tunnel), or tls/0.0.0.0:7447 with
+    /// --zenoh-config for TLS (then `monitor --run NAME --remote tls/HOST:7447` there).
     #[arg(long, value_name = "ENDPOINT")]
     pub remote: Option<String>,
-    /// Zenoh's own configuration file (JSON5) for the bridge, passed through unchanged (TLS,
-    /// access control, ...; docs/remote.md).
+    /// Zenoh's own configuration file (JSON5) for the bridge (TLS, buffers, ...); the endpoint
+    /// and the bridge's access control are set over it (docs/remote.md).
     #[arg(long, value_name = "FILE", requires = "remote")]
     pub zenoh_config: Option<PathBuf>,
 }
