@@ -34,14 +34,17 @@ fn unstageable() -> Option<String> {
 }
 
 macro_rules! stage_or_skip {
-    () => {
+    ($stage:expr) => {
         match unstageable() {
             Some(why) => {
                 eprintln!("skipped: {why}");
                 return;
             }
-            None => Stage::new(),
+            None => $stage,
         }
+    };
+    () => {
+        stage_or_skip!(Stage::new())
     };
 }
 
@@ -61,9 +64,16 @@ struct Stage {
 
 impl Stage {
     fn new() -> Self {
+        Stage::with_shared_memory("256m")
+    }
+
+    /// A stage whose `/dev/shm` holds `size` (tmpfs's `size=`).
+    fn with_shared_memory(size: &str) -> Self {
         let mut holder = Command::new("unshare")
             .args(["--mount", "--propagation", "private", "--", "sh", "-c"])
-            .arg("mount -t tmpfs -o mode=1777,size=256m none /dev/shm && echo staged && exec sleep 600")
+            .arg(format!(
+                "mount -t tmpfs -o mode=1777,size={size} none /dev/shm && echo staged && exec sleep 600"
+            ))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .spawn()
@@ -366,4 +376,93 @@ fn a_squatted_run_name_is_named_not_fatal_mid_run() {
     wait_until(START_TIMEOUT, "the run's own files gone", || {
         staged_shm_files(&stage, &test) == [junk.clone()]
     });
+}
+
+/// Another user fills `/dev/shm` mid-run: the controller killed then is not restarted into a
+/// SIGBUS; the supervisor says why and stops the run, and the folder still has a summary that
+/// says so. A new run on the full `/dev/shm` is refused before it starts, leaving nothing.
+#[test]
+fn a_full_shared_memory_is_named_before_a_restart_and_a_start() {
+    let stage = stage_or_skip!(Stage::with_shared_memory("96m"));
+    let test = TestRun::new("adv-shm-full");
+    let filler = fresh_uid();
+    let mut run = test.spawn_logged(
+        &mut stage.as_root(&supervisor(&test, "30", &test.out())),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    std::thread::sleep(Duration::from_millis(500));
+    let filled = stage.user_shell(filler, "dd if=/dev/zero of=/dev/shm/filler bs=1M count=96");
+    assert!(
+        text(&filled.stderr).contains("No space left"),
+        "{}",
+        text(&filled.stderr)
+    );
+    send_signal(test.process("controller").unwrap(), libc::SIGKILL);
+    let status = wait_bounded(&mut run, RUN_TIMEOUT, "supervisor");
+    let (_, stderr) = test.log("supervisor");
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("not restarted: /dev/shm: only") && stderr.contains("SIGBUS"),
+        "{stderr}"
+    );
+    let summary = test.summary();
+    assert_eq!(summary["completed"], false, "{summary}");
+    assert!(
+        summary["failure"]
+            .as_str()
+            .is_some_and(|f| f.contains("/dev/shm")),
+        "{summary}"
+    );
+
+    let again = TestRun::new("adv-shm-start");
+    let refused = stage
+        .as_root(&supervisor(&again, "2", &again.out()))
+        .output()
+        .unwrap();
+    let stderr = text(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("/dev/shm: only"), "{stderr}");
+    assert!(!again.out().exists(), "a refused start made its folder");
+    assert!(staged_shm_files(&stage, &again).is_empty());
+}
+
+/// The run folder's disk fills up mid-run: the logger says "No space left on device" (not the
+/// MCAP writer's "I/O error from writing"), and the run ends with a summary.json that says what
+/// happened, written into the room the supervisor kept back.
+#[test]
+fn a_full_disk_under_the_run_folder_is_named_and_the_summary_still_written() {
+    let stage = stage_or_skip!();
+    let test = TestRun::new("adv-disk-full");
+    let disk = test.dir.path().join("disk");
+    std::fs::create_dir(&disk).unwrap();
+    let mut mount = Command::new("mount");
+    mount
+        .args(["-t", "tmpfs", "-o", "size=4m", "none"])
+        .arg(&disk);
+    assert!(stage.as_root(&mount).status().unwrap().success());
+    let out = disk.join("run");
+    let mut run = test.spawn_logged(
+        &mut stage.as_root(&supervisor(&test, "20", &out)),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    let mut fill = Command::new("sh");
+    fill.args([
+        "-c",
+        &format!("dd if=/dev/zero of={}/filler bs=64k", disk.display()),
+    ]);
+    let _ = stage.as_root(&fill).output().unwrap();
+    let status = wait_bounded(&mut run, RUN_TIMEOUT, "supervisor");
+    let (_, stderr) = test.log("supervisor");
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("No space left on device"), "{stderr}");
+    let mut cat = Command::new("cat");
+    cat.arg(out.join("summary.json"));
+    let shown = stage.as_root(&cat).output().unwrap();
+    let summary: serde_json::Value = serde_json::from_slice(&shown.stdout)
+        .unwrap_or_else(|e| panic!("summary.json: {e}: {}", text(&shown.stderr)));
+    assert_eq!(summary["completed"], false, "{summary}");
+    assert!(summary["failure"].is_string(), "{summary}");
+    assert!(summary["restarts"].is_array(), "{summary}");
 }

@@ -109,8 +109,11 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
     crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
     claim_run(&run)?;
     let stop = stop_flag()?;
-    space::check_start(args.out.as_deref().unwrap_or(Path::new("runs")), scenario.ticks())
-        .map_err(Failure::runtime)?;
+    space::check_start(
+        args.out.as_deref().unwrap_or(Path::new("runs")),
+        scenario.ticks(),
+    )
+    .map_err(Failure::runtime)?;
     let claimed = OutFolder::new(args.out.clone(), args.replace, run.as_str()).claim()?;
     let (out, created_out) = (claimed.dir, claimed.created);
     let reserve = SummaryReserve::hold(&out)?;
