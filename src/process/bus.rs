@@ -23,7 +23,7 @@ mod attributes;
 pub use attributes::{RunDescription, ServiceInfo, parse_period, period_from_attribute};
 mod private;
 mod sigbus;
-pub use private::{ForeignFile, PrivacyError, SHARED_MEMORY_DIR, current_uid, transport_root_of};
+pub use private::{PrivacyError, RunFile, SHARED_MEMORY_DIR, current_uid, transport_root_of};
 
 /// The run name `--run` defaults to.
 pub const DEFAULT_RUN: &str = "main";
@@ -967,67 +967,65 @@ fn run_file_places() -> Result<[(std::path::PathBuf, bool); 2], BusError> {
     ])
 }
 
-/// Deletes every file of the run in shared memory and under iceoryx2's root path. Only for a run
-/// with no live node left (the supervisor at the very end, or before a restart after SIGKILL).
-/// Files of the run's name that another user owns are left alone ([`foreign_run_files`] names
-/// them).
-pub fn remove_run_files(run: &RunName) -> std::io::Result<usize> {
+/// Every file of the run in shared memory and under iceoryx2's root path, whoever owns it.
+fn run_files(run: &RunName) -> Result<Vec<(std::path::PathBuf, RunFile)>, BusError> {
     let prefix = run.prefix();
+    let mut found = Vec::new();
+    for (dir, recursive) in run_file_places()? {
+        let files = private::prefixed_files(&dir, &prefix, recursive).map_err(|e| {
+            BusError::Privacy(PrivacyError::Io {
+                path: dir.display().to_string(),
+                error: e.to_string(),
+            })
+        })?;
+        found.extend(files.into_iter().map(|file| (dir.clone(), file)));
+    }
+    Ok(found)
+}
+
+/// Deletes every file of the run in shared memory and under iceoryx2's root path, then the
+/// folders below the root path that this left empty. Only for a run with no live node left (the
+/// supervisor at the very end, or before a restart after SIGKILL). Files of the run's name that
+/// another user owns are left alone ([`foreign_run_files`] names them).
+pub fn remove_run_files(run: &RunName) -> std::io::Result<usize> {
     let mut removed = 0;
-    for (dir, recursive) in run_file_places().map_err(std::io::Error::other)? {
-        removed += remove_prefixed(&dir, &prefix, recursive)?;
+    let mut emptied = Vec::new();
+    for (place, file) in run_files(run).map_err(std::io::Error::other)? {
+        if !file.is_own() {
+            continue;
+        }
+        match std::fs::remove_file(&file.path) {
+            Ok(()) => removed += 1,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => {
+                let message = format!("{}: {e}", file.path.display());
+                return Err(std::io::Error::new(e.kind(), message));
+            }
+        }
+        emptied.extend(
+            file.path
+                .ancestors()
+                .skip(1)
+                .take_while(|folder| *folder != place)
+                .map(std::path::Path::to_path_buf),
+        );
+    }
+    // Deepest first; a folder still in use is not empty and stays.
+    emptied.sort_by(|a, b| (b.components().count(), b).cmp(&(a.components().count(), a)));
+    emptied.dedup();
+    for folder in emptied {
+        let _ = std::fs::remove_dir(folder);
     }
     Ok(removed)
 }
 
 /// Files under the run's prefix that another user owns: someone else holds the run's name.
-pub fn foreign_run_files(run: &RunName) -> Result<Vec<private::ForeignFile>, BusError> {
-    let prefix = run.prefix();
-    Ok(run_file_places()?
-        .iter()
-        .flat_map(|(dir, recursive)| private::foreign_files(dir, &prefix, *recursive))
+pub fn foreign_run_files(run: &RunName) -> Result<Vec<RunFile>, BusError> {
+    Ok(run_files(run)?
+        .into_iter()
+        .map(|(_, file)| file)
+        .filter(|file| !file.is_own())
         .collect())
-}
-
-/// Removes this user's files named `prefix*` in `dir` (and below it when `recursive`), then the
-/// folders that this left empty. A missing folder is not an error.
-fn remove_prefixed(dir: &std::path::Path, prefix: &str, recursive: bool) -> std::io::Result<usize> {
-    use std::os::unix::fs::MetadataExt;
-    let entries = match std::fs::read_dir(dir) {
-        Ok(entries) => entries,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
-        Err(e) => return Err(e),
-    };
-    let mut removed = 0;
-    for entry in entries.flatten() {
-        let path = entry.path();
-        let Ok(meta) = path.symlink_metadata() else {
-            continue;
-        };
-        if meta.is_dir() && recursive {
-            let inside = remove_prefixed(&path, prefix, true)?;
-            removed += inside;
-            if inside > 0 {
-                // Only folders this run emptied; a folder still in use is not empty and stays.
-                let _ = std::fs::remove_dir(&path);
-            }
-        } else if !meta.is_dir()
-            && meta.uid() == current_uid()
-            && entry.file_name().to_string_lossy().starts_with(prefix)
-        {
-            match std::fs::remove_file(&path) {
-                Ok(()) => removed += 1,
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => {
-                    return Err(std::io::Error::new(
-                        e.kind(),
-                        format!("{}: {e}", path.display()),
-                    ));
-                }
-            }
-        }
-    }
-    Ok(removed)
 }
 
 /// A run of its own for a unit test (`tag` and the test process's id name it); its files are

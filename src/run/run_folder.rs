@@ -21,6 +21,8 @@ use crate::run::sim::RunOutcome;
 use crate::run::summary::Summary;
 use crate::run::trace::{TraceRow, TraceWriter, parse_row};
 
+/// Where runs go without `--out`: `runs/<UTC timestamp>-<name>/`.
+pub const RUNS_DIR: &str = "runs";
 pub const TRACE_FILE: &str = "trace.csv";
 pub const SUMMARY_FILE: &str = "summary.json";
 pub const SCENARIO_FILE: &str = "scenario.toml";
@@ -47,7 +49,7 @@ fn default_run_dir(name: &str) -> PathBuf {
         .chars()
         .filter(|c| c.is_ascii_alphanumeric())
         .collect();
-    PathBuf::from("runs").join(format!("{compact}-{name}"))
+    PathBuf::from(RUNS_DIR).join(format!("{compact}-{name}"))
 }
 
 fn with_path(path: &Path, e: io::Error) -> io::Error {

@@ -184,42 +184,50 @@ fn node_counters(prefix: &str) -> Vec<PathBuf> {
         .collect()
 }
 
-/// A file under the run's prefix that another user owns.
+/// A file under the run's prefix, with its owner.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ForeignFile {
+pub struct RunFile {
     pub path: PathBuf,
     pub owner: u32,
 }
 
-impl ForeignFile {
+impl RunFile {
+    /// Whether this user owns it.
+    pub fn is_own(&self) -> bool {
+        self.owner == current_uid()
+    }
+
+    /// The error of a file another user owns: someone else holds the run's name.
     pub fn error(&self) -> PrivacyError {
         foreign(&self.path, self.owner)
     }
 }
 
-/// Every file named `prefix*` in `dir` (and below it when `recursive`) that another user owns.
-pub fn foreign_files(dir: &Path, prefix: &str, recursive: bool) -> Vec<ForeignFile> {
-    let mut found = Vec::new();
-    let Ok(entries) = fs::read_dir(dir) else {
-        return found;
+/// Every file named `prefix*` in `dir` (and below it when `recursive`), symlinks not followed.
+/// A missing folder holds none.
+pub fn prefixed_files(dir: &Path, prefix: &str, recursive: bool) -> io::Result<Vec<RunFile>> {
+    let entries = match fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e),
     };
-    let me = current_uid();
+    let mut found = Vec::new();
     for entry in entries.flatten() {
         let Ok(meta) = entry.path().symlink_metadata() else {
             continue;
         };
         if meta.is_dir() {
             if recursive {
-                found.extend(foreign_files(&entry.path(), prefix, true));
+                found.extend(prefixed_files(&entry.path(), prefix, true)?);
             }
-        } else if entry.file_name().to_string_lossy().starts_with(prefix) && meta.uid() != me {
-            found.push(ForeignFile {
+        } else if entry.file_name().to_string_lossy().starts_with(prefix) {
+            found.push(RunFile {
                 path: entry.path(),
                 owner: meta.uid(),
             });
         }
     }
-    found
+    Ok(found)
 }
 
 #[cfg(test)]
@@ -238,7 +246,7 @@ mod tests {
 
     #[test]
     fn a_foreign_file_is_named_with_its_owner() {
-        let error = ForeignFile {
+        let error = RunFile {
             path: PathBuf::from("/dev/shm/na_lab_junk"),
             owner: 4242,
         }

@@ -16,7 +16,7 @@ use crate::process::bus::{self, RunDescription, RunName, Subscriber};
 use crate::process::cli::{Failure, ProgramExit, load_scenario, stop_flag};
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::realtime::DmaLatencyHold;
-use crate::run::run_folder::OutFolder;
+use crate::run::run_folder::{self, OutFolder};
 use crate::say;
 
 /// The supervisor's flags.
@@ -110,7 +110,9 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
     claim_run(&run)?;
     let stop = stop_flag()?;
     space::check_start(
-        args.out.as_deref().unwrap_or(Path::new("runs")),
+        args.out
+            .as_deref()
+            .unwrap_or(Path::new(run_folder::RUNS_DIR)),
         scenario.ticks(),
     )
     .map_err(Failure::runtime)?;
