@@ -5,6 +5,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
+use neuroadaptive::config::ControllerKind;
 use neuroadaptive::node::controller::Mode;
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::runner::controller::{self, ControllerOptions};
@@ -25,6 +26,20 @@ struct Args {
     /// harness's --period-ms): where a spinning controller expects the next pose.
     #[arg(long, value_name = "MS")]
     wall_period_ms: Option<f64>,
+    /// Run as the run's standby controller: answer every pose on the standby's command service,
+    /// which the plant reads only when the controller's command is late (docs/protocol.md).
+    #[arg(long)]
+    standby: bool,
+    /// The law to run instead of the scenario's controller.kind.
+    #[arg(long, value_enum, value_name = "LAW")]
+    law: Option<Law>,
+}
+
+/// `--law`: the project's two laws.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum Law {
+    Adaptive,
+    Nominal,
 }
 
 fn run(args: Args) -> Result<(), Failure> {
@@ -42,6 +57,11 @@ fn run(args: Args) -> Result<(), Failure> {
         mode: if args.echo { Mode::Echo } else { Mode::Control },
         resume: args.resume,
         wall_period_s,
+        standby: args.standby,
+        law: args.law.map(|law| match law {
+            Law::Adaptive => ControllerKind::Adaptive,
+            Law::Nominal => ControllerKind::Nominal,
+        }),
     };
     controller::run(&setup, options, &*stop_flag()?)
 }

@@ -112,6 +112,44 @@ pub struct SupervisionConfig {
     /// The bridge of remote monitors (`supervisor --remote`): restarted, or let go; the run
     /// goes on either way unless this says `stop`.
     pub bridge: FailurePolicy,
+    /// A second controller on the same inputs, whose command the plant applies on a tick the
+    /// controller's is late (`realtime.late_command = "standby"`). Left out: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub standby: Option<StandbyConfig>,
+}
+
+/// `[supervision.standby]`: the standby controller, and what the supervisor does when it dies.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StandbyConfig {
+    /// The law of the project's controller run as the standby (default: `controller.kind`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<ControllerKind>,
+    /// A program of your own as the standby, as in the controller slot (started with
+    /// `--standby` added; docs/protocol.md). Relative paths are resolved as the slot's are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<Vec<String>>,
+    /// `restart` (default: it resumes from the controller's latest checkpoint), `let_go` (the
+    /// run goes on without a standby) or `stop`. A restart policy spent lets it go.
+    #[serde(default = "StandbyConfig::default_action")]
+    pub action: FailureAction,
+    #[serde(default = "StandbyConfig::default_max_restarts")]
+    pub max_restarts: u32,
+}
+
+impl StandbyConfig {
+    fn default_action() -> FailureAction {
+        FailureAction::Restart
+    }
+
+    fn default_max_restarts() -> u32 {
+        3
+    }
+
+    /// The law the standby runs when it is the project's controller.
+    pub fn law_or(&self, controller: ControllerKind) -> ControllerKind {
+        self.law.unwrap_or(controller)
+    }
 }
 
 impl Default for SupervisionConfig {
@@ -140,6 +178,7 @@ impl Default for SupervisionConfig {
                 max_restarts: 3,
                 command: None,
             },
+            standby: None,
         }
     }
 }
@@ -153,6 +192,42 @@ impl SupervisionConfig {
             Role::Plant => self.plant.clone(),
             Role::Bridge => self.bridge.clone(),
             Role::Logger => self.logger.clone(),
+            Role::Standby => self.standby.as_ref().map_or(
+                FailurePolicy {
+                    action: FailureAction::LetGo,
+                    max_restarts: 0,
+                    command: None,
+                },
+                |standby| FailurePolicy {
+                    action: standby.action,
+                    max_restarts: standby.max_restarts,
+                    command: standby.command.clone(),
+                },
+            ),
+        }
+    }
+}
+
+/// What the plant applies over a tick whose command missed its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LateCommand {
+    /// Brake to a stop at once.
+    Brake,
+    /// Hold the last command for `max_consecutive_misses` ticks, then brake.
+    HoldThenBrake,
+    /// The standby's command for the tick (`[supervision.standby]`); when it is late too, hold
+    /// then brake.
+    Standby,
+}
+
+impl LateCommand {
+    /// The name the scenario file uses.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LateCommand::Brake => "brake",
+            LateCommand::HoldThenBrake => "hold-then-brake",
+            LateCommand::Standby => "standby",
         }
     }
 }
@@ -162,6 +237,10 @@ impl SupervisionConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
+    /// What the plant applies when a command is late (default: `standby` with a
+    /// `[supervision.standby]`, else `hold-then-brake`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub late_command: Option<LateCommand>,
     /// Consecutive deadline misses the plant holds the last command for before braking (default 5).
     pub max_consecutive_misses: u32,
     /// Lockstep: how long the plant waits for a command before it gives the run up (default 5 s).
@@ -180,11 +259,14 @@ pub struct RealtimeConfig {
     pub logger: ProcessProfile,
     /// The bridge of remote monitors (only with `supervisor --remote`).
     pub bridge: ProcessProfile,
+    /// The standby controller (only with `[supervision.standby]`).
+    pub standby: ProcessProfile,
 }
 
 impl Default for RealtimeConfig {
     fn default() -> Self {
         RealtimeConfig {
+            late_command: None,
             max_consecutive_misses: 5,
             lockstep_timeout_s: 5.0,
             cpu_dma_latency_us: None,
@@ -195,6 +277,7 @@ impl Default for RealtimeConfig {
             reference: ProcessProfile::default(),
             logger: ProcessProfile::default(),
             bridge: ProcessProfile::default(),
+            standby: ProcessProfile::default(),
         }
     }
 }
@@ -208,6 +291,7 @@ impl RealtimeConfig {
             "reference" => Some(&self.reference),
             "logger" => Some(&self.logger),
             "bridge" => Some(&self.bridge),
+            "standby" => Some(&self.standby),
             _ => None,
         }
     }
@@ -235,7 +319,14 @@ impl RealtimeConfig {
                 && f64::from(self.deadline_spin_us) * 1e-6 < period_s,
             &format!("must be at most {MAX_DEADLINE_SPIN_US} µs and shorter than timing.period_s"),
         )?;
-        for name in ["plant", "controller", "reference", "logger", "bridge"] {
+        for name in [
+            "plant",
+            "controller",
+            "reference",
+            "logger",
+            "bridge",
+            "standby",
+        ] {
             if let Some(profile) = self.profile(name) {
                 profile.check(name, period_s)?;
             }
@@ -478,11 +569,19 @@ impl Scenario {
             reason,
         })?;
         let mut scenario = Scenario::from_toml(&text, path)?;
-        if let Some(command) = &mut scenario.supervision.controller.command {
-            let folder = std::path::absolute(path)
-                .ok()
-                .and_then(|p| p.parent().map(Path::to_path_buf))
-                .unwrap_or_default();
+        let folder = std::path::absolute(path)
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .unwrap_or_default();
+        let supervision = &mut scenario.supervision;
+        let standby_command = supervision
+            .standby
+            .as_mut()
+            .and_then(|s| s.command.as_mut());
+        for command in [supervision.controller.command.as_mut(), standby_command]
+            .into_iter()
+            .flatten()
+        {
             resolve_command(command, &folder);
         }
         Ok(scenario)
@@ -525,6 +624,17 @@ impl Scenario {
     /// Number of ticks of the experiment: `round(duration / T)`.
     pub fn ticks(&self) -> u64 {
         (self.timing.duration_s / self.timing.period_s).round() as u64
+    }
+
+    /// What the plant applies over a tick whose command is late (`realtime.late_command`, or
+    /// its default: the standby when there is one, else hold then brake).
+    pub fn late_command(&self) -> LateCommand {
+        self.realtime
+            .late_command
+            .unwrap_or(match self.supervision.standby {
+                Some(_) => LateCommand::Standby,
+                None => LateCommand::HoldThenBrake,
+            })
     }
 
     /// Tick of the first model change, if any (the split of the before/after statistics).
@@ -708,13 +818,30 @@ impl Scenario {
                 )?;
             }
         }
-        if let Some(command) = &sup.controller.command {
-            check(
+        let standby_command = sup.standby.as_ref().and_then(|s| s.command.as_ref());
+        for (field, command) in [
+            (
                 "supervision.controller.command",
-                format!("{command:?}"),
-                command.first().is_some_and(|program| !program.is_empty())
-                    && command.iter().all(|arg| !arg.contains('\0')),
-                "must start with a program: [\"program\", \"arg\", ...]",
+                sup.controller.command.as_ref(),
+            ),
+            ("supervision.standby.command", standby_command),
+        ] {
+            if let Some(command) = command {
+                check(
+                    field,
+                    format!("{command:?}"),
+                    command.first().is_some_and(|program| !program.is_empty())
+                        && command.iter().all(|arg| !arg.contains('\0')),
+                    "must start with a program: [\"program\", \"arg\", ...]",
+                )?;
+            }
+        }
+        if let Some(policy) = self.realtime.late_command {
+            check(
+                "realtime.late_command",
+                format!("\"{}\"", policy.as_str()),
+                policy != LateCommand::Standby || sup.standby.is_some(),
+                "\"standby\" needs a standby controller: add a [supervision.standby] section",
             )?;
         }
         Ok(())

@@ -5,7 +5,8 @@
 //! - [`sweep`]: Monte-Carlo studies over seeds and parameter grids, in shards
 //! - [`stall`]: a controller stall (frozen or restarted) scripted in one process
 //! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder
-//! - [`record`]: rows from received samples (the logger's side)
+//! - [`record`]: rows from received samples (the logger's side); [`switches`]: the standby's
+//!   ticks and switches
 //! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
 //!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
 
@@ -21,4 +22,5 @@ pub mod stall;
 pub mod stats;
 pub mod summary;
 pub mod sweep;
+pub mod switches;
 pub mod trace;

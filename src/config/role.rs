@@ -11,16 +11,19 @@ pub enum Role {
     Bridge,
     Logger,
     Controller,
+    /// A second controller whose command the plant applies when the controller's is late.
+    Standby,
     Reference,
     /// Simulates the robot; its exit ends the run.
     Plant,
 }
 
 impl Role {
-    pub const ALL: [Role; 5] = [
+    pub const ALL: [Role; 6] = [
         Role::Bridge,
         Role::Logger,
         Role::Controller,
+        Role::Standby,
         Role::Reference,
         Role::Plant,
     ];
@@ -31,6 +34,7 @@ impl Role {
             Role::Bridge => "bridge",
             Role::Logger => "logger",
             Role::Controller => "controller",
+            Role::Standby => "standby",
             Role::Reference => "reference",
             Role::Plant => "plant",
         }
@@ -52,7 +56,14 @@ mod tests {
         let names: Vec<&str> = Role::ALL.iter().map(|r| r.as_str()).collect();
         assert_eq!(
             names,
-            ["bridge", "logger", "controller", "reference", "plant"]
+            [
+                "bridge",
+                "logger",
+                "controller",
+                "standby",
+                "reference",
+                "plant"
+            ]
         );
         assert_eq!(Role::Controller.to_string(), "controller");
     }

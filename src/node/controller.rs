@@ -89,6 +89,13 @@ impl ControllerNode {
         }
     }
 
+    /// The node of a standby: it takes no checkpoints (the controller's are the run's) and its
+    /// estimator learns from every pair the plant measured, whoever's command was applied.
+    pub fn as_standby(mut self) -> Self {
+        self.controller = self.controller.learning_from_applied();
+        self.without_checkpoints()
+    }
+
     /// A node that takes no checkpoints (a loop in one process, which nothing restarts: the
     /// copy of P every `checkpoint_every_ticks` would be work for nothing).
     pub fn without_checkpoints(mut self) -> Self {
@@ -309,7 +316,7 @@ mod tests {
                 command: sent,
                 round_trip_ns: 1,
             };
-            node.offer_applied(self.plant.apply(Some(&arrival), NOW).sample);
+            node.offer_applied(self.plant.apply(Some(&arrival), None, NOW).sample);
             (command, status)
         }
     }
@@ -417,7 +424,7 @@ mod tests {
             command,
             round_trip_ns: 1,
         };
-        restarted.offer_applied(run.plant.apply(Some(&arrival), NOW).sample);
+        restarted.offer_applied(run.plant.apply(Some(&arrival), None, NOW).sample);
         restarted.offer_reference(run.reference.next(NOW), NOW);
         restarted.offer_pose(run.plant.pose(NOW), NOW);
         restarted

@@ -201,7 +201,12 @@ impl Prediction {
     /// [k−1, k) the command the prediction assumed. Any other pair (a gap, a restart, a
     /// command late, held or replaced by braking) is no measurement of h.
     fn is_measured_by(&self, tick: u64, applied_before: Option<Command>) -> bool {
-        self.tick.checked_add(1) == Some(tick) && applied_before == Some(self.command)
+        self.is_followed_by(tick) && applied_before == Some(self.command)
+    }
+
+    /// Tick `tick` is the one right after the prediction's.
+    fn is_followed_by(&self, tick: u64) -> bool {
+        self.tick.checked_add(1) == Some(tick)
     }
 }
 
@@ -230,6 +235,10 @@ pub struct AdaptiveController {
     last_inputs: Option<ModelInputs>,
     /// [T̂_v/T, T̂_w/T] of the last step, before the clamp.
     t_hat_over_t: [f64; 2],
+    /// Learn also from a pair whose interval had another command than this controller's (a
+    /// standby's, which the plant mostly does not apply): h is predicted again with the
+    /// command applied, and the update prepared again for it.
+    learns_from_applied: bool,
 }
 
 impl AdaptiveController {
@@ -261,6 +270,7 @@ impl AdaptiveController {
             unprepared: None,
             last_inputs: None,
             t_hat_over_t: [f64::NAN; 2],
+            learns_from_applied: false,
         }
     }
 
@@ -286,13 +296,18 @@ impl AdaptiveController {
         // EKF (or UKF) update with this tick's measurement e_k, eqs (29)-(32).
         match self.prediction.take() {
             Some(prediction) if prediction.is_measured_by(tick, input.applied_before) => {
-                match self.estimator.update(&(e - prediction.e_next)) {
-                    Ok(()) | Err(EkfFault::NotPrepared) => {}
-                    Err(EkfFault::NonFiniteInnovation) => tick_flags |= flags::EKF_SKIPPED,
-                    Err(EkfFault::Reset) => tick_flags |= flags::EKF_RESET,
-                }
+                tick_flags |= self.learn(&(e - prediction.e_next));
             }
-            Some(_) => tick_flags |= flags::LEARNING_SKIPPED,
+            Some(prediction) => match input
+                .applied_before
+                .filter(|_| self.learns_from_applied && prediction.is_followed_by(tick))
+            {
+                Some(applied) => {
+                    let e_next = self.predict_again(applied);
+                    tick_flags |= self.learn(&(e - e_next));
+                }
+                None => tick_flags |= flags::LEARNING_SKIPPED,
+            },
             None => {}
         }
         // Estimates at x_k from the updated weights, then the certainty-equivalence law.
@@ -312,6 +327,41 @@ impl AdaptiveController {
         self.unprepared = Some(ModelInputs { e: *e, v_r, w_r, u });
         self.last_inputs = self.unprepared;
         (command, tick_flags | clamp_flags | limit_flags)
+    }
+
+    /// The EKF (or UKF) update with the innovation e_k − ê_k, eqs (29)-(32); the flags of a
+    /// fault.
+    fn learn(&mut self, innovation: &Vector3<f64>) -> u32 {
+        match self.estimator.update(innovation) {
+            Ok(()) | Err(EkfFault::NotPrepared) => 0,
+            Err(EkfFault::NonFiniteInnovation) => flags::EKF_SKIPPED,
+            Err(EkfFault::Reset) => flags::EKF_RESET,
+        }
+    }
+
+    /// The prediction of e_k made on tick k−1 once more, with the command the plant applied
+    /// over [k−1, k) instead of this controller's, and the update prepared again for it. The
+    /// activations at x_{k−1} and the weights are still those of the last step.
+    fn predict_again(&mut self, applied: Command) -> Vector3<f64> {
+        let last = self
+            .last_inputs
+            .expect("a prediction was made from these inputs");
+        let inputs = ModelInputs {
+            u: applied.as_vector(),
+            ..last
+        };
+        let z = self.estimator.weights();
+        let e_next = self
+            .networks
+            .estimate(z, &self.activations)
+            .predict(&inputs.e, &inputs.u);
+        self.estimator.prepare_again(
+            &self.networks,
+            &self.activations,
+            &mut self.sigma_activations,
+            &inputs,
+        );
+        e_next
     }
 
     /// Rehearses the next step's critical path on the last step's inputs, with the error it
@@ -433,6 +483,16 @@ impl Controller {
             last_command: Command::default(),
             last_tick: None,
         }
+    }
+
+    /// The same controller learning also from ticks whose interval had a command other than its
+    /// own, predicted again with the command applied (a standby's estimator stays warm while
+    /// the controller's commands are the ones applied). Nothing changes for the nominal law.
+    pub fn learning_from_applied(mut self) -> Self {
+        if let Law::Adaptive(adaptive) = &mut self.law {
+            adaptive.learns_from_applied = true;
+        }
+        self
     }
 
     pub fn adaptive(&self) -> Option<&AdaptiveController> {
@@ -939,6 +999,67 @@ mod tests {
                 "{why}"
             );
         }
+    }
+
+    #[test]
+    fn a_standby_learns_from_a_command_it_did_not_send_and_as_before_from_its_own() {
+        let scenario = paper_scenario();
+        let (warm, plant, reference) = closed_loop(&scenario, 150);
+        let weights = |c: &Controller| c.adaptive().unwrap().estimator().weights().to_vec();
+        let next = reference.clone().next_sample();
+        let input = |applied_before| TickInput {
+            tick: 150,
+            pose: plant.pose(),
+            reference: next,
+            applied_before,
+        };
+        let sent = warm.last_command;
+        // Its own command applied: the paper's step, bit for bit.
+        let standby = warm.clone().learning_from_applied();
+        assert_eq!(
+            standby.clone().step_at(&input(Some(sent))),
+            warm.clone().step_at(&input(Some(sent)))
+        );
+        // Another command applied (the controller's): a standby learns from it, the
+        // controller itself skips it.
+        let other = Command {
+            v: sent.v * 0.8,
+            w: sent.w + 0.05,
+        };
+        let mut learns = standby.clone();
+        let out = learns.step_at(&input(Some(other)));
+        assert_eq!(out.flags & flags::LEARNING_SKIPPED, 0);
+        assert_ne!(weights(&learns), weights(&warm));
+        let mut skips = warm.clone();
+        let skipped = skips.step_at(&input(Some(other)));
+        assert_eq!(
+            skipped.flags & flags::LEARNING_SKIPPED,
+            flags::LEARNING_SKIPPED
+        );
+        // Its innovation is e_k against the prediction with the command applied: the same as
+        // a step whose own prediction had assumed that command.
+        let Law::Adaptive(adaptive) = &standby.law else {
+            panic!("adaptive")
+        };
+        let mut assumed = warm.clone();
+        let Law::Adaptive(assumed_law) = &mut assumed.law else {
+            panic!("adaptive")
+        };
+        let last = adaptive.last_inputs.unwrap();
+        let estimate = adaptive
+            .networks
+            .estimate(adaptive.estimator.weights(), &adaptive.activations);
+        let u = other.as_vector();
+        assumed_law.prediction = Some(Prediction {
+            tick: 149,
+            command: other,
+            e_next: estimate.predict(&last.e, &u),
+        });
+        assumed_law.unprepared = Some(ModelInputs { u, ..last });
+        assumed_law.estimator = adaptive.estimator.clone();
+        // (The controller's deferred work had already prepared for its own command: undone by
+        // taking the estimator from before it.)
+        assert_eq!(assumed.step_at(&input(Some(other))), out);
     }
 
     #[test]

@@ -151,9 +151,23 @@ impl WeightEkf {
     /// (29)-(31) that does not need the measurement: S = M∇ᵀ + R, its Cholesky factor L and
     /// N = L⁻¹M. What is left for [`Self::update`] is a 3×3 solve and ẑ += Nᵀy.
     pub fn prepare(&mut self, fill: impl FnOnce(&[f64], &mut [f64])) {
+        self.prepare_with(fill, true);
+    }
+
+    /// Prepares the coming update once more, for another ∇ (the plant applied a command other
+    /// than the one the first prepare assumed): the same pass, without this tick's time update
+    /// a second time (the first prepare applied it, and the pending downdate).
+    pub fn prepare_again(&mut self, fill: impl FnOnce(&[f64], &mut [f64])) {
+        self.prepare_with(fill, false);
+    }
+
+    fn prepare_with(&mut self, fill: impl FnOnce(&[f64], &mut [f64]), time_update: bool) {
         fill(&self.z, &mut self.jacobian);
         let a = self.a;
-        let q = self.q * (1 + std::mem::take(&mut self.missed_ticks)) as f64;
+        let q = match time_update {
+            true => self.q * (1 + std::mem::take(&mut self.missed_ticks)) as f64,
+            false => 0.0,
+        };
         if q > 0.0 {
             self.p.add_to_diagonal(q);
         }
@@ -384,6 +398,25 @@ pub(crate) mod tests {
         jac[1] = x;
         jac[4 + 2] = x.sin();
         jac[8 + 3] = x * (1.0 - (z[3] * x).tanh().powi(2));
+    }
+
+    #[test]
+    fn preparing_again_for_other_inputs_is_preparing_for_them_once() {
+        let mut ekf = WeightEkf::new(vec![0.3, -0.2, 0.5, 0.1], 2.0, 1e-3).with_process_noise(1e-4);
+        // A measured update first, so that a downdate is pending and Q is added.
+        ekf.prepare(|z, jac| model_jacobian(z, 0.4, jac));
+        ekf.update(&Vector3::new(0.05, -0.02, 0.01)).unwrap();
+        ekf.skip_ticks(2);
+        let mut again = ekf.clone();
+        again.prepare(|z, jac| model_jacobian(z, 0.4, jac));
+        again.prepare_again(|z, jac| model_jacobian(z, -1.1, jac));
+        let mut once = ekf.clone();
+        once.prepare(|z, jac| model_jacobian(z, -1.1, jac));
+        let y = Vector3::new(-0.03, 0.04, 0.02);
+        again.update(&y).unwrap();
+        once.update(&y).unwrap();
+        assert_eq!(again.weights(), once.weights());
+        assert_eq!(again.covariance(), once.covariance());
     }
 
     #[test]

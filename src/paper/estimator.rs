@@ -71,14 +71,50 @@ impl WeightEstimator {
         scratch: &mut Activations,
         inputs: &ModelInputs,
     ) {
+        self.prepare_with(networks, activations, scratch, inputs, true);
+    }
+
+    /// The same deferred work once more, before the update it prepares, for other inputs (the
+    /// command the plant applied instead of the one predicted); the tick's time update is not
+    /// repeated.
+    pub fn prepare_again(
+        &mut self,
+        networks: &ErrorModelNetworks,
+        activations: &Activations,
+        scratch: &mut Activations,
+        inputs: &ModelInputs,
+    ) {
+        self.prepare_with(networks, activations, scratch, inputs, false);
+    }
+
+    fn prepare_with(
+        &mut self,
+        networks: &ErrorModelNetworks,
+        activations: &Activations,
+        scratch: &mut Activations,
+        inputs: &ModelInputs,
+        first: bool,
+    ) {
         match self {
             WeightEstimator::Ekf(ekf) => {
-                ekf.prepare(|z, jacobian| networks.jacobian(z, activations, &inputs.u, jacobian))
+                let fill = |z: &[f64], jacobian: &mut [f64]| {
+                    networks.jacobian(z, activations, &inputs.u, jacobian)
+                };
+                match first {
+                    true => ekf.prepare(fill),
+                    false => ekf.prepare_again(fill),
+                }
             }
-            WeightEstimator::Ukf(ukf) => ukf.prepare(|z| {
-                networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, scratch);
-                networks.estimate(z, scratch).predict(&inputs.e, &inputs.u)
-            }),
+            WeightEstimator::Ukf(ukf) => {
+                let h = |z: &[f64]| {
+                    networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, scratch);
+                    networks.estimate(z, scratch).predict(&inputs.e, &inputs.u)
+                };
+                match first {
+                    true => ukf.prepare(h),
+                    false => ukf.prepare_again(h),
+                }
+            }
         }
     }
 

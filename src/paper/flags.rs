@@ -32,9 +32,12 @@ pub const CONTROLLER_SILENT: u32 = 1 << 10;
 pub const LEARNING_SKIPPED: u32 = 1 << 11;
 /// The command was saturated to `controller.limits` (controller).
 pub const COMMAND_LIMITED: u32 = 1 << 12;
+/// This tick's command missed its deadline and the standby controller's command for the tick
+/// was applied instead: `v`, `w` of this row are the standby's (plant, with `COMMAND_LATE`).
+pub const STANDBY_COMMAND: u32 = 1 << 13;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 13] = [
+pub const ALL: [(u32, &str); 14] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -48,4 +51,5 @@ pub const ALL: [(u32, &str); 13] = [
     (CONTROLLER_SILENT, "controller_silent"),
     (LEARNING_SKIPPED, "learning_skipped"),
     (COMMAND_LIMITED, "command_limited"),
+    (STANDBY_COMMAND, "standby_command"),
 ];

@@ -120,6 +120,15 @@ impl CommandHold {
         }
     }
 
+    /// The command's deadline passed and `substitute` (the standby's command for the tick) is
+    /// applied instead: a miss, but the next miss holds `substitute` and starts a new count.
+    pub fn substitute(&mut self, substitute: Command) -> Command {
+        self.total_misses += 1;
+        self.consecutive_misses = 0;
+        self.last = substitute;
+        substitute
+    }
+
     pub fn total_misses(&self) -> u64 {
         self.total_misses
     }
@@ -142,5 +151,21 @@ mod tests {
         let back = Command { v: 0.2, w: 0.0 };
         assert_eq!(hold.resolve(Some(back)), (back, 0));
         assert_eq!(hold.total_misses(), 3);
+    }
+
+    #[test]
+    fn a_substitute_counts_a_miss_and_is_what_a_later_miss_holds() {
+        let mut hold = CommandHold::new(1);
+        hold.resolve(Some(Command { v: 1.0, w: 0.5 }));
+        assert_eq!(hold.resolve(None).1, flags::COMMAND_HELD);
+        let standby = Command { v: 0.7, w: 0.1 };
+        assert_eq!(hold.substitute(standby), standby);
+        assert_eq!(hold.total_misses(), 2);
+        // The count of misses in a row starts again: one hold, then braking.
+        assert_eq!(hold.resolve(None), (standby, flags::COMMAND_HELD));
+        assert_eq!(
+            hold.resolve(None),
+            (Command::default(), flags::COMMAND_HELD | flags::BRAKING)
+        );
     }
 }

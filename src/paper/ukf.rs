@@ -134,13 +134,25 @@ impl WeightUkf {
     /// Prepares the next update from the measurement model `h` (the prediction of e at given
     /// weights, for the inputs of the coming update): applies the pending downdate, adds Q, and
     /// runs the unscented transform through the 2a+1 sigma points. Allocates nothing.
-    pub fn prepare(&mut self, mut h: impl FnMut(&[f64]) -> Vector3<f64>) {
+    pub fn prepare(&mut self, h: impl FnMut(&[f64]) -> Vector3<f64>) {
+        self.prepare_with(h, true);
+    }
+
+    /// Prepares the coming update once more, for another model `h` (the plant applied a command
+    /// other than the one the first prepare assumed), without this tick's Q a second time.
+    pub fn prepare_again(&mut self, h: impl FnMut(&[f64]) -> Vector3<f64>) {
+        self.prepare_with(h, false);
+    }
+
+    fn prepare_with(&mut self, mut h: impl FnMut(&[f64]) -> Vector3<f64>, time_update: bool) {
         self.prepared = false;
         if !self.apply_pending_downdate() {
             self.reset_to_fault();
             return;
         }
-        self.add_process_noise();
+        if time_update {
+            self.add_process_noise();
+        }
         let a = self.a;
         let y0 = h(&self.z);
         let gamma = self.gamma;
@@ -389,6 +401,25 @@ mod tests {
             process_noise: q,
             ..UkfConfig::default()
         }
+    }
+
+    #[test]
+    fn preparing_again_for_other_inputs_is_preparing_for_them_once() {
+        let mut ukf = WeightUkf::new(vec![0.3, -0.2, 0.5, 0.1], tuning(2.0, 1e-3, 1e-4));
+        // A measured update first, so that a downdate is pending and Q is added.
+        ukf.prepare(|z| model(z, 0.4));
+        ukf.update(&Vector3::new(0.05, -0.02, 0.01)).unwrap();
+        ukf.skip_ticks(2);
+        let mut again = ukf.clone();
+        again.prepare(|z| model(z, 0.4));
+        again.prepare_again(|z| model(z, -1.1));
+        let mut once = ukf.clone();
+        once.prepare(|z| model(z, -1.1));
+        let y = Vector3::new(-0.03, 0.04, 0.02);
+        again.update(&y).unwrap();
+        once.update(&y).unwrap();
+        assert_eq!(again.weights(), once.weights());
+        assert_eq!(again.covariance(), once.covariance());
     }
 
     /// On a model linear in the weights, y = H z + c, the unscented transform is exact: each

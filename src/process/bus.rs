@@ -328,6 +328,16 @@ impl<T: WireSample> Topic<T> {
         }
     }
 
+    /// A second topic of `T`'s payload under its own service name.
+    const fn named(name: &'static str, max_publishers: usize, about: &'static str) -> Self {
+        Topic {
+            name,
+            max_publishers,
+            about,
+            _payload: std::marker::PhantomData,
+        }
+    }
+
     fn info(&self) -> ServiceInfo {
         ServiceInfo::samples::<T>(self.about)
     }
@@ -357,6 +367,12 @@ pub const STATUS: Topic<samples::Status> = Topic::new(
 pub const APPLIED: Topic<samples::Applied> = Topic::new(
     1,
     "the command the plant actually applied over [k, k+1): u_k when it came in time, else the held command or the braking step; sent by the plant at the end of each tick, waking nobody; read by the logger",
+);
+/// The standby controller's u_k, which the plant applies when the controller's is late.
+pub const STANDBY_COMMAND: Topic<samples::Command> = Topic::named(
+    "neuroadaptive/standby_command",
+    1,
+    "the standby controller's command u_k = (v, w) for [k, k+1), same layout as command; sent by the standby on pose k; the plant applies it only when command k missed its deadline (realtime.late_command = standby)",
 );
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new(
@@ -558,6 +574,7 @@ pub fn create_services(
         _pose: create_topic(node, &POSE, run)?,
         _reference: create_topic(node, &REFERENCE, run)?,
         _command: create_topic(node, &COMMAND, run)?,
+        _standby_command: create_topic(node, &STANDBY_COMMAND, run)?,
         _status: create_topic(node, &STATUS, run)?,
         _applied: create_topic(node, &APPLIED, run)?,
         _run_state: create_topic(node, &RUN_STATE, run)?,
@@ -658,6 +675,7 @@ pub struct ServiceHandles {
     _pose: (PubSub<samples::Pose>, EventService),
     _reference: (PubSub<samples::Reference>, EventService),
     _command: (PubSub<samples::Command>, EventService),
+    _standby_command: (PubSub<samples::Command>, EventService),
     _status: (PubSub<samples::Status>, EventService),
     _applied: (PubSub<samples::Applied>, EventService),
     _run_state: (PubSub<samples::RunState>, EventService),
@@ -889,11 +907,12 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
 
 /// Node names of a run's own processes. Only these make a run "running": a monitor, an `iox2`
 /// tool or some other program attached under the run's prefix does not.
-pub const RUN_PROCESS_NODES: [&str; 6] = [
+pub const RUN_PROCESS_NODES: [&str; 7] = [
     "supervisor",
     "plant",
     "reference",
     "controller",
+    "standby",
     "logger",
     "bridge",
 ];

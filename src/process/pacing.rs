@@ -6,7 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::node::plant::Arrival;
-use crate::process::bus::{BusError, Subscriber};
+use iceoryx2::prelude::{WaitSet, ipc};
+
+use crate::process::bus::{self, BusError, Subscriber};
 use crate::process::clock::{TickClock, monotonic_ns};
 use crate::process::spin::SpinMeter;
 use crate::wire::samples;
@@ -27,7 +29,7 @@ pub enum Pacing<'a> {
 }
 
 /// Command `tick` if it is among the commands received now (older ones are drained).
-fn receive_command(
+pub fn receive_command(
     commands: &Subscriber<samples::Command>,
     tick: u64,
     pose_stamp_ns: u64,
@@ -48,8 +50,14 @@ fn receive_command(
 /// not arrive in time or a stop was requested. In real time with a `spin` meter, it first polls
 /// for the meter's window from the pose's stamp (the command follows the pose within µs when
 /// the controller is awake), then sleeps on the command's event as without.
+///
+/// `wake` is a WaitSet with `commands` attached: its timed wait ends on time (select(2), a
+/// high-resolution timer), where the listener's own timed wait is rounded up to the kernel's
+/// tick (SO_RCVTIMEO: up to 4 ms at HZ = 250), which started every tick after a late command
+/// that much late.
 pub fn await_command(
     commands: &Subscriber<samples::Command>,
+    wake: &WaitSet<ipc::Service>,
     tick: u64,
     pose_stamp_ns: u64,
     pacing: Pacing<'_>,
@@ -88,7 +96,8 @@ pub fn await_command(
             return Ok(arrival);
         }
         if remaining > spin {
-            commands.wait((remaining - spin).min(POLL))?;
+            bus::wait_for_wakeup(wake, (remaining - spin).min(POLL))?;
+            commands.drain_events()?;
         } else {
             // The last moments before the deadline: look for the command without sleeping.
             std::hint::spin_loop();

@@ -282,6 +282,7 @@ mod tests {
             p_mean_diag: 1.0,
             weight_max_abs: 1.0,
             flags: flags::MODEL_CHANGED | flags::DIVERGED,
+            command_source: Default::default(),
         };
         let (reference, pose, status, command, _) = tick_samples(&row, [0.0; 3], 0);
         assert_eq!(pose.flags, flags::MODEL_CHANGED);

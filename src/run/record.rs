@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 
 use crate::paper::flags;
 use crate::paper::robot::{Command, tracking_error};
-use crate::run::trace::TraceRow;
+use crate::run::trace::{CommandSource, TraceRow};
 use crate::wire::samples;
 
 /// A tick still incomplete is given up once a tick this much later is complete; a status still
@@ -217,7 +217,7 @@ pub fn row_of(
     status: Option<&samples::Status>,
 ) -> TraceRow {
     let (pose_q, reference_sample) = (pose.pose(), reference.sample());
-    let plant_flags = pose.flags | (applied.flags & flags::COMMAND_LATE);
+    let plant_flags = pose.flags | (applied.flags & (flags::COMMAND_LATE | flags::STANDBY_COMMAND));
     let (e, p_mean_diag, weight_max_abs, controller_flags) = match status {
         Some(status) => (
             status.e,
@@ -248,6 +248,7 @@ pub fn row_of(
         p_mean_diag,
         weight_max_abs,
         flags: controller_flags | plant_flags,
+        command_source: CommandSource::of_applied_flags(applied.flags),
     }
 }
 
@@ -520,6 +521,7 @@ mod tests {
         p_mean_diag: 0.0,
         weight_max_abs: 0.0,
         flags: 0,
+        command_source: CommandSource::Controller,
     };
 
     #[test]

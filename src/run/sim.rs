@@ -79,6 +79,7 @@ pub fn drive(scenario: &Scenario, seed: u64, mut each: impl FnMut(&TickSamples))
                 command,
                 round_trip_ns: 0,
             }),
+            None,
             now_ns,
         );
         // What the plant applied over [k, k+1): the controller learns from it at k+1.

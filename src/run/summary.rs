@@ -5,6 +5,7 @@ use serde::Serialize;
 
 use crate::config::{ControllerKind, EvaluationConfig, Scenario, seconds_to_tick};
 use crate::node::controller::diverged;
+use crate::run::switches::{StandbySummary, SwitchTracker};
 use crate::run::trace::TraceRow;
 
 /// The fields every run folder's `summary.json` has. Later programs add fields, never remove.
@@ -49,6 +50,9 @@ pub struct Summary {
     /// is the model change's period_scale; adaptive only).
     pub t_hat_v_over_t_final: Option<f64>,
     pub t_hat_w_over_t_final: Option<f64>,
+    /// The standby's ticks and switches (only when the scenario has `[supervision.standby]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub standby: Option<StandbySummary>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -91,6 +95,7 @@ pub struct SummaryBuilder {
     flag_counts: [u64; crate::paper::flags::ALL.len()],
     estimator: Option<(&'static str, std::collections::BTreeMap<&'static str, f64>)>,
     t_hat_over_t: Option<[f64; 2]>,
+    standby: Option<SwitchTracker>,
 }
 
 impl SummaryBuilder {
@@ -118,6 +123,12 @@ impl SummaryBuilder {
             estimator: (scenario.controller.kind == ControllerKind::Adaptive)
                 .then(|| crate::paper::estimator::describe(&scenario.controller)),
             t_hat_over_t: None,
+            standby: scenario.supervision.standby.as_ref().map(|_| {
+                SwitchTracker::new(seconds_to_tick(
+                    scenario.evaluation.bounded_after_s,
+                    scenario.timing.period_s,
+                ))
+            }),
         }
     }
 
@@ -161,6 +172,9 @@ impl SummaryBuilder {
         for (count, (bit, _)) in self.flag_counts.iter_mut().zip(crate::paper::flags::ALL) {
             *count += u64::from(row.flags & bit != 0);
         }
+        if let Some(standby) = &mut self.standby {
+            standby.push(row);
+        }
     }
 
     pub fn finish(&self) -> Summary {
@@ -199,6 +213,7 @@ impl SummaryBuilder {
             estimator_parameters: self.estimator.as_ref().map(|e| e.1.clone()),
             t_hat_v_over_t_final: self.t_hat_over_t.map(|t| t[0]),
             t_hat_w_over_t_final: self.t_hat_over_t.map(|t| t[1]),
+            standby: self.standby.as_ref().map(SwitchTracker::finish),
         }
     }
 }

@@ -4,12 +4,60 @@
 
 use std::io::{self, Write};
 
+use crate::paper::flags;
 use crate::paper::reference::ReferenceSample;
 use crate::paper::robot::{Command, Pose};
 
 /// The header of `trace.csv`, exactly.
-pub const HEADER: &str =
-    "tick,t,x,y,theta,x_r,y_r,theta_r,v_r,w_r,e1,e2,e3,v,w,p_mean_diag,weight_max_abs,flags";
+pub const HEADER: &str = "tick,t,x,y,theta,x_r,y_r,theta_r,v_r,w_r,e1,e2,e3,v,w,p_mean_diag,weight_max_abs,flags,command_source";
+
+/// The columns of a trace written before `command_source` was added (still read).
+const COLUMNS_BEFORE_SOURCE: usize = 18;
+
+/// Whose command the row's `v`, `w` are: the `command_source` column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CommandSource {
+    /// The controller's own command for the tick (0).
+    #[default]
+    Controller,
+    /// The controller's was late: the standby controller's command for the tick (1).
+    Standby,
+    /// The controller's was late: the last command held (2).
+    Held,
+    /// The controller's was late too many times in a row: the braking step (3).
+    Braked,
+}
+
+impl CommandSource {
+    /// From the plant's bits for the tick (its `Applied` sample's flags).
+    pub fn of_applied_flags(bits: u32) -> Self {
+        if bits & flags::STANDBY_COMMAND != 0 {
+            CommandSource::Standby
+        } else if bits & flags::BRAKING != 0 {
+            CommandSource::Braked
+        } else if bits & flags::COMMAND_HELD != 0 {
+            CommandSource::Held
+        } else {
+            CommandSource::Controller
+        }
+    }
+
+    /// The number written in `trace.csv`.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    fn from_code(code: u8) -> Option<Self> {
+        [
+            CommandSource::Controller,
+            CommandSource::Standby,
+            CommandSource::Held,
+            CommandSource::Braked,
+        ]
+        .get(usize::from(code))
+        .copied()
+    }
+}
 
 /// One tick of a run: the robot's pose q_k, reference sample k, error e_k, command u_k and the
 /// estimator's state after update k (NaN for the nominal controller).
@@ -24,6 +72,8 @@ pub struct TraceRow {
     pub p_mean_diag: f64,
     pub weight_max_abs: f64,
     pub flags: u32,
+    /// Whose command `command` is.
+    pub command_source: CommandSource,
 }
 
 /// Writes `trace.csv` row by row.
@@ -47,7 +97,7 @@ impl<W: Write> TraceWriter<W> {
         let (q, r) = (&row.pose, &row.reference);
         writeln!(
             self.out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             row.tick,
             row.t,
             q.x,
@@ -65,7 +115,8 @@ impl<W: Write> TraceWriter<W> {
             row.command.w,
             row.p_mean_diag,
             row.weight_max_abs,
-            row.flags
+            row.flags,
+            row.command_source.code()
         )
     }
 
@@ -74,12 +125,17 @@ impl<W: Write> TraceWriter<W> {
     }
 }
 
-/// Parses one row of `trace.csv`; None when it is not a complete, well-formed row.
+/// Parses one row of `trace.csv` (or of a trace written before `command_source`, whose rows
+/// are the controller's); None when it is not a complete, well-formed row.
 pub fn parse_row(line: &str) -> Option<TraceRow> {
     let cells: Vec<&str> = line.split(',').collect();
-    if cells.len() != 18 {
-        return None;
-    }
+    let command_source = match cells.len() {
+        COLUMNS_BEFORE_SOURCE => CommandSource::Controller,
+        n if n == COLUMNS_BEFORE_SOURCE + 1 => {
+            CommandSource::from_code(cells[COLUMNS_BEFORE_SOURCE].parse().ok()?)?
+        }
+        _ => return None,
+    };
     let f = |i: usize| cells[i].parse::<f64>().ok();
     Some(TraceRow {
         tick: cells[0].parse().ok()?,
@@ -107,6 +163,7 @@ pub fn parse_row(line: &str) -> Option<TraceRow> {
         p_mean_diag: f(15)?,
         weight_max_abs: f(16)?,
         flags: cells[17].parse().ok()?,
+        command_source,
     })
 }
 
@@ -139,6 +196,7 @@ mod tests {
             p_mean_diag: f64::NAN,
             weight_max_abs: 4.5,
             flags: 3,
+            command_source: CommandSource::Standby,
         };
         let mut text = Vec::new();
         TraceWriter::new(&mut text).unwrap().write(&row).unwrap();
@@ -153,11 +211,38 @@ mod tests {
             (back.tick, back.pose, back.command, back.flags),
             (7, row.pose, row.command, 3)
         );
+        assert_eq!(back.command_source, CommandSource::Standby);
+        assert!(line.ends_with(",3,1"), "{line}");
         assert!(back.p_mean_diag.is_nan());
         assert!(
-            parse_row(&line[..line.len() - 3]).is_none_or(|r| r.flags != 3),
+            parse_row(&line[..line.len() - 5]).is_none_or(|r| r.flags != 3),
             "a cut line is not the row"
         );
         assert!(parse_row("1,2,3").is_none());
+        // A trace written before the column: its rows are the controller's.
+        let old = parse_row(&line[..line.len() - 2]).unwrap();
+        assert_eq!(
+            (old.flags, old.command_source),
+            (3, CommandSource::Controller)
+        );
+        assert!(parse_row(&format!("{}9", &line[..line.len() - 1])).is_none());
+    }
+
+    #[test]
+    fn the_source_follows_the_plants_bits() {
+        let of = CommandSource::of_applied_flags;
+        assert_eq!(of(0), CommandSource::Controller);
+        assert_eq!(
+            of(flags::COMMAND_LATE | flags::STANDBY_COMMAND),
+            CommandSource::Standby
+        );
+        assert_eq!(
+            of(flags::COMMAND_LATE | flags::COMMAND_HELD),
+            CommandSource::Held
+        );
+        assert_eq!(
+            of(flags::COMMAND_LATE | flags::COMMAND_HELD | flags::BRAKING),
+            CommandSource::Braked
+        );
     }
 }

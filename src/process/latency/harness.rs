@@ -124,6 +124,8 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
     let applied_commands = Publisher::open(&node, &bus::APPLIED)?;
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
+    let command_wake = bus::waitset()?;
+    let _command_guard = commands.attach_to(&command_wake)?;
     let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
     // The harness plays the plant: it takes the plant's profile.
     let harness_report = realtime.then(|| apply_process_profile(&scenario.realtime, "plant"));
@@ -189,7 +191,15 @@ pub fn run(args: Args) -> Result<(), Failure> {
                 next_tick: tick + 1,
             }
         };
-        let arrival = await_command(&commands, tick, stamp_ns, pacing, spin.as_mut(), &stop)?;
+        let arrival = await_command(
+            &commands,
+            &command_wake,
+            tick,
+            stamp_ns,
+            pacing,
+            spin.as_mut(),
+            &stop,
+        )?;
         match &arrival {
             Some(a) => round_trip.record_ns(a.round_trip_ns),
             None => unanswered += 1,
@@ -201,7 +211,8 @@ pub fn run(args: Args) -> Result<(), Failure> {
             }
         }
         // The controller learns from tick k only knowing what was applied over [k−1, k).
-        applied_commands.send_quietly(plant.apply(arrival.as_ref(), monotonic_ns()).sample)?;
+        applied_commands
+            .send_quietly(plant.apply(arrival.as_ref(), None, monotonic_ns()).sample)?;
     }
     let harness_cpu_ns = cpu_time_ns(libc::RUSAGE_SELF) - harness_cpu_before;
     let loop_ns = (monotonic_ns() - loop_started_ns).max(1);
@@ -223,12 +234,14 @@ pub fn run(args: Args) -> Result<(), Failure> {
             spin_reports.insert("controller", report);
         }
     }
+    drop(_command_guard);
     drop((
         poses,
         references,
         states,
         applied_commands,
         commands,
+        command_wake,
         statuses,
         node,
     ));

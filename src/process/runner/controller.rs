@@ -6,7 +6,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::config::Role;
+use crate::config::{ControllerKind, Role};
 use crate::node::controller::{ControllerNode, Mode};
 use crate::process::bus::{self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
@@ -26,6 +26,11 @@ pub struct ControllerOptions {
     /// The wall-clock period of the poses when it is not the scenario's T (the latency harness's
     /// `--period-ms`): where a spinning controller expects the next pose.
     pub wall_period_s: Option<f64>,
+    /// Run as the standby (`--standby`): publish on the standby's command service, no status
+    /// and no checkpoints, and learn from whatever the plant applied.
+    pub standby: bool,
+    /// The law to run instead of the scenario's `controller.kind` (`--law`).
+    pub law: Option<ControllerKind>,
 }
 
 /// Restores the latest checkpoint of the run (which the supervisor hands over once this process
@@ -60,15 +65,31 @@ pub fn run(
     options: ControllerOptions,
     stop: &AtomicBool,
 ) -> Result<(), Failure> {
-    let scenario = &setup.scenario;
-    let node = bus::node(&setup.run, Role::Controller.as_str())?;
-    let commands = Publisher::open(&node, &bus::COMMAND).map_err(|e| {
+    let mut scenario = setup.scenario.clone();
+    if let Some(law) = options.law {
+        scenario.controller.kind = law;
+    }
+    let scenario = &scenario;
+    let role = match options.standby {
+        true => Role::Standby,
+        false => Role::Controller,
+    };
+    let node = bus::node(&setup.run, role.as_str())?;
+    let topic = match options.standby {
+        true => &bus::STANDBY_COMMAND,
+        false => &bus::COMMAND,
+    };
+    let commands = Publisher::open(&node, topic).map_err(|e| {
         Failure::runtime(format!(
-            "run `{}` already has a controller (only one may command the plant): {e}",
-            setup.run
+            "run `{}` already has a {role} (only one may publish on {}): {e}",
+            setup.run, topic.name
         ))
     })?;
-    let statuses = Publisher::open(&node, &bus::STATUS)?;
+    // The standby reports nothing: the run's status and checkpoints are the controller's.
+    let statuses = match options.standby {
+        true => None,
+        false => Some(Publisher::open(&node, &bus::STATUS)?),
+    };
     let poses = Subscriber::open(&node, &bus::POSE)?;
     let references = Subscriber::open(&node, &bus::REFERENCE)?;
     let states = Subscriber::open(&node, &bus::RUN_STATE)?;
@@ -80,12 +101,15 @@ pub fn run(
     let _state_guard = states.attach_to(&waitset)?;
 
     let mut controller = ControllerNode::new(scenario, setup.seed, options.mode);
+    if options.standby {
+        controller = controller.as_standby();
+    }
     let checkpoint_source = if options.resume {
         Some(CheckpointSubscriber::open(&node)?)
     } else {
         None
     };
-    setup.announce_ready(Role::Controller.as_str());
+    setup.announce_ready(role.as_str());
     if let Some(source) = &checkpoint_source {
         resume(source, &mut controller)?;
     }
@@ -101,7 +125,7 @@ pub fn run(
     // half a period: the poll never reaches back to the last pose.
     let mut spin = setup
         .realtime
-        .then(|| scenario.realtime.controller.spin_window())
+        .then(|| scenario.realtime.profile(role.as_str())?.spin_window())
         .flatten()
         .map(|window| {
             SpinMeter::new(window.min(Duration::from_nanos((period_ns / 2).saturating_sub(1))))
@@ -144,7 +168,9 @@ pub fn run(
             next_pose_due_ns = Some(finished.status.pose_stamp_ns + period_ns);
             // The status goes out after the deferred work: whoever it wakes then does not
             // compete with the plant (woken by the command) or with that work for a CPU.
-            statuses.send(finished.status)?;
+            if let Some(statuses) = &statuses {
+                statuses.send(finished.status)?;
+            }
             if let (Some(publisher), Some((header, state))) = (&checkpoints, finished.checkpoint) {
                 publisher.send(header, state)?;
             }

@@ -10,7 +10,7 @@ use crate::node::plant::PlantNode;
 use crate::process::bus::{self, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
 use crate::process::clock::{TickClock, monotonic_ns};
-use crate::process::pacing::{Pacing, await_command};
+use crate::process::pacing::{Pacing, await_command, receive_command};
 use crate::process::runner::Timing;
 use crate::process::spin::SpinMeter;
 use crate::wire::samples::{self, RunPhase};
@@ -58,6 +58,8 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
     let states = Publisher::open(&node, &bus::RUN_STATE)?;
     let applied_commands = Publisher::open(&node, &bus::APPLIED)?;
     let commands = Subscriber::open(&node, &bus::COMMAND)?;
+    let command_wake = bus::waitset()?;
+    let _command_guard = commands.attach_to(&command_wake)?;
     let mut logger_progress = if options.paced_by_logger {
         Some(Subscriber::open(&node, &bus::LOGGER_PROGRESS)?)
     } else {
@@ -65,6 +67,11 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
     };
     let mut logged = 0u64;
     let mut plant = PlantNode::new(scenario, setup.seed, options.ticks);
+    // `realtime.late_command = "standby"`: the standby's commands, taken on a late tick.
+    let standby_commands = match plant.takes_standby() && options.timing == Timing::Realtime {
+        true => Some(Subscriber::open_polled(&node, &bus::STANDBY_COMMAND)?),
+        false => None,
+    };
     let lockstep_timeout = Duration::from_secs_f64(scenario.realtime.lockstep_timeout_s);
     let ticks_per_second = (1.0 / period).round().max(1.0) as u64;
     setup.announce_ready(Role::Plant.as_str());
@@ -111,7 +118,15 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
                 next_tick: tick + 1,
             },
         };
-        let arrival = await_command(&commands, tick, pose.stamp_ns, pacing, spin.as_mut(), stop)?;
+        let arrival = await_command(
+            &commands,
+            &command_wake,
+            tick,
+            pose.stamp_ns,
+            pacing,
+            spin.as_mut(),
+            stop,
+        )?;
         if options.timing == Timing::Lockstep && arrival.is_none() {
             outcome = if stop.load(Ordering::SeqCst) {
                 RunPhase::Interrupted
@@ -120,7 +135,12 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
             };
             break;
         }
-        let applied = plant.apply(arrival.as_ref(), monotonic_ns());
+        // The standby's answer is drained every tick, so that an old one is never taken.
+        let standby = match &standby_commands {
+            Some(commands) => receive_command(commands, tick, pose.stamp_ns)?,
+            None => None,
+        };
+        let applied = plant.apply(arrival.as_ref(), standby.as_ref(), monotonic_ns());
         applied_commands.send_quietly(applied.sample)?;
         if applied.diverged {
             outcome = RunPhase::Diverged;

@@ -25,8 +25,8 @@ pub enum OnExit {
     Restart { resume: bool },
     /// The run must stop.
     Stop,
-    /// The run goes on without it (the bridge of remote monitors, by its policy or once its
-    /// restarts are spent: remote watchers are never worth the run).
+    /// The run goes on without it (the bridge of remote monitors or the standby, by its policy
+    /// or once its restarts are spent: neither is worth the run).
     LetGo,
 }
 
@@ -57,9 +57,13 @@ pub fn on_exit(
     let spent = restarts >= policy.max_restarts;
     match policy.action {
         FailureAction::Restart if !spent => OnExit::Restart {
-            resume: matches!(role, Role::Controller | Role::Logger),
+            resume: matches!(role, Role::Controller | Role::Standby | Role::Logger),
         },
-        FailureAction::Restart | FailureAction::LetGo if role == Role::Bridge => OnExit::LetGo,
+        FailureAction::Restart | FailureAction::LetGo
+            if matches!(role, Role::Bridge | Role::Standby) =>
+        {
+            OnExit::LetGo
+        }
         _ => OnExit::Stop,
     }
 }
@@ -105,6 +109,22 @@ mod tests {
                 OnExit::Restart { resume: true }
             );
         }
+    }
+
+    #[test]
+    fn a_failed_standby_resumes_then_is_let_go() {
+        assert_eq!(
+            on_exit(Role::Standby, false, RUNNING, RESTART_3, 0),
+            OnExit::Restart { resume: true }
+        );
+        assert_eq!(
+            on_exit(Role::Standby, false, RUNNING, RESTART_3, 3),
+            OnExit::LetGo
+        );
+        assert_eq!(
+            on_exit(Role::Standby, false, RUNNING, STOP, 0),
+            OnExit::Stop
+        );
     }
 
     #[test]

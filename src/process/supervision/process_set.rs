@@ -5,7 +5,7 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::config::{Role, Scenario};
+use crate::config::{ControllerKind, Role, Scenario};
 use crate::process::bus::RunName;
 use crate::process::cli::Failure;
 use crate::process::launch::{ChildProcess, Program};
@@ -54,6 +54,17 @@ pub struct LaunchPlan {
     pub controller_command: Option<Vec<String>>,
     /// `supervisor --remote`: the bridge of remote monitors, and where it listens.
     pub remote: Option<RemoteLink>,
+    /// `[supervision.standby]`: the standby controller.
+    pub standby: Option<StandbyPlan>,
+}
+
+/// The standby controller of a run: the project's controller with a law, or a program.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StandbyPlan {
+    /// `--law` for the project's controller (None: the scenario's `controller.kind`).
+    pub law: Option<ControllerKind>,
+    /// `supervision.standby.command`: a program of its own instead.
+    pub command: Option<Vec<String>>,
 }
 
 /// Where a run's bridge listens for remote monitors, and Zenoh's configuration file if any.
@@ -74,6 +85,10 @@ pub enum RoleFlags {
         lockstep: bool,
     },
     Controller,
+    /// `--standby [--law LAW]`.
+    Standby {
+        law: Option<ControllerKind>,
+    },
     /// `[--lockstep]`.
     Reference {
         lockstep: bool,
@@ -103,6 +118,7 @@ impl ChildPlan {
             RoleFlags::Bridge(_) => Role::Bridge,
             RoleFlags::Logger { .. } => Role::Logger,
             RoleFlags::Controller => Role::Controller,
+            RoleFlags::Standby { .. } => Role::Standby,
             RoleFlags::Reference { .. } => Role::Reference,
             RoleFlags::Plant { .. } => Role::Plant,
         }
@@ -141,6 +157,12 @@ impl ChildPlan {
                 flag(&mut args, *lockstep, "--lockstep");
             }
             RoleFlags::Controller => {}
+            RoleFlags::Standby { law } => {
+                args.push("--standby".into());
+                if let Some(law) = law {
+                    args.extend(["--law".into(), law.as_str().into()]);
+                }
+            }
             RoleFlags::Reference { lockstep } => flag(&mut args, *lockstep, "--lockstep"),
             RoleFlags::Plant { lockstep } => {
                 flag(&mut args, *lockstep, "--lockstep");
@@ -155,33 +177,43 @@ impl ChildPlan {
 impl LaunchPlan {
     /// What runs in the slot of `role`: the project's binary of that name, or for the controller
     /// the scenario's own program (started with exactly the same arguments).
+    /// The standby is the project's `controller` (with `--standby`) or its own program.
     pub fn program(&self, role: Role) -> Result<Program, Failure> {
-        let command = self
-            .controller_command
-            .as_deref()
-            .filter(|_| role == Role::Controller);
-        Ok(Program::for_slot(role.as_str(), command)?)
+        Ok(match role {
+            Role::Controller => {
+                Program::for_slot(role.as_str(), self.controller_command.as_deref())?
+            }
+            Role::Standby => Program::for_slot(
+                Role::Controller.as_str(),
+                self.standby.as_ref().and_then(|s| s.command.as_deref()),
+            )?,
+            _ => Program::for_slot(role.as_str(), None)?,
+        })
     }
 
     /// Each child, in start order. In lockstep the plant, the reference and the logger follow
     /// the commands; in real time every process applies the scenario's real-time profile. The
     /// bridge, when there is one, starts first, so that a remote monitor can see the run from its
-    /// first tick.
+    /// first tick; the standby, when there is one, right after the controller.
     pub fn children(&self) -> Vec<ChildPlan> {
         let lockstep = self.lockstep;
         let bridge = self.remote.clone().map(RoleFlags::Bridge);
-        let set = [
-            RoleFlags::Logger {
-                out: self.out.clone(),
-                lockstep,
-            },
-            RoleFlags::Controller,
+        let standby = self.standby.as_ref().map(|standby| RoleFlags::Standby {
+            law: standby.law.filter(|_| standby.command.is_none()),
+        });
+        let loop_set = [
             RoleFlags::Reference { lockstep },
             RoleFlags::Plant { lockstep },
         ];
+        let logger = RoleFlags::Logger {
+            out: self.out.clone(),
+            lockstep,
+        };
         bridge
             .into_iter()
-            .chain(set)
+            .chain([logger, RoleFlags::Controller])
+            .chain(standby)
+            .chain(loop_set)
             .map(|flags| ChildPlan {
                 scenario: self.scenario.clone(),
                 run: self.run.clone(),
@@ -327,6 +359,7 @@ mod tests {
             lockstep,
             controller_command: None,
             remote: None,
+            standby: None,
         }
     }
 
@@ -458,6 +491,56 @@ mod tests {
         let mut expected = args(logger);
         expected.push("--resume".into());
         assert_eq!(args(&resumed), expected);
+    }
+
+    #[test]
+    fn a_standby_starts_after_the_controller_as_the_controller_with_standby() {
+        let with_standby = LaunchPlan {
+            standby: Some(StandbyPlan {
+                law: Some(ControllerKind::Nominal),
+                command: None,
+            }),
+            ..plan(false)
+        };
+        assert_eq!(
+            roles(&with_standby),
+            [
+                Role::Logger,
+                Role::Controller,
+                Role::Standby,
+                Role::Reference,
+                Role::Plant
+            ]
+        );
+        assert_eq!(
+            args(&with_standby.children()[2])[3..],
+            ["--realtime", "--standby", "--law", "nominal"]
+        );
+        // The project's `controller` (in a unit test's folder it is not there, and that is named).
+        match with_standby.program(Role::Standby) {
+            Ok(program) => assert!(program.path.ends_with("controller"), "{program:?}"),
+            Err(failure) => assert!(
+                failure.message.contains("/controller not found"),
+                "{failure:?}"
+            ),
+        }
+        // A program of its own is given no law: it is what it is.
+        let own = LaunchPlan {
+            standby: Some(StandbyPlan {
+                law: Some(ControllerKind::Nominal),
+                command: Some(vec!["/opt/my/standby".into()]),
+            }),
+            ..plan(false)
+        };
+        assert_eq!(args(&own.children()[2])[3..], ["--realtime", "--standby"]);
+        assert_eq!(
+            own.program(Role::Standby).unwrap().path,
+            std::path::Path::new("/opt/my/standby")
+        );
+        assert_eq!(
+            args(&own.children()[2].resumed()).last().unwrap(),
+            "--resume"
+        );
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::checkpoints::CheckpointKeeper;
-use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario};
+use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, StandbyPlan};
 use super::report::{RealtimeSummary, SupervisorFacts, add_supervisor_fields, print_human_summary};
 use super::run_files::{claim_run, discard_run_folder, release_run};
 use super::space::{self, SummaryReserve};
@@ -160,6 +160,14 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         lockstep: args.lockstep,
         controller_command: scenario.supervision.controller.command.clone(),
         remote,
+        standby: scenario
+            .supervision
+            .standby
+            .as_ref()
+            .map(|standby| StandbyPlan {
+                law: standby.law,
+                command: standby.command.clone(),
+            }),
     });
     let mut set = match started_set {
         Ok(set) => set,

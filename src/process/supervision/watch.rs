@@ -65,8 +65,8 @@ impl Watch<'_> {
         };
         slot.child = start_child(&slot.program, &plan)
             .map_err(|f| format!("{failed}; the restart failed: {}", f.message))?;
-        // The new controller is subscribed now: hand it the latest checkpoint.
-        let checkpoint_tick = if role == Role::Controller {
+        // The new controller (or standby) is subscribed now: hand it the latest checkpoint.
+        let checkpoint_tick = if matches!(role, Role::Controller | Role::Standby) {
             self.checkpoints
                 .hand_over(self.node)
                 .map_err(|e| format!("{failed}; {e}"))?
