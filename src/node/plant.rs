@@ -127,7 +127,9 @@ impl PlantNode {
             (None, Some(standby)) => {
                 self.standby_ticks += 1;
                 let applied = self.hold.substitute(standby.command.command());
-                (applied, 0, flags::COMMAND_LATE | flags::STANDBY_COMMAND)
+                // The next pose says so too (for monitors, which get no `Applied`).
+                let bits = flags::STANDBY_COMMAND;
+                (applied, bits, flags::COMMAND_LATE | bits)
             }
             (None, None) => {
                 let (applied, bits) = self.hold.resolve(None);
@@ -249,7 +251,11 @@ mod tests {
         let standby = node.apply(None, Some(&arrival(1, 0.25, 0.05, 0)), 2).sample;
         assert_eq!((standby.v, standby.w), (0.25, 0.05));
         assert_eq!(standby.flags, flags::COMMAND_LATE | flags::STANDBY_COMMAND);
-        assert_eq!(node.pose(3).flags, 0, "nothing held");
+        assert_eq!(
+            node.pose(3).flags,
+            flags::STANDBY_COMMAND,
+            "the next pose says whose command the interval had; nothing held"
+        );
         // The standby late too: its command is what is held.
         let held = node.apply(None, None, 4).sample;
         assert_eq!(

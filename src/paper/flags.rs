@@ -33,7 +33,8 @@ pub const LEARNING_SKIPPED: u32 = 1 << 11;
 /// The command was saturated to `controller.limits` (controller).
 pub const COMMAND_LIMITED: u32 = 1 << 12;
 /// This tick's command missed its deadline and the standby controller's command for the tick
-/// was applied instead: `v`, `w` of this row are the standby's (plant, with `COMMAND_LATE`).
+/// was applied instead: `v`, `w` of this row are the standby's (plant, with `COMMAND_LATE`). On
+/// the wire the next pose carries it too, for the interval before it (as `COMMAND_HELD`).
 pub const STANDBY_COMMAND: u32 = 1 << 13;
 
 /// Every flag with its name, in bit order (for documentation and decoding).

@@ -1002,6 +1002,14 @@ fn run_files(run: &RunName) -> Result<Vec<(std::path::PathBuf, RunFile)>, BusErr
     Ok(found)
 }
 
+/// The paths of every file of the run left in shared memory or under iceoryx2's root path.
+pub fn run_file_paths(run: &RunName) -> Result<Vec<String>, BusError> {
+    Ok(run_files(run)?
+        .into_iter()
+        .map(|(_, file)| file.path.display().to_string())
+        .collect())
+}
+
 /// Deletes every file of the run in shared memory and under iceoryx2's root path, then the
 /// folders below the root path that this left empty. Only for a run with no live node left (the
 /// supervisor at the very end, or before a restart after SIGKILL). Files of the run's name that

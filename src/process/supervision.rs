@@ -13,7 +13,11 @@
 //! - [`space`]: room in shared memory and on the folder's disk, checked before a start or a
 //!   restart, and the room kept back for the summary
 //! - [`supervise`]: a supervised run from its set-up to its ending (the `supervisor` program)
+//! - [`chaos`]: `--chaos SEED`, faults injected at moments drawn from the seed;
+//!   [`chaos_check`]: the invariants a soak must leave true, and `chaos.json`
 
+pub mod chaos;
+pub mod chaos_check;
 pub mod checkpoints;
 pub mod decision;
 pub mod process_set;

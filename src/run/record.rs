@@ -217,7 +217,9 @@ pub fn row_of(
     status: Option<&samples::Status>,
 ) -> TraceRow {
     let (pose_q, reference_sample) = (pose.pose(), reference.sample());
-    let plant_flags = pose.flags | (applied.flags & (flags::COMMAND_LATE | flags::STANDBY_COMMAND));
+    // STANDBY_COMMAND is this tick's (from `Applied`); the pose's copy is the tick before's.
+    let this_tick = flags::COMMAND_LATE | flags::STANDBY_COMMAND;
+    let plant_flags = (pose.flags & !flags::STANDBY_COMMAND) | (applied.flags & this_tick);
     let (e, p_mean_diag, weight_max_abs, controller_flags) = match status {
         Some(status) => (
             status.e,

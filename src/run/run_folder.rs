@@ -32,6 +32,8 @@ pub const FIGURE_FILE: &str = "figure.png";
 pub const MCAP_FILE: &str = "run.mcap";
 pub const SWEEP_FIGURE_FILE: &str = "sweep.png";
 pub const STUDY_FILE: &str = "sweep.toml";
+/// `supervisor --chaos`: the faults injected and the invariants checked.
+pub const CHAOS_FILE: &str = "chaos.json";
 /// Room a supervised run keeps back until its summary is due (hidden; gone once the run ends).
 pub const SUMMARY_RESERVE_FILE: &str = ".summary-reserve";
 /// Where the transport's own tools (the `iox2` command line) look for their configuration,
@@ -256,6 +258,7 @@ fn is_run_file(name: &str) -> bool {
         FIGURE_FILE,
         MCAP_FILE,
         SUMMARY_RESERVE_FILE,
+        CHAOS_FILE,
     ]
     .contains(&name)
         || numbered("run.", ".mcap")

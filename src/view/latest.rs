@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 
 use super::health::Health;
 use super::history::History;
+use crate::paper::flags;
 use crate::run::stats::{DurationHistogram, Percentiles};
 use crate::wire::samples::{Pose, Reference, RunState, Status};
 
@@ -64,6 +65,8 @@ pub struct RunView {
     status: Option<Status>,
     state: Option<RunState>,
     deadline_misses: u64,
+    /// Poses that said the interval before them had the standby's command.
+    standby_ticks: u64,
     latency: RecentDurations,
     compute: RecentDurations,
     history: History,
@@ -80,6 +83,7 @@ impl RunView {
             status: None,
             state: None,
             deadline_misses: 0,
+            standby_ticks: 0,
             latency: RecentDurations::default(),
             compute: RecentDurations::default(),
             history: History::new(period_s),
@@ -101,6 +105,7 @@ impl RunView {
             self.latency.push(pose.stamp_ns, pose.command_latency_ns);
         }
         self.deadline_misses = self.deadline_misses.max(pose.deadline_misses);
+        self.standby_ticks += u64::from(pose.flags & flags::STANDBY_COMMAND != 0);
         self.history.push_pose(&pose);
         self.pose = Some(pose);
     }
@@ -156,6 +161,23 @@ impl RunView {
 
     pub fn deadline_misses(&self) -> u64 {
         self.deadline_misses
+    }
+
+    /// The deadline misses, with the standby's part when it had one: "12 (the standby's
+    /// command on 10 ticks seen, now)"; "now" while the last interval was the standby's.
+    pub fn misses_text(&self) -> String {
+        let misses = self.deadline_misses.to_string();
+        if self.standby_ticks == 0 {
+            return misses;
+        }
+        let now = self
+            .pose
+            .is_some_and(|p| p.flags & flags::STANDBY_COMMAND != 0);
+        format!(
+            "{misses} (the standby's command on {} ticks seen{})",
+            self.standby_ticks,
+            if now { ", now" } else { "" }
+        )
     }
 
     /// Round trip pose → command over the last second, in µs.
@@ -234,7 +256,7 @@ impl RunView {
                 self.status
                     .map_or_else(dash, |s| format!("{:.4}", s.p_mean_diag)),
             ),
-            ("deadline misses", self.deadline_misses.to_string()),
+            ("deadline misses", self.misses_text()),
             (
                 "round trip (1 s)",
                 percentiles_text(self.latency.percentiles_us()),
@@ -284,6 +306,28 @@ mod tests {
             deadline_misses: misses,
             ..Pose::default()
         }
+    }
+
+    #[test]
+    fn the_standbys_ticks_are_counted_and_shown_while_they_last() {
+        let mut view = RunView::new("r", 0.01);
+        view.push_pose(pose(0, 40, 0));
+        assert_eq!(view.misses_text(), "0");
+        for tick in 1..4 {
+            view.push_pose(Pose {
+                flags: flags::STANDBY_COMMAND,
+                ..pose(tick, 0, tick)
+            });
+        }
+        assert_eq!(
+            view.misses_text(),
+            "3 (the standby's command on 3 ticks seen, now)"
+        );
+        view.push_pose(pose(4, 40, 3));
+        assert_eq!(
+            view.misses_text(),
+            "3 (the standby's command on 3 ticks seen)"
+        );
     }
 
     #[test]

@@ -111,7 +111,10 @@ pub fn lines(view: &RunView) -> Vec<Line<'static>> {
         ]),
         Line::from(vec![
             label("misses"),
-            Span::styled(format!("{misses} deadline miss(es)"), misses_style),
+            Span::styled(
+                format!("{} deadline miss(es)", view.misses_text()),
+                misses_style,
+            ),
         ]),
         trip_head,
         trip,

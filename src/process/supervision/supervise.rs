@@ -5,6 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use super::chaos::{self, Chaos, ChaosOptions};
+use super::chaos_check::{self, ChaosReport, SoakRecord};
 use super::checkpoints::CheckpointKeeper;
 use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, StandbyPlan};
 use super::report::{RealtimeSummary, SupervisorFacts, add_supervisor_fields, print_human_summary};
@@ -16,7 +18,7 @@ use crate::process::bus::{self, RunDescription, RunName, Subscriber};
 use crate::process::cli::{Failure, ProgramExit, load_scenario, stop_flag};
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::realtime::DmaLatencyHold;
-use crate::run::run_folder::{self, OutFolder};
+use crate::run::run_folder::{self, Open, OutFolder};
 use crate::say;
 
 /// The supervisor's flags.
@@ -53,6 +55,19 @@ pub struct SupervisorArgs {
     /// and the bridge's access control are set over it (docs/remote.md).
     #[arg(long, value_name = "FILE", requires = "remote")]
     pub zenoh_config: Option<PathBuf>,
+    /// A chaos soak: while the run goes, SIGKILL or SIGSTOP (up to 1 s) the controller, the
+    /// standby, the logger and the bridge, and attach and end monitors, at moments drawn from
+    /// this seed; at the end check the run's invariants (chaos.json; exit 1 if one failed).
+    #[arg(long, value_name = "SEED", conflicts_with = "lockstep")]
+    pub chaos: Option<u64>,
+    /// Seconds between two faults of --chaos, drawn uniformly from MIN-MAX.
+    #[arg(
+        long,
+        value_name = "MIN-MAX",
+        default_value = "2-5",
+        requires = "chaos"
+    )]
+    pub chaos_every: String,
 }
 
 /// The bridge's endpoint and Zenoh file, checked before anything of the run exists. The bridge
@@ -106,6 +121,13 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         .map(|endpoint| remote_link(endpoint, args.zenoh_config.as_deref()))
         .transpose()?;
     let scenario = scenario_of(args)?;
+    let chaos_options = args
+        .chaos
+        .map(|seed| {
+            let every_s = chaos::parse_every(&args.chaos_every).map_err(Failure::bad_input)?;
+            Ok::<_, Failure>(ChaosOptions { seed, every_s })
+        })
+        .transpose()?;
     crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
     claim_run(&run)?;
     let stop = stop_flag()?;
@@ -203,13 +225,21 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         ticks: scenario.ticks(),
         period: scenario.timing.period_s,
         restarts: Vec::new(),
+        chaos: chaos_options
+            .map(|options| {
+                let length = std::time::Duration::from_secs_f64(scenario.timing.duration_s);
+                Chaos::new(options, &run, &node, length)
+            })
+            .transpose()?,
     };
     let ending = watch.watch(&mut set);
+    let faults = watch.chaos.take().map(Chaos::finish);
     set.stop_all();
     let restarts = std::mem::take(&mut watch.restarts);
     drop(watch);
     drop((statuses, services, node));
     release_run(&run)?;
+    let leftover_files = bus::run_file_paths(&run)?;
     drop(dma_hold);
     let realtime_summary = realtime(&set).with_spin(set.spin_reports());
     let steal_percent = match (args.lockstep, cpu_times_at_start, CpuTimes::read()) {
@@ -233,6 +263,48 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         },
     )?;
     let elapsed = started.elapsed().as_secs_f64();
+    let chaos_failed = match (&faults, &summary, chaos_options) {
+        (Some(faults), Some(summary), Some(options)) => {
+            let rows = chaos_check::trace_sources(&out.join(run_folder::TRACE_FILE))?;
+            let rss: Vec<(&'static str, u64, u64)> = set
+                .slots
+                .iter()
+                .filter_map(|s| Some((s.role().as_str(), s.rss_first_kib?, s.rss_last_kib?)))
+                .collect();
+            let record = SoakRecord {
+                faults,
+                rows: &rows,
+                ticks_run: rows.iter().map(|r| r.0 + 1).max().unwrap_or(0),
+                restarts: &restarts,
+                supervision: &scenario.supervision,
+                bounded: summary["bounded"].as_bool() == Some(true),
+                completed: summary["completed"].as_bool() == Some(true),
+                diverged_at_s: summary["diverged_at_s"].as_f64(),
+                leftover_files: &leftover_files,
+                rss_kib: &rss,
+            };
+            let report = ChaosReport::new(options, &record, summary);
+            let text = serde_json::to_string_pretty(&report).map_err(Failure::runtime)? + "\n";
+            run_folder::write_file(&out.join(run_folder::CHAOS_FILE), Open::Replace, &text)?;
+            for line in report.lines() {
+                say!("{line}");
+            }
+            let failed: Vec<&str> = report
+                .checks
+                .iter()
+                .filter(|c| !c.held)
+                .map(|c| c.name)
+                .collect();
+            (!failed.is_empty()).then(|| failed.join("; "))
+        }
+        _ => None,
+    };
+    if let Some(failed) = chaos_failed {
+        return Err(Failure::runtime(format!(
+            "chaos: an invariant failed ({failed}); see {}",
+            out.join(run_folder::CHAOS_FILE).display()
+        )));
+    }
     match ending? {
         Ending::Completed => {
             if let Some(summary) = summary {

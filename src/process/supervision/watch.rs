@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{Node, ipc};
 
+use super::chaos::Chaos;
 use super::checkpoints::CheckpointKeeper;
 use super::decision::{self, Ending, LOGGER_GRACE, OnExit, RunProgress};
 use super::process_set::{ProcessSet, STOP_GRACE, start_child};
@@ -31,6 +32,8 @@ pub struct Watch<'a> {
     pub ticks: u64,
     pub period: f64,
     pub restarts: Vec<Restart>,
+    /// `--chaos`: the faults injected while the set runs.
+    pub chaos: Option<Chaos>,
 }
 
 impl Watch<'_> {
@@ -117,6 +120,9 @@ impl Watch<'_> {
                 self.final_seen |= !state.is_running();
             }
             self.checkpoints.poll()?;
+            if let Some(chaos) = self.chaos.as_mut().filter(|_| !self.final_seen) {
+                chaos.step(set)?;
+            }
             if report_due {
                 last_report = Instant::now();
                 if let Some(rss) = rss.filter(|_| !self.final_seen) {
