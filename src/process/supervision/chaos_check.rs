@@ -216,13 +216,32 @@ fn bounded_check(record: &SoakRecord) -> Check {
     }
 }
 
-fn standby_check(record: &SoakRecord) -> Check {
+/// Ticks whose command was held or braked, and those of them outside every window in which a
+/// fault had the standby down (all of them without a standby).
+fn substitutions(record: &SoakRecord) -> (Vec<u64>, Vec<u64>) {
     let substituted: Vec<u64> = record
         .rows
         .iter()
         .filter(|(_, source)| matches!(source, CommandSource::Held | CommandSource::Braked))
         .map(|&(tick, _)| tick)
         .collect();
+    let standby_down = windows(
+        record.faults,
+        "standby",
+        |k| matches!(k, FaultKind::Kill | FaultKind::Stop { .. }),
+        0,
+        record.ticks_run,
+    );
+    let uncovered = substituted
+        .iter()
+        .copied()
+        .filter(|&t| !within(t, &standby_down))
+        .collect();
+    (substituted, uncovered)
+}
+
+fn standby_check(record: &SoakRecord) -> Check {
+    let (substituted, uncovered) = substitutions(record);
     let name = "no deadline missed by a command the standby could give";
     if record.supervision.standby.is_none() {
         return Check {
@@ -234,30 +253,18 @@ fn standby_check(record: &SoakRecord) -> Check {
             ),
         };
     }
-    let standby_down = windows(
-        record.faults,
-        "standby",
-        |k| matches!(k, FaultKind::Kill | FaultKind::Stop { .. }),
-        0,
-        record.ticks_run,
-    );
-    let uncovered: Vec<u64> = substituted
-        .iter()
-        .copied()
-        .filter(|&t| !within(t, &standby_down))
-        .collect();
     Check {
         name,
         held: uncovered.is_empty(),
         detail: format!(
-            "{} ticks held or braked ({}), all while the standby was down{}",
+            "{} ticks held or braked ({}){}",
             substituted.len(),
             ranges_text(&ranges(&substituted)),
             if uncovered.is_empty() {
-                String::new()
+                ", all while the standby was down".to_string()
             } else {
                 format!(
-                    "; NOT while it was down: {}",
+                    "; NOT while the standby was down (it was late too): {}",
                     ranges_text(&ranges(&uncovered))
                 )
             }
@@ -327,6 +334,8 @@ pub struct ChaosReport<'a> {
     pub rows_lost_ranges: Vec<[u64; 2]>,
     /// Rows whose command was held or braked, and the standby's (from trace.csv).
     pub ticks_held_or_braked: u64,
+    /// Of the held or braked, those while no fault had the standby down (with a standby).
+    pub ticks_held_while_standby_up: u64,
     pub ticks_standby: u64,
     /// The worst jump of the applied command at a switch (summary.json's `standby`).
     pub max_jump_v: Option<f64>,
@@ -360,6 +369,10 @@ impl<'a> ChaosReport<'a> {
             rows_lost: missing.len() as u64,
             rows_lost_ranges: ranges(&missing),
             ticks_held_or_braked: count(&[CommandSource::Held, CommandSource::Braked]),
+            ticks_held_while_standby_up: match record.supervision.standby {
+                Some(_) => substitutions(record).1.len() as u64,
+                None => 0,
+            },
             ticks_standby: count(&[CommandSource::Standby]),
             max_jump_v: summary["standby"]["max_jump_v"].as_f64(),
             max_jump_w: summary["standby"]["max_jump_w"].as_f64(),

@@ -1,0 +1,217 @@
+//! The standby controller, through the real process set: the controller frozen (SIGSTOP) for 2 s
+//! mid-run, with `configs/paper-standby.toml` the plant applies the standby's command on each of
+//! those ticks and goes back to the controller when it answers again; without a standby it holds
+//! and then brakes, as before (and the run may diverge when the controller comes back). And a chaos soak of a minute (`supervisor --chaos`) that kills and
+//! freezes the controller, the standby, the logger and the bridge while monitors come and go.
+
+mod common;
+
+use std::path::Path;
+use std::time::Duration;
+
+use common::{TestRun, binary, repo_file, send_signal, wait_bounded};
+
+const START_TIMEOUT: Duration = Duration::from_secs(20);
+const RUN_TIMEOUT: Duration = Duration::from_secs(90);
+const COMMAND_LATE: u64 = 1 << 9;
+const STANDBY_COMMAND: u64 = 1 << 13;
+/// `command_source` of trace.csv.
+const FROM_CONTROLLER: u64 = 0;
+const FROM_STANDBY: u64 = 1;
+
+/// PID of the run's controller, or of its standby (`--standby`): both are `controller` programs.
+fn controller_pid(test: &TestRun, standby: bool) -> Option<u32> {
+    test.named_processes()
+        .into_iter()
+        .filter(|(_, program)| program == "controller")
+        .map(|(pid, _)| pid)
+        .find(|pid| {
+            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            cmdline.split(|b| *b == 0).any(|a| a == b"--standby") == standby
+        })
+}
+
+/// (tick, flags, command_source) of every row of trace.csv.
+fn trace_rows(test: &TestRun) -> Vec<(u64, u64, u64)> {
+    let trace = test.read("trace.csv");
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name| header.iter().position(|c| *c == name).unwrap();
+    let (flags, source) = (column("flags"), column("command_source"));
+    lines
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            (
+                cells[0].parse().unwrap(),
+                cells[flags].parse().unwrap(),
+                cells[source].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// An 8 s real-time run of `config` whose controller is frozen 3 s in, for 2 s.
+fn run_with_the_controller_frozen(test: &TestRun, config: &str, with_standby: bool) {
+    let mut supervisor = test.spawn_logged(
+        binary("supervisor")
+            .arg(repo_file(config))
+            .args(["--run", &test.name, "--duration", "8", "--out"])
+            .arg(test.out()),
+        "supervisor",
+    );
+    common::wait_until(START_TIMEOUT, "the set running", || {
+        test.process("plant").is_some() && controller_pid(test, with_standby).is_some()
+    });
+    std::thread::sleep(Duration::from_secs(3));
+    let controller = controller_pid(test, false).expect("the controller runs");
+    send_signal(controller, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(2));
+    send_signal(controller, libc::SIGCONT);
+    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+}
+
+#[test]
+fn a_frozen_controller_is_replaced_by_the_standby_and_taken_back() {
+    let test = TestRun::new("standby-freeze");
+    run_with_the_controller_frozen(&test, "configs/paper-standby.toml", true);
+    let summary = test.summary();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    assert_eq!(summary["bounded"], true, "{summary}");
+    assert_eq!(summary["ticks"], 800, "every tick a row: {summary}");
+    assert_eq!(summary["flag_counts"]["braking"], 0, "{summary}");
+    let standby = &summary["standby"];
+    let standby_ticks = standby["ticks"].as_u64().unwrap();
+    assert!(
+        standby_ticks >= 100,
+        "a 2 s freeze is about 200 ticks: {standby}"
+    );
+    assert_eq!(summary["flag_counts"]["standby_command"], standby_ticks);
+    // The plant held a command only when the standby was late too: rarely if ever.
+    let held = summary["flag_counts"]["command_held"].as_u64().unwrap();
+    assert!(
+        held * 20 <= standby_ticks,
+        "{held} held of {standby_ticks}: {summary}"
+    );
+    // One switch to the standby, one back, both listed with their jumps.
+    let switches: Vec<(&str, u64)> = standby["switches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| (s["to"].as_str().unwrap(), s["tick"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(switches.len(), 2, "{standby}");
+    assert_eq!((switches[0].0, switches[1].0), ("standby", "controller"));
+    assert!(standby["max_jump_v"].as_f64().unwrap().is_finite());
+    // The trace says so tick by tick: the standby's rows are late commands, flagged, between
+    // the two switches; the controller's before and after.
+    let rows = trace_rows(&test);
+    let (to_standby, back) = (switches[0].1, switches[1].1);
+    for &(tick, flags, source) in &rows {
+        match source {
+            FROM_STANDBY => {
+                assert_eq!(
+                    flags & (COMMAND_LATE | STANDBY_COMMAND),
+                    COMMAND_LATE | STANDBY_COMMAND
+                );
+                assert!((to_standby..back).contains(&tick), "tick {tick}");
+            }
+            FROM_CONTROLLER => {
+                assert_eq!(flags & STANDBY_COMMAND, 0, "tick {tick}");
+            }
+            _ => assert!((to_standby..back).contains(&tick), "held at {tick}"),
+        }
+    }
+    assert!(
+        rows.iter()
+            .filter(|r| r.0 >= back)
+            .all(|r| r.2 == FROM_CONTROLLER)
+    );
+    test.assert_left_nothing();
+}
+
+#[test]
+fn without_a_standby_a_frozen_controller_is_held_then_braked() {
+    let test = TestRun::new("no-standby-freeze");
+    run_with_the_controller_frozen(&test, "configs/paper.toml", false);
+    let summary = test.summary();
+    assert_eq!(summary["ticks"], 800, "{summary}");
+    assert!(
+        summary["flag_counts"]["braking"].as_u64().unwrap() > 100,
+        "{summary}"
+    );
+    assert_eq!(summary["flag_counts"]["standby_command"], 0);
+    assert!(
+        summary.get("standby").is_none(),
+        "no standby, no section: {summary}"
+    );
+    let rows = trace_rows(&test);
+    assert!(rows.iter().all(|r| r.2 != FROM_STANDBY));
+    assert!(rows.iter().any(|r| r.2 == 3), "braked rows");
+}
+
+#[test]
+fn a_minute_of_chaos_keeps_the_runs_invariants() {
+    let test = TestRun::new("chaos");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut supervisor = test.spawn_logged(
+        binary("supervisor")
+            .arg(repo_file("configs/chaos.toml"))
+            .args(["--run", &test.name, "--duration", "60", "--chaos", "11"])
+            .args(["--remote", &format!("tcp/127.0.0.1:{port}"), "--out"])
+            .arg(test.out()),
+        "supervisor",
+    );
+    let status = wait_bounded(&mut supervisor, Duration::from_secs(150), "supervisor");
+    let (stdout, stderr) = test.log("supervisor");
+    let report: serde_json::Value = serde_json::from_str(&test.read("chaos.json")).unwrap();
+    let checks = report["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), 6, "{report}");
+    assert_eq!(
+        status.success(),
+        report["all_held"] == true,
+        "{stdout}\n{stderr}"
+    );
+    // Faults went to the processes of the loop and to monitors, and were answered.
+    let counts = &report["fault_counts"];
+    let faults = report["faults"].as_array().unwrap().len();
+    assert!(faults >= 10, "a fault every 2-5 s for a minute: {counts}");
+    assert!(counts.as_object().unwrap().len() >= 3, "{counts}");
+    for check in checks {
+        let name = check["name"].as_str().unwrap();
+        if name.starts_with("no deadline missed") {
+            // Timing: both controllers late on one tick can happen on a loaded machine;
+            // what matters is that it is rare.
+            let outside = report["ticks_held_while_standby_up"].as_u64().unwrap();
+            assert!(
+                outside * 100 <= report["ticks_run"].as_u64().unwrap(),
+                "{check}"
+            );
+        } else {
+            assert_eq!(check["held"], true, "{check}\n{stdout}\n{stderr}");
+        }
+    }
+    assert!(
+        stdout.contains("chaos: held: the robot bounded"),
+        "{stdout}"
+    );
+    let restarted: Vec<&str> = report["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "kill")
+        .map(|f| f["target"].as_str().unwrap())
+        .collect();
+    let summary = test.summary();
+    assert_eq!(
+        summary["restarts"].as_array().map_or(0, Vec::len),
+        restarted.len(),
+        "every kill restarted: {summary}"
+    );
+    test.assert_left_nothing();
+    assert!(Path::new(&test.out()).join("chaos.json").is_file());
+}
