@@ -36,7 +36,7 @@ fn running_set(test: &TestRun, duration: &str, settle_ms: u64) -> std::process::
     child
 }
 
-/// trace.csv parses: the header, then rows of 18 numeric cells with ticks 0, 1, 2, ...
+/// trace.csv parses: the header, then rows of 19 numeric cells with ticks 0, 1, 2, ...
 fn trace_rows(test: &TestRun) -> usize {
     let trace = test.read("trace.csv");
     let mut lines = trace.lines();
@@ -45,7 +45,7 @@ fn trace_rows(test: &TestRun) -> usize {
     let mut rows = 0;
     for (i, line) in lines.enumerate() {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 18, "row {i}: {line}");
+        assert_eq!(cells.len(), 19, "row {i}: {line}");
         assert_eq!(cells[0].parse::<usize>().ok(), Some(i), "row {i}: {line}");
         for cell in &cells {
             assert!(cell.parse::<f64>().is_ok(), "row {i}: `{cell}` in {line}");

@@ -8,6 +8,7 @@ use std::process::Command;
 
 use common::protocol::{DocumentedPayload, documented_payloads};
 use common::{repo_file, run, text};
+use neuroadaptive::process::bus;
 use neuroadaptive::process::remote::keys::RemoteTopic;
 use neuroadaptive::wire::samples::SCHEMAS;
 use neuroadaptive::wire::schema::Schema;
@@ -94,16 +95,33 @@ fn the_python_structures_are_the_rust_layouts() {
     let topics = python.as_object().expect("topic -> payload");
     assert_eq!(
         topics.keys().collect::<Vec<_>>(),
-        ["pose", "reference", "command", "status", "run_state"],
+        [
+            "pose",
+            "reference",
+            "command",
+            "standby_command",
+            "status",
+            "run_state"
+        ],
         "the topics the mirror opens"
     );
     for (topic, payload) in topics {
+        // A standby's commands are Command samples under the standby's service name.
+        let (sample, service) = match topic.as_str() {
+            "standby_command" => ("command", bus::STANDBY_COMMAND.name),
+            other => (other, ""),
+        };
         let schema = SCHEMAS
             .iter()
-            .find(|s| s.topic == topic)
+            .find(|s| s.topic == sample)
             .unwrap_or_else(|| panic!("{topic}: no such sample in src/wire/samples.rs"));
         let name = schema.type_name;
-        assert_eq!(payload["service"], schema.service, "{name}: service name");
+        let service = if service.is_empty() {
+            schema.service
+        } else {
+            service
+        };
+        assert_eq!(payload["service"], service, "{name}: service name");
         assert_eq!(payload["type_name"], name, "{topic}: type name");
         assert_eq!(payload["size"], schema.size, "{name}: size");
         let python_fields: Vec<(usize, String, String)> =

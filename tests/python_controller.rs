@@ -209,3 +209,48 @@ fn latency_measures_the_program_in_the_slot() {
         text(&echo.stderr)
     );
 }
+
+/// The standby slot takes a program too: the Python nominal controller as the standby of the
+/// project's adaptive controller, whose command the plant applies while the controller is
+/// frozen.
+#[test]
+fn the_python_controller_stands_by_for_the_adaptive_one() {
+    venv_python();
+    let test = TestRun::new("py-standby");
+    let launcher = repo_file("examples/python/run-controller.sh");
+    let scenario = test.dir.path().join("standby.toml");
+    let paper = std::fs::read_to_string(repo_file("configs/paper.toml")).unwrap();
+    std::fs::write(
+        &scenario,
+        format!(
+            "{paper}\n[supervision.standby]\ncommand = [\"{}\"]\n",
+            launcher.display()
+        ),
+    )
+    .unwrap();
+    let mut supervisor = test.spawn_logged(
+        binary("supervisor")
+            .arg(&scenario)
+            .args(["--run", &test.name, "--duration", "6", "--out"])
+            .arg(test.out()),
+        "supervisor",
+    );
+    wait_until(
+        Duration::from_secs(60),
+        "the Python standby and the controller run",
+        || test.process("python").is_some() && test.process("controller").is_some(),
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let controller = test.process("controller").unwrap();
+    common::send_signal(controller, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(1));
+    common::send_signal(controller, libc::SIGCONT);
+    let status = common::wait_bounded(&mut supervisor, Duration::from_secs(90), "supervisor");
+    assert!(status.success(), "{:?}", test.log("supervisor"));
+    let summary = test.summary();
+    let standby_ticks = summary["standby"]["ticks"].as_u64().unwrap();
+    assert!(standby_ticks >= 50, "a 1 s freeze: {summary}");
+    assert_eq!(summary["flag_counts"]["braking"], 0, "{summary}");
+    assert_eq!(summary["ticks"], 600, "{summary}");
+    test.assert_left_nothing();
+}

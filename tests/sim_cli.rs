@@ -48,7 +48,7 @@ fn run_folder_follows_the_contract() {
     assert_eq!(
         lines.next(),
         Some(
-            "tick,t,x,y,theta,x_r,y_r,theta_r,v_r,w_r,e1,e2,e3,v,w,p_mean_diag,weight_max_abs,flags"
+            "tick,t,x,y,theta,x_r,y_r,theta_r,v_r,w_r,e1,e2,e3,v,w,p_mean_diag,weight_max_abs,flags,command_source"
         )
     );
     assert_eq!(lines.count(), 2500);

@@ -80,6 +80,7 @@ fn iox2_in_a_run_folder_lists_and_explains_that_runs_services() {
         "pose",
         "reference",
         "run_state",
+        "standby_command",
         "status",
     ] {
         expected.push(format!("Event neuroadaptive/{topic}"));

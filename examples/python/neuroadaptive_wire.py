@@ -116,6 +116,9 @@ TOPICS = {
     "pose": ("neuroadaptive/pose", Pose, 1),
     "reference": ("neuroadaptive/reference", Reference, 1),
     "command": ("neuroadaptive/command", Command, 1),
+    # A standby's commands: Command's layout under its own name (the plant reads them only on a
+    # tick whose command is late).
+    "standby_command": ("neuroadaptive/standby_command", Command, 1),
     "status": ("neuroadaptive/status", Status, 1),
     "run_state": ("neuroadaptive/run_state", RunState, 1),
 }

@@ -147,7 +147,7 @@ class TickPairer:
 
 # ---- the scenario ----
 
-def load_scenario(path: Path):
+def load_scenario(path: Path, standby: bool):
     """(period, poles, divergence limit) from the scenario; errors name the file and field."""
     try:
         with open(path, "rb") as f:
@@ -164,7 +164,7 @@ def load_scenario(path: Path):
         return value
 
     kind = field("controller.kind")
-    if kind != "nominal":
+    if kind != "nominal" and not standby:
         raise BadInput(
             f"{path}: field `controller.kind` = {kind!r}: this controller implements the "
             "nominal law only")
@@ -187,6 +187,9 @@ def parse_args(argv):
                         help="a restart mid-run; the nominal law has no state to restore")
     parser.add_argument("--realtime", action="store_true",
                         help="a real-time run; this controller applies no real-time profile")
+    parser.add_argument("--standby", action="store_true",
+                        help="run as the standby: publish on standby_command, no status "
+                             "(the nominal law, whatever controller.kind says)")
     return parser.parse_args(argv)
 
 
@@ -204,21 +207,23 @@ def install_stop_flag():
 def main(argv) -> int:
     args = parse_args(argv)
     try:
-        period, poles, divergence_limit = load_scenario(args.config)
+        period, poles, divergence_limit = load_scenario(args.config, args.standby)
     except BadInput as e:
         print(f"nominal_controller.py: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     law = NominalLaw(poles, period)
     stop = install_stop_flag()
 
-    node = wire.node(args.run, "controller")
+    role, topic = ("standby", "standby_command") if args.standby else ("controller", "command")
+    node = wire.node(args.run, role)
     try:
-        commands = wire.TopicPublisher(node, "command")
+        commands = wire.TopicPublisher(node, topic)
     except Exception as e:  # the single publisher slot is taken
-        print(f"nominal_controller.py: run `{args.run}` already has a controller "
-              f"(only one may command the plant): {e}", file=sys.stderr)
+        print(f"nominal_controller.py: run `{args.run}` already has a {role} "
+              f"(only one may publish on {topic}): {e}", file=sys.stderr)
         return 1
-    statuses = wire.TopicPublisher(node, "status")
+    # The standby reports nothing: the run's status is the controller's.
+    statuses = None if args.standby else wire.TopicPublisher(node, "status")
     poses = wire.TopicSubscriber(node, "pose")
     references = wire.TopicSubscriber(node, "reference")
     states = wire.TopicSubscriber(node, "run_state")
@@ -265,6 +270,8 @@ def main(argv) -> int:
             sent = wire.monotonic_ns()
             commands.send(wire.Command(tick=pose.tick, stamp_ns=sent, v=v, w=w,
                                        flags=tick_flags))
+            if statuses is None:
+                continue
             statuses.send(wire.Status(
                 tick=pose.tick, stamp_ns=wire.monotonic_ns(), pose_stamp_ns=pose.stamp_ns,
                 e=(ctypes.c_double * 3)(*e), v=v, w=w,

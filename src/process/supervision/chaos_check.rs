@@ -131,7 +131,9 @@ pub fn check(record: &SoakRecord) -> Vec<Check> {
     ]
 }
 
-fn rows_check(record: &SoakRecord) -> Check {
+/// The ticks without a row, the windows around the logger's kills, and the missing ticks
+/// outside those windows.
+fn lost_rows(record: &SoakRecord) -> (Vec<u64>, Vec<[u64; 2]>, Vec<u64>) {
     let missing = missing_ticks(record.rows, record.ticks_run);
     let logger_down = windows(
         record.faults,
@@ -140,11 +142,16 @@ fn rows_check(record: &SoakRecord) -> Check {
         LOGGER_ROWS_BEFORE,
         record.ticks_run,
     );
-    let unexplained: Vec<u64> = missing
+    let unexplained = missing
         .iter()
         .copied()
         .filter(|&t| !within(t, &logger_down))
         .collect();
+    (missing, logger_down, unexplained)
+}
+
+fn rows_check(record: &SoakRecord) -> Check {
+    let (missing, logger_down, unexplained) = lost_rows(record);
     Check {
         name: "every tick has its row, except while the logger was down",
         held: unexplained.is_empty(),
@@ -332,6 +339,8 @@ pub struct ChaosReport<'a> {
     pub ticks_run: u64,
     pub rows_lost: u64,
     pub rows_lost_ranges: Vec<[u64; 2]>,
+    /// Of the rows lost, those outside every window around a logger kill.
+    pub rows_lost_outside_logger_kills: u64,
     /// Rows whose command was held or braked, and the standby's (from trace.csv).
     pub ticks_held_or_braked: u64,
     /// Of the held or braked, those while no fault had the standby down (with a standby).
@@ -352,7 +361,7 @@ impl<'a> ChaosReport<'a> {
         summary: &serde_json::Value,
     ) -> Self {
         let checks = check(record);
-        let missing = missing_ticks(record.rows, record.ticks_run);
+        let (missing, _, unexplained) = lost_rows(record);
         let count = |wanted: &[CommandSource]| {
             record
                 .rows
@@ -368,6 +377,7 @@ impl<'a> ChaosReport<'a> {
             ticks_run: record.ticks_run,
             rows_lost: missing.len() as u64,
             rows_lost_ranges: ranges(&missing),
+            rows_lost_outside_logger_kills: unexplained.len() as u64,
             ticks_held_or_braked: count(&[CommandSource::Held, CommandSource::Braked]),
             ticks_held_while_standby_up: match record.supervision.standby {
                 Some(_) => substitutions(record).1.len() as u64,
@@ -586,7 +596,9 @@ mod tests {
         let standby = &case.checks()[3];
         assert!(!standby.held);
         assert!(
-            standby.detail.contains("NOT while it was down: 600"),
+            standby
+                .detail
+                .contains("NOT while the standby was down (it was late too): 600"),
             "{}",
             standby.detail
         );
