@@ -18,6 +18,9 @@ use crate::wire::samples;
 /// A tick still incomplete is given up once a tick this much later is complete; a status still
 /// missing is given up once the pose this much later has arrived.
 const GIVE_UP_AFTER_TICKS: u64 = 200;
+/// After a resume, the ticks whose samples may have gone out before the logger subscribed: the
+/// reference runs 2 ticks ahead, `Applied` comes at a tick's end.
+const RESUME_HORIZON_TICKS: u64 = 4;
 
 #[derive(Debug, Clone, Default)]
 struct Partial {
@@ -49,6 +52,9 @@ pub struct TickAssembler {
     missing_ticks: u64,
     /// Inclusive ranges of the ticks given up as missing.
     missing_ranges: Vec<[u64; 2]>,
+    /// Ticks before this are given up as soon as a later one is complete (see
+    /// [`TickAssembler::resumed_at`]).
+    quick_give_up_before: u64,
 }
 
 impl TickAssembler {
@@ -66,6 +72,7 @@ impl TickAssembler {
             newest_pose: None,
             missing_ticks: 0,
             missing_ranges: Vec::new(),
+            quick_give_up_before: 0,
         }
     }
 
@@ -128,7 +135,11 @@ impl TickAssembler {
                 .rev()
                 .find(|(tick, p)| self.is_ready(**tick, p))
                 .map(|(k, _)| *k)?;
-            if newest_ready < self.next_tick + GIVE_UP_AFTER_TICKS {
+            let patience = match self.next_tick < self.quick_give_up_before {
+                true => 1,
+                false => GIVE_UP_AFTER_TICKS,
+            };
+            if newest_ready < self.next_tick + patience {
                 return None;
             }
             self.skip_next();
@@ -147,6 +158,17 @@ impl TickAssembler {
             }
         }
         rows
+    }
+
+    /// A resumed logger's first pose is of `tick`: every tick before it is given up at once
+    /// (what was sent while the logger was down never comes), and the few after it, whose
+    /// reference or `Applied` may have gone out before it subscribed, as soon as a later tick
+    /// is complete, instead of `GIVE_UP_AFTER_TICKS` later.
+    pub fn resumed_at(&mut self, tick: u64) {
+        while self.next_tick < tick {
+            self.skip_next();
+        }
+        self.quick_give_up_before = tick + RESUME_HORIZON_TICKS;
     }
 
     fn skip_next(&mut self) {
@@ -525,6 +547,39 @@ mod tests {
         flags: 0,
         command_source: CommandSource::Controller,
     };
+
+    #[test]
+    fn a_resumed_logger_gives_up_the_ticks_before_its_first_pose_at_once() {
+        let mut assembler = TickAssembler::starting_at(0.01, 100);
+        assembler.resumed_at(140);
+        feed(&mut assembler, 140, true);
+        assert_eq!(assembler.pop_ready().map(|t| t.row.tick), Some(140));
+        assert_eq!(assembler.missing_ticks(), 40);
+        assert_eq!(assembler.missing_ranges(), [[100, 139]]);
+        // Tick 141's reference went out before the logger subscribed: given up as soon as 142
+        // is complete, not 200 ticks later.
+        assembler.push_pose(samples::Pose {
+            tick: 141,
+            ..Default::default()
+        });
+        feed(&mut assembler, 142, true);
+        assert_eq!(assembler.pop_ready().map(|t| t.row.tick), Some(142));
+        assert_eq!(assembler.missing_ranges(), [[100, 139], [141, 141]]);
+        // Past the horizon, a gap waits as before.
+        assembler.push_pose(samples::Pose {
+            tick: 150,
+            ..Default::default()
+        });
+        for tick in 151..160 {
+            feed(&mut assembler, tick, true);
+        }
+        for tick in 143..150 {
+            feed(&mut assembler, tick, true);
+        }
+        let written: Vec<u64> =
+            std::iter::from_fn(|| assembler.pop_ready().map(|t| t.row.tick)).collect();
+        assert_eq!(written, (143..150).collect::<Vec<_>>(), "150 is awaited");
+    }
 
     #[test]
     fn ticks_the_logger_never_received_are_counted_missing() {

@@ -119,6 +119,11 @@ impl Recorder {
 
     pub fn pose(&mut self, pose: samples::Pose) -> io::Result<()> {
         self.log(&pose)?;
+        if self.resumed && self.newest_pose.is_none() {
+            // Resumed: what the plant sent before this first pose was sent while this logger
+            // was down, and is gone; the rows after it need not wait for those.
+            self.assembler.resumed_at(pose.tick);
+        }
         self.newest_pose = Some(pose);
         if pose.command_latency_ns > 0 {
             self.latency.record_ns(pose.command_latency_ns);

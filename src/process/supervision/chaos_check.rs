@@ -11,8 +11,11 @@ use serde::Serialize;
 use std::path::Path;
 
 use super::chaos::{ChaosOptions, Fault, FaultKind, TARGET_ROLES};
+use super::process_set::ProcessSet;
 use super::report::Restart;
 use crate::config::{FailureAction, SupervisionConfig};
+use crate::process::cli::Failure;
+use crate::run::run_folder::{self, Open};
 use crate::run::trace::{CommandSource, parse_row};
 
 /// Rows a killed logger may lose before the kill: those received but not written yet (it
@@ -49,7 +52,7 @@ pub struct SoakRecord<'a> {
     pub diverged_at_s: Option<f64>,
     /// Files of the run left in /dev/shm or under the transport's root after the run.
     pub leftover_files: &'a [String],
-    /// (process, first, last) resident memory in KiB while the run went.
+    /// (process, first, last) resident memory in KiB of each process's latest instance.
     pub rss_kib: &'a [(&'static str, u64, u64)],
 }
 
@@ -427,6 +430,65 @@ impl<'a> ChaosReport<'a> {
         }
         lines
     }
+}
+
+/// What the supervisor knows at a soak's end besides the run folder.
+pub struct SoakEnd<'a> {
+    pub faults: &'a [Fault],
+    pub restarts: &'a [Restart],
+    pub set: &'a ProcessSet,
+    pub supervision: &'a SupervisionConfig,
+    /// The run's files still in /dev/shm or under the transport's root after it was released.
+    pub leftover_files: &'a [String],
+}
+
+/// Checks the soak of run folder `out` (its trace and `summary`), writes `chaos.json`, prints
+/// the report's lines; the names of the invariants that failed, if any.
+pub fn report(
+    out: &Path,
+    options: ChaosOptions,
+    end: &SoakEnd,
+    summary: &serde_json::Value,
+) -> Result<Option<String>, Failure> {
+    let rows = trace_sources(&out.join(run_folder::TRACE_FILE))?;
+    // Each process's latest instance: its first sample against its last.
+    let rss: Vec<(&'static str, u64, u64)> = end
+        .set
+        .slots
+        .iter()
+        .filter_map(|s| {
+            Some((
+                s.role().as_str(),
+                s.instance_rss_first_kib?.1,
+                s.rss_last_kib?,
+            ))
+        })
+        .collect();
+    let record = SoakRecord {
+        faults: end.faults,
+        rows: &rows,
+        ticks_run: rows.iter().map(|r| r.0 + 1).max().unwrap_or(0),
+        restarts: end.restarts,
+        supervision: end.supervision,
+        bounded: summary["bounded"].as_bool() == Some(true),
+        completed: summary["completed"].as_bool() == Some(true),
+        diverged_at_s: summary["diverged_at_s"].as_f64(),
+        leftover_files: end.leftover_files,
+        rss_kib: &rss,
+    };
+    let report = ChaosReport::new(options, &record, summary);
+    let text = serde_json::to_string_pretty(&report).map_err(Failure::runtime)? + "\n";
+    run_folder::write_file(&out.join(run_folder::CHAOS_FILE), Open::Replace, &text)?;
+    for line in report.lines() {
+        crate::say!("{line}");
+    }
+    let failed: Vec<&str> = report
+        .checks
+        .iter()
+        .filter(|c| !c.held)
+        .map(|c| c.name)
+        .collect();
+    Ok((!failed.is_empty()).then(|| failed.join("; ")))
 }
 
 /// (tick, whose command) of every complete row of the run folder's trace.

@@ -237,6 +237,9 @@ pub struct Slot {
     /// Resident set size at the first and the latest progress report (memory flat over a run?).
     pub rss_first_kib: Option<u64>,
     pub rss_last_kib: Option<u64>,
+    /// The latest instance's pid and its first resident set size (a restarted logger starts
+    /// bigger: it reads the run's trace back; its memory is flat if this one's is).
+    pub instance_rss_first_kib: Option<(u32, u64)>,
     /// It ended and the run goes on without it (a bridge let go).
     pub let_go: bool,
 }
@@ -274,6 +277,7 @@ impl ProcessSet {
                     peak_rss_kib: 0,
                     rss_first_kib: None,
                     rss_last_kib: None,
+                    instance_rss_first_kib: None,
                     let_go: false,
                 }),
                 Err(failure) => {
@@ -322,6 +326,13 @@ impl ProcessSet {
             if let Some(rss) = *rss {
                 slot.rss_first_kib.get_or_insert(rss);
                 slot.rss_last_kib = Some(rss);
+                let pid = slot.child.pid();
+                if slot
+                    .instance_rss_first_kib
+                    .is_none_or(|(seen, _)| seen != pid)
+                {
+                    slot.instance_rss_first_kib = Some((pid, rss));
+                }
             }
         }
     }

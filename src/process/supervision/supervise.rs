@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::chaos::{self, Chaos, ChaosOptions};
-use super::chaos_check::{self, ChaosReport, SoakRecord};
+use super::chaos_check::{self, SoakEnd};
 use super::checkpoints::CheckpointKeeper;
 use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, StandbyPlan};
 use super::report::{RealtimeSummary, SupervisorFacts, add_supervisor_fields, print_human_summary};
@@ -18,7 +18,7 @@ use crate::process::bus::{self, RunDescription, RunName, Subscriber};
 use crate::process::cli::{Failure, ProgramExit, load_scenario, stop_flag};
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::realtime::DmaLatencyHold;
-use crate::run::run_folder::{self, Open, OutFolder};
+use crate::run::run_folder::{self, OutFolder};
 use crate::say;
 
 /// The supervisor's flags.
@@ -265,37 +265,14 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
     let elapsed = started.elapsed().as_secs_f64();
     let chaos_failed = match (&faults, &summary, chaos_options) {
         (Some(faults), Some(summary), Some(options)) => {
-            let rows = chaos_check::trace_sources(&out.join(run_folder::TRACE_FILE))?;
-            let rss: Vec<(&'static str, u64, u64)> = set
-                .slots
-                .iter()
-                .filter_map(|s| Some((s.role().as_str(), s.rss_first_kib?, s.rss_last_kib?)))
-                .collect();
-            let record = SoakRecord {
+            let end = SoakEnd {
                 faults,
-                rows: &rows,
-                ticks_run: rows.iter().map(|r| r.0 + 1).max().unwrap_or(0),
                 restarts: &restarts,
+                set: &set,
                 supervision: &scenario.supervision,
-                bounded: summary["bounded"].as_bool() == Some(true),
-                completed: summary["completed"].as_bool() == Some(true),
-                diverged_at_s: summary["diverged_at_s"].as_f64(),
                 leftover_files: &leftover_files,
-                rss_kib: &rss,
             };
-            let report = ChaosReport::new(options, &record, summary);
-            let text = serde_json::to_string_pretty(&report).map_err(Failure::runtime)? + "\n";
-            run_folder::write_file(&out.join(run_folder::CHAOS_FILE), Open::Replace, &text)?;
-            for line in report.lines() {
-                say!("{line}");
-            }
-            let failed: Vec<&str> = report
-                .checks
-                .iter()
-                .filter(|c| !c.held)
-                .map(|c| c.name)
-                .collect();
-            (!failed.is_empty()).then(|| failed.join("; "))
+            chaos_check::report(&out, options, &end, summary)?
         }
         _ => None,
     };
