@@ -138,6 +138,7 @@ impl ChaosSchedule {
 #[derive(Debug, Clone, Copy)]
 struct Frozen {
     fault: usize,
+    role: Role,
     pid: u32,
     until: Instant,
 }
@@ -209,11 +210,7 @@ impl Chaos {
 
     /// Whether a fault window of `role` is open (stopped, or killed and not yet back).
     fn is_down(&self, role: Role) -> bool {
-        let name = role.as_str();
-        self.frozen
-            .iter()
-            .any(|f| self.faults[f.fault].target == name)
-            || self.killed.iter().any(|k| k.role == role)
+        self.frozen.iter().any(|f| f.role == role) || self.killed.iter().any(|k| k.role == role)
     }
 
     /// Called every turn of the watch loop: thaws what is due, notes restarts, and injects the
@@ -249,30 +246,22 @@ impl Chaos {
 
     fn fault_process(&mut self, role: Role, pid: u32, draw: Draw, at_s: f64, tick: u64) {
         let fault = self.faults.len();
-        let kind = if draw.kill {
+        let (kind, what) = if draw.kill {
             signal(pid, libc::SIGKILL);
             self.killed.push(Killed { fault, role, pid });
-            FaultKind::Kill
+            (FaultKind::Kill, "SIGKILL".to_string())
         } else {
             signal(pid, libc::SIGSTOP);
             self.frozen.push(Frozen {
                 fault,
+                role,
                 pid,
                 until: Instant::now() + draw.stop,
             });
-            FaultKind::Stop {
-                ms: draw.stop.as_millis() as u64,
-            }
+            let ms = draw.stop.as_millis() as u64;
+            (FaultKind::Stop { ms }, format!("SIGSTOP for {ms} ms"))
         };
-        eprintln!(
-            "chaos: {} (pid {pid}) at tick {tick}: {}",
-            role.as_str(),
-            match kind {
-                FaultKind::Kill => "SIGKILL".to_string(),
-                FaultKind::Stop { ms } => format!("SIGSTOP for {ms} ms"),
-                _ => unreachable!("a process fault"),
-            }
-        );
+        eprintln!("chaos: {role} (pid {pid}) at tick {tick}: {what}");
         self.faults.push(Fault {
             at_s,
             tick,
