@@ -176,17 +176,9 @@ impl WeightEkf {
             self.downdate.fill(0.0);
         }
         self.downdate_pending = false;
-        let stride = self.stride();
-        let n = rows3(&self.downdate, stride);
+        let n = rows3(&self.downdate, self.stride());
         let g = rows3(&self.jacobian, a);
-        let (m0, rest) = self.projected.split_at_mut(stride);
-        let (m1, m2) = rest.split_at_mut(stride);
-        let m = [m0, m1, m2].map(|row| row.chunks_exact_mut(WIDTH));
-        let [mut m0, mut m1, mut m2] = m;
-        for (b, panel) in self.p.panels_mut().enumerate() {
-            let out = [&mut m0, &mut m1, &mut m2].map(|m| m.next().expect("one block a panel"));
-            pass_over_panel(panel, b * WIDTH, n, g, out);
-        }
+        pass_over_p(&mut self.p, n, g, &mut self.projected);
         self.pending_fault = self.factor_innovation_covariance().err();
         self.refresh_traces();
         self.prepared = true;
@@ -338,21 +330,67 @@ pub(crate) fn check_checkpoint(data: &[f64], expected_len: usize) -> Result<(), 
 }
 
 /// The three rows of a 3×`stride` row-major matrix.
-fn rows3(matrix: &[f64], stride: usize) -> (&[f64], &[f64], &[f64]) {
+fn rows3(matrix: &[f64], stride: usize) -> Rows3<'_> {
     let (r0, rest) = matrix.split_at(stride);
     let (r1, r2) = rest.split_at(stride);
     (r0, r1, &r2[..stride])
+}
+
+/// The pass over P, panel by panel: the pending downdate N, ∇ and M = ∇P laid out as
+/// [`WeightEkf`] keeps them. On x86-64 it runs with AVX2 whenever the CPU has it, also in a build
+/// for the portable baseline (which has only SSE2 and takes about twice as long over P); it is the
+/// same operations in the same order either way (no FMA in either), so the numbers are the same
+/// bit for bit.
+fn pass_over_p(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { pass_over_p_avx2(p, n, g, projected) };
+    }
+    pass_over_p_as_built(p, n, g, projected)
+}
+
+/// [`pass_over_p`] for the CPU features of the build.
+fn pass_over_p_as_built(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
+    sweep_panels(p, n, g, projected)
+}
+
+/// [`pass_over_p`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pass_over_p_avx2(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
+    sweep_panels(p, n, g, projected)
+}
+
+/// Three rows of a 3-row matrix.
+type Rows3<'a> = (&'a [f64], &'a [f64], &'a [f64]);
+
+#[inline(always)]
+fn sweep_panels(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
+    let stride = p.padded_len();
+    let (m0, rest) = projected.split_at_mut(stride);
+    let (m1, m2) = rest.split_at_mut(stride);
+    let m = [m0, m1, m2].map(|row| row.chunks_exact_mut(WIDTH));
+    let [mut m0, mut m1, mut m2] = m;
+    for (b, panel) in p.panels_mut().enumerate() {
+        let out = [&mut m0, &mut m1, &mut m2].map(|m| m.next().expect("one block a panel"));
+        pass_over_panel(panel, b * WIDTH, n, g, out);
+    }
 }
 
 /// One panel of the pass over P (its columns `start..start + WIDTH`): for each row r in order,
 /// p[r, c] −= Σ_k N[k, r] N[k, c] (the pending downdate), then M[j, c] += ∇[j, r] p[r, c]. M's
 /// block stays in registers through the sweep, and each M entry is summed over r in the same
 /// order as a row-by-row pass would.
+#[inline(always)]
 fn pass_over_panel(
     panel: &mut [f64],
     start: usize,
-    (n0, n1, n2): (&[f64], &[f64], &[f64]),
-    (g0, g1, g2): (&[f64], &[f64], &[f64]),
+    (n0, n1, n2): Rows3,
+    (g0, g1, g2): Rows3,
     out: [&mut [f64]; ERROR_DIM],
 ) {
     let block = |row: &[f64]| -> [f64; WIDTH] {
@@ -539,6 +577,43 @@ pub(crate) mod tests {
             }
         }
         assert_eq!(ekf.covariance(), expected);
+    }
+
+    #[test]
+    fn the_pass_with_avx2_is_bit_identical_to_the_pass_as_built() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            let normal = Normal::new(0.0, 1.0).unwrap();
+            for a in [19, 135] {
+                let mut p = PanelMatrix::zeros(a);
+                for r in 0..a {
+                    for c in r..a {
+                        p.set_symmetric(r, c, normal.sample(&mut rng));
+                    }
+                }
+                let stride = p.padded_len();
+                let mut random =
+                    |len| -> Vec<f64> { (0..len).map(|_| normal.sample(&mut rng) * 0.1).collect() };
+                let (n, g) = (random(3 * stride), random(3 * a));
+                let (mut as_built, mut with_avx2) = (p.clone(), p);
+                let (mut m_as_built, mut m_with_avx2) =
+                    (vec![0.0; 3 * stride], vec![0.0; 3 * stride]);
+                let (n, g) = (rows3(&n, stride), rows3(&g, a));
+                pass_over_p_as_built(&mut as_built, n, g, &mut m_as_built);
+                // SAFETY: the CPU has AVX2, checked above.
+                unsafe { pass_over_p_avx2(&mut with_avx2, n, g, &mut m_with_avx2) };
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&as_built.to_row_major()),
+                    bits(&with_avx2.to_row_major())
+                );
+                assert_eq!(bits(&m_as_built), bits(&m_with_avx2));
+                assert!(m_as_built.iter().any(|m| *m != 0.0));
+            }
+            return;
+        }
+        eprintln!("skipped: this CPU has no AVX2, so the pass only ever runs as built");
     }
 
     #[test]
