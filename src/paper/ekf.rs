@@ -9,7 +9,8 @@
 //! - One pass over P per tick: the downdate of tick k is applied in the same pass that forms
 //!   M = ∇_{k+1} P for the next tick ([`WeightEkf::prepare`]). P is stored in column panels
 //!   ([`panels`]), so the pass streams through memory in order and keeps its share of M in
-//!   registers; each M entry is still summed row by row, so the numbers do not depend on it.
+//!   registers; each M entry is still summed row by row, so the numbers do not depend on it. A
+//!   portable build runs this pass with AVX2 too, when the CPU has it ([`pass_over_p`]).
 //! - Everything that does not need the measurement (S, L and N) is done in that pass too. The
 //!   controller runs it after its command has gone out, so all that is left on the latency path
 //!   ([`WeightEkf::update`]) is a 3×3 triangular solve and ẑ += Nᵀy.
@@ -368,6 +369,7 @@ unsafe fn pass_over_p_avx2(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &
 /// Three rows of a 3-row matrix.
 type Rows3<'a> = (&'a [f64], &'a [f64], &'a [f64]);
 
+/// The body of both copies of [`pass_over_p`].
 #[inline(always)]
 fn sweep_panels(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
     let stride = p.padded_len();
