@@ -348,11 +348,6 @@ fn pass_over_p(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
         // SAFETY: the CPU has AVX2, checked just above.
         return unsafe { pass_over_p_avx2(p, n, g, projected) };
     }
-    pass_over_p_as_built(p, n, g, projected)
-}
-
-/// [`pass_over_p`] for the CPU features of the build.
-fn pass_over_p_as_built(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
     sweep_panels(p, n, g, projected)
 }
 
@@ -369,7 +364,8 @@ unsafe fn pass_over_p_avx2(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &
 /// Three rows of a 3-row matrix.
 type Rows3<'a> = (&'a [f64], &'a [f64], &'a [f64]);
 
-/// The body of both copies of [`pass_over_p`].
+/// The body of both copies of [`pass_over_p`] (called directly, it runs with the build's own CPU
+/// features).
 #[inline(always)]
 fn sweep_panels(p: &mut PanelMatrix, n: Rows3, g: Rows3, projected: &mut [f64]) {
     let stride = p.padded_len();
@@ -602,7 +598,7 @@ pub(crate) mod tests {
                 let (mut m_as_built, mut m_with_avx2) =
                     (vec![0.0; 3 * stride], vec![0.0; 3 * stride]);
                 let (n, g) = (rows3(&n, stride), rows3(&g, a));
-                pass_over_p_as_built(&mut as_built, n, g, &mut m_as_built);
+                sweep_panels(&mut as_built, n, g, &mut m_as_built);
                 // SAFETY: the CPU has AVX2, checked above.
                 unsafe { pass_over_p_avx2(&mut with_avx2, n, g, &mut m_with_avx2) };
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
