@@ -10,8 +10,8 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::config::{ControllerConfig, EstimatorKind};
 use crate::paper::ekf::{EkfFault, WeightEkf};
-use crate::paper::networks::{Activations, ErrorModelNetworks};
-use crate::paper::ukf::WeightUkf;
+use crate::paper::networks::{Activations, ErrorModelNetworks, SigmaActivations};
+use crate::paper::ukf::{SigmaModel, WeightUkf};
 
 /// The inputs of the coming update's measurement model h(x_k, u_k, z): e_k, v_r, w_r and u_k.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,7 +68,7 @@ impl WeightEstimator {
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut Activations,
+        scratch: &mut SigmaActivations,
         inputs: &ModelInputs,
     ) {
         self.prepare_with(networks, activations, scratch, inputs, true);
@@ -81,7 +81,7 @@ impl WeightEstimator {
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut Activations,
+        scratch: &mut SigmaActivations,
         inputs: &ModelInputs,
     ) {
         self.prepare_with(networks, activations, scratch, inputs, false);
@@ -91,7 +91,7 @@ impl WeightEstimator {
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut Activations,
+        scratch: &mut SigmaActivations,
         inputs: &ModelInputs,
         first: bool,
     ) {
@@ -106,9 +106,10 @@ impl WeightEstimator {
                 }
             }
             WeightEstimator::Ukf(ukf) => {
-                let h = |z: &[f64]| {
-                    networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, scratch);
-                    networks.estimate(z, scratch).predict(&inputs.e, &inputs.u)
+                let h = NetworksAtSigmaPoints {
+                    networks,
+                    inputs,
+                    buffers: scratch,
                 };
                 match first {
                     true => ukf.prepare(h),
@@ -169,6 +170,30 @@ impl WeightEstimator {
     }
 }
 
+/// The model h(x_k, u_k, ·) of the coming update at the UKF's sigma points: the networks'
+/// prediction, with the sigmoids a point leaves as they were at the centre taken from it.
+struct NetworksAtSigmaPoints<'a> {
+    networks: &'a ErrorModelNetworks,
+    inputs: &'a ModelInputs,
+    buffers: &'a mut SigmaActivations,
+}
+
+impl SigmaModel for NetworksAtSigmaPoints<'_> {
+    fn at_centre(&mut self, centre: &[f64]) -> Vector3<f64> {
+        let i = self.inputs;
+        let act = self
+            .buffers
+            .at_centre(self.networks, centre, &i.e, i.v_r, i.w_r);
+        self.networks.estimate(centre, act).predict(&i.e, &i.u)
+    }
+
+    fn at_point(&mut self, point: &[f64], from: usize) -> Vector3<f64> {
+        let act = self.buffers.at_point(self.networks, point, from);
+        let i = self.inputs;
+        self.networks.estimate(point, act).predict(&i.e, &i.u)
+    }
+}
+
 /// The estimator's name and tuning as `summary.json` reports them.
 pub fn describe(config: &ControllerConfig) -> (&'static str, BTreeMap<&'static str, f64>) {
     let kind = config.estimator;
@@ -198,4 +223,52 @@ pub fn describe(config: &ControllerConfig) -> (&'static str, BTreeMap<&'static s
         }
     };
     (kind.as_str(), parameters)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::UkfConfig;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Uniform};
+
+    /// The networks at the sigma points skip the sigmoids a point leaves as they were: the
+    /// filter they drive is the filter of the plain model h, bit for bit, tick after tick.
+    #[test]
+    fn the_ukf_through_the_sigma_buffers_is_the_ukf_of_the_plain_model() {
+        let networks = ErrorModelNetworks::new(18, 1);
+        let a = networks.weight_count();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let spread = Uniform::new(-0.5, 0.5).unwrap();
+        let z0: Vec<f64> = (0..a).map(|_| spread.sample(&mut rng)).collect();
+        let mut reusing = WeightUkf::new(z0.clone(), UkfConfig::default());
+        let mut plain = WeightUkf::new(z0, UkfConfig::default());
+        let mut buffers = networks.sigma_buffers();
+        let mut act = networks.activations_buffer();
+        for tick in 0..20 {
+            let v = |rng: &mut ChaCha8Rng| spread.sample(rng);
+            let inputs = ModelInputs {
+                e: Vector3::new(v(&mut rng), v(&mut rng), v(&mut rng)),
+                v_r: 0.5 + v(&mut rng),
+                w_r: v(&mut rng),
+                u: Vector2::new(1.0 + v(&mut rng), v(&mut rng)),
+            };
+            reusing.prepare(NetworksAtSigmaPoints {
+                networks: &networks,
+                inputs: &inputs,
+                buffers: &mut buffers,
+            });
+            plain.prepare(|z: &[f64]| {
+                networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, &mut act);
+                networks.estimate(z, &act).predict(&inputs.e, &inputs.u)
+            });
+            let innovation = Vector3::new(v(&mut rng), v(&mut rng), v(&mut rng)) * 0.1;
+            assert_eq!(reusing.update(&innovation), plain.update(&innovation));
+            let bits = |f: &WeightUkf| f.weights().iter().map(|w| w.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&reusing), bits(&plain), "weights at tick {tick}");
+            assert_eq!(reusing.mean_diag().to_bits(), plain.mean_diag().to_bits());
+        }
+        assert_ne!(reusing.weights()[0], 0.0);
+    }
 }

@@ -13,11 +13,6 @@ pub struct MlpShape {
     pub outputs: usize,
 }
 
-/// The logistic sigmoid 1 / (1 + exp(−a)) of eqs (10)-(11).
-pub fn sigmoid(a: f64) -> f64 {
-    1.0 / (1.0 + (-a).exp())
-}
-
 impl MlpShape {
     /// Length of the network's weight vector: L·(m + n).
     pub fn weight_count(&self) -> usize {
@@ -28,18 +23,53 @@ impl MlpShape {
         &weights[output * self.hidden..(output + 1) * self.hidden]
     }
 
-    fn sigmoid_params<'a>(&self, weights: &'a [f64], neuron: usize) -> &'a [f64] {
-        let start = self.outputs * self.hidden + neuron * self.inputs;
-        &weights[start..start + self.inputs]
+    /// Hidden-layer outputs φ_i = σ(s_iᵀ x), eqs (10)-(11), with σ(a) = 1 / (1 + exp(−a)) the
+    /// logistic sigmoid.
+    pub fn activations(&self, weights: &[f64], x: &[f64], phi: &mut [f64]) {
+        self.activations_from(weights, x, phi, 0);
     }
 
-    /// Hidden-layer outputs φ_i = σ(s_iᵀ x), eqs (10)-(11).
-    pub fn activations(&self, weights: &[f64], x: &[f64], phi: &mut [f64]) {
+    /// The hidden-layer outputs at `weights` that equal, before index `from`, the weights
+    /// `unchanged` was computed at (with the same input `x`): the sigmoids whose parameters all
+    /// sit before `from` are copied from `unchanged`, the others computed. The same numbers as
+    /// [`Self::activations`], bit for bit.
+    pub fn activations_changed_from(
+        &self,
+        weights: &[f64],
+        x: &[f64],
+        from: usize,
+        unchanged: &[f64],
+        phi: &mut [f64],
+    ) {
+        let first = self.first_sigmoid_from(from);
+        phi[..first].copy_from_slice(&unchanged[..first]);
+        self.activations_from(weights, x, phi, first);
+    }
+
+    /// The hidden-layer outputs φ_i of [`Self::activations`] for i ≥ `first` only; the others
+    /// are left as they are.
+    fn activations_from(&self, weights: &[f64], x: &[f64], phi: &mut [f64], first: usize) {
         debug_assert_eq!(x.len(), self.inputs);
-        for (i, phi_i) in phi.iter_mut().enumerate().take(self.hidden) {
-            let s = self.sigmoid_params(weights, i);
-            *phi_i = sigmoid(s.iter().zip(x).map(|(s, x)| s * x).sum());
+        let params = &weights[self.outputs * self.hidden + first * self.inputs..];
+        let phi = &mut phi[first..self.hidden];
+        // σ(s_iᵀx) in three sweeps (the argument a, then exp(−a), then 1 / (1 + exp(−a))), so
+        // that the calls of exp do not wait on each other's divisions.
+        for (phi_i, s) in phi.iter_mut().zip(params.chunks_exact(self.inputs)) {
+            *phi_i = s.iter().zip(x).map(|(s, x)| s * x).sum();
         }
+        for phi_i in phi.iter_mut() {
+            *phi_i = (-*phi_i).exp();
+        }
+        for phi_i in phi.iter_mut() {
+            *phi_i = 1.0 / (1.0 + *phi_i);
+        }
+    }
+
+    /// The first sigmoid whose parameters hold weight `from` or a later one (`hidden` if none
+    /// does): the φ_i before it depend on the weights before `from` only.
+    fn first_sigmoid_from(&self, from: usize) -> usize {
+        let into_params = from.saturating_sub(self.outputs * self.hidden);
+        (into_params / self.inputs).min(self.hidden)
     }
 
     /// Network output y_o = w_oᵀ φ, eqs (14)-(15).
@@ -85,8 +115,20 @@ impl MlpShape {
 mod tests {
     use super::*;
 
+    /// One sigmoid with parameters [a, 0] at the input [1, 0]: φ = σ(a).
+    fn sigmoid(a: f64) -> f64 {
+        let shape = MlpShape {
+            inputs: 2,
+            hidden: 1,
+            outputs: 1,
+        };
+        let mut phi = [0.0];
+        shape.activations(&[0.0, a, 0.0], &[1.0, 0.0], &mut phi);
+        phi[0]
+    }
+
     #[test]
-    fn sigmoid_has_the_textbook_values() {
+    fn the_sigmoids_have_the_textbook_values() {
         assert_eq!(sigmoid(0.0), 0.5);
         assert!((sigmoid(2.0) - 0.880_797_077_977_882_3).abs() < 1e-15);
         assert!((sigmoid(-2.0) + sigmoid(2.0) - 1.0).abs() < 1e-15);
@@ -104,7 +146,7 @@ mod tests {
         let x = [0.5, 1.5];
         let mut phi = [0.0; 2];
         shape.activations(&weights, &x, &mut phi);
-        let expected = 0.5 + 2.0 * sigmoid(2.0);
+        let expected = 0.5 + 2.0 * 0.880_797_077_977_882_3;
         assert!((shape.output(&weights, &phi, 0) - expected).abs() < 1e-15);
     }
 }

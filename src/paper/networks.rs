@@ -36,6 +36,50 @@ pub struct Activations {
     phi_g: Vec<f64>,
 }
 
+/// Activations at the centre of the UKF's sigma points and at one point of them. Every point
+/// has the centre's inputs, and equals the centre's weights before some index, so at a point only
+/// the sigmoids that its changed weights reach are computed again.
+#[derive(Debug, Clone)]
+pub struct SigmaActivations {
+    centre: Activations,
+    point: Activations,
+}
+
+impl SigmaActivations {
+    /// Both hidden layers at the centre `z` and inputs (8)-(9), kept for the points.
+    pub fn at_centre(
+        &mut self,
+        networks: &ErrorModelNetworks,
+        z: &[f64],
+        e: &Vector3<f64>,
+        v_r: f64,
+        w_r: f64,
+    ) -> &Activations {
+        networks.activate(z, e, v_r, w_r, &mut self.centre);
+        &self.centre
+    }
+
+    /// Both hidden layers at `point`, which equals the last centre's weights before index
+    /// `from`: the same numbers as [`ErrorModelNetworks::activate`] would give, bit for bit, with
+    /// the sigmoids that depend on weights before `from` alone taken from the centre.
+    pub fn at_point(
+        &mut self,
+        networks: &ErrorModelNetworks,
+        point: &[f64],
+        from: usize,
+    ) -> &Activations {
+        let (centre, out) = (&self.centre, &mut self.point);
+        let (z_f, z_g) = networks.split(point);
+        let from_g = from.saturating_sub(networks.f.weight_count());
+        let (f, g) = (&networks.f, &networks.g);
+        f.activations_changed_from(z_f, &centre.x_f, from, &centre.phi_f, &mut out.phi_f);
+        g.activations_changed_from(z_g, &centre.x_g, from_g, &centre.phi_g, &mut out.phi_g);
+        out.x_f = centre.x_f;
+        out.x_g = centre.x_g;
+        &self.point
+    }
+}
+
 impl ErrorModelNetworks {
     pub fn new(hidden_f: usize, hidden_g: usize) -> Self {
         ErrorModelNetworks {
@@ -68,6 +112,14 @@ impl ErrorModelNetworks {
             x_g: [0.0; 3],
             phi_f: vec![0.0; self.f.hidden],
             phi_g: vec![0.0; self.g.hidden],
+        }
+    }
+
+    /// Buffers for the UKF's sigma points ([`SigmaActivations`]), allocated once.
+    pub fn sigma_buffers(&self) -> SigmaActivations {
+        SigmaActivations {
+            centre: self.activations_buffer(),
+            point: self.activations_buffer(),
         }
     }
 
@@ -198,6 +250,40 @@ mod tests {
                 }
             }
             assert!(worst < 1e-6, "worst relative error {worst}");
+        }
+    }
+
+    /// At a point that equals the centre before index `from`, for every `from`, the activations
+    /// are those the networks compute from scratch, bit for bit.
+    #[test]
+    fn activations_at_a_sigma_point_are_those_computed_from_scratch() {
+        let nets = ErrorModelNetworks::new(18, 2);
+        let a = nets.weight_count();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let centre: Vec<f64> = (0..a).map(|_| uniform(&mut rng, -1.5, 1.5)).collect();
+        let e = Vector3::new(0.2, -0.1, 0.4);
+        let mut buffers = nets.sigma_buffers();
+        let mut scratch = nets.activations_buffer();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for from in 0..=a {
+            buffers.at_centre(&nets, &centre, &e, 0.7, -0.3);
+            let mut point = centre.clone();
+            for w in &mut point[from..] {
+                *w += uniform(&mut rng, -0.1, 0.1);
+            }
+            let reused = buffers.at_point(&nets, &point, from);
+            nets.activate(&point, &e, 0.7, -0.3, &mut scratch);
+            assert_eq!(
+                bits(&reused.phi_f),
+                bits(&scratch.phi_f),
+                "NN_f from {from}"
+            );
+            assert_eq!(
+                bits(&reused.phi_g),
+                bits(&scratch.phi_g),
+                "NN_G from {from}"
+            );
+            assert_eq!((reused.x_f, reused.x_g), (scratch.x_f, scratch.x_g));
         }
     }
 

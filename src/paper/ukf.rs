@@ -34,6 +34,27 @@ use crate::config::UkfConfig;
 use crate::paper::ekf::{EkfFault, check_checkpoint};
 use crate::paper::networks::ERROR_DIM;
 
+/// The measurement model h at the sigma points. [`WeightUkf::prepare`] evaluates it at the centre
+/// ẑ first, then at each point χ_j± = ẑ ± γ S_j, which equals ẑ before index j (S is lower
+/// triangular), so a model that keeps what it computed at the centre can skip what depends on
+/// those weights alone. Any `FnMut(&[f64]) -> Vector3<f64>` is a model that keeps nothing.
+pub trait SigmaModel {
+    /// h(ẑ).
+    fn at_centre(&mut self, centre: &[f64]) -> Vector3<f64>;
+    /// h(χ) at a point that equals the last centre at every index before `from`.
+    fn at_point(&mut self, point: &[f64], from: usize) -> Vector3<f64>;
+}
+
+impl<F: FnMut(&[f64]) -> Vector3<f64>> SigmaModel for F {
+    fn at_centre(&mut self, centre: &[f64]) -> Vector3<f64> {
+        self(centre)
+    }
+
+    fn at_point(&mut self, point: &[f64], _from: usize) -> Vector3<f64> {
+        self(point)
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct WeightUkf {
     a: usize,
@@ -134,17 +155,17 @@ impl WeightUkf {
     /// Prepares the next update from the measurement model `h` (the prediction of e at given
     /// weights, for the inputs of the coming update): applies the pending downdate, adds Q, and
     /// runs the unscented transform through the 2a+1 sigma points. Allocates nothing.
-    pub fn prepare(&mut self, h: impl FnMut(&[f64]) -> Vector3<f64>) {
+    pub fn prepare(&mut self, h: impl SigmaModel) {
         self.prepare_with(h, true);
     }
 
     /// Prepares the coming update once more, for another model `h` (the plant applied a command
     /// other than the one the first prepare assumed), without this tick's Q a second time.
-    pub fn prepare_again(&mut self, h: impl FnMut(&[f64]) -> Vector3<f64>) {
+    pub fn prepare_again(&mut self, h: impl SigmaModel) {
         self.prepare_with(h, false);
     }
 
-    fn prepare_with(&mut self, mut h: impl FnMut(&[f64]) -> Vector3<f64>, time_update: bool) {
+    fn prepare_with(&mut self, mut h: impl SigmaModel, time_update: bool) {
         self.prepared = false;
         if !self.apply_pending_downdate() {
             self.reset_to_fault();
@@ -154,7 +175,7 @@ impl WeightUkf {
             self.add_process_noise();
         }
         let a = self.a;
-        let y0 = h(&self.z);
+        let y0 = h.at_centre(&self.z);
         let gamma = self.gamma;
         let mut second_moment = Matrix3::zeros();
         let mut sum = Vector3::zeros();
@@ -165,12 +186,12 @@ impl WeightUkf {
             for (x, s) in point.iter_mut().zip(column) {
                 *x += gamma * s;
             }
-            let plus = h(&self.sigma) - y0;
+            let plus = h.at_point(&self.sigma, j) - y0;
             let point = &mut self.sigma[j..];
             for ((x, s), z) in point.iter_mut().zip(column).zip(&self.z[j..]) {
                 *x = z - gamma * s;
             }
-            let minus = h(&self.sigma) - y0;
+            let minus = h.at_point(&self.sigma, j) - y0;
             self.sigma[j..].copy_from_slice(&self.z[j..]);
             second_moment += plus * plus.transpose() + minus * minus.transpose();
             sum += plus + minus;
@@ -407,14 +428,14 @@ mod tests {
     fn preparing_again_for_other_inputs_is_preparing_for_them_once() {
         let mut ukf = WeightUkf::new(vec![0.3, -0.2, 0.5, 0.1], tuning(2.0, 1e-3, 1e-4));
         // A measured update first, so that a downdate is pending and Q is added.
-        ukf.prepare(|z| model(z, 0.4));
+        ukf.prepare(|z: &[f64]| model(z, 0.4));
         ukf.update(&Vector3::new(0.05, -0.02, 0.01)).unwrap();
         ukf.skip_ticks(2);
         let mut again = ukf.clone();
-        again.prepare(|z| model(z, 0.4));
-        again.prepare_again(|z| model(z, -1.1));
+        again.prepare(|z: &[f64]| model(z, 0.4));
+        again.prepare_again(|z: &[f64]| model(z, -1.1));
         let mut once = ukf.clone();
-        once.prepare(|z| model(z, -1.1));
+        once.prepare(|z: &[f64]| model(z, -1.1));
         let y = Vector3::new(-0.03, 0.04, 0.02);
         again.update(&y).unwrap();
         once.update(&y).unwrap();
@@ -537,7 +558,7 @@ mod tests {
         for _ in 0..1500 {
             let x = inputs.sample(&mut rng);
             let measured = output(&truth, x) + Vector3::from_fn(|_, _| noise.sample(&mut rng));
-            ukf.prepare(|w| output(w, x));
+            ukf.prepare(|w: &[f64]| output(w, x));
             let plain = measured - output(ukf.weights(), x);
             ukf.update(&plain).unwrap();
         }
@@ -548,7 +569,7 @@ mod tests {
     fn a_checkpoint_restores_weights_and_square_root_exactly() {
         let mut ukf = WeightUkf::new(vec![0.1, -0.2, 0.3, 0.4], tuning(5.0, 1e-4, 1e-6));
         for x in [0.3, -1.2, 0.8] {
-            ukf.prepare(|z| model(z, x));
+            ukf.prepare(|z: &[f64]| model(z, x));
             let plain = model(&[0.7, -1.3, 2.1, 0.8], x) - model(ukf.weights(), x);
             ukf.update(&plain).unwrap();
         }
@@ -579,29 +600,29 @@ mod tests {
     #[test]
     fn non_finite_innovation_is_rejected_and_changes_nothing() {
         let mut ukf = WeightUkf::new(vec![0.5; 4], tuning(5.0, 1e-4, 0.0));
-        ukf.prepare(|z| model(z, 0.3));
+        ukf.prepare(|z: &[f64]| model(z, 0.3));
         assert_eq!(
             ukf.update(&Vector3::new(f64::NAN, 0.0, 0.0)),
             Err(EkfFault::NonFiniteInnovation)
         );
         assert_eq!(ukf.weights(), &[0.5; 4]);
         assert_eq!(ukf.mean_diag(), 5.0);
-        ukf.prepare(|z| model(z, 0.3));
+        ukf.prepare(|z: &[f64]| model(z, 0.3));
         assert_eq!(ukf.mean_diag(), 5.0, "no downdate without its update");
     }
 
     #[test]
     fn a_non_finite_model_resets_the_covariance_and_is_flagged() {
         let mut ukf = WeightUkf::new(vec![0.5; 4], tuning(5.0, 1e-4, 0.0));
-        ukf.prepare(|z| model(z, 0.3));
+        ukf.prepare(|z: &[f64]| model(z, 0.3));
         ukf.update(&Vector3::new(0.1, 0.2, 0.0)).unwrap();
-        ukf.prepare(|_| Vector3::new(f64::INFINITY, 0.0, 0.0));
+        ukf.prepare(|_: &[f64]| Vector3::new(f64::INFINITY, 0.0, 0.0));
         assert_eq!(
             ukf.update(&Vector3::new(0.1, 0.0, 0.0)),
             Err(EkfFault::Reset)
         );
         assert_eq!(ukf.mean_diag(), 5.0);
-        ukf.prepare(|z| model(z, 0.3));
+        ukf.prepare(|z: &[f64]| model(z, 0.3));
         assert_eq!(ukf.update(&Vector3::new(0.1, 0.0, 0.0)), Ok(()));
     }
 }
