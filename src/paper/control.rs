@@ -9,7 +9,7 @@ use crate::config::{CommandLimits, ControllerKind, Scenario};
 use crate::paper::ekf::EkfFault;
 use crate::paper::estimator::{ModelInputs, WeightEstimator};
 use crate::paper::flags;
-use crate::paper::networks::{Activations, ErrorModelNetworks, ModelEstimate, SigmaActivations};
+use crate::paper::networks::{Activations, ErrorModelNetworks, ModelEstimate};
 use crate::paper::reference::ReferenceSample;
 use crate::paper::robot::{Command, Pose, error_model, tracking_error};
 use crate::paper::streams;
@@ -223,7 +223,7 @@ pub struct AdaptiveController {
     activations: Activations,
     /// Activations at the UKF's sigma points (the deferred work's own buffer, and the
     /// warm-up's).
-    sigma_activations: SigmaActivations,
+    sigma_activations: Activations,
     /// The model's prediction of e_{k+1}, whose error is the next innovation.
     prediction: Option<Prediction>,
     /// The last tick this controller stepped on (or its checkpoint was taken at).
@@ -263,7 +263,7 @@ impl AdaptiveController {
                 c.t_hat_guard.max_factor * period,
             ),
             activations: networks.activations_buffer(),
-            sigma_activations: networks.sigma_buffers(),
+            sigma_activations: networks.activations_buffer(),
             prediction: None,
             last_tick: None,
             saturation: Saturation::new(c.limits),
@@ -376,10 +376,9 @@ impl AdaptiveController {
         };
         let e = self.prediction.map_or(inputs.e, |p| p.e_next);
         let z = self.estimator.weights();
-        let act = self
-            .sigma_activations
-            .at_centre(&self.networks, z, &e, inputs.v_r, inputs.w_r);
-        let estimate = self.networks.estimate(z, act);
+        self.networks
+            .activate(z, &e, inputs.v_r, inputs.w_r, &mut self.sigma_activations);
+        let estimate = self.networks.estimate(z, &self.sigma_activations);
         let terms = LawTerms::from_model(&estimate.f_increment, &estimate.g);
         let (command, _) = control_law(
             &e,

@@ -10,7 +10,7 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::config::{ControllerConfig, EstimatorKind};
 use crate::paper::ekf::{EkfFault, WeightEkf};
-use crate::paper::networks::{Activations, ErrorModelNetworks, SigmaActivations};
+use crate::paper::networks::{Activations, ErrorModelNetworks};
 use crate::paper::ukf::{SigmaModel, WeightUkf};
 
 /// The inputs of the coming update's measurement model h(x_k, u_k, z): e_k, v_r, w_r and u_k.
@@ -64,11 +64,13 @@ impl WeightEstimator {
 
     /// The deferred work for the next update, whose model is h(x_k, u_k, ·): the EKF's Jacobian
     /// and pass over P, or the UKF's sigma points (`scratch` holds their activations).
+    /// `activations` are the networks' at these inputs and the current weights: the Jacobian's,
+    /// and the centre of the sigma points.
     pub fn prepare(
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut SigmaActivations,
+        scratch: &mut Activations,
         inputs: &ModelInputs,
     ) {
         self.prepare_with(networks, activations, scratch, inputs, true);
@@ -81,7 +83,7 @@ impl WeightEstimator {
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut SigmaActivations,
+        scratch: &mut Activations,
         inputs: &ModelInputs,
     ) {
         self.prepare_with(networks, activations, scratch, inputs, false);
@@ -91,7 +93,7 @@ impl WeightEstimator {
         &mut self,
         networks: &ErrorModelNetworks,
         activations: &Activations,
-        scratch: &mut SigmaActivations,
+        scratch: &mut Activations,
         inputs: &ModelInputs,
         first: bool,
     ) {
@@ -109,7 +111,8 @@ impl WeightEstimator {
                 let h = NetworksAtSigmaPoints {
                     networks,
                     inputs,
-                    buffers: scratch,
+                    centre: activations,
+                    point: scratch,
                 };
                 match first {
                     true => ukf.prepare(h),
@@ -171,26 +174,32 @@ impl WeightEstimator {
 }
 
 /// The model h(x_k, u_k, ·) of the coming update at the UKF's sigma points: the networks'
-/// prediction, with the sigmoids a point leaves as they were at the centre taken from it.
+/// prediction. At the centre ẑ it reads the activations the step computed there; at a point it
+/// takes from them the sigmoids the point leaves as they were.
 struct NetworksAtSigmaPoints<'a> {
     networks: &'a ErrorModelNetworks,
     inputs: &'a ModelInputs,
-    buffers: &'a mut SigmaActivations,
+    /// The activations at the inputs and ẑ.
+    centre: &'a Activations,
+    point: &'a mut Activations,
+}
+
+impl NetworksAtSigmaPoints<'_> {
+    fn predict(&self, z: &[f64], act: &Activations) -> Vector3<f64> {
+        let i = self.inputs;
+        self.networks.estimate(z, act).predict(&i.e, &i.u)
+    }
 }
 
 impl SigmaModel for NetworksAtSigmaPoints<'_> {
     fn at_centre(&mut self, centre: &[f64]) -> Vector3<f64> {
-        let i = self.inputs;
-        let act = self
-            .buffers
-            .at_centre(self.networks, centre, &i.e, i.v_r, i.w_r);
-        self.networks.estimate(centre, act).predict(&i.e, &i.u)
+        self.predict(centre, self.centre)
     }
 
     fn at_point(&mut self, point: &[f64], from: usize) -> Vector3<f64> {
-        let act = self.buffers.at_point(self.networks, point, from);
-        let i = self.inputs;
-        self.networks.estimate(point, act).predict(&i.e, &i.u)
+        self.networks
+            .activate_changed_from(point, from, self.centre, self.point);
+        self.predict(point, self.point)
     }
 }
 
@@ -236,7 +245,7 @@ mod tests {
     /// The networks at the sigma points skip the sigmoids a point leaves as they were: the
     /// filter they drive is the filter of the plain model h, bit for bit, tick after tick.
     #[test]
-    fn the_ukf_through_the_sigma_buffers_is_the_ukf_of_the_plain_model() {
+    fn the_ukf_reusing_the_centres_sigmoids_is_the_ukf_of_the_plain_model() {
         let networks = ErrorModelNetworks::new(18, 1);
         let a = networks.weight_count();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -244,7 +253,8 @@ mod tests {
         let z0: Vec<f64> = (0..a).map(|_| spread.sample(&mut rng)).collect();
         let mut reusing = WeightUkf::new(z0.clone(), UkfConfig::default());
         let mut plain = WeightUkf::new(z0, UkfConfig::default());
-        let mut buffers = networks.sigma_buffers();
+        let (mut centre, mut point) =
+            (networks.activations_buffer(), networks.activations_buffer());
         let mut act = networks.activations_buffer();
         for tick in 0..20 {
             let v = |rng: &mut ChaCha8Rng| spread.sample(rng);
@@ -254,10 +264,13 @@ mod tests {
                 w_r: v(&mut rng),
                 u: Vector2::new(1.0 + v(&mut rng), v(&mut rng)),
             };
+            let (e, v_r, w_r) = (&inputs.e, inputs.v_r, inputs.w_r);
+            networks.activate(reusing.weights(), e, v_r, w_r, &mut centre);
             reusing.prepare(NetworksAtSigmaPoints {
                 networks: &networks,
                 inputs: &inputs,
-                buffers: &mut buffers,
+                centre: &centre,
+                point: &mut point,
             });
             plain.prepare(|z: &[f64]| {
                 networks.activate(z, &inputs.e, inputs.v_r, inputs.w_r, &mut act);

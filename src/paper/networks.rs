@@ -36,50 +36,6 @@ pub struct Activations {
     phi_g: Vec<f64>,
 }
 
-/// Activations at the centre of the UKF's sigma points and at one point of them. Every point
-/// has the centre's inputs, and equals the centre's weights before some index, so at a point only
-/// the sigmoids that its changed weights reach are computed again.
-#[derive(Debug, Clone)]
-pub struct SigmaActivations {
-    centre: Activations,
-    point: Activations,
-}
-
-impl SigmaActivations {
-    /// Both hidden layers at the centre `z` and inputs (8)-(9), kept for the points.
-    pub fn at_centre(
-        &mut self,
-        networks: &ErrorModelNetworks,
-        z: &[f64],
-        e: &Vector3<f64>,
-        v_r: f64,
-        w_r: f64,
-    ) -> &Activations {
-        networks.activate(z, e, v_r, w_r, &mut self.centre);
-        &self.centre
-    }
-
-    /// Both hidden layers at `point`, which equals the last centre's weights before index
-    /// `from`: the same numbers as [`ErrorModelNetworks::activate`] would give, bit for bit, with
-    /// the sigmoids that depend on weights before `from` alone taken from the centre.
-    pub fn at_point(
-        &mut self,
-        networks: &ErrorModelNetworks,
-        point: &[f64],
-        from: usize,
-    ) -> &Activations {
-        let (centre, out) = (&self.centre, &mut self.point);
-        let (z_f, z_g) = networks.split(point);
-        let from_g = from.saturating_sub(networks.f.weight_count());
-        let (f, g) = (&networks.f, &networks.g);
-        f.activations_changed_from(z_f, &centre.x_f, from, &centre.phi_f, &mut out.phi_f);
-        g.activations_changed_from(z_g, &centre.x_g, from_g, &centre.phi_g, &mut out.phi_g);
-        out.x_f = centre.x_f;
-        out.x_g = centre.x_g;
-        &self.point
-    }
-}
-
 impl ErrorModelNetworks {
     pub fn new(hidden_f: usize, hidden_g: usize) -> Self {
         ErrorModelNetworks {
@@ -115,14 +71,6 @@ impl ErrorModelNetworks {
         }
     }
 
-    /// Buffers for the UKF's sigma points ([`SigmaActivations`]), allocated once.
-    pub fn sigma_buffers(&self) -> SigmaActivations {
-        SigmaActivations {
-            centre: self.activations_buffer(),
-            point: self.activations_buffer(),
-        }
-    }
-
     /// Evaluates both hidden layers at inputs (8)-(9) built from e, v_r, w_r.
     pub fn activate(&self, z: &[f64], e: &Vector3<f64>, v_r: f64, w_r: f64, act: &mut Activations) {
         act.x_f = [e.z, v_r, w_r, 1.0];
@@ -130,6 +78,26 @@ impl ErrorModelNetworks {
         let (z_f, z_g) = self.split(z);
         self.f.activations(z_f, &act.x_f, &mut act.phi_f);
         self.g.activations(z_g, &act.x_g, &mut act.phi_g);
+    }
+
+    /// The activations [`Self::activate`] gives at `point`, bit for bit, where `point` equals
+    /// the weights `centre` was computed at before index `from` (with the same inputs, as at the
+    /// UKF's sigma points): the sigmoids that depend on weights before `from` alone are taken
+    /// from `centre`, the others computed.
+    pub fn activate_changed_from(
+        &self,
+        point: &[f64],
+        from: usize,
+        centre: &Activations,
+        act: &mut Activations,
+    ) {
+        let (z_f, z_g) = self.split(point);
+        let from_g = from.saturating_sub(self.f.weight_count());
+        act.x_f = centre.x_f;
+        act.x_g = centre.x_g;
+        let (f, g) = (&self.f, &self.g);
+        f.activations_changed_from(z_f, &act.x_f, from, &centre.phi_f, &mut act.phi_f);
+        g.activations_changed_from(z_g, &act.x_g, from_g, &centre.phi_g, &mut act.phi_g);
     }
 
     /// The networks' estimates (14)-(15) from activations computed with the same z.
@@ -262,16 +230,19 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let centre: Vec<f64> = (0..a).map(|_| uniform(&mut rng, -1.5, 1.5)).collect();
         let e = Vector3::new(0.2, -0.1, 0.4);
-        let mut buffers = nets.sigma_buffers();
-        let mut scratch = nets.activations_buffer();
+        let (mut at_centre, mut reused, mut scratch) = (
+            nets.activations_buffer(),
+            nets.activations_buffer(),
+            nets.activations_buffer(),
+        );
+        nets.activate(&centre, &e, 0.7, -0.3, &mut at_centre);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for from in 0..=a {
-            buffers.at_centre(&nets, &centre, &e, 0.7, -0.3);
             let mut point = centre.clone();
             for w in &mut point[from..] {
                 *w += uniform(&mut rng, -0.1, 0.1);
             }
-            let reused = buffers.at_point(&nets, &point, from);
+            nets.activate_changed_from(&point, from, &at_centre, &mut reused);
             nets.activate(&point, &e, 0.7, -0.3, &mut scratch);
             assert_eq!(
                 bits(&reused.phi_f),
