@@ -316,7 +316,7 @@ fn clients_at_the_start_and_mid_run_receive_the_log_and_a_stalled_one_costs_noth
     stalled.read_to_end(Duration::from_secs(20));
 
     let planned = 600;
-    let summary = test.assert_undisturbed(planned);
+    let summary = test.assert_every_tick_logged_and_only_the_runs_commands_applied(planned);
     assert_channels_are_the_logs(&first, &test);
     assert_the_layout_reads_served_channels(&first);
     let first_tick = assert_client_saw_the_log(&first, &test, planned);
@@ -415,7 +415,7 @@ fn what_a_client_sends_is_refused_counted_and_never_reaches_the_run() {
     );
     // Nothing the client sent reached the run: every tick has the controller's one command,
     // and what the client received of it is what the run logged.
-    test.assert_undisturbed(400);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(400);
     assert_client_saw_the_log(&client, &test, 400);
     let commands = client.on("/command");
     assert!(
@@ -468,7 +468,7 @@ fn a_remote_source_serves_the_same() {
         "{out}"
     );
 
-    test.assert_undisturbed(500);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(500);
     assert_channels_are_the_logs(&client, &test);
     let first = assert_client_saw_the_log(&client, &test, 500);
     assert!(first < 250, "served from tick {first}");
@@ -557,7 +557,7 @@ fn sigterm_ends_the_server_and_leaves_the_run_alone() {
     assert!(out.contains("to 1 client(s), at most 1 at once"), "{out}");
     client.read_to_end(Duration::from_secs(10));
     assert!(common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run").success());
-    test.assert_undisturbed(400);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(400);
     let last = json(client.on("/pose").last().unwrap())["tick"]
         .as_u64()
         .unwrap();

@@ -123,22 +123,6 @@ fn start_supervisor(test: &TestRun, duration: &str) -> (Child, mpsc::Receiver<St
     (child, lines)
 }
 
-/// The run was not disturbed: it finished, and the only ticks its logger lacks are ticks the
-/// controller itself skipped after missing a deadline (when it is more than a tick late it answers
-/// the newer pose; a loaded 2-core machine does that now and then with or without monitors), so
-/// no sample was lost to the monitors.
-fn assert_undisturbed(test: &TestRun, planned: u64) {
-    let s: serde_json::Value =
-        serde_json::from_str(&test.read("summary.json")).expect("summary.json is JSON");
-    let count = |key: &str| s[key].as_u64().unwrap_or_else(|| panic!("no {key} in {s}"));
-    assert_eq!(s["run_state"], "finished", "{s}");
-    assert_eq!(count("ticks") + count("missing_ticks"), planned, "{s}");
-    assert!(
-        count("missing_ticks") <= count("deadline_misses"),
-        "ticks missing beyond the deadline misses: {s}"
-    );
-}
-
 /// One process of the set started directly (as the supervisor would), ready when this returns.
 fn start_process(test: &TestRun, name: &'static str, extra: &[&str]) -> ChildProcess {
     let program = binary(name).get_program().to_owned();
@@ -187,7 +171,7 @@ fn monitors_come_and_go_without_disturbing_the_run_and_end_with_it() {
             "monitor {i}: ticks {ticks:?}"
         );
     }
-    assert_undisturbed(&test, 400);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(400);
     test.assert_left_nothing();
 }
 
@@ -315,7 +299,7 @@ fn monitors_attached_first_take_no_publisher_slot() {
             "{lines:?}"
         );
     }
-    assert_undisturbed(&test, 150);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(150);
 }
 
 #[test]
@@ -367,7 +351,7 @@ fn a_plain_monitor_whose_reader_goes_away_ends_quietly() {
     assert_eq!(status, Some(0), "{stderr}");
     assert!(!stderr.contains("Broken pipe"), "{stderr}");
     supervisor.wait().unwrap();
-    assert_undisturbed(&test, 300);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(300);
     test.assert_left_nothing();
 }
 

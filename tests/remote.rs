@@ -491,7 +491,7 @@ fn a_bridge_let_go_leaves_the_run_alone_and_side_b_says_the_link_is_lost() {
     assert!(status.success(), "{sup_out}\n{sup_err}");
     assert_says(&sup_err, "bridge (pid");
     assert_says(&sup_err, "the run goes on without it");
-    let summary = test.assert_undisturbed(400);
+    let summary = test.assert_every_tick_logged_and_only_the_runs_commands_applied(400);
     assert_eq!(
         summary["restarts"].as_array().map(Vec::len),
         Some(0),
@@ -524,7 +524,7 @@ fn a_restarted_bridge_brings_the_link_back() {
     assert!(lost.is_some() && lost < back && back < finished, "{b_out}");
     // The restarted bridge is another session, known by its own token.
     assert!(!b_err.contains("ignored"), "{b_err}");
-    let summary = test.assert_undisturbed(500);
+    let summary = test.assert_every_tick_logged_and_only_the_runs_commands_applied(500);
     assert_eq!(summary["restarts"][0]["process"], "bridge", "{summary}");
     test.assert_left_nothing();
 }
@@ -956,7 +956,7 @@ fn a_stalled_link_costs_samples_oldest_first_never_the_loop() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("the bridge's closing line: {sup_out}"));
     assert!(dropped > 0, "nothing dropped: {sup_out}");
-    test.assert_undisturbed(1500);
+    test.assert_every_tick_logged_and_only_the_runs_commands_applied(1500);
     common::wait_bounded(&mut side_b, Duration::from_secs(20), "side B");
     test.assert_left_nothing();
 }

@@ -124,7 +124,7 @@ fn find_process(test: &TestRun, program: &str) -> Option<u32> {
 }
 
 #[test]
-fn a_killed_logger_is_restarted_and_the_folder_says_which_ticks_are_missing() {
+fn a_killed_logger_is_restarted_and_loses_no_row() {
     let test = TestRun::new("logger-kill");
     let out = run_killing(&test, "4", Duration::from_millis(1500), "logger");
     assert!(
@@ -137,45 +137,35 @@ fn a_killed_logger_is_restarted_and_the_folder_says_which_ticks_are_missing() {
     assert_eq!(summary["restarts"][0]["process"], "logger", "{summary}");
     assert_eq!(summary["logger_resumes"], 1);
     assert_eq!(summary["run_state"], "finished");
-    // The folder says which ticks are missing, and the trace has exactly the others.
-    let ranges = summary["missing_tick_ranges"].as_array().unwrap();
-    assert!(!ranges.is_empty(), "{summary}");
-    let missing: u64 = ranges
-        .iter()
-        .map(|r| r[1].as_u64().unwrap() - r[0].as_u64().unwrap() + 1)
-        .sum();
-    assert_eq!(summary["missing_ticks"].as_u64(), Some(missing));
+    // The restarted logger got what was sent while it was down from the services' history:
+    // every tick has its row, in order, and none is missing.
+    assert_eq!(summary["missing_ticks"], 0, "{summary}");
+    assert_eq!(summary["missing_tick_ranges"], serde_json::json!([]));
     let ticks: Vec<u64> = test
         .read("trace.csv")
         .lines()
         .skip(1)
         .map(|l| l.split(',').next().unwrap().parse().unwrap())
         .collect();
-    assert_eq!(ticks.len() as u64 + missing, 400);
-    for range in ranges {
-        let (a, b) = (range[0].as_u64().unwrap(), range[1].as_u64().unwrap());
-        assert!(
-            !ticks.iter().any(|t| (a..=b).contains(t)),
-            "tick of {a}-{b} in the trace"
-        );
-    }
-    assert!(ticks.windows(2).all(|w| w[0] < w[1]), "rows in order");
-    // The end line says which, too.
-    let (a, b) = (
-        ranges[0][0].as_u64().unwrap(),
-        ranges[0][1].as_u64().unwrap(),
-    );
-    let first = if a == b {
-        format!("{a}")
-    } else {
-        format!("{a}-{b}")
-    };
+    assert_eq!(ticks, (0..400).collect::<Vec<u64>>());
     let end = text(&out.stdout);
-    let line = end
-        .lines()
-        .find(|l| l.contains(" ticks; the logger missed tick"))
-        .unwrap_or_else(|| panic!("{end}"));
-    assert!(line.contains(&first), "{line}");
+    assert!(end.lines().any(|l| l.contains("(400/400 ticks")), "{end}");
+    // And its logs hold every input the controller answered: the replay checks every tick.
+    let replayed = common::run_bounded(
+        common::binary("sim").arg("replay").arg(test.out()),
+        Duration::from_secs(60),
+    );
+    let replay_out = text(&replayed.stdout);
+    assert!(
+        replayed.status.success(),
+        "{replay_out}{}",
+        text(&replayed.stderr)
+    );
+    assert!(
+        replay_out.contains("every command and status reproduced bit for bit"),
+        "{replay_out}"
+    );
+    assert!(!replay_out.contains("not checked"), "{replay_out}");
     assert!(
         test.out().join("run.1.mcap").exists(),
         "the resumed logger writes the next MCAP file"

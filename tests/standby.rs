@@ -187,17 +187,17 @@ fn a_minute_of_chaos_keeps_the_runs_invariants() {
     let faults = report["faults"].as_array().unwrap().len();
     assert!(faults >= 10, "a fault every 2-5 s for a minute: {counts}");
     assert!(counts.as_object().unwrap().len() >= 3, "{counts}");
-    // Two invariants depend on the machine's timing (a reference or both controllers late on
-    // the same tick when the machine stalls them all, as a test suite running beside can):
-    // there, what matters is that it is rare. The others hold whatever the load.
+    // One invariant depends on the machine's timing (both controllers late on the same tick
+    // when the machine stalls them all, as a test suite running beside can): there, what
+    // matters is that it is rare. The others hold whatever the load: every tick has its row,
+    // the logger's kills included.
     let ticks = report["ticks_run"].as_u64().unwrap();
+    assert_eq!(report["rows_lost"], 0, "{}", report["rows_lost_ranges"]);
     for check in checks {
         let name = check["name"].as_str().unwrap();
         let rare = |field: &str| report[field].as_u64().unwrap() * 100 <= ticks;
         if name.starts_with("no deadline missed") {
             assert!(rare("ticks_held_while_standby_up"), "{check}");
-        } else if name.starts_with("every tick has its row") {
-            assert!(rare("rows_lost_outside_logger_kills"), "{check}");
         } else {
             assert_eq!(check["held"], true, "{check}\n{stdout}\n{stderr}");
         }

@@ -17,7 +17,10 @@ import iceoryx2 as iox2
 MAX_SUBSCRIBERS = 16
 MAX_NODES = 24
 SUBSCRIBER_BUFFER = 1024
-HISTORY = 1
+# What each publisher keeps for a subscriber that connects later (a restarted logger asks for all
+# of it); a subscriber here asks for the newest sample only, as the Rust processes but the logger do.
+HISTORY = 1024
+LATEST_ONLY = 1
 
 # RunState.state values.
 RUN_RUNNING = 1
@@ -193,7 +196,9 @@ class TopicSubscriber:
 
     def __init__(self, node_, topic: str):
         self._pubsub, self._event, self.payload = _open_topic(node_, topic)
-        self._subscriber = self._pubsub.subscriber_builder().create()
+        self._subscriber = (
+            self._pubsub.subscriber_builder().history_request(LATEST_ONLY).create()
+        )
         self.listener = self._event.listener_builder().create()
 
     def drain_events(self) -> None:

@@ -36,9 +36,15 @@ pub const COMMAND_LIMITED: u32 = 1 << 12;
 /// was applied instead: `v`, `w` of this row are the standby's (plant, with `COMMAND_LATE`). On
 /// the wire the next pose carries it too, for the interval before it (as `COMMAND_HELD`).
 pub const STANDBY_COMMAND: u32 = 1 << 13;
+/// The reference sample of this tick never reached the logger (the reference process was late
+/// and skipped it, or it was sent while the logger could not receive it): the row's reference
+/// columns are the trajectory's own sample for the tick, computed by the logger from the
+/// scenario (eq 37, the same numbers the reference process computes), and `e` follows from it
+/// when the controller did not answer (logger).
+pub const REFERENCE_NOT_RECEIVED: u32 = 1 << 14;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 14] = [
+pub const ALL: [(u32, &str); 15] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -53,4 +59,5 @@ pub const ALL: [(u32, &str); 14] = [
     (LEARNING_SKIPPED, "learning_skipped"),
     (COMMAND_LIMITED, "command_limited"),
     (STANDBY_COMMAND, "standby_command"),
+    (REFERENCE_NOT_RECEIVED, "reference_not_received"),
 ];

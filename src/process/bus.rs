@@ -36,6 +36,13 @@ pub const MAX_NODES: usize = 24;
 /// Samples a subscriber can hold before the oldest is overwritten: 10 s of ticks in real time;
 /// in lockstep the plant keeps within half of it of the logger (`LOGGER_PROGRESS`).
 pub const SUBSCRIBER_BUFFER: usize = 1024;
+/// Samples each topic's publisher keeps for a subscriber that connects later: a whole subscriber
+/// buffer. Only the logger asks for all of them ([`Subscriber::open_with_backlog`]), so that a
+/// restarted logger gets what was published while it was down (10 s of ticks at T = 10 ms);
+/// every other subscriber asks for the newest one only.
+pub const HISTORY: usize = SUBSCRIBER_BUFFER;
+/// The history every subscriber but the logger asks for: the newest sample.
+const LATEST_ONLY: usize = 1;
 /// The shortest timeout a listener wait can take (the socket's resolution).
 const SHORTEST_WAIT: Duration = Duration::from_micros(1);
 /// How many ticks a lockstep plant may run ahead of the logger's progress.
@@ -431,7 +438,7 @@ fn pubsub_builder<T: Debug + Copy + ZeroCopySend + 'static>(
         .max_publishers(topic.max_publishers)
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(MAX_NODES)
-        .history_size(1)
+        .history_size(HISTORY)
         .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
         .enable_safe_overflow(true))
 }
@@ -762,31 +769,44 @@ pub struct Subscriber<T: Debug + Copy + ZeroCopySend + 'static> {
 }
 
 impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
-    /// Subscribes with a listener: every sample published wakes this process's waits.
+    /// Subscribes with a listener: every sample published wakes this process's waits. The first
+    /// sample received is the newest one published before (if any).
     pub fn open(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
-        Self::open_with(node, topic, true)
+        Self::open_with(node, topic, true, LATEST_ONLY)
     }
 
     /// Subscribes without a listener: the publisher wakes nobody here; `wait` just sleeps.
     pub fn open_polled(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<Self, BusError> {
-        Self::open_with(node, topic, false)
+        Self::open_with(node, topic, false, LATEST_ONLY)
+    }
+
+    /// Subscribes asking for the publisher's whole history: the first samples received are the
+    /// last [`HISTORY`] published before (the logger, which a restart must not cost a row); with
+    /// a listener when `woken`.
+    pub fn open_with_backlog(
+        node: &Node<ipc::Service>,
+        topic: &Topic<T>,
+        woken: bool,
+    ) -> Result<Self, BusError> {
+        Self::open_with(node, topic, woken, HISTORY)
     }
 
     fn open_with(
         node: &Node<ipc::Service>,
         topic: &Topic<T>,
         woken: bool,
+        history: usize,
     ) -> Result<Self, BusError> {
         let service = open_pubsub(node, topic)?;
         let event = open_event(node, topic)?;
-        let subscriber =
-            service
-                .subscriber_builder()
-                .create()
-                .map_err(|e| BusError::Subscribe {
-                    service: topic.name,
-                    error: iox(e),
-                })?;
+        let subscriber = service
+            .subscriber_builder()
+            .history_request(history)
+            .create()
+            .map_err(|e| BusError::Subscribe {
+                service: topic.name,
+                error: iox(e),
+            })?;
         let listener = if woken {
             Some(
                 event

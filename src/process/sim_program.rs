@@ -314,9 +314,19 @@ fn replay_folder(folder: &Path) -> Result<(), Failure> {
         found.answered,
         found.replayed
     );
+    for unchecked in &found.unchecked {
+        say!("{unchecked}; the controller's state after it is unknown until its next restart");
+    }
     match found.first_difference {
-        None => {
+        None if found.unchecked.is_empty() => {
             say!("every command and status reproduced bit for bit");
+            Ok(())
+        }
+        None => {
+            say!(
+                "every command and status replayed reproduced bit for bit; {} answered ticks not checked",
+                found.answered - found.replayed
+            );
             Ok(())
         }
         Some(difference) => Err(Failure::runtime(format!(

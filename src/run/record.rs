@@ -2,24 +2,34 @@
 //! command applied from the plant, reference, status from the controller), whatever order they
 //! arrive in, and accounts for ticks that never completed. Pure logic, no transport.
 //!
-//! Every tick the plant ran gets its row, also when the controller did not answer it: the row then
-//! has the pose and reference as they were, the command the plant actually applied, `e` from the
-//! pose and reference (eq 2, exactly as the controller computes it) and NaN in the estimator's
-//! columns, flagged [`flags::CONTROLLER_SILENT`]. Only ticks whose plant or reference samples the
-//! logger never received (it was down) are missing.
+//! Every tick the plant ran gets its row, whoever else did not deliver:
+//! - the controller did not answer it (no status): the row has the pose and reference as they
+//!   were, the command the plant actually applied, `e` from the pose and reference (eq 2, exactly
+//!   as the controller computes it) and NaN in the estimator's columns, flagged
+//!   [`flags::CONTROLLER_SILENT`];
+//! - its reference sample never came (the reference process was late and skipped it): the
+//!   reference columns are the trajectory's own sample for the tick (eq 37, computed here from the
+//!   scenario, the same numbers the reference process computes), flagged
+//!   [`flags::REFERENCE_NOT_RECEIVED`].
+//!
+//! Only ticks whose plant samples (pose, applied command) the logger never received are missing:
+//! it was down longer than the services keep history for, or it fell a subscriber buffer behind.
 
 use std::collections::BTreeMap;
 
+use crate::config::ReferenceConfig;
 use crate::paper::flags;
+use crate::paper::reference::{ReferenceGenerator, ReferenceSample};
 use crate::paper::robot::{Command, tracking_error};
 use crate::run::trace::{CommandSource, TraceRow};
 use crate::wire::samples;
 
-/// A tick still incomplete is given up once a tick this much later is complete; a status still
-/// missing is given up once the pose this much later has arrived.
+/// A tick still incomplete is given up once a tick this much later is complete; a status or a
+/// reference still missing is given up once the pose this much later has arrived.
 const GIVE_UP_AFTER_TICKS: u64 = 200;
-/// After a resume, the ticks whose samples may have gone out before the logger subscribed: the
-/// reference runs 2 ticks ahead, `Applied` comes at a tick's end.
+/// After a resume, the ticks whose samples may have gone out before the logger subscribed and
+/// beyond the services' history: the reference runs 2 ticks ahead, `Applied` comes at a tick's
+/// end.
 const RESUME_HORIZON_TICKS: u64 = 4;
 
 #[derive(Debug, Clone, Default)]
@@ -39,6 +49,65 @@ pub struct AssembledTick {
     pub status: Option<samples::Status>,
 }
 
+/// Ticks in tick order, counted and kept as inclusive ranges.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TickRanges {
+    count: u64,
+    ranges: Vec<[u64; 2]>,
+}
+
+impl TickRanges {
+    /// Adds `tick`, which is after every tick added before.
+    pub fn push(&mut self, tick: u64) {
+        self.count += 1;
+        match self.ranges.last_mut() {
+            Some(range) if range[1] + 1 == tick => range[1] = tick,
+            _ => self.ranges.push([tick, tick]),
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The ticks as inclusive ranges, in order.
+    pub fn ranges(&self) -> &[[u64; 2]] {
+        &self.ranges
+    }
+}
+
+/// The trajectory's own samples, for rows whose reference never came: one generator that only
+/// moves forward, as the rows do (eq 37 with the heading unwrapped tick by tick).
+#[derive(Debug, Clone)]
+struct Trajectory {
+    shape: ReferenceConfig,
+    period_s: f64,
+    generator: ReferenceGenerator,
+}
+
+impl Trajectory {
+    fn new(shape: &ReferenceConfig, period_s: f64) -> Self {
+        Trajectory {
+            shape: shape.clone(),
+            period_s,
+            generator: ReferenceGenerator::new(shape, period_s),
+        }
+    }
+
+    /// Sample `tick` (ticks are asked for in increasing order; an earlier one starts over).
+    fn at(&mut self, tick: u64) -> ReferenceSample {
+        if self.generator.next_tick() > tick {
+            self.generator = ReferenceGenerator::new(&self.shape, self.period_s);
+        }
+        loop {
+            let sample = self.generator.next_sample();
+            if sample.tick == tick {
+                return sample;
+            }
+        }
+    }
+}
+
 /// Collects samples by tick and hands out rows in tick order.
 #[derive(Debug, Clone)]
 pub struct TickAssembler {
@@ -46,34 +115,50 @@ pub struct TickAssembler {
     next_tick: u64,
     pending: BTreeMap<u64, Partial>,
     /// Statuses come in tick order (one controller at a time, each answering newer ticks), so one
-    /// for a later tick means the earlier ones will never come.
+    /// for a later tick means the earlier ones will never come. References likewise (the
+    /// reference process only ever skips forward).
     newest_status: Option<u64>,
+    newest_reference: Option<u64>,
     newest_pose: Option<u64>,
-    missing_ticks: u64,
-    /// Inclusive ranges of the ticks given up as missing.
-    missing_ranges: Vec<[u64; 2]>,
+    /// Ticks given up as missing: their plant samples never came.
+    missing: TickRanges,
+    trajectory: Trajectory,
     /// Ticks before this are given up as soon as a later one is complete (see
     /// [`TickAssembler::resumed_at`]).
     quick_give_up_before: u64,
 }
 
 impl TickAssembler {
-    pub fn new(period_s: f64) -> Self {
-        Self::starting_at(period_s, 0)
-    }
-
-    /// An assembler whose next row is `tick` (a logger resuming a run folder).
-    pub fn starting_at(period_s: f64, tick: u64) -> Self {
+    pub fn new(reference: &ReferenceConfig, period_s: f64) -> Self {
         TickAssembler {
             period_s,
-            next_tick: tick,
+            next_tick: 0,
             pending: BTreeMap::new(),
             newest_status: None,
+            newest_reference: None,
             newest_pose: None,
-            missing_ticks: 0,
-            missing_ranges: Vec::new(),
+            missing: TickRanges::default(),
+            trajectory: Trajectory::new(reference, period_s),
             quick_give_up_before: 0,
         }
+    }
+
+    /// An assembler whose rows so far are those of `written` (a logger resuming a run folder, in
+    /// tick order): the next row is the one after the last, and the ticks between them that have
+    /// no row are missing.
+    pub fn after_rows(
+        reference: &ReferenceConfig,
+        period_s: f64,
+        written: impl IntoIterator<Item = u64>,
+    ) -> Self {
+        let mut assembler = Self::new(reference, period_s);
+        for tick in written {
+            while assembler.next_tick < tick {
+                assembler.skip_next();
+            }
+            assembler.next_tick = tick + 1;
+        }
+        assembler
     }
 
     fn slot(&mut self, tick: u64) -> Option<&mut Partial> {
@@ -88,6 +173,7 @@ impl TickAssembler {
     }
 
     pub fn push_reference(&mut self, reference: samples::Reference) {
+        self.newest_reference = self.newest_reference.max(Some(reference.tick));
         if let Some(slot) = self.slot(reference.tick) {
             slot.reference = Some(reference);
         }
@@ -106,24 +192,32 @@ impl TickAssembler {
         }
     }
 
-    /// The plant's and the reference's samples of the tick are in.
+    /// The plant's samples of the tick are in: its row can be written.
     fn has_plant_side(partial: &Partial) -> bool {
-        partial.pose.is_some() && partial.reference.is_some() && partial.applied.is_some()
+        partial.pose.is_some() && partial.applied.is_some()
     }
 
-    /// The row of `tick` can be written: its plant side is in, and its status is in or will
-    /// never come.
-    fn is_ready(&self, tick: u64, partial: &Partial) -> bool {
-        let status_settled = partial.status.is_some()
-            || self.newest_status.is_some_and(|s| s > tick)
+    /// A sample of `tick` that is in, or will never come: one of a later tick came (`newest`), or
+    /// the pose `GIVE_UP_AFTER_TICKS` later did.
+    fn settled(&self, tick: u64, present: bool, newest: Option<u64>) -> bool {
+        present
+            || newest.is_some_and(|n| n > tick)
             || self
                 .newest_pose
-                .is_some_and(|p| p >= tick + GIVE_UP_AFTER_TICKS);
-        Self::has_plant_side(partial) && status_settled
+                .is_some_and(|p| p >= tick + GIVE_UP_AFTER_TICKS)
+    }
+
+    /// The row of `tick` can be written: its plant side is in, and its reference and status are
+    /// in or will never come.
+    fn is_ready(&self, tick: u64, partial: &Partial) -> bool {
+        Self::has_plant_side(partial)
+            && self.settled(tick, partial.reference.is_some(), self.newest_reference)
+            && self.settled(tick, partial.status.is_some(), self.newest_status)
     }
 
     /// The next row in tick order, once ready. A tick still incomplete when one
-    /// `GIVE_UP_AFTER_TICKS` later is ready is counted missing and skipped.
+    /// `GIVE_UP_AFTER_TICKS` later is ready gets its row with what is in, or, without its plant
+    /// side, is counted missing and skipped.
     pub fn pop_ready(&mut self) -> Option<AssembledTick> {
         loop {
             if let Some(row) = self.take_if(self.next_tick, Self::is_ready) {
@@ -142,12 +236,15 @@ impl TickAssembler {
             if newest_ready < self.next_tick + patience {
                 return None;
             }
+            if let Some(row) = self.take_if(self.next_tick, |_, _, p| Self::has_plant_side(p)) {
+                return Some(row);
+            }
             self.skip_next();
         }
     }
 
-    /// Ends the run at `last_tick`: the rows still to come, in order (a status that has not come
-    /// by now never will); a tick without its plant side is counted missing.
+    /// Ends the run at `last_tick`: the rows still to come, in order (a status or a reference
+    /// that has not come by now never will); a tick without its plant side is counted missing.
     pub fn finish(&mut self, last_tick: Option<u64>) -> Vec<AssembledTick> {
         let mut rows = Vec::new();
         let Some(last) = last_tick else { return rows };
@@ -161,9 +258,9 @@ impl TickAssembler {
     }
 
     /// A resumed logger's first pose is of `tick`: every tick before it is given up at once
-    /// (what was sent while the logger was down never comes), and the few after it, whose
-    /// reference or `Applied` may have gone out before it subscribed, as soon as a later tick
-    /// is complete, instead of `GIVE_UP_AFTER_TICKS` later.
+    /// (what was sent while the logger was down and is older than the services' history never
+    /// comes), and the few after it, whose reference or `Applied` may have gone out before it
+    /// subscribed, as soon as a later tick is complete, instead of `GIVE_UP_AFTER_TICKS` later.
     pub fn resumed_at(&mut self, tick: u64) {
         while self.next_tick < tick {
             self.skip_next();
@@ -174,20 +271,12 @@ impl TickAssembler {
     fn skip_next(&mut self) {
         let tick = self.next_tick;
         self.pending.remove(&tick);
-        self.missing_ticks += 1;
-        match self.missing_ranges.last_mut() {
-            Some(range) if range[1] + 1 == tick => range[1] = tick,
-            _ => self.missing_ranges.push([tick, tick]),
-        }
+        self.missing.push(tick);
         self.next_tick += 1;
     }
 
-    /// The ticks given up as missing, as inclusive ranges.
-    pub fn missing_ranges(&self) -> &[[u64; 2]] {
-        &self.missing_ranges
-    }
-
-    /// Takes the row of `tick` when `ready` says it can be written.
+    /// Takes the row of `tick` when `ready` says it can be written; a reference that never came
+    /// is the trajectory's own sample.
     fn take_if(
         &mut self,
         tick: u64,
@@ -201,14 +290,18 @@ impl TickAssembler {
             return None;
         }
         let partial = self.pending.remove(&tick)?;
-        let (pose, reference, applied) = (partial.pose?, partial.reference?, partial.applied?);
+        let (pose, applied) = (partial.pose?, partial.applied?);
         self.next_tick = tick + 1;
+        let reference = match partial.reference {
+            Some(received) => Received(received.sample()),
+            None => FromTrajectory(self.trajectory.at(tick)),
+        };
         Some(AssembledTick {
             row: row_of(
                 tick,
                 tick as f64 * self.period_s,
                 &pose,
-                &reference,
+                reference,
                 &applied,
                 partial.status.as_ref(),
             ),
@@ -222,11 +315,21 @@ impl TickAssembler {
         self.next_tick
     }
 
-    /// Ticks given up as missing so far.
-    pub fn missing_ticks(&self) -> u64 {
-        self.missing_ticks
+    /// Ticks given up as missing (no plant samples), as a count and ranges.
+    pub fn missing(&self) -> &TickRanges {
+        &self.missing
     }
 }
+
+/// Where a row's reference sample comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RowReference {
+    /// The reference process's sample, as received.
+    Received(ReferenceSample),
+    /// The trajectory's own sample for the tick: the reference process's never came.
+    FromTrajectory(ReferenceSample),
+}
+use RowReference::{FromTrajectory, Received};
 
 /// The trace row of one tick: the command is what the plant applied; the controller's columns
 /// come from its status, or (silent) `e` from pose and reference and NaN for the estimator.
@@ -234,11 +337,15 @@ pub fn row_of(
     tick: u64,
     t: f64,
     pose: &samples::Pose,
-    reference: &samples::Reference,
+    reference: RowReference,
     applied: &samples::Applied,
     status: Option<&samples::Status>,
 ) -> TraceRow {
-    let (pose_q, reference_sample) = (pose.pose(), reference.sample());
+    let (reference_sample, reference_flags) = match reference {
+        Received(sample) => (sample, 0),
+        FromTrajectory(sample) => (sample, flags::REFERENCE_NOT_RECEIVED),
+    };
+    let pose_q = pose.pose();
     // STANDBY_COMMAND is this tick's (from `Applied`); the pose's copy is the tick before's.
     let this_tick = flags::COMMAND_LATE | flags::STANDBY_COMMAND;
     let plant_flags = (pose.flags & !flags::STANDBY_COMMAND) | (applied.flags & this_tick);
@@ -271,7 +378,7 @@ pub fn row_of(
         },
         p_mean_diag,
         weight_max_abs,
-        flags: controller_flags | plant_flags,
+        flags: controller_flags | plant_flags | reference_flags,
         command_source: CommandSource::of_applied_flags(applied.flags),
     }
 }
@@ -323,6 +430,14 @@ impl FigureRows {
 mod tests {
     use super::*;
 
+    fn paper() -> crate::config::Scenario {
+        crate::node::paper_scenario()
+    }
+
+    fn assembler() -> TickAssembler {
+        TickAssembler::new(&paper().reference, 0.01)
+    }
+
     fn feed_plant_side(assembler: &mut TickAssembler, tick: u64, applied_flags: u32) {
         assembler.push_pose(samples::Pose {
             tick,
@@ -372,7 +487,7 @@ mod tests {
 
     #[test]
     fn rows_come_out_in_tick_order_whatever_the_arrival_order() {
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         assembler.push_status(status(1));
         feed(&mut assembler, 1, false);
         assert!(assembler.pop_ready().is_none(), "tick 0 comes first");
@@ -385,12 +500,12 @@ mod tests {
         assert_eq!(first.row.e, [0.1, 0.2, 0.3]);
         assert_eq!(assembler.pop_ready().unwrap().row.tick, 1);
         assert!(assembler.pop_ready().is_none());
-        assert_eq!(assembler.missing_ticks(), 0);
+        assert_eq!(assembler.missing().count(), 0);
     }
 
     #[test]
     fn a_row_waits_for_its_status_while_it_may_still_come() {
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         feed(&mut assembler, 0, false);
         feed(&mut assembler, 1, false);
         assert!(
@@ -403,7 +518,7 @@ mod tests {
 
     #[test]
     fn a_tick_the_controller_never_answered_still_has_its_row() {
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         feed(&mut assembler, 0, true);
         feed(&mut assembler, 1, false); // frozen or dead controller: no status for tick 1
         feed(&mut assembler, 2, true); // it answers again, on a newer tick
@@ -423,12 +538,12 @@ mod tests {
         );
         let expected = tracking_error(&silent.pose.pose(), &silent.row.reference.pose);
         assert_eq!(silent.row.e, [expected.x, expected.y, expected.z]);
-        assert_eq!(assembler.missing_ticks(), 0);
+        assert_eq!(assembler.missing().count(), 0);
     }
 
     #[test]
     fn a_silent_controller_is_given_up_on_after_a_while_and_at_the_end() {
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         for tick in 0..GIVE_UP_AFTER_TICKS {
             feed(&mut assembler, tick, false);
         }
@@ -441,12 +556,12 @@ mod tests {
             rest.iter()
                 .all(|r| r.row.flags & flags::CONTROLLER_SILENT != 0)
         );
-        assert_eq!(assembler.missing_ticks(), 0);
+        assert_eq!(assembler.missing().count(), 0);
     }
 
     #[test]
     fn a_late_command_shows_what_the_plant_applied() {
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         feed_plant_side(&mut assembler, 0, flags::COMMAND_LATE | flags::COMMAND_HELD);
         let late = samples::Status {
             v: 9.0,
@@ -492,7 +607,7 @@ mod tests {
             ..Default::default()
         };
         let out = controller.step(&pose.pose(), &reference.sample());
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         assembler.push_pose(pose);
         assembler.push_reference(reference);
         assembler.push_applied(samples::Applied::default());
@@ -550,12 +665,12 @@ mod tests {
 
     #[test]
     fn a_resumed_logger_gives_up_the_ticks_before_its_first_pose_at_once() {
-        let mut assembler = TickAssembler::starting_at(0.01, 100);
+        let mut assembler = TickAssembler::after_rows(&paper().reference, 0.01, 0..100);
         assembler.resumed_at(140);
         feed(&mut assembler, 140, true);
         assert_eq!(assembler.pop_ready().map(|t| t.row.tick), Some(140));
-        assert_eq!(assembler.missing_ticks(), 40);
-        assert_eq!(assembler.missing_ranges(), [[100, 139]]);
+        assert_eq!(assembler.missing().count(), 40);
+        assert_eq!(assembler.missing().ranges(), [[100, 139]]);
         // Tick 141's reference went out before the logger subscribed: given up as soon as 142
         // is complete, not 200 ticks later.
         assembler.push_pose(samples::Pose {
@@ -564,7 +679,7 @@ mod tests {
         });
         feed(&mut assembler, 142, true);
         assert_eq!(assembler.pop_ready().map(|t| t.row.tick), Some(142));
-        assert_eq!(assembler.missing_ranges(), [[100, 139], [141, 141]]);
+        assert_eq!(assembler.missing().ranges(), [[100, 139], [141, 141]]);
         // Past the horizon, a gap waits as before.
         assembler.push_pose(samples::Pose {
             tick: 150,
@@ -583,7 +698,7 @@ mod tests {
 
     #[test]
     fn ticks_the_logger_never_received_are_counted_missing() {
-        let mut assembler = TickAssembler::new(0.01);
+        let mut assembler = assembler();
         feed(&mut assembler, 0, true);
         // Tick 1: the logger was down, it has only the status (the plant side never came).
         assembler.push_status(status(1));
@@ -593,15 +708,15 @@ mod tests {
         let ticks: Vec<u64> = drain(&mut assembler).iter().map(|a| a.row.tick).collect();
         assert_eq!(ticks.first(), Some(&0));
         assert_eq!(ticks[1], 2, "tick 1 skipped");
-        assert_eq!(assembler.missing_ticks(), 1);
+        assert_eq!(assembler.missing().count(), 1);
         assembler.push_pose(samples::Pose {
             tick: GIVE_UP_AFTER_TICKS + 2,
             ..Default::default()
         });
         assert!(assembler.finish(Some(GIVE_UP_AFTER_TICKS + 2)).is_empty());
-        assert_eq!(assembler.missing_ticks(), 2);
+        assert_eq!(assembler.missing().count(), 2);
         assert_eq!(
-            assembler.missing_ranges(),
+            assembler.missing().ranges(),
             [[1, 1], [GIVE_UP_AFTER_TICKS + 2, GIVE_UP_AFTER_TICKS + 2]]
         );
     }

@@ -9,12 +9,14 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::config::Scenario;
+use crate::paper::flags;
 use crate::run::figure;
 use crate::run::mcap_log::{McapLog, Stamps};
-use crate::run::record::{AssembledTick, FigureRows, TickAssembler};
+use crate::run::record::{AssembledTick, FigureRows, TickAssembler, TickRanges};
 use crate::run::run_folder;
 use crate::run::stats::DurationHistogram;
 use crate::run::summary::{ProcessSetSummary, SummaryBuilder};
+use crate::run::trace::TraceRow;
 use crate::run::trace::TraceWriter;
 use crate::wire::samples::{self, run_state_name};
 use crate::wire::schema::Logged;
@@ -44,6 +46,27 @@ pub struct Recorder {
     received: BTreeMap<&'static str, u64>,
     final_state: Option<samples::RunState>,
     deadline_misses: u64,
+    undelivered: Undelivered,
+}
+
+/// The ticks whose rows say that a process did not deliver its sample: the reference's
+/// (`reference_not_received`) or the controller's status (`controller_silent`). Taken from the
+/// rows' flags, so that a resumed logger counts the rows written before its restart too.
+#[derive(Debug, Default)]
+struct Undelivered {
+    reference: TickRanges,
+    status: TickRanges,
+}
+
+impl Undelivered {
+    fn push(&mut self, row: &TraceRow) {
+        if row.flags & flags::REFERENCE_NOT_RECEIVED != 0 {
+            self.reference.push(row.tick);
+        }
+        if row.flags & flags::CONTROLLER_SILENT != 0 {
+            self.status.push(row.tick);
+        }
+    }
 }
 
 impl Recorder {
@@ -74,12 +97,12 @@ impl Recorder {
         };
         let mut summary = SummaryBuilder::new(scenario, seed);
         let mut figure = FigureRows::new(FIGURE_ROWS);
-        let mut next_tick = 0;
+        let mut undelivered = Undelivered::default();
         for (row, tracked) in &earlier {
             // The weight extremes of the rows before the restart are not in the folder.
             summary.push(row, None);
             figure.push(row, *tracked);
-            next_tick = row.tick + 1;
+            undelivered.push(row);
         }
         let period_s = scenario.timing.period_s;
         Ok(Recorder {
@@ -98,7 +121,11 @@ impl Recorder {
             )?,
             summary,
             figure,
-            assembler: TickAssembler::starting_at(period_s, next_tick),
+            assembler: TickAssembler::after_rows(
+                &scenario.reference,
+                period_s,
+                earlier.iter().map(|(row, _)| row.tick),
+            ),
             period_ns: (period_s * 1e9).round() as i64,
             latency: DurationHistogram::default(),
             period_deviation: DurationHistogram::default(),
@@ -108,6 +135,7 @@ impl Recorder {
             received: BTreeMap::new(),
             final_state: None,
             deadline_misses: 0,
+            undelivered,
         })
     }
 
@@ -206,6 +234,7 @@ impl Recorder {
         }
         self.last_pose_stamp = Some(tick.pose.stamp_ns);
         self.figure.push(&tick.row, tracked_weights);
+        self.undelivered.push(&tick.row);
         Ok(())
     }
 
@@ -234,8 +263,11 @@ impl Recorder {
             latency_us: self.latency.percentiles_us(),
             tick_period_deviation_us: self.period_deviation.percentiles_us(),
             controller_compute_us: self.compute.percentiles_us(),
-            missing_ticks: self.assembler.missing_ticks(),
-            missing_tick_ranges: self.assembler.missing_ranges().to_vec(),
+            missing_ticks: self.assembler.missing().count(),
+            missing_tick_ranges: self.assembler.missing().ranges().to_vec(),
+            reference_not_received_ticks: self.undelivered.reference.count(),
+            reference_not_received_ranges: self.undelivered.reference.ranges().to_vec(),
+            controller_silent_ranges: self.undelivered.status.ranges().to_vec(),
             logger_resumes: u64::from(self.resumed),
             samples_received: self.received,
         };
@@ -284,12 +316,25 @@ mod tests {
         batch: usize,
         silent: &[u64],
     ) -> io::Result<()> {
+        record_without_references(recorder, ticks, batch, silent, &[])
+    }
+
+    /// [`record`], the references of the ticks `no_reference` never given.
+    fn record_without_references(
+        recorder: &mut Recorder,
+        ticks: &[TickSamples],
+        batch: usize,
+        silent: &[u64],
+        no_reference: &[u64],
+    ) -> io::Result<()> {
         for chunk in ticks.chunks(batch) {
             for t in chunk {
                 recorder.pose(t.pose)?;
             }
             for t in chunk.iter().rev() {
-                recorder.reference(t.reference)?;
+                if !no_reference.contains(&t.reference.tick) {
+                    recorder.reference(t.reference)?;
+                }
                 recorder.applied(t.applied)?;
             }
             for t in chunk.iter().filter(|t| !silent.contains(&t.pose.tick)) {
@@ -365,5 +410,100 @@ mod tests {
             assert_eq!(row.command.v, ticks[row.tick as usize].applied.v);
         }
         assert_eq!(trace[42].flags & flags::CONTROLLER_SILENT, 0);
+    }
+
+    fn trace_rows(dir: &Path) -> Vec<TraceRow> {
+        let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+        text.lines()
+            .skip(1)
+            .map(|line| crate::run::trace::parse_row(line).unwrap())
+            .collect()
+    }
+
+    fn summary_of(dir: &Path) -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn a_tick_whose_reference_never_came_keeps_its_row_with_the_trajectorys_own_sample() {
+        let (scenario, seed) = (short_scenario(), 4);
+        let folder = tempfile::tempdir().unwrap();
+        let out = folder.path();
+        let ticks = ticks_of(&scenario, seed);
+        // The reference process slept through ticks 77-84: no reference, so no answer either.
+        let gap: Vec<u64> = (77..=84).collect();
+        let mut recorder = Recorder::create(out, &scenario, seed, false, false).unwrap();
+        record_without_references(&mut recorder, &ticks, 10, &gap, &gap).unwrap();
+        recorder.finish(false).unwrap();
+        let rows = trace_rows(out);
+        assert_eq!(
+            rows.len(),
+            ticks.len(),
+            "every tick the plant ran has its row"
+        );
+        for (row, tick) in rows.iter().zip(&ticks) {
+            let reference_flags = flags::REFERENCE_NOT_RECEIVED | flags::CONTROLLER_SILENT;
+            let expected = match gap.contains(&row.tick) {
+                true => reference_flags,
+                false => 0,
+            };
+            assert_eq!(row.flags & reference_flags, expected, "tick {}", row.tick);
+            // The trajectory's sample is the one the reference process would have sent.
+            assert_eq!(row.reference, tick.reference.sample(), "tick {}", row.tick);
+        }
+        let summary = summary_of(out);
+        assert_eq!(summary["missing_ticks"], 0);
+        assert_eq!(summary["reference_not_received_ticks"], 8);
+        assert_eq!(
+            summary["reference_not_received_ranges"],
+            serde_json::json!([[77, 84]])
+        );
+        assert_eq!(
+            summary["controller_silent_ranges"],
+            serde_json::json!([[77, 84]])
+        );
+        assert_eq!(summary["flag_counts"]["reference_not_received"], 8);
+    }
+
+    #[test]
+    fn a_resumed_logger_handed_the_history_writes_the_folder_sim_writes() {
+        let (scenario, seed) = (short_scenario(), 4);
+        let folder = tempfile::tempdir().unwrap();
+        let (logged, simulated) = (folder.path().join("logged"), folder.path().join("sim"));
+        for dir in [&logged, &simulated] {
+            std::fs::create_dir(dir).unwrap();
+        }
+        let ticks = ticks_of(&scenario, seed);
+        // The first logger takes in ticks 0-149 and has written the rows up to about 140 when
+        // it is killed (dropped unfinished).
+        let mut first = Recorder::create(&logged, &scenario, seed, true, false).unwrap();
+        for t in &ticks[..150] {
+            first.pose(t.pose).unwrap();
+            first.reference(t.reference).unwrap();
+            first.applied(t.applied).unwrap();
+            if t.pose.tick < 140 {
+                first.command(t.command).unwrap();
+                first.status(t.status).unwrap();
+            }
+        }
+        first.write_ready().unwrap();
+        drop(first);
+        // Its successor subscribes while ticks 150-179 go out unseen, and is handed the
+        // publishers' history: the samples of ticks 80-179, then the rest as they come.
+        let mut resumed = Recorder::create(&logged, &scenario, seed, true, true).unwrap();
+        record(&mut resumed, &ticks[80..], 25, &[]).unwrap();
+        assert!(resumed.all_rows_written());
+        resumed.finish(false).unwrap();
+        run_folder::write_run(&simulated, &scenario, &sim::run(&scenario, seed)).unwrap();
+        for file in ["trace.csv", "weights.csv"] {
+            let read = |dir: &Path| std::fs::read(dir.join(file)).unwrap();
+            assert!(
+                read(&logged) == read(&simulated),
+                "{file} differs from sim's"
+            );
+        }
+        let summary = summary_of(&logged);
+        assert_eq!(summary["missing_ticks"], 0, "{summary}");
+        assert_eq!(summary["logger_resumes"], 1);
     }
 }

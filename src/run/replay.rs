@@ -6,6 +6,11 @@
 //! keeps (`checkpoint-<tick>.json`). What tells a user that a real-time run computed what it
 //! should, late ticks and restarts included.
 //!
+//! A tick the controller answered whose inputs the log lacks (its pose or reference, or the
+//! command applied before it when the controller learned from that) cannot be computed, and
+//! the controller's state after it is unknown: that instance's ticks from there on are named as
+//! not checked, and the replay goes on from the next restart's checkpoint, if there is one.
+//!
 //! Compared: the command's v, w and flags; the status's e, v, w, mean diag(P), weight extremes,
 //! tracked weights, T̂/T and flags. Not compared: stamps and durations (the run's clock), and
 //! `rejected_inputs` (inputs the run's controller refused never reach the replay).
@@ -15,6 +20,7 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{Role, Scenario};
 use crate::node::controller::{ControllerNode, Mode, RestoreError};
+use crate::paper::flags;
 use crate::run::mcap_read::{LogReadError, read_run_logs};
 use crate::run::run_folder::{self, CheckpointFileError, SCENARIO_FILE, SUMMARY_FILE};
 use crate::wire::samples::{Applied, Command, Pose, Reference, Status};
@@ -54,6 +60,30 @@ pub struct Replayed {
     pub first_difference: Option<Difference>,
     /// Logs that end early (a logger killed while writing).
     pub cut_short: Vec<PathBuf>,
+    /// Answered ticks that could not be checked, for want of an input.
+    pub unchecked: Vec<Unchecked>,
+}
+
+/// Answered ticks the replay could not check: from `first` (whose input `missing` the log lacks)
+/// to `last`, the end of that controller instance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unchecked {
+    pub first: u64,
+    pub last: u64,
+    /// How many answered ticks that is.
+    pub ticks: u64,
+    /// The input of `first` that the log lacks.
+    pub missing: &'static str,
+}
+
+impl std::fmt::Display for Unchecked {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} answered ticks {}-{} not checked: the log has no {} of tick {}",
+            self.ticks, self.first, self.last, self.missing, self.first
+        )
+    }
 }
 
 /// Why a folder could not be replayed.
@@ -75,9 +105,11 @@ pub enum ReplayError {
         .0.display()
     )]
     NotAProcessSetRun(PathBuf),
-    /// The controller answered a tick whose pose or reference the log lacks.
-    #[error("the controller answered tick {tick}, but the log has no {topic} of it")]
-    InputMissing { tick: u64, topic: &'static str },
+    /// The log's pose and reference of an answered tick do not make a pair the controller takes.
+    #[error(
+        "the controller answered tick {tick}, but its logged pose and reference are no pair it takes"
+    )]
+    Unpaired { tick: u64 },
     #[error(transparent)]
     Checkpoint(#[from] CheckpointFileError),
     #[error(transparent)]
@@ -149,7 +181,10 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
         commands_not_logged: 0,
         first_difference: None,
         cut_short: log.cut_short.iter().map(|(file, _)| file.clone()).collect(),
+        unchecked: Vec::new(),
     };
+    // The instance (1, 2, ...) that met a tick it could not compute.
+    let mut broken_instance = None;
     for (&tick, logged) in &statuses {
         // The first tick of a restarted controller: a fresh node, from its checkpoint.
         if restarts
@@ -166,20 +201,42 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
             }
             result.instances += 1;
         }
-        let input = |topic| ReplayError::InputMissing { tick, topic };
-        let pose = *poses.get(&tick).ok_or_else(|| input("pose"))?;
-        let reference = *references.get(&tick).ok_or_else(|| input("reference"))?;
+        // This instance met a tick it could not compute: the rest of it is not checked.
+        if broken_instance == Some(result.instances)
+            && let Some(unchecked) = result.unchecked.last_mut()
+        {
+            unchecked.last = tick;
+            unchecked.ticks += 1;
+            continue;
+        }
+        let before = tick.checked_sub(1).and_then(|k| applied.get(&k));
+        let learned = tick > 0 && logged.flags & flags::LEARNING_SKIPPED == 0;
+        let missing = match (poses.get(&tick), references.get(&tick)) {
+            (None, _) => Some("pose"),
+            (_, None) => Some("reference"),
+            _ if learned && before.is_none() => Some("applied command before it"),
+            _ => None,
+        };
+        if let Some(missing) = missing {
+            result.unchecked.push(Unchecked {
+                first: tick,
+                last: tick,
+                ticks: 1,
+                missing,
+            });
+            broken_instance = Some(result.instances);
+            continue;
+        }
+        let (pose, reference) = (poses[&tick], references[&tick]);
         // The run's own stamps as the time of receipt: every input is as fresh as it was.
         let now = pose.stamp_ns.max(reference.stamp_ns);
-        if let Some(before) = tick.checked_sub(1).and_then(|k| applied.get(&k)) {
+        if let Some(before) = before {
             node.offer_applied(*before);
         }
         node.offer_reference(reference, now);
         node.offer_pose(pose, now);
         let clock = || now;
-        let Some(command) = node.process(&clock) else {
-            return Err(input("pose or reference the controller could pair"));
-        };
+        let command = node.process(&clock).ok_or(ReplayError::Unpaired { tick })?;
         let status = node.postprocess(&clock).expect("a decided tick").status;
         result.replayed += 1;
         let difference = match commands.get(&tick) {
@@ -260,4 +317,63 @@ fn status_difference(logged: &Status, replayed: &Status) -> Option<Difference> {
             ("flags", l.flags.into(), r.flags.into()),
         ],
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::recorder::Recorder;
+    use crate::run::sim;
+    use crate::wire::samples;
+
+    #[test]
+    fn an_answered_tick_whose_input_the_log_lacks_is_named_and_the_rest_still_checked() {
+        let mut scenario = crate::node::paper_scenario();
+        scenario.timing.duration_s = 2.0;
+        let seed = 3;
+        let folder = tempfile::tempdir().unwrap();
+        let dir = folder.path();
+        let mut ticks = Vec::new();
+        sim::drive(&scenario, seed, |tick| ticks.push(*tick));
+        // A log with everything but the reference of tick 40, which the controller answered.
+        let mut recorder = Recorder::create(dir, &scenario, seed, true, false).unwrap();
+        for t in &ticks {
+            recorder.pose(t.pose).unwrap();
+            if t.pose.tick != 40 {
+                recorder.reference(t.reference).unwrap();
+            }
+            recorder.applied(t.applied).unwrap();
+            recorder.command(t.command).unwrap();
+            recorder.status(t.status).unwrap();
+        }
+        let last = ticks.last().unwrap().pose.tick;
+        recorder
+            .run_state(samples::RunState {
+                stamp_ns: 1,
+                last_tick: last,
+                ticks_planned: last + 1,
+                deadline_misses: 0,
+                state: samples::RunPhase::Finished.code(),
+                _pad: 0,
+            })
+            .unwrap();
+        recorder.finish(false).unwrap();
+
+        let found = replay(dir).unwrap();
+        assert_eq!(found.first_difference, None);
+        assert_eq!((found.answered, found.replayed), (200, 40));
+        assert_eq!(
+            found.unchecked,
+            [Unchecked {
+                first: 40,
+                last: 199,
+                ticks: 160,
+                missing: "reference",
+            }]
+        );
+        assert_eq!(
+            found.unchecked[0].to_string(),
+            "160 answered ticks 40-199 not checked: the log has no reference of tick 40"
+        );
+    }
 }

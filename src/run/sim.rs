@@ -7,7 +7,7 @@ use crate::config::Scenario;
 use crate::node::controller::{ControllerNode, Mode};
 use crate::node::plant::{Arrival, PlantNode};
 use crate::node::reference::ReferenceNode;
-use crate::run::record::row_of;
+use crate::run::record::{RowReference, row_of};
 use crate::run::summary::{Summary, SummaryBuilder};
 use crate::run::trace::TraceRow;
 use crate::wire::samples;
@@ -111,7 +111,7 @@ fn run_with(
             tick.pose.tick,
             tick.pose.tick as f64 * period,
             &tick.pose,
-            &tick.reference,
+            RowReference::Received(tick.reference.sample()),
             &tick.applied,
             Some(&tick.status),
         );

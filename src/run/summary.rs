@@ -238,10 +238,19 @@ pub struct ProcessSetSummary {
     pub tick_period_deviation_us: Option<crate::run::stats::Percentiles>,
     /// The controller's compute time per tick (EKF update, networks, law), as it reported.
     pub controller_compute_us: Option<crate::run::stats::Percentiles>,
-    /// Ticks the logger never got complete (pose, reference and status), and which they are
-    /// (inclusive ranges; e.g. while a restarted logger was down).
+    /// Ticks with no row, and which they are (inclusive ranges): the logger never received their
+    /// plant samples (pose, applied command), having been down longer than the services keep
+    /// history for, or a whole subscriber buffer behind.
     pub missing_ticks: u64,
     pub missing_tick_ranges: Vec<[u64; 2]>,
+    /// Ticks whose reference sample the reference process never delivered (it was late and
+    /// skipped them): their rows have the trajectory's own sample, flagged
+    /// `reference_not_received`.
+    pub reference_not_received_ticks: u64,
+    pub reference_not_received_ranges: Vec<[u64; 2]>,
+    /// Ticks the controller never answered (no status): their rows are flagged
+    /// `controller_silent` (the count is `flag_counts.controller_silent`).
+    pub controller_silent_ranges: Vec<[u64; 2]>,
     /// Times this logger resumed the run folder after a restart.
     pub logger_resumes: u64,
     /// Samples received per topic.

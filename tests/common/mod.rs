@@ -86,10 +86,62 @@ pub fn names_starting_with(dir: &Path, prefix: &str) -> Vec<String> {
 }
 
 /// A unique run name for one test, and cleanup when the test ends (even by a panic): every
-/// process of the run is killed and its iceoryx2 files are removed.
+/// process of the run is killed and its iceoryx2 files are removed. While it lives, the test
+/// holds its [`MachineShare`].
 pub struct TestRun {
     pub name: String,
     pub dir: tempfile::TempDir,
+    _share: MachineShare,
+}
+
+/// How the tests that start process sets share the machine, across the threads of one test
+/// binary and across binaries: a run of [`TestRun::new`] shares it with the others (the test
+/// threads, two on a 2-CPU machine, bound how many run side by side); a run of
+/// [`TestRun::alone`], whose assertions need what an idle machine gives (a deadline test), has
+/// it to itself: no other test's run starts until it ends. A lock file under the target
+/// folder, held with flock (released by the kernel even when the test process dies); a
+/// turnstile in front of it, so that a test waiting to be alone is not starved by others
+/// coming and going.
+pub struct MachineShare {
+    _held: std::fs::File,
+}
+
+impl MachineShare {
+    fn take(alone: bool) -> Self {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        let open = |name: &str| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(dir.join(name))
+                .unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()))
+        };
+        let lock = |file: &std::fs::File, how: libc::c_int| {
+            use std::os::fd::AsRawFd;
+            // SAFETY: flock on a file this process holds open; it blocks until granted.
+            while unsafe { libc::flock(file.as_raw_fd(), how) } != 0 {
+                let error = std::io::Error::last_os_error();
+                assert_eq!(
+                    error.kind(),
+                    std::io::ErrorKind::Interrupted,
+                    "flock: {error}"
+                );
+            }
+        };
+        let turnstile = open("process-sets.turnstile");
+        lock(&turnstile, libc::LOCK_EX);
+        let held = open("process-sets.lock");
+        lock(
+            &held,
+            match alone {
+                true => libc::LOCK_EX,
+                false => libc::LOCK_SH,
+            },
+        );
+        drop(turnstile);
+        MachineShare { _held: held }
+    }
 }
 
 impl TestRun {
@@ -110,7 +162,18 @@ impl TestRun {
         supervisor
     }
 
+    /// A test's run, sharing the machine with the other tests' (see [`MachineShare`]).
     pub fn new(label: &str) -> Self {
+        Self::with_share(label, false)
+    }
+
+    /// A test's run that has the machine to itself: for assertions on timing (deadlines met,
+    /// no braking), which only an unshared machine can hold to (see [`MachineShare`]).
+    pub fn alone(label: &str) -> Self {
+        Self::with_share(label, true)
+    }
+
+    fn with_share(label: &str, alone: bool) -> Self {
         use std::sync::atomic::{AtomicU32, Ordering};
         static COUNTER: AtomicU32 = AtomicU32::new(0);
         let name = format!(
@@ -118,9 +181,11 @@ impl TestRun {
             std::process::id(),
             COUNTER.fetch_add(1, Ordering::SeqCst)
         );
+        let share = MachineShare::take(alone);
         TestRun {
             name,
             dir: tempfile::tempdir().expect("temp dir"),
+            _share: share,
         }
     }
 
@@ -234,14 +299,49 @@ impl TestRun {
         assert!(self.files().is_empty(), "files left: {:?}", self.files());
     }
 
-    /// The run finished with every one of its `planned` ticks logged and the plant never
-    /// braking (whatever a monitor, a bridge or a client did); its summary.
-    pub fn assert_undisturbed(&self, planned: u64) -> serde_json::Value {
+    /// What the design guarantees of a run that a monitor, a bridge or a client watched: it
+    /// finished, every one of its `planned` ticks has its row, and every command the plant
+    /// applied was the run's own (the controller's for that very tick, as run.mcap logged it, or
+    /// the plant's own hold or braking step on a late tick), so nothing a reader or a client
+    /// sent reached the loop. Deadline misses are not judged: on a loaded machine a late
+    /// wake-up is not the watcher's doing (the run's timing figures are in its summary); its
+    /// summary.
+    pub fn assert_every_tick_logged_and_only_the_runs_commands_applied(
+        &self,
+        planned: u64,
+    ) -> serde_json::Value {
         let summary = self.summary();
         assert_eq!(summary["run_state"], "finished", "{summary}");
         assert_eq!(summary["ticks"], planned, "{summary}");
         assert_eq!(summary["missing_ticks"], 0, "{summary}");
-        assert_eq!(summary["flag_counts"]["braking"], 0, "{summary}");
+        let logs = neuroadaptive::run::mcap_read::read_run_logs(&self.out()).expect("run.mcap");
+        let commands: std::collections::HashMap<u64, (f64, f64)> =
+            logs.commands.iter().map(|c| (c.tick, (c.v, c.w))).collect();
+        let trace = self.read("trace.csv");
+        let rows: Vec<_> = trace
+            .lines()
+            .skip(1)
+            .map(|line| neuroadaptive::run::trace::parse_row(line).expect("a trace row"))
+            .collect();
+        assert_eq!(rows.len() as u64, planned);
+        for row in &rows {
+            use neuroadaptive::run::trace::CommandSource;
+            match row.command_source {
+                CommandSource::Controller => assert_eq!(
+                    commands.get(&row.tick).copied(),
+                    Some((row.command.v, row.command.w)),
+                    "tick {}: the plant applied a command the controller did not send",
+                    row.tick
+                ),
+                CommandSource::Held | CommandSource::Braked => assert_ne!(
+                    row.flags & neuroadaptive::paper::flags::COMMAND_LATE,
+                    0,
+                    "tick {}: held or braked, but not late",
+                    row.tick
+                ),
+                CommandSource::Standby => panic!("tick {}: no standby in this run", row.tick),
+            }
+        }
         summary
     }
 

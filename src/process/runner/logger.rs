@@ -1,5 +1,9 @@
 //! The logger's runner: hands every sample of the run to the [`Recorder`].
 //!
+//! It asks every topic for its publisher's whole history (`bus::HISTORY` samples), so a logger
+//! restarted after a kill first receives what was published while it was down, and the run
+//! folder stays whole; samples of ticks that already have their row are ignored.
+//!
 //! In real time it wakes on its own, every [`DRAIN_EVERY_TICKS`] ticks at the middle of a tick,
 //! and drains every topic: no sample of the loop wakes it, so it never competes with the loop's
 //! critical instant. In lockstep it is woken by each status, and the plant keeps within its
@@ -42,22 +46,14 @@ pub fn run(
 ) -> Result<PathBuf, Failure> {
     let lockstep = options.timing == Timing::Lockstep;
     let node = bus::node(&setup.run, Role::Logger.as_str())?;
-    let poses = Subscriber::open_polled(&node, &bus::POSE)?;
-    let references = Subscriber::open_polled(&node, &bus::REFERENCE)?;
-    let commands = Subscriber::open_polled(&node, &bus::COMMAND)?;
-    let applied = Subscriber::open_polled(&node, &bus::APPLIED)?;
+    // Every topic's whole history: a restarted logger gets what was sent while it was down.
+    let poses = Subscriber::open_with_backlog(&node, &bus::POSE, false)?;
+    let references = Subscriber::open_with_backlog(&node, &bus::REFERENCE, false)?;
+    let commands = Subscriber::open_with_backlog(&node, &bus::COMMAND, false)?;
+    let applied = Subscriber::open_with_backlog(&node, &bus::APPLIED, false)?;
     // Only a lockstep logger is woken, by the status and the run state.
-    let (statuses, states) = if lockstep {
-        (
-            Subscriber::open(&node, &bus::STATUS)?,
-            Subscriber::open(&node, &bus::RUN_STATE)?,
-        )
-    } else {
-        (
-            Subscriber::open_polled(&node, &bus::STATUS)?,
-            Subscriber::open_polled(&node, &bus::RUN_STATE)?,
-        )
-    };
+    let statuses = Subscriber::open_with_backlog(&node, &bus::STATUS, lockstep)?;
+    let states = Subscriber::open_with_backlog(&node, &bus::RUN_STATE, lockstep)?;
     let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
     let waitset = bus::waitset()?;
     let _guards = if lockstep {

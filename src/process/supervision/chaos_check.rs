@@ -1,5 +1,6 @@
 //! What a chaos soak must leave true, checked from the run folder and what the supervisor saw:
-//! every tick the plant ran has its row except while the logger was down, each restart as the
+//! every tick the plant ran has its row (a killed logger's successor gets what it missed from
+//! the services' history), each restart as the
 //! policy says, the robot bounded, no tick held or braked while the standby could answer, no
 //! file of the run left in shared memory, and every process's memory flat. Pure functions of
 //! their inputs, so each rule is unit-tested; `chaos.json` is their report.
@@ -153,11 +154,14 @@ fn lost_rows(record: &SoakRecord) -> (Vec<u64>, Vec<[u64; 2]>, Vec<u64>) {
     (missing, logger_down, unexplained)
 }
 
+/// Every tick has its row, the logger's kills included: a restarted logger first receives the
+/// samples sent while it was down (each publisher keeps `bus::HISTORY` of them). The windows
+/// around the kills are named, to tell a lost history from a loss elsewhere.
 fn rows_check(record: &SoakRecord) -> Check {
     let (missing, logger_down, unexplained) = lost_rows(record);
     Check {
-        name: "every tick has its row, except while the logger was down",
-        held: unexplained.is_empty(),
+        name: "every tick has its row, the logger's kills included",
+        held: missing.is_empty(),
         detail: format!(
             "{} of {} ticks without a row ({}); the logger down by a kill around ticks {}{}",
             missing.len(),
@@ -587,14 +591,25 @@ mod tests {
     }
 
     #[test]
-    fn rows_may_be_missing_only_around_a_logger_kill() {
+    fn no_row_may_be_missing_not_even_around_a_logger_kill() {
         let mut case = Case::new();
         case.faults
             .push(fault("logger", FaultKind::Kill, 500, Some(520)));
         case.restarts.push(restart("logger"));
-        case.rows.retain(|(t, _)| !(480..=525).contains(t));
         assert_eq!(case.held(), [true; 6]);
-        // A row missing elsewhere is named.
+        case.rows.retain(|(t, _)| !(480..=525).contains(t));
+        let rows = &case.checks()[0];
+        assert!(
+            !rows.held,
+            "the history should have given the restarted logger these"
+        );
+        assert!(
+            rows.detail
+                .contains("46 of 1000 ticks without a row (480-525)"),
+            "{}",
+            rows.detail
+        );
+        // A row missing away from every kill is named as such.
         case.rows.retain(|(t, _)| *t != 900);
         let rows = &case.checks()[0];
         assert!(!rows.held);

@@ -253,24 +253,62 @@ pub fn add_supervisor_fields(
     Ok(Some(summary))
 }
 
-/// "585/600 ticks; the logger missed ticks 200-214": the rows written, and which ticks have none
-/// because the logger itself was down (`missing_tick_ranges`).
+/// "585/600 ticks; the logger missed ticks 200-214; the reference did not deliver ticks 77-84
+/// (rows from the trajectory)": the rows written, and which process did not deliver what: ticks
+/// with no row because the logger never received their plant samples (`missing_tick_ranges`),
+/// rows whose reference never came (`reference_not_received_ranges`) and ticks the controller
+/// never answered (`controller_silent_ranges`).
 fn ticks_logged(summary: &serde_json::Value) -> String {
-    let logged = format!("{}/{} ticks", summary["ticks"], summary["ticks_planned"]);
-    let ranges: Vec<String> = summary["missing_tick_ranges"]
-        .as_array()
-        .into_iter()
-        .flatten()
+    let mut line = format!("{}/{} ticks", summary["ticks"], summary["ticks_planned"]);
+    let gaps = [
+        ("missing_tick_ranges", "the logger missed", ""),
+        (
+            "reference_not_received_ranges",
+            "the reference did not deliver",
+            " (rows from the trajectory)",
+        ),
+        (
+            "controller_silent_ranges",
+            "the controller did not answer",
+            "",
+        ),
+    ];
+    for (key, who, rows) in gaps {
+        if let Some(ticks) = tick_ranges_text(&summary[key]) {
+            line.push_str(&format!("; {who} {ticks}{rows}"));
+        }
+    }
+    line
+}
+
+/// Ranges shown on the end line before the rest are counted.
+const RANGES_SHOWN: usize = 4;
+
+/// "tick 7", "ticks 200-213, 400", "ticks 1-2, 4, 6, 8 and 3 more ranges (12 ticks)"; None for
+/// no range.
+fn tick_ranges_text(ranges: &serde_json::Value) -> Option<String> {
+    let ranges: Vec<(u64, u64)> = ranges
+        .as_array()?
+        .iter()
         .filter_map(|range| Some((range[0].as_u64()?, range[1].as_u64()?)))
-        .map(|(from, to)| match from == to {
-            true => from.to_string(),
-            false => format!("{from}-{to}"),
-        })
         .collect();
+    let text = |&(from, to): &(u64, u64)| match from == to {
+        true => from.to_string(),
+        false => format!("{from}-{to}"),
+    };
+    let shown: Vec<String> = ranges.iter().take(RANGES_SHOWN).map(text).collect();
     match ranges.as_slice() {
-        [] => logged,
-        [one] if !one.contains('-') => format!("{logged}; the logger missed tick {one}"),
-        _ => format!("{logged}; the logger missed ticks {}", ranges.join(", ")),
+        [] => None,
+        [(from, to)] if from == to => Some(format!("tick {from}")),
+        _ if ranges.len() <= RANGES_SHOWN => Some(format!("ticks {}", shown.join(", "))),
+        _ => {
+            let ticks: u64 = ranges.iter().map(|(from, to)| to - from + 1).sum();
+            Some(format!(
+                "ticks {} and {} more ranges ({ticks} ticks)",
+                shown.join(", "),
+                ranges.len() - RANGES_SHOWN
+            ))
+        }
     }
 }
 
@@ -350,6 +388,20 @@ mod tests {
             false
         );
         assert_eq!(json["cpu_dma_latency_us"]["requested"], "0");
+    }
+
+    #[test]
+    fn the_end_line_names_the_process_that_did_not_deliver() {
+        let summary = serde_json::json!({
+            "ticks": 400, "ticks_planned": 400, "missing_tick_ranges": [],
+            "reference_not_received_ranges": [[77, 84]],
+            "controller_silent_ranges": [[1, 2], [4, 4], [6, 6], [8, 8], [10, 12], [20, 24]],
+        });
+        assert_eq!(
+            ticks_logged(&summary),
+            "400/400 ticks; the reference did not deliver ticks 77-84 (rows from the trajectory); \
+             the controller did not answer ticks 1-2, 4, 6, 8 and 2 more ranges (13 ticks)"
+        );
     }
 
     #[test]

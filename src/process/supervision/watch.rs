@@ -116,18 +116,12 @@ impl Watch<'_> {
             while let Some(status) = self.statuses.receive()? {
                 latest = Some(status);
             }
-            while let Some(state) = self.run_states.receive()? {
-                self.final_seen |= !state.is_running();
-            }
             self.checkpoints.poll()?;
             if let Some(chaos) = self.chaos.as_mut().filter(|_| !self.final_seen) {
                 chaos.step(set)?;
             }
             if report_due {
                 last_report = Instant::now();
-                if let Some(rss) = rss.filter(|_| !self.final_seen) {
-                    set.record_rss(&rss);
-                }
                 if let Some(status) = &latest {
                     say!(
                         "{}",
@@ -144,6 +138,15 @@ impl Watch<'_> {
                 return Ok(Ending::Interrupted);
             }
             set.reap_all();
+            // The run state after reaping: a child that exited on the plant's final state was
+            // reaped after that state was published, so it is read here, and the child's exit
+            // is never taken for a failure of a run still going on.
+            while let Some(state) = self.run_states.receive()? {
+                self.final_seen |= !state.is_running();
+            }
+            if let Some(rss) = rss.filter(|_| !self.final_seen) {
+                set.record_rss(&rss);
+            }
             let plant_succeeded = set
                 .get(Role::Plant)
                 .exit()
