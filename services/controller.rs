@@ -12,6 +12,7 @@ use neuroadaptive::process::runner::controller::{self, ControllerOptions};
 
 /// Tracking controller of a run: pose + reference in, command out, one tick at a time.
 #[derive(Parser, Debug)]
+#[command(version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
@@ -24,7 +25,7 @@ struct Args {
     resume: bool,
     /// The wall-clock period of the poses in ms, when it is not the scenario's T (the latency
     /// harness's --period-ms): where a spinning controller expects the next pose.
-    #[arg(long, value_name = "MS")]
+    #[arg(long, value_name = "MS", allow_negative_numbers = true)]
     wall_period_ms: Option<f64>,
     /// Run as the run's standby controller: answer every pose on the standby's command service,
     /// which the plant reads only when the controller's command is late (docs/protocol.md).

@@ -17,6 +17,7 @@ use neuroadaptive::run::run_folder::{self, OutFolder};
 
 /// Records a run of the process set into a run folder.
 #[derive(Parser, Debug)]
+#[command(version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
@@ -25,7 +26,7 @@ struct Args {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Planned run length in seconds, as given to the plant (default: the scenario's).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// The plant runs in lockstep (the tick period is then not measured).
     #[arg(long)]

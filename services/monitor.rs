@@ -10,11 +10,12 @@ use std::time::Duration;
 use clap::Parser;
 use neuroadaptive::process::bus::{self, RunName};
 use neuroadaptive::process::cli::{Failure, exit_with};
-use neuroadaptive::process::monitor::{MonitorOptions, watch};
+use neuroadaptive::process::monitor::{self, MonitorOptions, watch};
 
 /// Live view of a running set: charts of the errors, command, mean diag(P) and timing, the
 /// x-y path against the reference, and the latest numbers.
 #[derive(Parser, Debug)]
+#[command(version)]
 struct Args {
     /// Name of the run to watch.
     #[arg(long, default_value = bus::DEFAULT_RUN)]
@@ -62,13 +63,7 @@ fn options(args: Args) -> Result<MonitorOptions, Failure> {
     };
     let foxglove = args
         .foxglove
-        .map(|a| {
-            a.parse().map_err(|e| {
-                Failure::bad_input(format!(
-                    "--foxglove {a}: not an ADDR:PORT ({e}), e.g. 127.0.0.1:8765"
-                ))
-            })
-        })
+        .map(|a| monitor::listen_address(&a).map_err(Failure::bad_input))
         .transpose()?;
     Ok(MonitorOptions {
         run,

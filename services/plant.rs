@@ -14,6 +14,7 @@ use neuroadaptive::process::runner::{
 
 /// Simulated unicycle: publishes pose k on tick k, applies command k over [k, k+1).
 #[derive(Parser, Debug)]
+#[command(version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
@@ -25,7 +26,7 @@ struct Args {
     #[arg(long, requires = "lockstep")]
     paced_by_logger: bool,
     /// Run length in seconds (default: the scenario's timing.duration_s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
 }
 

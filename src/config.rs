@@ -605,13 +605,38 @@ impl Scenario {
                 reason: toml_reason(text, &error),
             }
         })?;
-        scenario.validate().map_err(|v| ConfigError {
+        scenario.validated(file)
+    }
+
+    /// A scenario from a TOML value built in memory (a study's grid point: the file with its
+    /// `--set`s applied), validated; errors name `file` and the field, but no line: the value
+    /// was never text in that file.
+    pub fn from_value(value: toml::Value, file: &Path) -> Result<Scenario, ConfigError> {
+        let scenario: Scenario = serde_path_to_error::deserialize(value).map_err(|e| {
+            let field = e.path().to_string();
+            let error = e.into_inner();
+            ConfigError {
+                file: file.to_path_buf(),
+                field: if field == "." { String::new() } else { field },
+                value: None,
+                reason: error
+                    .message()
+                    .split_whitespace()
+                    .collect::<Vec<_>>()
+                    .join(" "),
+            }
+        })?;
+        scenario.validated(file)
+    }
+
+    fn validated(self, file: &Path) -> Result<Scenario, ConfigError> {
+        self.validate().map_err(|v| ConfigError {
             file: file.to_path_buf(),
             field: v.field,
             value: Some(v.value),
             reason: v.reason,
         })?;
-        Ok(scenario)
+        Ok(self)
     }
 
     /// The text of `scenario.toml`: this scenario as run, with the seed actually used.

@@ -15,6 +15,63 @@ use std::time::Duration;
 
 use common::{TestRun, binary, send_signal, text, wait_bounded, wait_until};
 
+/// The programs the cases run, where every user can reach them: the checkout may be in a
+/// folder other users cannot enter (a clone under a 0700 home, `mktemp -d`), so the cases'
+/// programs and the scenario are staged in a folder of `/tmp` that anyone may enter (hard
+/// links, or copies across filesystems), once per test process; folders of processes that are
+/// gone are removed first.
+fn reachable_programs() -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let prefix = "na-adversary-programs-";
+        for stale in common::names_starting_with(&std::env::temp_dir(), prefix) {
+            let pid = stale.trim_start_matches(prefix);
+            if !Path::new("/proc").join(pid).exists() {
+                let _ = std::fs::remove_dir_all(std::env::temp_dir().join(&stale));
+            }
+        }
+        let dir = std::env::temp_dir().join(format!("{prefix}{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("configs")).unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        // Readable (and the programs runnable) by anyone, whatever the umask they were made
+        // with (a link shares the built file's mode: the build's output is then world-readable).
+        let stage = |from: &Path, to: PathBuf, mode: u32| {
+            let _ = std::fs::remove_file(&to);
+            if std::fs::hard_link(from, &to).is_err() {
+                std::fs::copy(from, &to).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+            }
+            std::fs::set_permissions(&to, std::fs::Permissions::from_mode(mode)).unwrap();
+        };
+        for name in [
+            "supervisor",
+            "plant",
+            "reference",
+            "controller",
+            "logger",
+            "monitor",
+        ] {
+            stage(Path::new(binary(name).get_program()), dir.join(name), 0o755);
+        }
+        stage(
+            &common::repo_file("configs/paper.toml"),
+            dir.join("configs/paper.toml"),
+            0o644,
+        );
+        for folder in [&dir, &dir.join("configs")] {
+            std::fs::set_permissions(folder, std::fs::Permissions::from_mode(0o755)).unwrap();
+        }
+        dir
+    })
+}
+
+/// The staged program `name` ([`reachable_programs`]), run from the folder it is staged in.
+fn program(name: &str) -> Command {
+    let dir = reachable_programs();
+    let mut command = Command::new(dir.join(name));
+    command.current_dir(dir);
+    command
+}
+
 const START_TIMEOUT: Duration = Duration::from_secs(30);
 const RUN_TIMEOUT: Duration = Duration::from_secs(90);
 const CHILDREN: [&str; 4] = ["logger", "controller", "reference", "plant"];
@@ -161,7 +218,7 @@ impl Drop for Stage {
 
 /// The supervisor of `test`'s real-time run, `duration` s long, writing into `out`.
 fn supervisor(test: &TestRun, duration: &str, out: &Path) -> Command {
-    let mut command = binary("supervisor");
+    let mut command = program("supervisor");
     command
         .args([
             "configs/paper.toml",
@@ -243,7 +300,7 @@ fn another_user_can_neither_read_nor_write_a_runs_files() {
         !signal.status.success(),
         "another user may signal the plant"
     );
-    let mut join = binary("controller");
+    let mut join = program("controller");
     join.args(["configs/paper.toml", "--run", &test.name]);
     let joined = stage.as_user(other, &join).output().unwrap();
     assert!(!joined.status.success(), "another user joined the run");
@@ -289,7 +346,7 @@ fn each_user_has_a_transport_root_of_their_own() {
         .output()
         .unwrap();
     assert!(ran.status.success(), "{}", text(&ran.stderr));
-    let mut watch = binary("monitor");
+    let mut watch = program("monitor");
     watch.args(["--run", &root_run.name, "--plain", "--wait", "1"]);
     let watched = stage.as_user(user, &watch).output().unwrap();
     assert!(!watched.status.success(), "another user watched a root run");
@@ -467,4 +524,47 @@ fn a_full_disk_under_the_run_folder_is_named_and_the_summary_still_written() {
     assert_eq!(summary["completed"], false, "{summary}");
     assert!(summary["failure"].is_string(), "{summary}");
     assert!(summary["restarts"].is_array(), "{summary}");
+}
+
+/// A program of the set that this user may not reach (it lies in a folder the user cannot
+/// enter, as a checkout in a 0700 home is to everyone else) is named as such, with the folder,
+/// not as missing.
+#[test]
+fn a_program_the_user_cannot_reach_is_named_with_the_folder_it_cannot_enter() {
+    let mut stage = stage_or_skip!();
+    use std::os::unix::fs::PermissionsExt;
+    let reachable = tempfile::tempdir().unwrap();
+    std::fs::set_permissions(reachable.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let locked = tempfile::tempdir().unwrap(); // 0700, root's
+    let staged = reachable_programs();
+    for name in ["supervisor", "plant", "reference", "controller"] {
+        std::fs::hard_link(staged.join(name), reachable.path().join(name)).unwrap();
+    }
+    std::fs::hard_link(staged.join("logger"), locked.path().join("logger")).unwrap();
+    std::os::unix::fs::symlink(
+        locked.path().join("logger"),
+        reachable.path().join("logger"),
+    )
+    .unwrap();
+    let user = fresh_uid();
+    stage.forget_root_of(user);
+    let theirs = stage.folder_of(user);
+    let test = TestRun::new("adv-denied");
+    let mut supervisor = Command::new(reachable.path().join("supervisor"));
+    supervisor
+        .current_dir(staged)
+        .args(["configs/paper.toml", "--run", &test.name, "--duration", "1"])
+        .arg("--out")
+        .arg(theirs.join("run"));
+    let out = stage.as_user(user, &supervisor).output().unwrap();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "logger: permission denied: this user (uid {user}) cannot enter {}",
+            locked.path().display()
+        )),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("not found next to"), "{stderr}");
 }

@@ -454,10 +454,17 @@ fn bad_flag_values_are_usage_errors() {
     let cases: &[(&str, &[&str], &str)] = &[
         ("plant", &[], "required"),
         ("sim", &[], "required"),
+        // A negative number is the flag's value, refused as such (not clap's tip to pass it
+        // after `--`, which would make it the CONFIG).
         (
             "sim",
             &["configs/paper.toml", "--seed", "-1"],
-            "unexpected argument '-1'",
+            "invalid value '-1' for '--seed",
+        ),
+        (
+            "supervisor",
+            &["configs/paper.toml", "--duration", "-5"],
+            "at least one period",
         ),
         (
             "sim",
@@ -535,6 +542,12 @@ fn bad_flag_values_are_usage_errors() {
             "controller",
             &["configs/paper.toml", "--seed", "1.5"],
             "--seed",
+        ),
+        // A soak too short to judge the robot (or to fault it) is refused, not failed at the end.
+        (
+            "supervisor",
+            &["configs/chaos.toml", "--chaos", "1", "--duration", "2"],
+            "--chaos needs a run longer than",
         ),
     ];
     for (program, args, expect) in cases {

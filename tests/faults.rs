@@ -185,10 +185,19 @@ fn children_end_with_their_supervisor_when_it_is_killed() {
     let summary = test.summary();
     assert_eq!(summary["interrupted"], true, "{summary}");
     assert_eq!(summary["completed"], false, "{summary}");
+    // The logger waited for the plant's word, so the folder says how the run ended.
+    assert_eq!(summary["run_state"], "interrupted", "{summary}");
     let rows = trace_rows(&test);
     assert!(
         rows > 100 && rows < 60_000,
         "{rows} rows: the run ended early"
+    );
+    // The folder ends as documented, with nothing of the machinery in it: the room the
+    // supervisor kept back for the summary went to the summary.
+    assert!(
+        !test.out().join(".summary-reserve").exists(),
+        "{:?}",
+        common::names_starting_with(&test.out(), ".")
     );
 }
 

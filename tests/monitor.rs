@@ -153,7 +153,7 @@ fn monitors_come_and_go_without_disturbing_the_run_and_end_with_it() {
     // exits 0 on the final state, before the plant itself is reaped, for a failure (a race seen
     // in about 1 run in 15 with or without monitors). The run's record is what tells.
     supervisor.wait().unwrap();
-    let finished = format!("run `{}` finished at tick 399 of 400", test.name);
+    let finished = format!("run `{}` finished after 400 of 400 ticks", test.name);
     for (i, monitor) in monitors.into_iter().enumerate() {
         let (status, lines, stderr) = monitor.finish(Duration::from_secs(10));
         assert!(status.success(), "monitor {i}: {status}: {stderr}{lines:?}");
@@ -186,14 +186,14 @@ fn a_monitor_of_no_run_says_so_and_fails() {
         }
         let out = run(&mut command);
         assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
-        let expected = format!(
-            "no run named `{0}` is running (start one with: supervisor --run {0})",
-            test.name
+        let stderr = text(&out.stderr);
+        assert!(
+            stderr.contains(&format!("no run named `{}` is running", test.name)),
+            "{stderr}"
         );
         assert!(
-            text(&out.stderr).contains(&expected),
-            "{}",
-            text(&out.stderr)
+            stderr.contains(&format!("start one with: supervisor --run {}", test.name)),
+            "{stderr}"
         );
     }
     assert!(
@@ -201,6 +201,16 @@ fn a_monitor_of_no_run_says_so_and_fails() {
         "a monitor of no run created {:?}",
         test.files()
     );
+    // With a run going under another name, the message names it (as a remote monitor names
+    // the runs a bridge serves).
+    let going = TestRun::new("going");
+    let (mut supervisor, _lines) = start_supervisor(&going, "3");
+    let out = run(binary("monitor").args(["--run", &test.name, "--wait", "0", "--plain"]));
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("running now: "), "{stderr}");
+    assert!(stderr.contains(&format!("`{}`", going.name)), "{stderr}");
+    supervisor.wait().unwrap();
 }
 
 #[test]
@@ -230,7 +240,7 @@ fn a_monitor_started_before_its_run_waits_for_it_and_says_so() {
     supervisor.wait().unwrap();
     let (status, lines, stderr) = monitor.finish(Duration::from_secs(20));
     assert!(status.success(), "{status}: {stderr}{lines:?}");
-    let finished = format!("run `{}` finished at tick 199 of 200", test.name);
+    let finished = format!("run `{}` finished after 200 of 200 ticks", test.name);
     assert!(
         lines.last().is_some_and(|l| l.contains(&finished)),
         "{lines:?}"
@@ -295,7 +305,7 @@ fn monitors_attached_first_take_no_publisher_slot() {
         assert!(
             lines
                 .last()
-                .is_some_and(|l| l.contains("finished at tick 149")),
+                .is_some_and(|l| l.contains("finished after 150 of")),
             "{lines:?}"
         );
     }

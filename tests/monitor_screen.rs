@@ -199,7 +199,10 @@ fn the_screen_ends_with_the_run_and_restores_the_terminal() {
     assert_eq!(stderr(&test, "monitor"), "");
     assert_restored(&output);
     let left = output.rfind(LEAVE_ALTERNATE).unwrap();
-    let finished = format!("monitor: run `{}` finished at tick 399 of 400", test.name);
+    let finished = format!(
+        "monitor: run `{}` finished after 400 of 400 ticks",
+        test.name
+    );
     assert!(
         output[left..].contains(&finished),
         "after leaving the screen: {:?}",

@@ -143,17 +143,12 @@ fn a_second_supervisor_for_a_running_run_is_refused() {
         first.wait().unwrap().success(),
         "the first run must not be disturbed"
     );
-    // Under load a tick may be answered late (its row is then missing), none may be lost otherwise.
+    // Every tick has its row, the other run beside it or not (a tick answered late is flagged,
+    // not left out).
     let s = test.summary();
     assert_eq!(s["run_state"], "finished");
-    assert!(
-        s["missing_ticks"].as_u64() <= s["deadline_misses"].as_u64(),
-        "{s}"
-    );
-    assert_eq!(
-        s["ticks"].as_u64().unwrap() + s["missing_ticks"].as_u64().unwrap(),
-        300
-    );
+    assert_eq!(s["missing_ticks"], 0, "{s}");
+    assert_eq!(s["ticks"], 300, "{s}");
 }
 
 #[test]

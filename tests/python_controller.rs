@@ -72,13 +72,13 @@ fn the_python_controller_runs_the_set_in_real_time() {
     let s = test.summary();
     assert_eq!(s["mode"], "realtime");
     assert_eq!(s["run_state"], "finished");
-    // Under load a pose can be overtaken by the next one before the controller wakes (that tick
-    // then has no row); how often depends on the machine, so it is accounted for, not asserted.
+    // Every tick has its row, also one whose pose the next overtook before the controller woke
+    // (a loaded machine does that now and then): it is flagged silent, not left out.
     let (rows, missing) = (
         s["ticks"].as_u64().unwrap(),
         s["missing_ticks"].as_u64().unwrap(),
     );
-    assert_eq!(rows + missing, 300, "{s}");
+    assert_eq!((rows, missing), (300, 0), "{s}");
     // Every row has the controller's status, but for the ticks it left silent (flagged so).
     let silent = s["flag_counts"]["controller_silent"].as_u64().unwrap_or(0);
     assert_eq!(

@@ -172,7 +172,7 @@ fn a_remote_monitor_sees_exactly_what_the_run_logged() {
     assert_says(&b_out, "through its bridge at tcp/127.0.0.1:");
     assert_says(
         &b_out,
-        &format!("run `{}` finished at tick 399 of 400", test.name),
+        &format!("run `{}` finished after 400 of 400 ticks", test.name),
     );
     assert_says(&b_out, "pose age from the plant's stamp: on arrival p50");
     assert!(!b_err.contains("ignored"), "{b_err}");
@@ -321,7 +321,7 @@ fn assert_shows_the_real_end(test: &TestRun, label: &str, monitor: &mut Child) {
     assert!(status.success(), "{label}: {status:?}\n{out}\n{err}");
     assert_says(
         &out,
-        &format!("run `{}` finished at tick 399 of 400", test.name),
+        &format!("run `{}` finished after 400 of 400 ticks", test.name),
     );
     assert!(
         !out.contains(&SPOOFED_TICK.to_string()) && !out.contains("12345"),
@@ -520,7 +520,7 @@ fn a_restarted_bridge_brings_the_link_back() {
     assert!(b_status.success(), "{b_out}\n{b_err}");
     let lost = b_out.find("lost: its bridge is not reachable");
     let back = b_out.find(&format!("link to run `{}` back", test.name));
-    let finished = b_out.find("finished at tick 499 of 500");
+    let finished = b_out.find("finished after 500 of 500 ticks");
     assert!(lost.is_some() && lost < back && back < finished, "{b_out}");
     // The restarted bridge is another session, known by its own token.
     assert!(!b_err.contains("ignored"), "{b_err}");
@@ -785,7 +785,7 @@ fn the_tls_example_links_a_monitor_with_a_certificate_and_nobody_else() {
     let monitor_status = common::wait_bounded(&mut monitor, Duration::from_secs(20), "monitor");
     let (out, err) = test.log("monitor");
     assert!(monitor_status.success(), "{out}\n{err}");
-    assert_says(&out, "finished at tick 599 of 600");
+    assert_says(&out, "finished after 600 of 600 ticks");
     assert_says(&out, "| state live |");
     assert!(
         overheard.try_recv().unwrap().is_none(),

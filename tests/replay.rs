@@ -92,4 +92,16 @@ fn a_lockstep_run_replays_too_and_a_sim_folder_is_refused() {
         "{}",
         text(&out.stderr)
     );
+    // A folder no run wrote is named as such, its path once.
+    let not_a_run = test.dir.path().join("photos");
+    std::fs::create_dir(&not_a_run).unwrap();
+    let out = replay(&not_a_run);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("not a run folder"), "{stderr}");
+    assert_eq!(
+        stderr.matches(&*not_a_run.to_string_lossy()).count(),
+        1,
+        "{stderr}"
+    );
 }

@@ -391,3 +391,72 @@ fn a_config_that_is_not_a_text_file_is_named() {
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
+
+#[test]
+fn a_run_too_short_to_judge_is_not_judged_and_says_why() {
+    // 1.5 s of the paper's scenario: no tick from evaluation.bounded_after_s = 2 s on.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("short.toml");
+    let paper = read(&repo_file("configs/paper.toml"));
+    let short = paper.replace("duration_s = 25.0", "duration_s = 1.5");
+    assert_ne!(short, paper, "paper.toml's duration moved");
+    std::fs::write(&config, short).unwrap();
+    let out = run(binary("sim")
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.path().join("run")));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("not judged: the run has no tick from evaluation.bounded_after_s = 2 s on"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("not bounded"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&read(&dir.path().join("run/summary.json"))).unwrap();
+    assert_eq!(summary["judged"], false);
+    assert_eq!(summary["bounded"], false);
+    assert!(
+        summary["verdict"]
+            .as_str()
+            .unwrap()
+            .starts_with("not judged"),
+        "{summary}"
+    );
+    // The paper's own run is judged.
+    let full = run(binary("sim")
+        .args(["configs/paper.toml", "--out"])
+        .arg(dir.path().join("paper")));
+    let summary: serde_json::Value =
+        serde_json::from_str(&read(&dir.path().join("paper/summary.json"))).unwrap();
+    assert!(full.status.success());
+    assert_eq!(
+        (summary["judged"].as_bool(), summary["verdict"].as_str()),
+        (Some(true), Some("bounded"))
+    );
+}
+
+#[test]
+fn a_bad_set_names_the_set_and_no_line_of_a_file_it_is_not_in() {
+    for (set, names) in [
+        ("timing.periodd=1", "periodd"),
+        ("reference.amplitude_x_m=abc", "reference.amplitude_x_m"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = run(binary("sim")
+            .args([
+                "configs/paper.toml",
+                "--seeds",
+                "0-1",
+                "--set",
+                set,
+                "--out",
+            ])
+            .arg(dir.path().join("study")));
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{set}: {stderr}");
+        assert!(stderr.contains(&format!("--set {set}")), "{set}: {stderr}");
+        assert!(stderr.contains(names), "{set}: {stderr}");
+        assert!(!stderr.contains("line "), "{set}: {stderr}");
+    }
+}

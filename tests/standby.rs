@@ -219,6 +219,24 @@ fn a_minute_of_chaos_keeps_the_runs_invariants() {
         restarted.len(),
         "every kill restarted: {summary}"
     );
+    // A restarted controller or standby says, under its own name, which checkpoint it took.
+    for role in ["controller", "standby"] {
+        let resumed = summary["restarts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["process"] == role && r["checkpoint_tick"].is_u64())
+            .count();
+        let said = stderr
+            .lines()
+            .filter(|l| l.starts_with(&format!("{role}: resumed from the checkpoint of tick ")))
+            .count();
+        // (A restarted process killed again at once may not have said it yet.)
+        assert!(
+            said <= resumed && (resumed == 0 || said > 0),
+            "{role}: {said} said, {resumed} resumed: {stderr}"
+        );
+    }
     test.assert_left_nothing();
     assert!(Path::new(&test.out()).join("chaos.json").is_file());
 }

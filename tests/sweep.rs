@@ -277,42 +277,46 @@ fn a_sweep_killed_mid_way_and_resumed_equals_an_uninterrupted_one() {
     let (status, whole_stdout, stderr) = sim(&args, &whole);
     assert_eq!(status, Some(0), "{stderr}");
 
-    let killed = dir.path().join("killed");
-    let mut child = binary("sim")
-        .args(args)
-        .arg("--out")
-        .arg(&killed)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("sim starts");
-    let csv = killed.join("sweep.csv");
-    wait_until(LIMIT, "the first rows", || data_rows(&csv) >= 3);
-    send_signal(child.id(), libc::SIGKILL);
-    wait_bounded(&mut child, LIMIT, "the killed sim");
-    let done = data_rows(&csv);
-    assert!((3..60).contains(&done), "killed mid-way: {done} of 60 rows");
-    assert!(!killed.join("sweep.png").exists(), "killed before the end");
+    // SIGKILL, and SIGTERM (what stops a sim in the background of a shell that has it ignore
+    // SIGINT): either way the rows written are flushed and --resume continues.
+    for (signal, name) in [(libc::SIGKILL, "killed"), (libc::SIGTERM, "terminated")] {
+        let killed = dir.path().join(name);
+        let mut child = binary("sim")
+            .args(args)
+            .arg("--out")
+            .arg(&killed)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("sim starts");
+        let csv = killed.join("sweep.csv");
+        wait_until(LIMIT, "the first rows", || data_rows(&csv) >= 3);
+        send_signal(child.id(), signal);
+        wait_bounded(&mut child, LIMIT, "the killed sim");
+        let done = data_rows(&csv);
+        assert!((3..60).contains(&done), "{name} mid-way: {done} of 60 rows");
+        assert!(!killed.join("sweep.png").exists(), "{name} before the end");
 
-    // The same folder without --resume is refused; another study is refused.
-    let (status, _, stderr) = sim(&args, &killed);
-    assert_eq!(status, Some(2), "{stderr}");
-    assert!(stderr.contains("--resume"), "{stderr}");
-    let (status, _, stderr) = sim(
-        &["configs/paper.toml", "--seeds", "0-58", "--resume"],
-        &killed,
-    );
-    assert_eq!(status, Some(2), "{stderr}");
-    assert!(
-        stderr.contains("another study") && stderr.contains("0-58"),
-        "{stderr}"
-    );
+        // The same folder without --resume is refused; another study is refused.
+        let (status, _, stderr) = sim(&args, &killed);
+        assert_eq!(status, Some(2), "{stderr}");
+        assert!(stderr.contains("--resume"), "{stderr}");
+        let (status, _, stderr) = sim(
+            &["configs/paper.toml", "--seeds", "0-58", "--resume"],
+            &killed,
+        );
+        assert_eq!(status, Some(2), "{stderr}");
+        assert!(
+            stderr.contains("another study") && stderr.contains("0-58"),
+            "{stderr}"
+        );
 
-    let resumed: Vec<&str> = args.iter().copied().chain(["--resume"]).collect();
-    let (status, stdout, stderr) = sim(&resumed, &killed);
-    assert_eq!(status, Some(0), "{stderr}");
-    assert_same_folder(&whole, &killed);
-    assert_eq!(table(&whole_stdout), table(&stdout));
+        let resumed: Vec<&str> = args.iter().copied().chain(["--resume"]).collect();
+        let (status, stdout, stderr) = sim(&resumed, &killed);
+        assert_eq!(status, Some(0), "{stderr}");
+        assert_same_folder(&whole, &killed);
+        assert_eq!(table(&whole_stdout), table(&stdout));
+    }
 }
 
 #[test]

@@ -88,6 +88,13 @@ fn iox2_in_a_run_folder_lists_and_explains_that_runs_services() {
     }
     expected.sort();
     assert_eq!(names, expected, "only this run's services, all of them");
+    // docs/inspecting.md says how many there are.
+    let doc = std::fs::read_to_string(common::repo_file("docs/inspecting.md")).unwrap();
+    let said = format!("this run's {} services", names.len());
+    assert!(
+        doc.contains(&said),
+        "docs/inspecting.md should say `{said}`"
+    );
 
     let details = iox2_service(
         &folder,

@@ -82,9 +82,18 @@ impl RunName {
 
     /// Prefix of every iceoryx2 file of this run (shared memory and the root path).
     pub fn prefix(&self) -> String {
-        format!("na_{}_", self.0)
+        format!("{RUN_PREFIX}{}_", self.0)
+    }
+
+    /// The run whose file this is, by its prefix (run names hold no '_').
+    fn of_file(file_name: &str) -> Option<RunName> {
+        let (name, _) = file_name.strip_prefix(RUN_PREFIX)?.split_once('_')?;
+        RunName::new(name).ok()
     }
 }
+
+/// What every run's prefix starts with.
+const RUN_PREFIX: &str = "na_";
 
 impl fmt::Display for RunName {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -936,6 +945,27 @@ pub const RUN_PROCESS_NODES: [&str; 7] = [
     "logger",
     "bridge",
 ];
+
+/// The names of this user's runs going now (a process of the run's own alive), in order: what a
+/// monitor of a run that is not there names instead.
+pub fn runs_going() -> Vec<String> {
+    let names: std::collections::BTreeSet<String> = std::fs::read_dir(SHARED_MEMORY_DIR)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|entry| RunName::of_file(&entry.file_name().to_string_lossy()))
+        .map(|run| run.0)
+        .collect();
+    names
+        .into_iter()
+        .filter(|name| {
+            RunName::new(name)
+                .ok()
+                .and_then(|run| run_process_nodes(&run).ok())
+                .is_some_and(|alive| !alive.is_empty())
+        })
+        .collect()
+}
 
 /// The run's own processes that are alive right now, as (name, pid).
 pub fn run_process_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {

@@ -120,7 +120,7 @@ pub struct ProcessArgs {
     #[arg(long, default_value = crate::process::bus::DEFAULT_RUN)]
     pub run: String,
     /// Seed of every random draw (default: the scenario's `seed`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Apply the scenario's real-time profile ([realtime]) to this process (the supervisor
     /// passes it in real-time runs, never in lockstep).

@@ -31,13 +31,13 @@ pub struct LatencyArgs {
     #[arg(long, default_value = "latency")]
     pub run: String,
     /// Seed (default: the scenario's).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Ticks to measure [default: 10000; with --tune, 2000 per candidate].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub ticks: Option<u64>,
     /// Tick period in ms; 0 = as fast as possible (the next tick as soon as the command is in).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub period_ms: f64,
     /// Also write the figures as JSON to this file.
     #[arg(long)]

@@ -59,6 +59,16 @@ pub enum LaunchError {
     /// The project's program is not next to the running one.
     #[error("{} not found next to {} (build all binaries: cargo build --release)", .path.display(), .exe.display())]
     MissingSibling { path: PathBuf, exe: PathBuf },
+    /// The project's program is there, but this user may not reach it.
+    #[error(
+        "{}: permission denied: this user (uid {uid}) cannot enter {} (give it search permission, e.g. chmod o+x, or install the programs where it can)",
+        .path.display(), .folder.display()
+    )]
+    SiblingDenied {
+        path: PathBuf,
+        folder: PathBuf,
+        uid: u32,
+    },
     #[error("finding the running program: {0}")]
     CurrentExe(std::io::Error),
     #[error("starting {name} ({}): {source}", .program.display())]
@@ -98,11 +108,36 @@ pub fn sibling_binary(name: &str) -> Result<PathBuf, LaunchError> {
         .parent()
         .map(|dir| dir.join(name))
         .unwrap_or_else(|| PathBuf::from(name));
-    if path.is_file() {
-        Ok(path)
-    } else {
-        Err(LaunchError::MissingSibling { path, exe })
+    match std::fs::metadata(&path) {
+        Ok(metadata) if metadata.is_file() => Ok(path),
+        Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
+            // A link to the program: the folder denied is on the way to what it points at.
+            let target = match std::fs::read_link(&path) {
+                Ok(link) => path.parent().map_or(link.clone(), |dir| dir.join(&link)),
+                Err(_) => path.clone(),
+            };
+            let folder = first_folder_denied(&target).unwrap_or_else(|| target.clone());
+            Err(LaunchError::SiblingDenied {
+                path,
+                folder,
+                uid: crate::process::bus::current_uid(),
+            })
+        }
+        _ => Err(LaunchError::MissingSibling { path, exe }),
     }
+}
+
+/// The first folder on the way to `path` that this user may not search (enter).
+fn first_folder_denied(path: &Path) -> Option<PathBuf> {
+    use std::os::unix::ffi::OsStrExt;
+    let mut folders: Vec<&Path> = path.ancestors().skip(1).collect();
+    folders.reverse();
+    folders.into_iter().find_map(|folder| {
+        let name = std::ffi::CString::new(folder.as_os_str().as_bytes()).ok()?;
+        // SAFETY: access() reads a NUL-terminated path and touches nothing.
+        let searchable = unsafe { libc::access(name.as_ptr(), libc::X_OK) } == 0;
+        (!searchable).then(|| folder.to_path_buf())
+    })
 }
 
 /// What runs in a slot of the set: a program, the arguments it is always given first, and how

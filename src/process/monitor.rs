@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::process::bus::RunName;
+use crate::process::bus::{self, RunName};
 use crate::process::cli::{Failure, stop_flag};
 use crate::process::clock::monotonic_ns;
 use crate::process::monitor_source::{
@@ -151,7 +151,12 @@ fn follow(
         }
         health = now;
         match health {
-            Health::NoRun => return Err(Failure::runtime(no_run_message(run.as_str()))),
+            Health::NoRun => {
+                return Err(Failure::runtime(no_run_message(
+                    run.as_str(),
+                    &bus::runs_going(),
+                )));
+            }
             Health::Connecting(waited) if wait.is_some_and(|w| waited >= w) => {
                 let hint = source
                     .unreached_hint()
@@ -189,7 +194,10 @@ fn await_local_run(
     let mut said = false;
     while !run_is_present(run)? {
         if wait.is_some_and(|w| started.elapsed() >= w) || stop.load(Ordering::SeqCst) {
-            return Err(Failure::runtime(no_run_message(run.as_str())));
+            return Err(Failure::runtime(no_run_message(
+                run.as_str(),
+                &bus::runs_going(),
+            )));
         }
         if !said {
             say!("monitor: {}", waiting_line(run, wait));
@@ -303,6 +311,30 @@ fn check_can_serve(address: SocketAddr) -> Result<(), Failure> {
 
 /// Follows the run as `--plain` does, every sample served to Foxglove on `address`; says where
 /// it serves, and at the end how many clients it had and what it refused.
+/// `--foxglove ADDR:PORT`: an address and port (`127.0.0.1:8765`, `[::1]:8765`) or a host name
+/// and port (`localhost:8765`, resolved here; of its addresses the first IPv4 one).
+pub fn listen_address(text: &str) -> Result<SocketAddr, String> {
+    use std::net::ToSocketAddrs;
+    if let Ok(address) = text.parse() {
+        return Ok(address);
+    }
+    let not_one = |why: String| {
+        format!(
+            "--foxglove {text}: not an ADDR:PORT ({why}), e.g. 127.0.0.1:8765 or localhost:8765"
+        )
+    };
+    let resolved: Vec<SocketAddr> = text
+        .to_socket_addrs()
+        .map_err(|e| not_one(e.to_string()))?
+        .collect();
+    resolved
+        .iter()
+        .find(|a| a.is_ipv4())
+        .or(resolved.first())
+        .copied()
+        .ok_or_else(|| not_one("the name has no address".into()))
+}
+
 #[cfg(feature = "foxglove")]
 fn serve_foxglove(
     options: &MonitorOptions,
@@ -358,4 +390,25 @@ fn serve_foxglove(
     Err(Failure::bad_input(
         "--foxglove: this build has no Foxglove server (build with the cargo feature `foxglove`)",
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_listen_address_may_name_its_host() {
+        let local: SocketAddr = "127.0.0.1:8765".parse().unwrap();
+        assert_eq!(listen_address("127.0.0.1:8765"), Ok(local));
+        assert_eq!(listen_address("localhost:8765"), Ok(local));
+        assert_eq!(
+            listen_address("[::1]:8765"),
+            Ok("[::1]:8765".parse().unwrap())
+        );
+        let refused = listen_address("localhost").unwrap_err();
+        assert!(
+            refused.starts_with("--foxglove localhost: not an ADDR:PORT ("),
+            "{refused}"
+        );
+    }
 }

@@ -145,7 +145,10 @@ impl LocalSource {
     pub fn open(run: &RunName, topics: Topics) -> Result<Self, Failure> {
         // Look before opening anything: opening a service of a run that is not there creates it.
         if presence(run)? == Presence::Absent {
-            return Err(Failure::runtime(no_run_message(run.as_str())));
+            return Err(Failure::runtime(no_run_message(
+                run.as_str(),
+                &bus::runs_going(),
+            )));
         }
         let node = bus::node(run, NODE_NAME)?;
         let poses = Subscriber::open_polled(&node, &bus::POSE)?;

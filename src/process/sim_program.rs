@@ -36,9 +36,9 @@ pub struct SimArgs {
     #[arg(required = true)]
     pub config: Option<PathBuf>,
     /// Seed of every random draw (default: the scenario's `seed`).
-    #[arg(long, conflicts_with = "seeds")]
+    #[arg(long, conflicts_with = "seeds", allow_negative_numbers = true)]
     pub seed: Option<u64>,
-    /// Monte-Carlo sweep over an inclusive range of seeds, e.g. 0-19.
+    /// Monte-Carlo sweep over an inclusive range of seeds, e.g. 0-19 (or one seed, e.g. 3).
     #[arg(long, value_parser = plan::parse_seed_range)]
     pub seeds: Option<(u64, u64)>,
     /// Sweep a scenario field over values, by its dotted path, e.g.
@@ -103,15 +103,11 @@ fn fmt3(v: Option<[f64; 3]>) -> String {
 }
 
 fn describe(s: &Summary) -> String {
-    let verdict = match s.diverged_at_s {
-        Some(t) => format!("DIVERGED at {t:.2} s"),
-        None if s.bounded => "bounded".to_string(),
-        None => "not bounded".to_string(),
-    };
     let mut line = format!(
-        "{} seed {}: {verdict}; rms e before change {}, after {}",
+        "{} seed {}: {}; rms e before change {}, after {}",
         s.controller,
         s.seed,
+        s.verdict,
         fmt3(s.rms_e_before_change),
         fmt3(s.rms_e_after_change)
     );
@@ -288,9 +284,10 @@ pub fn run(args: SimArgs) -> Result<(), Failure> {
 /// `sim replay`: the run's controller computed again from its inputs.
 fn replay_folder(folder: &Path) -> Result<(), Failure> {
     let found = replay::replay(folder).map_err(|e| match e {
-        ReplayError::Log(_) | ReplayError::Checkpoint(_) | ReplayError::Restore(_) => {
-            Failure::runtime(e.to_string())
-        }
+        ReplayError::Log(_)
+        | ReplayError::Checkpoint(_)
+        | ReplayError::Restore(_)
+        | ReplayError::Unpaired { .. } => Failure::runtime(e.to_string()),
         _ => Failure::bad_input(e.to_string()),
     })?;
     for file in &found.cut_short {

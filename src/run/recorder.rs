@@ -31,6 +31,8 @@ pub struct Recorder {
     seed: u64,
     lockstep: bool,
     resumed: bool,
+    /// The folder's resumes so far, this logger's included (its `run.N.mcap`'s N).
+    resumes: u64,
     trace: TraceWriter<BufWriter<File>>,
     weights: BufWriter<File>,
     mcap: McapLog,
@@ -105,20 +107,17 @@ impl Recorder {
             undelivered.push(row);
         }
         let period_s = scenario.timing.period_s;
+        let (resumes, mcap_path) = run_folder::mcap_path(out, resume);
         Ok(Recorder {
             out: out.to_path_buf(),
             scenario: scenario.clone(),
             seed,
             lockstep,
             resumed: resume,
+            resumes,
             trace,
             weights,
-            mcap: McapLog::create(
-                &run_folder::mcap_path(out, resume),
-                scenario,
-                seed,
-                Stamps::Monotonic,
-            )?,
+            mcap: McapLog::create(&mcap_path, scenario, seed, Stamps::Monotonic)?,
             summary,
             figure,
             assembler: TickAssembler::after_rows(
@@ -268,7 +267,7 @@ impl Recorder {
             reference_not_received_ticks: self.undelivered.reference.count(),
             reference_not_received_ranges: self.undelivered.reference.ranges().to_vec(),
             controller_silent_ranges: self.undelivered.status.ranges().to_vec(),
-            logger_resumes: u64::from(self.resumed),
+            logger_resumes: self.resumes,
             samples_received: self.received,
         };
         run_folder::write_summary(&self.out, &result)?;

@@ -91,9 +91,18 @@ impl std::fmt::Display for Unchecked {
 pub enum ReplayError {
     #[error(transparent)]
     Log(#[from] LogReadError),
-    /// scenario.toml or summary.json missing or unreadable.
+    /// summary.json missing or unreadable.
     #[error("{path}: {reason}", path = .0.display(), reason = .1)]
     Folder(PathBuf, String),
+    /// scenario.toml unreadable or invalid (the error names the file).
+    #[error(transparent)]
+    Scenario(#[from] crate::config::ConfigError),
+    /// Neither scenario.toml nor summary.json: no run wrote this folder.
+    #[error(
+        "{}: not a run folder (it has no {SCENARIO_FILE} and no {SUMMARY_FILE}); replay takes the folder a supervisor's run wrote",
+        .0.display()
+    )]
+    NotARunFolder(PathBuf),
     /// The run's controller was another program (`supervision.controller.command`).
     #[error(
         "the run's controller was `{0}` (supervision.controller.command), not the project's: nothing to replay it with"
@@ -160,8 +169,10 @@ fn by_tick<S: Copy>(samples: &[S], tick: impl Fn(&S) -> u64) -> BTreeMap<u64, S>
 /// Replays the controller of the run folder `dir`.
 pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
     let scenario_path = dir.join(SCENARIO_FILE);
-    let scenario = Scenario::load(&scenario_path)
-        .map_err(|e| ReplayError::Folder(scenario_path.clone(), e.to_string()))?;
+    if !scenario_path.exists() && !dir.join(SUMMARY_FILE).exists() {
+        return Err(ReplayError::NotARunFolder(dir.to_path_buf()));
+    }
+    let scenario = Scenario::load(&scenario_path)?;
     if let Some(command) = &scenario.supervision.controller.command {
         return Err(ReplayError::NotTheProjectsController(command.join(" ")));
     }

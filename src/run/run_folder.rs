@@ -466,25 +466,33 @@ pub fn resume_run(dir: &Path) -> io::Result<ResumedRun> {
     })
 }
 
-/// `run.mcap`, or for a resumed logger the first free `run.N.mcap` (a killed writer's file has
-/// no footer and cannot be continued).
-pub fn mcap_path(dir: &Path, resumed: bool) -> PathBuf {
+/// `run.mcap` (N = 0), or for a resumed logger the first free `run.N.mcap` (a killed writer's
+/// file has no footer and cannot be continued): N, the folder's resumes so far with this one.
+pub fn mcap_path(dir: &Path, resumed: bool) -> (u64, PathBuf) {
     let first = dir.join(MCAP_FILE);
     if !resumed || !first.exists() {
-        return first;
+        return (0, first);
     }
     (1..)
-        .map(|n| dir.join(format!("run.{n}.mcap")))
-        .find(|p| !p.exists())
+        .map(|n| (n, dir.join(format!("run.{n}.mcap"))))
+        .find(|(_, p)| !p.exists())
         .expect("a free name")
 }
 
 /// Writes `summary.json` (any serialisable superset of [`Summary`]).
 pub fn write_summary(dir: &Path, summary: &impl Serialize) -> io::Result<()> {
+    // The summary takes the room kept back for it, whoever writes it (the logger, or the
+    // supervisor when the logger could not): a supervisor killed before its end leaves none.
+    release_summary_reserve(dir);
     let path = dir.join(SUMMARY_FILE);
     let mut text = serde_json::to_string_pretty(summary).map_err(io::Error::other)?;
     text.push('\n');
     write_file(&path, Open::Replace, &text)
+}
+
+/// Removes the room a supervised run kept back in `dir` for its summary, if it is there.
+pub fn release_summary_reserve(dir: &Path) {
+    let _ = std::fs::remove_file(dir.join(SUMMARY_RESERVE_FILE));
 }
 
 /// Writes `scenario.toml`.

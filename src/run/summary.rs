@@ -23,6 +23,12 @@ pub struct Summary {
     pub completed: bool,
     /// Completed, and |e1|, |e2| < bounded_limit_m from bounded_after_s on.
     pub bounded: bool,
+    /// The run has a tick from `evaluation.bounded_after_s` on (or diverged), so `bounded` is a
+    /// verdict; false: too short to judge, and `bounded` is false without saying "not bounded".
+    pub judged: bool,
+    /// The verdict in words: "bounded", "not bounded", "DIVERGED at 13.20 s", "not bounded
+    /// (stopped early)" or "not judged: ..." with the reason (what every program prints).
+    pub verdict: String,
     /// First time |e1| or |e2| exceeded divergence_limit_m, or null.
     pub diverged_at_s: Option<f64>,
     /// Time of the first model change (the split of the two RMS figures), or null.
@@ -187,6 +193,18 @@ impl SummaryBuilder {
             && self
                 .max_abs_judged
                 .is_some_and(|m| m[0] < limit && m[1] < limit);
+        let judged = self.max_abs_judged.is_some() || self.diverged_at_s.is_some();
+        let verdict = match self.diverged_at_s {
+            Some(t) => format!("DIVERGED at {t:.2} s"),
+            None if bounded => "bounded".to_string(),
+            None if !judged => format!(
+                "not judged: the run has no tick from evaluation.bounded_after_s = {} s on, \
+                 where boundedness is judged",
+                self.evaluation.bounded_after_s
+            ),
+            None if completed => "not bounded".to_string(),
+            None => "not bounded (stopped early)".to_string(),
+        };
         Summary {
             controller: self.controller.as_str(),
             seed: self.seed,
@@ -195,6 +213,8 @@ impl SummaryBuilder {
             period_s: self.period_s,
             completed,
             bounded,
+            judged,
+            verdict,
             diverged_at_s: self.diverged_at_s,
             change_at_s: self.change_tick.map(|k| k as f64 * self.period_s),
             rms_e_before_change: self.before.rms(),
@@ -251,7 +271,7 @@ pub struct ProcessSetSummary {
     /// Ticks the controller never answered (no status): their rows are flagged
     /// `controller_silent` (the count is `flag_counts.controller_silent`).
     pub controller_silent_ranges: Vec<[u64; 2]>,
-    /// Times this logger resumed the run folder after a restart.
+    /// Times a restarted logger resumed the run folder (the last `run.N.mcap`'s N).
     pub logger_resumes: u64,
     /// Samples received per topic.
     pub samples_received: std::collections::BTreeMap<&'static str, u64>,

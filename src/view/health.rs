@@ -111,8 +111,19 @@ pub fn judge<E>(
 }
 
 /// Why a monitor finds nothing to attach to.
-pub fn no_run_message(run: &str) -> String {
-    format!("no run named `{run}` is running (start one with: supervisor --run {run})")
+/// A monitor of `run`, which is not going: `going` names the runs that are.
+pub fn no_run_message(run: &str, going: &[String]) -> String {
+    let start = format!("start one with: supervisor --run {run}");
+    match going {
+        [] => format!("no run named `{run}` is running, nor any other ({start})"),
+        _ => {
+            let names: Vec<String> = going.iter().map(|name| format!("`{name}`")).collect();
+            format!(
+                "no run named `{run}` is running; running now: {} ({start}, or watch one of those with --run)",
+                names.join(", ")
+            )
+        }
+    }
 }
 
 /// Why a monitor gives up on a run whose samples stopped without a final state.
@@ -133,9 +144,12 @@ pub fn ending_message(run: &str, state: &RunState) -> String {
         Some(RunPhase::Failed) => "failed (the plant got no command in time)",
         Some(RunPhase::Running) | None => "ended",
     };
+    // Ticks counted as the supervisor's end line counts them: the last tick is k = n - 1.
     format!(
-        "run `{run}` {how} at tick {} of {}; {} deadline miss(es)",
-        state.last_tick, state.ticks_planned, state.deadline_misses
+        "run `{run}` {how} after {} of {} ticks; {} deadline miss(es)",
+        state.last_tick + 1,
+        state.ticks_planned,
+        state.deadline_misses
     )
 }
 
@@ -217,29 +231,34 @@ pub(super) mod tests {
         let cases = [
             (
                 RunPhase::Finished.code(),
-                "run `r` finished at tick 399 of 400; 3 deadline miss(es)",
+                "run `r` finished after 400 of 400 ticks; 3 deadline miss(es)",
             ),
             (
                 RunPhase::Diverged.code(),
-                "run `r` diverged at tick 399 of 400; 3 deadline miss(es)",
+                "run `r` diverged after 400 of 400 ticks; 3 deadline miss(es)",
             ),
             (
                 RunPhase::Interrupted.code(),
-                "run `r` was interrupted at tick 399",
+                "run `r` was interrupted after 400 of 400 ticks",
             ),
             (
                 RunPhase::Failed.code(),
-                "run `r` failed (the plant got no command in time) at tick 399",
+                "run `r` failed (the plant got no command in time) after 400 of 400 ticks",
             ),
-            (99, "run `r` ended at tick 399"),
+            (99, "run `r` ended after 400 of 400 ticks"),
         ];
         for (code, expected) in cases {
             let message = ending_message("r", &state(code, 399, 3));
             assert!(message.starts_with(expected), "{message}");
         }
         assert_eq!(
-            no_run_message("x1"),
-            "no run named `x1` is running (start one with: supervisor --run x1)"
+            no_run_message("x1", &[]),
+            "no run named `x1` is running, nor any other (start one with: supervisor --run x1)"
+        );
+        assert_eq!(
+            no_run_message("x1", &["lab".into(), "main".into()]),
+            "no run named `x1` is running; running now: `lab`, `main` (start one with: \
+             supervisor --run x1, or watch one of those with --run)"
         );
         let gone = vanished_message("x1", Duration::from_millis(2500), Some(42));
         assert!(

@@ -23,6 +23,7 @@ pub fn binary(name: &str) -> Command {
         "logger" => env!("CARGO_BIN_EXE_logger"),
         "latency" => env!("CARGO_BIN_EXE_latency"),
         "monitor" => env!("CARGO_BIN_EXE_monitor"),
+        "bridge" => env!("CARGO_BIN_EXE_bridge"),
         other => panic!("unknown binary {other}"),
     };
     let mut command = Command::new(path);

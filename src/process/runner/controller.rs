@@ -34,10 +34,11 @@ pub struct ControllerOptions {
 }
 
 /// Restores the latest checkpoint of the run (which the supervisor hands over once this process
-/// is ready); returns the tick it was taken at.
+/// is ready); returns the tick it was taken at. `role` names this process in what it prints.
 fn resume(
     checkpoints: &CheckpointSubscriber,
     node: &mut ControllerNode,
+    role: Role,
 ) -> Result<Option<u64>, Failure> {
     let mut state = Vec::with_capacity(node.checkpoint_len());
     let started = Instant::now();
@@ -46,7 +47,7 @@ fn resume(
             node.restore(&header, &state)
                 .map_err(|e| Failure::runtime(e.to_string()))?;
             eprintln!(
-                "controller: resumed from the checkpoint of tick {}",
+                "{role}: resumed from the checkpoint of tick {}",
                 header.tick
             );
             return Ok(Some(header.tick));
@@ -54,7 +55,7 @@ fn resume(
         std::thread::sleep(Duration::from_millis(10));
     }
     eprintln!(
-        "controller: no checkpoint within {CHECKPOINT_WAIT:?}; starting from the initial weights"
+        "{role}: no checkpoint within {CHECKPOINT_WAIT:?}; starting from the initial weights"
     );
     Ok(None)
 }
@@ -111,7 +112,7 @@ pub fn run(
     };
     setup.announce_ready(role.as_str());
     if let Some(source) = &checkpoint_source {
-        resume(source, &mut controller)?;
+        resume(source, &mut controller, role)?;
     }
     drop(checkpoint_source);
     let checkpoints = match controller.checkpoint_len() {

@@ -27,6 +27,8 @@ const DRAIN_EVERY_TICKS: u64 = 10;
 
 /// After the plant's final word, how long to wait for the last samples.
 const DRAIN_GRACE: Duration = Duration::from_secs(2);
+/// Stopped by a signal, how long to wait for the plant's final word.
+const FINAL_WORD_WAIT: Duration = Duration::from_millis(500);
 
 /// What the logger's command line chooses besides the common flags.
 #[derive(Debug, Clone, Copy)]
@@ -47,17 +49,22 @@ pub fn run(
     let lockstep = options.timing == Timing::Lockstep;
     let node = bus::node(&setup.run, Role::Logger.as_str())?;
     // Every topic's whole history: a restarted logger gets what was sent while it was down.
-    let poses = Subscriber::open_with_backlog(&node, &bus::POSE, false)?;
-    let references = Subscriber::open_with_backlog(&node, &bus::REFERENCE, false)?;
-    let commands = Subscriber::open_with_backlog(&node, &bus::COMMAND, false)?;
-    let applied = Subscriber::open_with_backlog(&node, &bus::APPLIED, false)?;
     // Only a lockstep logger is woken, by the status and the run state.
-    let statuses = Subscriber::open_with_backlog(&node, &bus::STATUS, lockstep)?;
-    let states = Subscriber::open_with_backlog(&node, &bus::RUN_STATE, lockstep)?;
+    let topics = Topics {
+        poses: Subscriber::open_with_backlog(&node, &bus::POSE, false)?,
+        references: Subscriber::open_with_backlog(&node, &bus::REFERENCE, false)?,
+        statuses: Subscriber::open_with_backlog(&node, &bus::STATUS, lockstep)?,
+        commands: Subscriber::open_with_backlog(&node, &bus::COMMAND, false)?,
+        applied: Subscriber::open_with_backlog(&node, &bus::APPLIED, false)?,
+        states: Subscriber::open_with_backlog(&node, &bus::RUN_STATE, lockstep)?,
+    };
     let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
     let waitset = bus::waitset()?;
     let _guards = if lockstep {
-        Some((statuses.attach_to(&waitset)?, states.attach_to(&waitset)?))
+        Some((
+            topics.statuses.attach_to(&waitset)?,
+            topics.states.attach_to(&waitset)?,
+        ))
     } else {
         None
     };
@@ -73,12 +80,13 @@ pub fn run(
     let mut end_seen_at: Option<Instant> = None;
     let interrupted_by_signal = loop {
         if stop.load(Ordering::SeqCst) {
+            topics.await_final_word(&mut recorder)?;
             break true;
         }
         if lockstep {
             bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
-            statuses.drain_events()?;
-            states.drain_events()?;
+            topics.statuses.drain_events()?;
+            topics.states.drain_events()?;
         } else {
             sleep_until_ns(drain_at.min(monotonic_ns() + 100_000_000));
             if monotonic_ns() < drain_at {
@@ -86,24 +94,7 @@ pub fn run(
             }
         }
         let last_pose = recorder.newest_pose();
-        while let Some(pose) = poses.receive()? {
-            recorder.pose(pose)?;
-        }
-        while let Some(reference) = references.receive()? {
-            recorder.reference(reference)?;
-        }
-        while let Some(status) = statuses.receive()? {
-            recorder.status(status)?;
-        }
-        while let Some(command) = commands.receive()? {
-            recorder.command(command)?;
-        }
-        while let Some(sample) = applied.receive()? {
-            recorder.applied(sample)?;
-        }
-        while let Some(state) = states.receive()? {
-            recorder.run_state(state)?;
-        }
+        topics.take_in(&mut recorder)?;
         if recorder.run_ended() {
             end_seen_at.get_or_insert_with(Instant::now);
         }
@@ -128,4 +119,53 @@ pub fn run(
         }
     };
     Ok(recorder.finish(interrupted_by_signal)?)
+}
+
+/// The topics the logger takes in.
+struct Topics {
+    poses: Subscriber<samples::Pose>,
+    references: Subscriber<samples::Reference>,
+    statuses: Subscriber<samples::Status>,
+    commands: Subscriber<samples::Command>,
+    applied: Subscriber<samples::Applied>,
+    states: Subscriber<samples::RunState>,
+}
+
+impl Topics {
+    /// Hands the recorder every sample received since the last call.
+    fn take_in(&self, recorder: &mut Recorder) -> Result<(), Failure> {
+        while let Some(pose) = self.poses.receive()? {
+            recorder.pose(pose)?;
+        }
+        while let Some(reference) = self.references.receive()? {
+            recorder.reference(reference)?;
+        }
+        while let Some(status) = self.statuses.receive()? {
+            recorder.status(status)?;
+        }
+        while let Some(command) = self.commands.receive()? {
+            recorder.command(command)?;
+        }
+        while let Some(sample) = self.applied.receive()? {
+            recorder.applied(sample)?;
+        }
+        while let Some(state) = self.states.receive()? {
+            recorder.run_state(state)?;
+        }
+        Ok(())
+    }
+
+    /// Stopped by a signal: the plant, stopped with it (a supervisor that died takes every
+    /// child with it), announces how the run ended; its word and the samples before it are
+    /// taken in for at most [`FINAL_WORD_WAIT`], so the folder says so instead of "unknown".
+    fn await_final_word(&self, recorder: &mut Recorder) -> Result<(), Failure> {
+        let started = Instant::now();
+        loop {
+            self.take_in(recorder)?;
+            if recorder.run_ended() || started.elapsed() > FINAL_WORD_WAIT {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
 }

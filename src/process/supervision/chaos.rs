@@ -25,7 +25,7 @@ use crate::wire::samples;
 /// there ends or restarts the run as a whole, which the single-fault tests cover).
 pub const TARGET_ROLES: [Role; 4] = [Role::Controller, Role::Standby, Role::Logger, Role::Bridge];
 /// No fault in the run's last seconds: the logger then writes the run folder.
-const QUIET_END: Duration = Duration::from_secs(3);
+pub const QUIET_END: Duration = Duration::from_secs(3);
 /// Longest SIGSTOP.
 const LONGEST_STOP: Duration = Duration::from_secs(1);
 /// Shortest SIGSTOP.

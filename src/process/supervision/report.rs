@@ -8,6 +8,7 @@ use crate::process::cli::Failure;
 use crate::process::realtime::{KnobReport, ProcessReport};
 use crate::process::spin::SpinReport;
 use crate::run::run_folder;
+use crate::run::trace::CommandSource;
 use crate::wire::samples;
 
 /// A restart the supervisor performed, as recorded in summary.json.
@@ -26,6 +27,7 @@ pub struct Restart {
 /// The line printed each second while the run goes on; the restarts so far, per process.
 pub fn progress_line(
     status: &samples::Status,
+    plant: Option<&samples::Applied>,
     ticks: u64,
     period: f64,
     restarts: &[Restart],
@@ -47,6 +49,18 @@ pub fn progress_line(
             .collect();
         named.join(", ")
     };
+    // The plant past the controller's newest answer: the loop is stalled, and the line says
+    // what the plant does instead of repeating the last status.
+    if let Some(applied) = plant.filter(|a| a.tick > status.tick + STALL_TICKS) {
+        return format!(
+            "[{:6.2} s] tick {:>5}/{ticks}  the controller silent since tick {} ({:.2} s): the plant {}  restarts {restarts}",
+            applied.tick as f64 * period,
+            applied.tick,
+            status.tick + 1,
+            (applied.tick - status.tick) as f64 * period,
+            what_the_plant_applies(applied.flags)
+        );
+    }
     format!(
         "[{:6.2} s] tick {:>5}/{ticks}  e = ({e1:+.4}, {e2:+.4}, {e3:+.4})  v = {:+.3} w = {:+.3}  mean diag(P) = {:.4}  restarts {restarts}",
         status.tick as f64 * period,
@@ -55,6 +69,20 @@ pub fn progress_line(
         status.w,
         status.p_mean_diag
     )
+}
+
+/// Ticks the plant may be ahead of the controller's newest status before the progress line
+/// calls the controller silent (a status follows its command by the deferred work).
+const STALL_TICKS: u64 = 2;
+
+/// What the plant did on a tick, by its `Applied` flags.
+fn what_the_plant_applies(bits: u32) -> &'static str {
+    match CommandSource::of_applied_flags(bits) {
+        CommandSource::Standby => "applies the standby's command",
+        CommandSource::Braked => "brakes",
+        CommandSource::Held => "holds the last command",
+        CommandSource::Controller => "applies the controller's command",
+    }
 }
 
 /// What the real-time profile of a run took effect as: `summary.json`'s `realtime`.
@@ -312,6 +340,21 @@ fn tick_ranges_text(ranges: &serde_json::Value) -> Option<String> {
     }
 }
 
+/// " (covered: the standby's command on 200 ticks, held 5, braked 0)": what the plant applied
+/// on the ticks whose command was late; nothing when none was.
+fn misses_covered(summary: &serde_json::Value) -> String {
+    let count = |flag: &str| summary["flag_counts"][flag].as_u64().unwrap_or(0);
+    if summary["deadline_misses"].as_u64().unwrap_or(0) == 0 {
+        return String::new();
+    }
+    format!(
+        " (covered: the standby's command on {} ticks, held {}, braked {})",
+        count("standby_command"),
+        count("command_held"),
+        count("braking")
+    )
+}
+
 /// The few lines printed at the end of a completed run.
 pub fn print_human_summary(summary: &serde_json::Value, out: &Path) {
     let num = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
@@ -319,13 +362,8 @@ pub fn print_human_summary(summary: &serde_json::Value, out: &Path) {
         Some(a) => format!("[{}]", a.iter().map(num).collect::<Vec<_>>().join(", ")),
         None => "-".into(),
     };
-    let verdict = if let Some(t) = summary["diverged_at_s"].as_f64() {
-        format!("DIVERGED at {t:.2} s")
-    } else if summary["bounded"].as_bool() == Some(true) {
-        "bounded".into()
-    } else {
-        "not bounded".into()
-    };
+    // The logger's words; a summary the supervisor wrote itself has none.
+    let verdict = summary["verdict"].as_str().unwrap_or("no verdict");
     crate::say!(
         "{} seed {}: {verdict}; run {} ({})",
         summary["controller"].as_str().unwrap_or("?"),
@@ -340,8 +378,9 @@ pub fn print_human_summary(summary: &serde_json::Value, out: &Path) {
     );
     let latency = &summary["latency_us"];
     crate::say!(
-        "deadline misses {}; pose->command latency p50 {} us, p99 {} us, max {} us",
+        "deadline misses {}{}; pose->command latency p50 {} us, p99 {} us, max {} us",
         summary["deadline_misses"],
+        misses_covered(summary),
         num(&latency["p50"]),
         num(&latency["p99"]),
         num(&latency["max"])
@@ -434,7 +473,7 @@ mod tests {
             tick: 150,
             ..Default::default()
         };
-        let line = |restarts: &[Restart]| progress_line(&status, 400, 0.01, restarts);
+        let line = |restarts: &[Restart]| progress_line(&status, None, 400, 0.01, restarts);
         assert!(line(&[]).ends_with("restarts 0"), "{}", line(&[]));
         let both = [
             restart("controller"),
@@ -447,6 +486,41 @@ mod tests {
             line(&both)
         );
         assert!(line(&both).starts_with("[  1.50 s] tick   150/400"));
+    }
+
+    #[test]
+    fn the_progress_line_says_what_the_plant_does_while_the_controller_is_silent() {
+        use crate::paper::flags;
+        let status = samples::Status {
+            tick: 150,
+            ..Default::default()
+        };
+        let plant = |tick, flags| samples::Applied {
+            tick,
+            flags,
+            ..Default::default()
+        };
+        let line =
+            |applied: samples::Applied| progress_line(&status, Some(&applied), 400, 0.01, &[]);
+        // Caught up (a status follows its command): the usual line.
+        assert!(
+            line(plant(151, 0)).contains("e = ("),
+            "{}",
+            line(plant(151, 0))
+        );
+        let braking = line(plant(250, flags::COMMAND_LATE | flags::BRAKING));
+        assert_eq!(
+            braking,
+            "[  2.50 s] tick   250/400  the controller silent since tick 151 (1.00 s): the plant brakes  restarts 0"
+        );
+        assert!(
+            line(plant(160, flags::COMMAND_LATE | flags::COMMAND_HELD))
+                .contains("the plant holds the last command")
+        );
+        assert!(
+            line(plant(160, flags::COMMAND_LATE | flags::STANDBY_COMMAND))
+                .contains("the plant applies the standby's command")
+        );
     }
 
     #[test]

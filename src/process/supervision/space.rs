@@ -62,9 +62,10 @@ pub fn check_restart(role: &str) -> Result<(), String> {
     )
 }
 
-/// Room kept back in a run folder until the run's summary is due.
+/// Room kept back in a run folder until the run's summary is due (whoever writes the summary
+/// first gives it back, see `run_folder::write_summary`).
 pub struct SummaryReserve {
-    path: PathBuf,
+    out: PathBuf,
 }
 
 impl SummaryReserve {
@@ -73,11 +74,13 @@ impl SummaryReserve {
         let path = out.join(run_folder::SUMMARY_RESERVE_FILE);
         let zeros = "\0".repeat(RESERVE_BYTES);
         run_folder::write_file(&path, run_folder::Open::New, &zeros)?;
-        Ok(SummaryReserve { path })
+        Ok(SummaryReserve {
+            out: out.to_path_buf(),
+        })
     }
 
     /// Gives the room back, for the summary to take.
     pub fn release(self) {
-        let _ = std::fs::remove_file(&self.path);
+        run_folder::release_summary_reserve(&self.out);
     }
 }

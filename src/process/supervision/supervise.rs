@@ -31,7 +31,7 @@ pub struct SupervisorArgs {
     #[arg(long, default_value = bus::DEFAULT_RUN)]
     pub run: String,
     /// Seed of every random draw (default: the scenario's `seed`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Run folder (default: runs/<timestamp>-<run>); a new or empty folder.
     #[arg(long)]
@@ -44,7 +44,7 @@ pub struct SupervisorArgs {
     #[arg(long)]
     pub lockstep: bool,
     /// Run length in seconds (default: the scenario's timing.duration_s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Let other machines watch the run: start its bridge, listening on this Zenoh endpoint,
     /// e.g. tcp/127.0.0.1:7447 (reached through an SSH tunnel), or tls/0.0.0.0:7447 with
@@ -111,6 +111,24 @@ fn scenario_of(args: &SupervisorArgs) -> Result<Scenario, Failure> {
     Ok(scenario)
 }
 
+/// A soak's verdict needs a run that can be judged (boundedness from
+/// `evaluation.bounded_after_s` on) and time for a fault (none in the last
+/// [`chaos::QUIET_END`]): a shorter `--duration` is refused rather than failed at the end.
+fn long_enough_for_chaos(scenario: &Scenario) -> Result<(), Failure> {
+    let judged_from = scenario.evaluation.bounded_after_s;
+    let quiet = chaos::QUIET_END.as_secs_f64();
+    let shortest = judged_from.max(quiet);
+    let duration = scenario.timing.duration_s;
+    match duration > shortest {
+        true => Ok(()),
+        false => Err(Failure::bad_input(format!(
+            "--chaos needs a run longer than {shortest} s, this one is {duration} s: the robot's \
+             boundedness is judged from evaluation.bounded_after_s = {judged_from} s on, and no \
+             fault comes in the last {quiet} s (give --duration, e.g. 60)"
+        ))),
+    }
+}
+
 /// Runs the scenario through the process set until it ends; `Done` when it finished or
 /// diverged, `Interrupted` after Ctrl-C or SIGTERM, a failure when a child failed.
 pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
@@ -125,6 +143,7 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         .chaos
         .map(|seed| {
             let every_s = chaos::parse_every(&args.chaos_every).map_err(Failure::bad_input)?;
+            long_enough_for_chaos(&scenario)?;
             Ok::<_, Failure>(ChaosOptions { seed, every_s })
         })
         .transpose()?;
@@ -218,6 +237,7 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         node: &node,
         stop: &stop,
         statuses: &statuses,
+        applied: Subscriber::open_polled(&node, &bus::APPLIED)?,
         run_states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
         final_seen: false,
         checkpoints: CheckpointKeeper::open(&node, &out)?,

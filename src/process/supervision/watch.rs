@@ -24,6 +24,8 @@ pub struct Watch<'a> {
     pub node: &'a Node<ipc::Service>,
     pub stop: &'a AtomicBool,
     pub statuses: &'a Subscriber<samples::Status>,
+    /// What the plant applied, tick by tick: the progress line says what it does in a stall.
+    pub applied: Subscriber<samples::Applied>,
     pub run_states: Subscriber<samples::RunState>,
     /// The plant has announced the end of the run (the others may exit before it is reaped).
     pub final_seen: bool,
@@ -104,6 +106,7 @@ impl Watch<'_> {
     /// Watches the running set until it ends one way or another.
     pub fn watch(&mut self, set: &mut ProcessSet) -> Result<Ending, Failure> {
         let mut latest: Option<samples::Status> = None;
+        let mut plant: Option<samples::Applied> = None;
         let mut last_report = Instant::now();
         let mut plant_done_at: Option<Instant> = None;
         loop {
@@ -116,6 +119,9 @@ impl Watch<'_> {
             while let Some(status) = self.statuses.receive()? {
                 latest = Some(status);
             }
+            while let Some(applied) = self.applied.receive()? {
+                plant = Some(applied);
+            }
             self.checkpoints.poll()?;
             if let Some(chaos) = self.chaos.as_mut().filter(|_| !self.final_seen) {
                 chaos.step(set)?;
@@ -125,7 +131,13 @@ impl Watch<'_> {
                 if let Some(status) = &latest {
                     say!(
                         "{}",
-                        progress_line(status, self.ticks, self.period, &self.restarts)
+                        progress_line(
+                            status,
+                            plant.as_ref(),
+                            self.ticks,
+                            self.period,
+                            &self.restarts
+                        )
                     );
                 }
             }

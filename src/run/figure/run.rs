@@ -182,12 +182,7 @@ fn draw_header(area: &Area, run: &Run) -> DrawResult {
 
 /// One line on how the run went, from its summary.
 fn verdict(s: &Summary) -> String {
-    let outcome = match s.diverged_at_s {
-        Some(t) => format!("DIVERGED at {t:.2} s"),
-        None if s.bounded => "bounded".to_string(),
-        None if s.completed => "not bounded".to_string(),
-        None => "stopped early".to_string(),
-    };
+    let outcome = &s.verdict;
     let rms = |v: Option<[f64; 3]>| {
         v.map_or("-".to_string(), |[a, b, c]| {
             format!("{a:.4} m, {b:.4} m, {c:.4} rad")

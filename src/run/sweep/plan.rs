@@ -49,7 +49,7 @@ pub enum PlanError {
     Toml(String),
     #[error("`{text}` is not a shard I/N with 0 <= I < N (e.g. 0/3, 1/3, 2/3)")]
     Shard { text: String },
-    #[error("`{text}` is not a range A-B")]
+    #[error("`{text}` is not a range A-B nor one seed N")]
     SeedRange { text: String },
     #[error("`{seed}` in `{text}`: {error}")]
     Seed {
@@ -327,8 +327,7 @@ impl Plan {
                         file: file.to_path_buf(),
                     })?;
             }
-            let text = toml::to_string(&value).map_err(|e| PlanError::Toml(e.to_string()))?;
-            let scenario = Scenario::from_toml(&text, file).map_err(|error: ConfigError| {
+            let scenario = Scenario::from_value(value, file).map_err(|error: ConfigError| {
                 let culprit = axes
                     .iter()
                     .zip(&choice)
@@ -436,11 +435,17 @@ pub struct StudyFile {
     pub scenario: Scenario,
 }
 
-/// Parses `A-B`.
+/// Parses `A-B`, or `N` (the one seed N, as `N-N`).
 pub fn parse_seed_range(text: &str) -> Result<(u64, u64), PlanError> {
-    let (a, b) = text.split_once('-').ok_or_else(|| PlanError::SeedRange {
-        text: text.to_string(),
-    })?;
+    let (a, b) = match text.split_once('-') {
+        Some(range) => range,
+        None if text.trim().parse::<u64>().is_ok() => (text, text),
+        None => {
+            return Err(PlanError::SeedRange {
+                text: text.to_string(),
+            });
+        }
+    };
     let parse = |s: &str| {
         s.trim().parse::<u64>().map_err(|error| PlanError::Seed {
             seed: s.to_string(),
@@ -593,6 +598,11 @@ mod tests {
         );
         let error = parse_seed_range("0-x").unwrap_err();
         assert!(error.to_string().starts_with("`x` in `0-x`: "), "{error}");
+        assert_eq!(parse_seed_range("3").unwrap(), (3, 3), "one seed");
+        assert_eq!(
+            parse_seed_range("x").unwrap_err().to_string(),
+            "`x` is not a range A-B nor one seed N"
+        );
         let error = plan(&["plant.model_changes[3].period_scale=2"]).unwrap_err();
         assert_eq!(
             error,
