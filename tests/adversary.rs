@@ -535,7 +535,8 @@ fn a_program_the_user_cannot_reach_is_named_with_the_folder_it_cannot_enter() {
     use std::os::unix::fs::PermissionsExt;
     let reachable = tempfile::tempdir().unwrap();
     std::fs::set_permissions(reachable.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
-    let locked = tempfile::tempdir().unwrap(); // 0700, root's
+    let locked = tempfile::tempdir().unwrap();
+    std::fs::set_permissions(locked.path(), std::fs::Permissions::from_mode(0o700)).unwrap();
     let staged = reachable_programs();
     for name in ["supervisor", "plant", "reference", "controller"] {
         std::fs::hard_link(staged.join(name), reachable.path().join(name)).unwrap();

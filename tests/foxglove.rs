@@ -380,6 +380,28 @@ fn watched_run(test: &TestRun, poses: usize) -> (Child, Child, FoxgloveClient) {
 }
 
 #[test]
+fn a_client_offering_the_protocols_earlier_name_is_served_the_same() {
+    // npm's @foxglove/ws-protocol client and older Lichtblick releases offer only
+    // `foxglove.websocket.v1`; the SDK alone would answer them "400 Bad Request".
+    let test = TestRun::new("foxglove-v1");
+    let mut supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
+    let mut monitor = start_foxglove_monitor(&test, "monitor", &[]);
+    let address = served_address(&test, "monitor");
+    let mut client =
+        FoxgloveClient::connect_offering(address, "foxglove.websocket.v1", Duration::from_secs(10));
+    client.await_channels(&LOGGED, Duration::from_secs(10));
+    client.subscribe_all();
+    client.read_to_end(RUN_LIMIT);
+    common::wait_bounded(&mut supervisor, RUN_LIMIT, "the run");
+    let status = common::wait_bounded(&mut monitor, Duration::from_secs(20), "the monitor");
+    let (out, err) = test.log("monitor");
+    assert!(status.success(), "{status:?}\n{out}\n{err}");
+    assert_channels_are_the_logs(&client, &test);
+    assert_client_saw_the_log(&client, &test, 400);
+    test.assert_left_nothing();
+}
+
+#[test]
 fn what_a_client_sends_is_refused_counted_and_never_reaches_the_run() {
     let test = TestRun::new("foxglove-refuse");
     let (mut supervisor, mut monitor, mut client) = watched_run(&test, 1);

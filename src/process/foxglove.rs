@@ -11,7 +11,10 @@
 //! - [`scene`]: the poses, paths and transforms made from the samples.
 //! - [`refusals`]: what clients send (publishes, parameter writes, garbage), refused and counted;
 //!   nothing a client sends reaches the run.
+//! - [`subprotocol`]: the listener in front of the server, which takes the protocol under its
+//!   earlier name too (`foxglove.websocket.v1`).
 
 pub mod refusals;
 pub mod scene;
 pub mod server;
+pub mod subprotocol;

@@ -53,6 +53,16 @@ pub struct FoxgloveClient {
 impl FoxgloveClient {
     /// Connects to `address`, trying until `timeout` (the server may not be up yet).
     pub fn connect(address: SocketAddr, timeout: Duration) -> FoxgloveClient {
+        Self::connect_offering(address, SUBPROTOCOL, timeout)
+    }
+
+    /// [`FoxgloveClient::connect`], offering the protocol as `subprotocol` only (its earlier
+    /// name `foxglove.websocket.v1`, as npm's `@foxglove/ws-protocol` client does).
+    pub fn connect_offering(
+        address: SocketAddr,
+        subprotocol: &str,
+        timeout: Duration,
+    ) -> FoxgloveClient {
         let started = Instant::now();
         let stream = loop {
             match TcpStream::connect(address) {
@@ -67,12 +77,12 @@ impl FoxgloveClient {
         let mut request = format!("ws://{address}").into_client_request().unwrap();
         request
             .headers_mut()
-            .insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
+            .insert("Sec-WebSocket-Protocol", subprotocol.parse().unwrap());
         let (socket, response) = tungstenite::client(request, stream).expect("the handshake");
         assert_eq!(
             response.headers()["Sec-WebSocket-Protocol"],
-            SUBPROTOCOL,
-            "the server speaks the protocol"
+            subprotocol,
+            "the server speaks the protocol under the name offered"
         );
         socket
             .get_ref()

@@ -6,7 +6,7 @@
 //! messages, and neither the loop (the monitor never waits for a client) nor the other clients
 //! notice.
 
-use std::net::SocketAddr;
+use std::net::{Ipv4Addr, SocketAddr};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -15,6 +15,7 @@ use foxglove::{Context, RawChannel, Schema, WebSocketServerHandle};
 
 use super::refusals::{ClientCounts, ClientTotals, ErrorStatuses, Gatekeeper, ReadOnlyParameters};
 use super::scene::Scene;
+use super::subprotocol;
 use crate::process::cli::Failure;
 use crate::process::monitor_source::{AnySample, SampleTap};
 use crate::wire::json;
@@ -93,10 +94,12 @@ impl FoxgloveServer {
             .iter()
             .map(|(name, value)| Parameter::string(name.as_str(), value.as_str()))
             .collect();
+        // The SDK's server listens on the loopback, behind the monitor's own listener, which
+        // takes the protocol under both its names (see `subprotocol`).
         let handle = context
             .websocket_server()
             .name(concat!("neuroadaptive ", env!("CARGO_PKG_VERSION")))
-            .bind(address.ip().to_string(), address.port())
+            .bind(Ipv4Addr::LOCALHOST.to_string(), 0)
             .capabilities([Capability::Time])
             .listener(Arc::new(Gatekeeper {
                 counts: counts.clone(),
@@ -108,7 +111,9 @@ impl FoxgloveServer {
             .message_backlog_size(CLIENT_BACKLOG)
             .start_blocking()
             .map_err(|e| Failure::runtime(format!("serving Foxglove on {address}: {e}")))?;
-        let address = SocketAddr::new(address.ip(), handle.port());
+        let inner = SocketAddr::from((Ipv4Addr::LOCALHOST, handle.port()));
+        let address = subprotocol::listen(address, inner)
+            .map_err(|e| Failure::runtime(format!("serving Foxglove on {address}: {e}")))?;
         Ok(FoxgloveServer {
             _context: context,
             handle,
