@@ -12,7 +12,7 @@ use neuroadaptive::process::remote::bridge;
 
 /// Puts a run's pose, reference, status and run state on Zenoh (read-only: nothing comes back).
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "bridge", version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,

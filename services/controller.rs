@@ -12,7 +12,7 @@ use neuroadaptive::process::runner::controller::{self, ControllerOptions};
 
 /// Tracking controller of a run: pose + reference in, command out, one tick at a time.
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "controller", version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,

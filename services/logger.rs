@@ -17,7 +17,7 @@ use neuroadaptive::run::run_folder::{self, OutFolder};
 
 /// Records a run of the process set into a run folder.
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "logger", version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,

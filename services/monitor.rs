@@ -15,7 +15,7 @@ use neuroadaptive::process::monitor::{self, MonitorOptions, watch};
 /// Live view of a running set: charts of the errors, command, mean diag(P) and timing, the
 /// x-y path against the reference, and the latest numbers.
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "monitor", version)]
 struct Args {
     /// Name of the run to watch.
     #[arg(long, default_value = bus::DEFAULT_RUN)]

@@ -14,7 +14,7 @@ use neuroadaptive::process::runner::{
 
 /// Simulated unicycle: publishes pose k on tick k, applies command k over [k, k+1).
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "plant", version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,

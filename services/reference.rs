@@ -9,7 +9,7 @@ use neuroadaptive::process::runner::{Timing, reference};
 
 /// Reference generator of a run (eq 37).
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "reference", version)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,

@@ -13,7 +13,7 @@ use neuroadaptive::process::supervision::{SupervisorArgs, supervise};
 
 /// Runs a scenario through the process set (plant, reference, controller, logger) over iceoryx2.
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(name = "supervisor", version)]
 struct Cli {
     #[command(flatten)]
     args: SupervisorArgs,

@@ -379,6 +379,23 @@ fn an_unknown_flag_is_a_usage_error_for_every_binary() {
     );
 }
 
+#[test]
+fn every_program_says_its_version() {
+    for program in BINARIES.iter().chain(&["monitor", "bridge"]) {
+        let out = run_bounded(binary(program).arg("--version"), TIMEOUT);
+        assert!(
+            out.status.success(),
+            "{program} --version: {}",
+            text(&out.stderr)
+        );
+        assert_eq!(
+            text(&out.stdout).trim(),
+            format!("{program} {}", env!("CARGO_PKG_VERSION")),
+            "{program}"
+        );
+    }
+}
+
 /// `command` exits 2 with a message that names `rule`.
 fn assert_refused(command: &mut Command, what: &str, rule: &str) {
     let out = run_bounded(command, TIMEOUT);

@@ -73,7 +73,10 @@ fn run_with_the_controller_frozen(test: &TestRun, config: &str, with_standby: bo
 
 #[test]
 fn a_frozen_controller_is_replaced_by_the_standby_and_taken_back() {
-    let test = TestRun::new("standby-freeze");
+    // What this tests is timing: that the standby answers every tick of the freeze in time
+    // (no braking, one switch each way). So the run has the machine to itself, no other test's
+    // run beside it, and paper-standby.toml's real-time profile.
+    let test = TestRun::alone("standby-freeze");
     run_with_the_controller_frozen(&test, "configs/paper-standby.toml", true);
     let summary = test.summary();
     assert_eq!(summary["run_state"], "finished", "{summary}");
