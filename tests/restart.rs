@@ -60,16 +60,7 @@ fn a_killed_controller_is_restarted_from_its_checkpoint() {
             .join(format!("checkpoint-{checkpoint}.json"))
             .exists()
     );
-    let replay = common::run_bounded(
-        binary("sim").arg("replay").arg(test.out()),
-        Duration::from_secs(60),
-    );
-    let replayed = text(&replay.stdout);
-    assert!(
-        replay.status.success(),
-        "{replayed}{}",
-        text(&replay.stderr)
-    );
+    let replayed = replayed(&test);
     assert!(
         replayed.contains("two controller instances (a restart)"),
         "{replayed}"
@@ -123,6 +114,17 @@ fn find_process(test: &TestRun, program: &str) -> Option<u32> {
     })
 }
 
+/// What `sim replay` said of the test's run folder (it must succeed).
+fn replayed(test: &TestRun) -> String {
+    let replay = common::run_bounded(
+        binary("sim").arg("replay").arg(test.out()),
+        Duration::from_secs(60),
+    );
+    let said = text(&replay.stdout);
+    assert!(replay.status.success(), "{said}{}", text(&replay.stderr));
+    said
+}
+
 #[test]
 fn a_killed_logger_is_restarted_and_loses_no_row() {
     let test = TestRun::new("logger-kill");
@@ -151,16 +153,7 @@ fn a_killed_logger_is_restarted_and_loses_no_row() {
     let end = text(&out.stdout);
     assert!(end.lines().any(|l| l.contains("(400/400 ticks")), "{end}");
     // And its logs hold every input the controller answered: the replay checks every tick.
-    let replayed = common::run_bounded(
-        common::binary("sim").arg("replay").arg(test.out()),
-        Duration::from_secs(60),
-    );
-    let replay_out = text(&replayed.stdout);
-    assert!(
-        replayed.status.success(),
-        "{replay_out}{}",
-        text(&replayed.stderr)
-    );
+    let replay_out = replayed(&test);
     assert!(
         replay_out.contains("every command and status reproduced bit for bit"),
         "{replay_out}"

@@ -284,6 +284,19 @@ impl Recorder {
     }
 }
 
+/// The plant's final word on a run that finished at `last_tick` (the tests' logs end with it).
+#[cfg(test)]
+pub(crate) fn finished_at(last_tick: u64) -> samples::RunState {
+    samples::RunState {
+        stamp_ns: 1,
+        last_tick,
+        ticks_planned: last_tick + 1,
+        deadline_misses: 0,
+        state: samples::RunPhase::Finished.code(),
+        _pad: 0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -343,14 +356,7 @@ mod tests {
             recorder.write_ready()?;
         }
         let last = ticks.last().expect("a tick").pose.tick;
-        recorder.run_state(samples::RunState {
-            stamp_ns: 1,
-            last_tick: last,
-            ticks_planned: last + 1,
-            deadline_misses: 0,
-            state: samples::RunPhase::Finished.code(),
-            _pad: 0,
-        })?;
+        recorder.run_state(finished_at(last))?;
         assert!(recorder.run_ended());
         Ok(())
     }

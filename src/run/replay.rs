@@ -333,9 +333,8 @@ fn status_difference(logged: &Status, replayed: &Status) -> Option<Difference> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::recorder::Recorder;
+    use crate::run::recorder::{Recorder, finished_at};
     use crate::run::sim;
-    use crate::wire::samples;
 
     #[test]
     fn an_answered_tick_whose_input_the_log_lacks_is_named_and_the_rest_still_checked() {
@@ -357,16 +356,8 @@ mod tests {
             recorder.command(t.command).unwrap();
             recorder.status(t.status).unwrap();
         }
-        let last = ticks.last().unwrap().pose.tick;
         recorder
-            .run_state(samples::RunState {
-                stamp_ns: 1,
-                last_tick: last,
-                ticks_planned: last + 1,
-                deadline_misses: 0,
-                state: samples::RunPhase::Finished.code(),
-                _pad: 0,
-            })
+            .run_state(finished_at(ticks.last().unwrap().pose.tick))
             .unwrap();
         recorder.finish(false).unwrap();
 
