@@ -444,6 +444,21 @@ mod tests {
     }
 
     #[test]
+    fn the_end_line_says_what_covered_the_deadline_misses() {
+        let summary = |misses: u64| {
+            serde_json::json!({
+                "deadline_misses": misses,
+                "flag_counts": {"standby_command": 198, "command_held": 2, "braking": 0},
+            })
+        };
+        assert_eq!(misses_covered(&summary(0)), "");
+        assert_eq!(
+            misses_covered(&summary(200)),
+            " (covered: the standby's command on 198 ticks, held 2, braked 0)"
+        );
+    }
+
+    #[test]
     fn the_end_line_names_the_ticks_the_logger_missed() {
         let summary = |ranges: serde_json::Value| serde_json::json!({ "ticks": 585, "ticks_planned": 600, "missing_tick_ranges": ranges });
         assert_eq!(
