@@ -130,8 +130,10 @@ fn json(received: &Received) -> serde_json::Value {
     serde_json::from_slice(&received.payload).expect("a JSON message")
 }
 
-/// The client's logged messages are run.mcap's byte for byte, its poses trace.csv's bit for bit,
-/// every tick from the first it saw to the last once each; returns the first tick it saw.
+/// The client's logged messages are run.mcap's byte for byte, its poses trace.csv's bit for bit:
+/// of each topic, every message the log has from the first tick the client saw to the end, once
+/// each (a tick the controller did not answer, as a loaded machine makes happen, has no status
+/// in the log either, and none is served); returns the first tick it saw.
 fn assert_client_saw_the_log(client: &FoxgloveClient, test: &TestRun, planned: u64) -> u64 {
     let logged = mcap_messages(&test.out());
     for topic in ["/pose", "/reference", "/status", "/command", "/applied"] {
@@ -149,11 +151,17 @@ fn assert_client_saw_the_log(client: &FoxgloveClient, test: &TestRun, planned: u
         let first = *ticks
             .first()
             .unwrap_or_else(|| panic!("nothing on {topic}"));
-        let expected: Vec<u64> = (first..planned).collect();
+        let mut expected: Vec<u64> = logged
+            .keys()
+            .filter(|(t, tick)| t == topic && (first..planned).contains(tick))
+            .map(|(_, tick)| *tick)
+            .collect();
+        expected.sort_unstable();
         assert!(
             ticks == expected,
-            "{topic}: every tick from the first seen ({first}) to {} once; got {} tick(s), {:?}..{:?}",
+            "{topic}: every tick the log has from the first seen ({first}) to {} once ({} of them); got {} tick(s), {:?}..{:?}",
             planned - 1,
+            expected.len(),
             ticks.len(),
             &ticks[..ticks.len().min(5)],
             &ticks[ticks.len().saturating_sub(5)..]

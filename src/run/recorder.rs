@@ -16,8 +16,8 @@ use crate::run::record::{AssembledTick, FigureRows, TickAssembler, TickRanges};
 use crate::run::run_folder;
 use crate::run::stats::DurationHistogram;
 use crate::run::summary::{ProcessSetSummary, SummaryBuilder};
-use crate::run::trace::TraceRow;
 use crate::run::trace::TraceWriter;
+use crate::run::trace::{CommandSource, TraceRow};
 use crate::wire::samples::{self, run_state_name};
 use crate::wire::schema::Logged;
 
@@ -51,13 +51,15 @@ pub struct Recorder {
     undelivered: Undelivered,
 }
 
-/// The ticks whose rows say that a process did not deliver its sample: the reference's
-/// (`reference_not_received`) or the controller's status (`controller_silent`). Taken from the
-/// rows' flags, so that a resumed logger counts the rows written before its restart too.
+/// What the rows say of who delivered: the ticks whose reference (`reference_not_received`) or
+/// status (`controller_silent`) never came, and whose command the plant applied on each tick
+/// (`command_source`). Taken from the rows, so that a resumed logger counts the rows written
+/// before its restart too.
 #[derive(Debug, Default)]
 struct Undelivered {
     reference: TickRanges,
     status: TickRanges,
+    sources: [u64; CommandSource::ALL.len()],
 }
 
 impl Undelivered {
@@ -68,6 +70,16 @@ impl Undelivered {
         if row.flags & flags::CONTROLLER_SILENT != 0 {
             self.status.push(row.tick);
         }
+        self.sources[usize::from(row.command_source.code())] += 1;
+    }
+
+    /// `summary.json`'s `command_sources`: rows by whose command the plant applied.
+    fn command_sources(&self) -> BTreeMap<&'static str, u64> {
+        CommandSource::ALL
+            .iter()
+            .zip(self.sources)
+            .map(|(source, count)| (source.name(), count))
+            .collect()
     }
 }
 
@@ -267,6 +279,7 @@ impl Recorder {
             reference_not_received_ticks: self.undelivered.reference.count(),
             reference_not_received_ranges: self.undelivered.reference.ranges().to_vec(),
             controller_silent_ranges: self.undelivered.status.ranges().to_vec(),
+            command_sources: self.undelivered.command_sources(),
             logger_resumes: self.resumes,
             samples_received: self.received,
         };
@@ -468,6 +481,10 @@ mod tests {
             serde_json::json!([[77, 84]])
         );
         assert_eq!(summary["flag_counts"]["reference_not_received"], 8);
+        assert_eq!(
+            summary["command_sources"],
+            serde_json::json!({"braked": 0, "controller": 300, "held": 0, "standby": 0})
+        );
     }
 
     #[test]

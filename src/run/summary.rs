@@ -271,6 +271,9 @@ pub struct ProcessSetSummary {
     /// Ticks the controller never answered (no status): their rows are flagged
     /// `controller_silent` (the count is `flag_counts.controller_silent`).
     pub controller_silent_ranges: Vec<[u64; 2]>,
+    /// Rows by whose command the plant applied (`trace.csv`'s `command_source`): `controller`,
+    /// `standby`, `held`, `braked`.
+    pub command_sources: std::collections::BTreeMap<&'static str, u64>,
     /// Times a restarted logger resumed the run folder (the last `run.N.mcap`'s N).
     pub logger_resumes: u64,
     /// Samples received per topic.

@@ -47,15 +47,26 @@ impl CommandSource {
         self as u8
     }
 
+    /// Every source, in code order.
+    pub const ALL: [CommandSource; 4] = [
+        CommandSource::Controller,
+        CommandSource::Standby,
+        CommandSource::Held,
+        CommandSource::Braked,
+    ];
+
+    /// Its name in `summary.json`'s `command_sources`.
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandSource::Controller => "controller",
+            CommandSource::Standby => "standby",
+            CommandSource::Held => "held",
+            CommandSource::Braked => "braked",
+        }
+    }
+
     fn from_code(code: u8) -> Option<Self> {
-        [
-            CommandSource::Controller,
-            CommandSource::Standby,
-            CommandSource::Held,
-            CommandSource::Braked,
-        ]
-        .get(usize::from(code))
-        .copied()
+        Self::ALL.get(usize::from(code)).copied()
     }
 }
 

@@ -341,17 +341,17 @@ fn tick_ranges_text(ranges: &serde_json::Value) -> Option<String> {
 }
 
 /// " (covered: the standby's command on 200 ticks, held 5, braked 0)": what the plant applied
-/// on the ticks whose command was late; nothing when none was.
+/// on the ticks whose command was late (`command_sources`); nothing when none was.
 fn misses_covered(summary: &serde_json::Value) -> String {
-    let count = |flag: &str| summary["flag_counts"][flag].as_u64().unwrap_or(0);
+    let count = |source: &str| summary["command_sources"][source].as_u64().unwrap_or(0);
     if summary["deadline_misses"].as_u64().unwrap_or(0) == 0 {
         return String::new();
     }
     format!(
         " (covered: the standby's command on {} ticks, held {}, braked {})",
-        count("standby_command"),
-        count("command_held"),
-        count("braking")
+        count("standby"),
+        count("held"),
+        count("braked")
     )
 }
 
@@ -448,7 +448,7 @@ mod tests {
         let summary = |misses: u64| {
             serde_json::json!({
                 "deadline_misses": misses,
-                "flag_counts": {"standby_command": 198, "command_held": 2, "braking": 0},
+                "command_sources": {"controller": 600, "standby": 198, "held": 2, "braked": 0},
             })
         };
         assert_eq!(misses_covered(&summary(0)), "");
