@@ -1,6 +1,6 @@
 //! `bridge`: carries a run's read-only topics (pose, reference, status, run state) to other
 //! machines over Zenoh, for remote monitors; started by `supervisor --remote ENDPOINT`. Nothing a
-//! remote peer puts reaches the run or another monitor. The program is [`neuroadaptive::process::remote::bridge`];
+//! remote peer puts reaches the run or another monitor. The program is [`neuroadaptive::program::bridge`];
 //! this main reads its flags. See docs/remote.md.
 
 use std::path::PathBuf;
@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use neuroadaptive::process::cli::{ProcessArgs, exit_with};
-use neuroadaptive::process::remote::bridge;
+use neuroadaptive::program::bridge;
 
 /// Puts a run's pose, reference, status and run state on Zenoh (read-only: nothing comes back).
 #[derive(Parser, Debug)]

@@ -1,7 +1,7 @@
 //! `monitor`: a live view of a running set, on the run's machine or, with `--remote`, from
 //! another one through the run's bridge over Zenoh; read-only, it ends with the run (exit 0 on
 //! the plant's final state, 1 when there is no such run or its processes vanish without one).
-//! The program is [`neuroadaptive::process::monitor`]; this main checks its flags.
+//! The program is [`neuroadaptive::program::monitor`]; this main checks its flags.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,7 +10,7 @@ use std::time::Duration;
 use clap::Parser;
 use neuroadaptive::process::bus::{self, RunName};
 use neuroadaptive::process::cli::{Failure, exit_with};
-use neuroadaptive::process::monitor::{self, MonitorOptions, watch};
+use neuroadaptive::program::monitor::{self, MonitorOptions, watch};
 
 /// Live view of a running set: charts of the errors, command, mean diag(P) and timing, the
 /// x-y path against the reference, and the latest numbers.

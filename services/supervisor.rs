@@ -2,14 +2,14 @@
 //! services, starts logger, controller, reference and plant (each ready before the first tick),
 //! watches and reaps them, reports progress every second, and on Ctrl-C or SIGTERM stops the set
 //! in order. Leaves no process and no iceoryx2 file of the run behind. The supervision itself is
-//! `neuroadaptive::process::supervision` (`supervise`); this is its main: the flags and the exit
+//! `neuroadaptive::program::supervision` (`supervise`); this is its main: the flags and the exit
 //! status.
 
 use std::process::ExitCode;
 
 use clap::Parser;
 use neuroadaptive::process::cli::exit_with;
-use neuroadaptive::process::supervision::{SupervisorArgs, supervise};
+use neuroadaptive::program::supervision::{SupervisorArgs, supervise};
 
 /// Runs a scenario through the process set (plant, reference, controller, logger) over iceoryx2.
 #[derive(Parser, Debug)]

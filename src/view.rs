@@ -1,7 +1,7 @@
 //! What the `monitor` shows, with no transport in it: the layer above [`crate::run`] (whose
 //! statistics it uses) and below [`crate::process`] (whose sources feed it). Samples go in
 //! ([`RunView`]'s `push_*`, from whatever source: iceoryx2 on the run's machine, Zenoh from
-//! another, see `process::monitor_source`), the state keeps the latest numbers and the charts'
+//! another, see `program::monitor::source`), the state keeps the latest numbers and the charts'
 //! bounded [`history`], and [`screen::render`] draws the full-screen view into any ratatui
 //! buffer (a terminal, or a test's buffer).
 //!

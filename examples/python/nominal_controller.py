@@ -30,7 +30,7 @@ PI = math.pi
 TAU = 2.0 * math.pi
 # Smallest |v_r| the e2 gain divides by (MIN_REFERENCE_SPEED in src/paper/control.rs).
 MIN_REFERENCE_SPEED = 1e-6
-# How far ahead of now a sample's stamp may be (MAX_STAMP_AHEAD_NS in src/process/pairing.rs).
+# How far ahead of now a sample's stamp may be (MAX_STAMP_AHEAD_NS in src/node/pairing.rs).
 MAX_STAMP_AHEAD_NS = 1_000_000_000
 # References kept while waiting for their pose (the reference runs one tick ahead).
 REFERENCE_SLOTS = 8
@@ -96,7 +96,7 @@ class NominalLaw:
         return v, w
 
 
-# ---- the input discipline of src/process/pairing.rs ----
+# ---- the input discipline of src/node/pairing.rs ----
 
 class TickPairer:
     """Pairs pose k with reference k; rejects stale or repeated ticks and impossible stamps."""

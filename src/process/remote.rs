@@ -9,18 +9,17 @@
 //! carries the bridge session's id, which its token names: `monitor --remote` takes only those,
 //! into the same view a local monitor shows.
 //!
-//! - [`bridge`]: the `bridge` program
+//! The `bridge` program is [`crate::program::bridge`]; the remote monitor's source is
+//! `crate::program::monitor::remote_source`. Here, what both sides use:
+//!
 //! - [`keys`]: the key of each topic, the bridge's liveliness tokens (itself, its id, the run's period), the encodings, the attachment
 //! - [`session`]: the Zenoh configuration of either side (a file passes through; the bridge's access control is set over it)
 //! - [`drop_oldest`]: the bounded queue between the iceoryx2 side and the network
 //! - [`forwarder`]: the bridge's sending half (publishers on a thread of their own)
-//! - [`source`]: the remote monitor's [`crate::process::monitor_source::SampleSource`]
 //! - [`diagnosis`]: why a remote monitor has not reached its bridge
 
-pub mod bridge;
 pub mod diagnosis;
 pub mod drop_oldest;
 pub mod forwarder;
 pub mod keys;
 pub mod session;
-pub mod source;

@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use crate::process::bus::{self, RunName};
 use crate::process::cli::Failure;
-use crate::process::floor::{self, Floor, FloorWait};
 use crate::process::launch::ChildProcess;
+use crate::program::latency::floor::{self, Floor, FloorWait};
 use crate::say;
 
 use super::LatencyArgs as Args;

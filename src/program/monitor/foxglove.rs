@@ -1,6 +1,6 @@
 //! `monitor --foxglove`: a running set served live over the Foxglove WebSocket protocol, for
 //! Foxglove and Lichtblick (docs/foxglove.md). A monitor like the others, read-only: the
-//! samples come from a [`crate::process::monitor_source`] (the run's iceoryx2 topics, or its
+//! samples come from a [`crate::program::monitor::source`] (the run's iceoryx2 topics, or its
 //! bridge over Zenoh) and go out on the channels `run.mcap` has, with the same schemas and JSON
 //! messages ([`crate::wire::json`]), so that one layout reads a live run and its log alike;
 //! plus the robot and the reference as poses in a frame, their paths so far and a transform

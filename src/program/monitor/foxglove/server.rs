@@ -17,7 +17,7 @@ use super::refusals::{ClientCounts, ClientTotals, ErrorStatuses, Gatekeeper, Rea
 use super::scene::Scene;
 use super::subprotocol;
 use crate::process::cli::Failure;
-use crate::process::monitor_source::{AnySample, SampleTap};
+use crate::program::monitor::source::{AnySample, SampleTap};
 use crate::wire::json;
 use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
 use crate::wire::schema::Logged;

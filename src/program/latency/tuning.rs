@@ -3,12 +3,12 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use super::profiles;
 use crate::config::Scenario;
 use crate::process::bus::RunName;
 use crate::process::cli::Failure;
-use crate::process::floor::Floor;
 use crate::process::machine::MachineFacts;
-use crate::process::tune;
+use crate::program::latency::floor::Floor;
 use crate::run::stats::Percentiles;
 use crate::say;
 use serde::Serialize;
@@ -55,7 +55,7 @@ pub(super) struct TuneReport {
     machine: MachineFacts,
     #[serde(skip_serializing_if = "Option::is_none")]
     floor: Option<Floor>,
-    candidates: Vec<tune::Measured>,
+    candidates: Vec<profiles::Measured>,
     best: Option<String>,
     /// The best candidate's `[realtime]` block.
     block: Option<String>,
@@ -66,13 +66,13 @@ pub(super) struct TuneReport {
 pub(super) fn measure_candidate(
     args: &Args,
     scenario: &Scenario,
-    candidate: &tune::Candidate,
+    candidate: &profiles::Candidate,
     run: &RunName,
     folder: &Path,
     ticks: u64,
-) -> Result<tune::Measured, Failure> {
+) -> Result<profiles::Measured, Failure> {
     let config = folder.join(format!("{run}.toml"));
-    let text = tune::scenario_text(scenario, &candidate.realtime).map_err(Failure::runtime)?;
+    let text = profiles::scenario_text(scenario, &candidate.realtime).map_err(Failure::runtime)?;
     std::fs::write(&config, text)
         .map_err(|e| Failure::runtime(format!("{}: {e}", config.display())))?;
     let json = folder.join(format!("{run}.json"));
@@ -103,7 +103,7 @@ pub(super) fn measure_candidate(
         .and_then(|text| serde_json::from_str(&text).ok())
         .ok_or_else(|| Failure::runtime(format!("{}: no report", json.display())))?;
     let number = |v: &serde_json::Value| v.as_u64().unwrap_or(u64::MAX);
-    Ok(tune::Measured {
+    Ok(profiles::Measured {
         name: candidate.name.clone(),
         round_trip_us: serde_json::from_value(report["round_trip_us"].clone()).ok(),
         deadline_misses: number(&report["deadline_misses"]),
@@ -120,7 +120,7 @@ pub(super) fn measure_candidate(
     })
 }
 
-pub(super) fn print_tune_row(m: &tune::Measured, best: bool) {
+pub(super) fn print_tune_row(m: &profiles::Measured, best: bool) {
     let p = m.round_trip_us;
     let cell = |f: fn(&Percentiles) -> f64| p.map_or("-".into(), |p| format!("{:.1}", f(&p)));
     say!(
@@ -171,7 +171,7 @@ pub(super) fn tune(
         None
     };
     crate::process::cargo_run::build_siblings("latency").map_err(Failure::runtime)?;
-    let candidates = tune::candidates(
+    let candidates = profiles::candidates(
         &scenario.realtime,
         args.period_ms / 1e3,
         machine.cpus_online,
@@ -201,7 +201,7 @@ pub(super) fn tune(
         );
         measured.push(m);
     }
-    let best = tune::best(&measured);
+    let best = profiles::best(&measured);
     say!(
         "real-time profiles, {ticks} ticks each at {} ms{} ({}); round trip in µs, CPU in % of one, steal in % of all:",
         args.period_ms,
@@ -225,7 +225,9 @@ pub(super) fn tune(
         print_tune_row(m, best == Some(i));
     }
     let block = match best {
-        Some(i) => Some(tune::realtime_block(&candidates[i].realtime).map_err(Failure::runtime)?),
+        Some(i) => {
+            Some(profiles::realtime_block(&candidates[i].realtime).map_err(Failure::runtime)?)
+        }
         None => None,
     };
     if let (Some(i), Some(block)) = (best, &block) {

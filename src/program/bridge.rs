@@ -21,12 +21,12 @@ use std::time::Duration;
 use iceoryx2::prelude::ZeroCopySend;
 use zenoh::Wait;
 
-use super::forwarder::Forwarder;
-use super::keys::{RemoteTopic, bridge_id_token, bridge_token, period_token};
-use super::session::{self, Side};
 use crate::process::bus::{self, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup, stop_flag};
 use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
+use crate::process::remote::forwarder::Forwarder;
+use crate::process::remote::keys::{RemoteTopic, bridge_id_token, bridge_token, period_token};
+use crate::process::remote::session::{self, Side};
 use crate::say;
 use crate::wire::samples::{self, Applied, Command, Pose, Reference, RunState, Status};
 

@@ -5,10 +5,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use crate::process::cli::Failure;
-use crate::process::floor::Floor;
 use crate::process::machine::MachineFacts;
 use crate::process::spin::SpinReport;
-use crate::process::supervision::report::RealtimeSummary;
+use crate::program::latency::floor::Floor;
+use crate::program::supervision::report::RealtimeSummary;
 use crate::run::stats::Percentiles;
 use crate::say;
 use serde::Serialize;

@@ -11,10 +11,15 @@
 //!
 //! It ends with the run: [`watch`] returns on the plant's final state, and fails when there is
 //! no such run or when the run's processes vanish without one. A remote monitor waits for a lost
-//! link to come back. The sources are [`crate::process::monitor_source`], the view
+//! link to come back. The sources are [`crate::program::monitor::source`], the view
 //! [`crate::view`], where it goes [`display`].
 
 pub mod display;
+#[cfg(feature = "foxglove")]
+pub mod foxglove;
+#[cfg(feature = "remote")]
+pub mod remote_source;
+pub mod source;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -24,7 +29,7 @@ use std::time::{Duration, Instant};
 use crate::process::bus::{self, RunName};
 use crate::process::cli::{Failure, stop_flag};
 use crate::process::clock::monotonic_ns;
-use crate::process::monitor_source::{
+use crate::program::monitor::source::{
     Delivery, LocalSource, SampleSource, SampleTap, Topics, run_is_present,
 };
 use crate::say;
@@ -234,7 +239,7 @@ fn open_source(
         }
         #[cfg(feature = "remote")]
         Some(endpoint) => Ok(Box::new(
-            crate::process::remote::source::RemoteSource::open(
+            crate::program::monitor::remote_source::RemoteSource::open(
                 run,
                 endpoint,
                 options.zenoh_config.as_deref(),
@@ -343,7 +348,7 @@ fn serve_foxglove(
     stop: &AtomicBool,
     ages: &mut PoseAges,
 ) -> Result<Ending, Failure> {
-    use crate::process::foxglove::server::FoxgloveServer;
+    use crate::program::monitor::foxglove::server::FoxgloveServer;
     let mut server = FoxgloveServer::start(address, &source.description())?;
     say!("monitor: {}", source.attached_line());
     say!(

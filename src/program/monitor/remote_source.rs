@@ -16,17 +16,17 @@ use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::session::ZenohId;
 
-use super::diagnosis::{Unreached, probe_tcp};
-use super::drop_oldest::DropOldest;
-use super::keys::{
-    ANY_BRIDGE_TOKEN, RemoteTopic, bridge_id_of_attachment, bridge_id_of_token, bridge_id_tokens,
-    bridge_token, period_of_token, period_tokens, run_of_bridge_token,
-};
-use super::session::{self, Side};
 use crate::process::bus::RunName;
 use crate::process::cli::Failure;
 use crate::process::clock::monotonic_ns;
-use crate::process::monitor_source::{Delivery, SampleSource};
+use crate::process::remote::diagnosis::{Unreached, probe_tcp};
+use crate::process::remote::drop_oldest::DropOldest;
+use crate::process::remote::keys::{
+    ANY_BRIDGE_TOKEN, RemoteTopic, bridge_id_of_attachment, bridge_id_of_token, bridge_id_tokens,
+    bridge_token, period_of_token, period_tokens, run_of_bridge_token,
+};
+use crate::process::remote::session::{self, Side};
+use crate::program::monitor::source::{Delivery, SampleSource};
 use crate::view::{Health, Presence, judge};
 use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status, from_bytes};
 

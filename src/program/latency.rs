@@ -10,9 +10,11 @@
 //! - [`tuning`]: `--tune`, the candidate profiles each measured by a harness of its own
 //! - [`report`]: what a measurement writes and prints
 
+mod floor;
 mod floor_first;
 mod harness;
 mod load;
+mod profiles;
 mod report;
 mod tuning;
 
