@@ -13,8 +13,9 @@
 //! - [`space`]: room in shared memory and on the folder's disk, checked before a start or a
 //!   restart, and the room kept back for the summary
 //! - [`supervise`]: a supervised run from its set-up to its ending (the `supervisor` program)
-//! - [`chaos`]: `--chaos SEED`, faults injected at moments drawn from the seed;
-//!   [`chaos_check`]: the invariants a soak must leave true, and `chaos.json`
+//! - [`watcher`]: what a run can be given to do beside the watch ([`SetWatcher`]); [`soak`]:
+//!   the chaos soak as one, from [`chaos`] (`--chaos SEED`, faults injected at moments drawn
+//!   from the seed) and [`chaos_check`] (the invariants a soak must leave true, `chaos.json`)
 
 pub mod chaos;
 pub mod chaos_check;
@@ -23,11 +24,14 @@ pub mod decision;
 pub mod process_set;
 pub mod report;
 pub mod run_files;
+pub mod soak;
 pub mod space;
 pub mod supervise;
 pub mod watch;
+pub mod watcher;
 
 pub use decision::Ending;
 pub use process_set::{ChildPlan, LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, RoleFlags};
 pub use supervise::{SupervisorArgs, supervise};
 pub use watch::Watch;
+pub use watcher::SetWatcher;

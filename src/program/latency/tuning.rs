@@ -144,13 +144,8 @@ pub(super) fn print_tune_row(m: &profiles::Measured, best: bool) {
     );
 }
 
-/// `--tune`: every candidate measured in turn, the table, the best as a `[realtime]` block.
-pub(super) fn tune(
-    args: &Args,
-    scenario: &Scenario,
-    run: &RunName,
-    stop: &AtomicBool,
-) -> Result<(), Failure> {
+/// `--tune`'s own flags, checked.
+fn check_tune_flags(args: &Args) -> Result<(), Failure> {
     if args.period_ms <= 0.0 {
         return Err(Failure::bad_input(
             "--tune --period-ms 0: the profiles are compared on a period (a wait strategy needs one)",
@@ -162,6 +157,17 @@ pub(super) fn tune(
             args.cpu_budget
         )));
     }
+    Ok(())
+}
+
+/// `--tune`: every candidate measured in turn, the table, the best as a `[realtime]` block.
+pub(super) fn tune(
+    args: &Args,
+    scenario: &Scenario,
+    run: &RunName,
+    stop: &AtomicBool,
+) -> Result<(), Failure> {
+    check_tune_flags(args)?;
     let ticks = args.ticks.unwrap_or(TUNE_TICKS);
     let machine = MachineFacts::read();
     say!("machine: {}", machine.line());
@@ -177,53 +183,9 @@ pub(super) fn tune(
         machine.cpus_online,
         args.cpu_budget,
     );
-    let folder = TuneFolder::create(run)?;
-    let mut measured = Vec::new();
-    for (i, candidate) in candidates.iter().enumerate() {
-        if stop.load(Ordering::SeqCst) {
-            return Err(Failure::runtime(
-                "stopped before every candidate was measured",
-            ));
-        }
-        let candidate_run = RunName::new(&format!("{}-tune{i}", run.as_str()))
-            .map_err(|e| Failure::bad_input(format!("--run {run}: {e}")))?;
-        let m = measure_candidate(args, scenario, candidate, &candidate_run, &folder.0, ticks)?;
-        say!(
-            "[{}/{}] {}: round trip {}, {} missed",
-            i + 1,
-            candidates.len(),
-            m.name,
-            m.round_trip_us.map_or("-".into(), |p| format!(
-                "p50 {:.1} µs, p99 {:.1} µs",
-                p.p50, p.p99
-            )),
-            m.deadline_misses + m.unanswered_ticks
-        );
-        measured.push(m);
-    }
+    let measured = measure_all(args, scenario, &candidates, run, ticks, stop)?;
     let best = profiles::best(&measured);
-    say!(
-        "real-time profiles, {ticks} ticks each at {} ms{} ({}); round trip in µs, CPU in % of one, steal in % of all:",
-        args.period_ms,
-        load_note(args.load),
-        cpu_features()
-    );
-    say!(
-        "  {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7} {:>7} {:>6}",
-        "candidate",
-        "p50",
-        "p90",
-        "p99",
-        "p99.9",
-        "max",
-        "missed",
-        "harness",
-        "control",
-        "steal"
-    );
-    for (i, m) in measured.iter().enumerate() {
-        print_tune_row(m, best == Some(i));
-    }
+    print_tune_table(args, ticks, &measured, best);
     let block = match best {
         Some(i) => {
             Some(profiles::realtime_block(&candidates[i].realtime).map_err(Failure::runtime)?)
@@ -263,5 +225,67 @@ pub(super) fn tune(
         None => Err(Failure::runtime(
             "no candidate answered every tick in time with every knob applied",
         )),
+    }
+}
+
+/// Each candidate measured in turn by a harness of its own, its line said as it ends.
+fn measure_all(
+    args: &Args,
+    scenario: &Scenario,
+    candidates: &[profiles::Candidate],
+    run: &RunName,
+    ticks: u64,
+    stop: &AtomicBool,
+) -> Result<Vec<profiles::Measured>, Failure> {
+    let folder = TuneFolder::create(run)?;
+    let mut measured = Vec::new();
+    for (i, candidate) in candidates.iter().enumerate() {
+        if stop.load(Ordering::SeqCst) {
+            return Err(Failure::runtime(
+                "stopped before every candidate was measured",
+            ));
+        }
+        let candidate_run = RunName::new(&format!("{}-tune{i}", run.as_str()))
+            .map_err(|e| Failure::bad_input(format!("--run {run}: {e}")))?;
+        let m = measure_candidate(args, scenario, candidate, &candidate_run, &folder.0, ticks)?;
+        say!(
+            "[{}/{}] {}: round trip {}, {} missed",
+            i + 1,
+            candidates.len(),
+            m.name,
+            m.round_trip_us.map_or("-".into(), |p| format!(
+                "p50 {:.1} µs, p99 {:.1} µs",
+                p.p50, p.p99
+            )),
+            m.deadline_misses + m.unanswered_ticks
+        );
+        measured.push(m);
+    }
+    Ok(measured)
+}
+
+/// The candidates side by side, the best marked.
+fn print_tune_table(args: &Args, ticks: u64, measured: &[profiles::Measured], best: Option<usize>) {
+    say!(
+        "real-time profiles, {ticks} ticks each at {} ms{} ({}); round trip in µs, CPU in % of one, steal in % of all:",
+        args.period_ms,
+        load_note(args.load),
+        cpu_features()
+    );
+    say!(
+        "  {:<38} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>7} {:>7} {:>6}",
+        "candidate",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "missed",
+        "harness",
+        "control",
+        "steal"
+    );
+    for (i, m) in measured.iter().enumerate() {
+        print_tune_row(m, best == Some(i));
     }
 }

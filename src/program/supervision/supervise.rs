@@ -3,15 +3,22 @@
 //! the ending (the set stopped, the run's files released, `summary.json` completed).
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
 
-use super::chaos::{self, Chaos, ChaosOptions};
-use super::chaos_check::{self, SoakEnd};
+use iceoryx2::prelude::{Node, ipc};
+
+use super::chaos::{self, ChaosOptions};
 use super::checkpoints::CheckpointKeeper;
 use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, StandbyPlan};
-use super::report::{RealtimeSummary, SupervisorFacts, add_supervisor_fields, print_human_summary};
+use super::report::{
+    RealtimeSummary, Restart, SupervisorFacts, add_supervisor_fields, print_human_summary,
+};
 use super::run_files::{claim_run, discard_run_folder, release_run};
+use super::soak::ChaosSoak;
 use super::space::{self, SummaryReserve};
+use super::watcher::{EndedRun, SetWatcher, WatchedRun};
 use super::{Ending, Watch};
 use crate::config::{MAX_TICKS, Scenario, run_ticks};
 use crate::process::bus::{self, RunDescription, RunName, Subscriber};
@@ -20,6 +27,7 @@ use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::realtime::DmaLatencyHold;
 use crate::run::run_folder::{self, OutFolder};
 use crate::say;
+use crate::wire::samples;
 
 /// The supervisor's flags.
 #[derive(clap::Args, Debug, Clone)]
@@ -129,9 +137,15 @@ fn long_enough_for_chaos(scenario: &Scenario) -> Result<(), Failure> {
     }
 }
 
-/// Runs the scenario through the process set until it ends; `Done` when it finished or
-/// diverged, `Interrupted` after Ctrl-C or SIGTERM, a failure when a child failed.
-pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
+/// What the flags ask for, checked before anything of the run exists.
+struct Checked {
+    run: RunName,
+    remote: Option<RemoteLink>,
+    scenario: Scenario,
+    chaos: Option<ChaosOptions>,
+}
+
+fn check(args: &SupervisorArgs) -> Result<Checked, Failure> {
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
     let remote = args
         .remote
@@ -139,7 +153,7 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
         .map(|endpoint| remote_link(endpoint, args.zenoh_config.as_deref()))
         .transpose()?;
     let scenario = scenario_of(args)?;
-    let chaos_options = args
+    let chaos = args
         .chaos
         .map(|seed| {
             let every_s = chaos::parse_every(&args.chaos_every).map_err(Failure::bad_input)?;
@@ -147,165 +161,297 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
             Ok::<_, Failure>(ChaosOptions { seed, every_s })
         })
         .transpose()?;
-    crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
-    claim_run(&run)?;
-    let stop = stop_flag()?;
-    space::check_start(
-        args.out
-            .as_deref()
-            .unwrap_or(Path::new(run_folder::RUNS_DIR)),
-        scenario.ticks(),
-    )
-    .map_err(Failure::runtime)?;
-    let claimed = OutFolder::new(args.out.clone(), args.replace, run.as_str()).claim()?;
-    let (out, created_out) = (claimed.dir, claimed.created);
-    let reserve = SummaryReserve::hold(&out)?;
-    let resolved = ResolvedScenario::write(&out, &scenario, scenario.seed)?;
-
-    let node = bus::node(&run, "supervisor")?;
-    let services = bus::create_services(
-        &node,
-        &RunDescription {
-            run: run.to_string(),
-            scenario: args.config.display().to_string(),
-            seed: resolved.seed(),
-            period_s: scenario.timing.period_s,
-            lockstep: args.lockstep,
-            controller: scenario.controller.kind.as_str(),
-        },
-    )?;
-    let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
-    let mode = if args.lockstep {
-        "lockstep"
-    } else {
-        "real time"
-    };
-    say!(
-        "run `{run}`: {} controller, seed {}, {} s in {mode}; writing {}",
-        scenario.controller.kind.as_str(),
-        resolved.seed(),
-        scenario.timing.duration_s,
-        out.display()
-    );
-    // Real time: keep the CPUs out of deep idle states for as long as the run goes.
-    let dma_hold = scenario
-        .realtime
-        .cpu_dma_latency_us
-        .filter(|_| !args.lockstep)
-        .map(|us| DmaLatencyHold::hold(us, "supervisor"));
-    let started = Instant::now();
-    let started_set = ProcessSet::start(&LaunchPlan {
-        scenario: resolved,
-        run: run.clone(),
-        out: out.clone(),
-        lockstep: args.lockstep,
-        controller_command: scenario.supervision.controller.command.clone(),
+    Ok(Checked {
+        run,
         remote,
-        standby: scenario
-            .supervision
-            .standby
-            .as_ref()
-            .map(|standby| StandbyPlan {
-                law: standby.law,
-                command: standby.command.clone(),
-            }),
-    });
-    let mut set = match started_set {
-        Ok(set) => set,
-        Err(failure) => {
-            // What was started is stopped already; the run's files go too, and so does what
-            // was written of its folder: a run that never started has none.
-            drop((statuses, services, node));
-            release_run(&run)?;
-            reserve.release();
-            discard_run_folder(&out, created_out);
-            return Err(failure);
-        }
-    };
-    let dma_report = dma_hold.as_ref().map(|h| h.report.clone());
-    let realtime = |set: &ProcessSet| match args.lockstep {
-        true => RealtimeSummary::off(),
-        false => RealtimeSummary::applied(dma_report.clone(), set.realtime_reports()),
-    };
-    say!("{}", realtime(&set).line());
-    if !args.lockstep {
-        say!("machine: {}", MachineFacts::read().line());
+        scenario,
+        chaos,
+    })
+}
+
+/// Runs the scenario through the process set until it ends; `Done` when it finished or
+/// diverged, `Interrupted` after Ctrl-C or SIGTERM, a failure when a child failed. With
+/// `--chaos`, the soak is the watcher the run is given.
+pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
+    let checked = check(args)?;
+    let mut watchers: Vec<Box<dyn SetWatcher>> = Vec::new();
+    if let Some(options) = checked.chaos {
+        watchers.push(Box::new(ChaosSoak::new(options)));
     }
-    let cpu_times_at_start = CpuTimes::read();
-    let mut watch = Watch {
-        run: &run,
-        node: &node,
-        stop: &stop,
-        statuses: &statuses,
-        applied: Subscriber::open_polled(&node, &bus::APPLIED)?,
-        run_states: Subscriber::open_polled(&node, &bus::RUN_STATE)?,
-        final_seen: false,
-        checkpoints: CheckpointKeeper::open(&node, &out)?,
-        supervision: &scenario.supervision,
-        ticks: scenario.ticks(),
-        period: scenario.timing.period_s,
-        restarts: Vec::new(),
-        chaos: chaos_options
-            .map(|options| {
-                let length = std::time::Duration::from_secs_f64(scenario.timing.duration_s);
-                Chaos::new(options, &run, &node, length)
-            })
-            .transpose()?,
-    };
-    let ending = watch.watch(&mut set);
-    let faults = watch.chaos.take().map(Chaos::finish);
-    set.stop_all();
-    let restarts = std::mem::take(&mut watch.restarts);
-    drop(watch);
-    drop((statuses, services, node));
-    release_run(&run)?;
-    let leftover_files = bus::run_file_paths(&run)?;
-    drop(dma_hold);
-    let realtime_summary = realtime(&set).with_spin(set.spin_reports());
-    let steal_percent = match (args.lockstep, cpu_times_at_start, CpuTimes::read()) {
-        (false, Some(start), Some(end)) => end.steal_percent_since(&start),
-        _ => None,
-    };
-    reserve.release();
-    let failure = match &ending {
-        Ok(Ending::ChildFailed(message)) => Some(message.as_str()),
-        Err(failure) => Some(failure.message.as_str()),
-        _ => None,
-    };
-    let summary = add_supervisor_fields(
-        &out,
-        &set,
-        &SupervisorFacts {
-            restarts: &restarts,
-            realtime: &realtime_summary,
-            steal_percent,
-            failure,
-        },
-    )?;
-    let elapsed = started.elapsed().as_secs_f64();
-    let chaos_failed = match (&faults, &summary, chaos_options) {
-        (Some(faults), Some(summary), Some(options)) => {
-            let end = SoakEnd {
-                faults,
+    let remote = checked.remote.clone();
+    let (run, mut set) = Prepared::prepare(args, checked)?.start_set(remote)?;
+    let watched = run.watch(&mut set, &mut watchers)?;
+    run.conclude(set, watched, &watchers)
+}
+
+/// A run claimed and its services created, its set not yet started.
+struct Prepared<'a> {
+    args: &'a SupervisorArgs,
+    run: RunName,
+    scenario: Scenario,
+    resolved: ResolvedScenario,
+    out: PathBuf,
+    created_out: bool,
+    reserve: SummaryReserve,
+    stop: Arc<AtomicBool>,
+    node: Node<ipc::Service>,
+    services: bus::ServiceHandles,
+    statuses: Subscriber<samples::Status>,
+    dma_hold: Option<DmaLatencyHold>,
+    started: Instant,
+}
+
+/// What the watch left: how the run ended and what the supervisor did meanwhile.
+struct Watched {
+    ending: Result<Ending, Failure>,
+    restarts: Vec<Restart>,
+    cpu_times_at_start: Option<CpuTimes>,
+}
+
+impl<'a> Prepared<'a> {
+    /// The siblings built, the run name and its folder claimed, room checked, the resolved
+    /// scenario written, the run's services created.
+    fn prepare(args: &'a SupervisorArgs, checked: Checked) -> Result<Self, Failure> {
+        let Checked { run, scenario, .. } = checked;
+        crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
+        claim_run(&run)?;
+        let stop = stop_flag()?;
+        let out_root = args
+            .out
+            .as_deref()
+            .unwrap_or(Path::new(run_folder::RUNS_DIR));
+        space::check_start(out_root, scenario.ticks()).map_err(Failure::runtime)?;
+        let claimed = OutFolder::new(args.out.clone(), args.replace, run.as_str()).claim()?;
+        let reserve = SummaryReserve::hold(&claimed.dir)?;
+        let resolved = ResolvedScenario::write(&claimed.dir, &scenario, scenario.seed)?;
+        let node = bus::node(&run, "supervisor")?;
+        let services = bus::create_services(
+            &node,
+            &RunDescription {
+                run: run.to_string(),
+                scenario: args.config.display().to_string(),
+                seed: resolved.seed(),
+                period_s: scenario.timing.period_s,
+                lockstep: args.lockstep,
+                controller: scenario.controller.kind.as_str(),
+            },
+        )?;
+        let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
+        let mode = if args.lockstep {
+            "lockstep"
+        } else {
+            "real time"
+        };
+        say!(
+            "run `{run}`: {} controller, seed {}, {} s in {mode}; writing {}",
+            scenario.controller.kind.as_str(),
+            resolved.seed(),
+            scenario.timing.duration_s,
+            claimed.dir.display()
+        );
+        // Real time: keep the CPUs out of deep idle states for as long as the run goes.
+        let dma_hold = scenario
+            .realtime
+            .cpu_dma_latency_us
+            .filter(|_| !args.lockstep)
+            .map(|us| DmaLatencyHold::hold(us, "supervisor"));
+        Ok(Prepared {
+            args,
+            run,
+            scenario,
+            resolved,
+            out: claimed.dir,
+            created_out: claimed.created,
+            reserve,
+            stop,
+            node,
+            services,
+            statuses,
+            dma_hold,
+            started: Instant::now(),
+        })
+    }
+
+    /// The set started in order; a set that did not start leaves no run files and no folder.
+    fn start_set(self, remote: Option<RemoteLink>) -> Result<(Self, ProcessSet), Failure> {
+        let scenario = &self.scenario;
+        let started_set = ProcessSet::start(&LaunchPlan {
+            scenario: self.resolved.clone(),
+            run: self.run.clone(),
+            out: self.out.clone(),
+            lockstep: self.args.lockstep,
+            controller_command: scenario.supervision.controller.command.clone(),
+            remote,
+            standby: scenario
+                .supervision
+                .standby
+                .as_ref()
+                .map(|standby| StandbyPlan {
+                    law: standby.law,
+                    command: standby.command.clone(),
+                }),
+        });
+        match started_set {
+            Ok(set) => Ok((self, set)),
+            Err(failure) => {
+                // What was started is stopped already; the run's files go too, and so does
+                // what was written of its folder: a run that never started has none.
+                let Prepared {
+                    run,
+                    out,
+                    created_out,
+                    reserve,
+                    node,
+                    services,
+                    statuses,
+                    ..
+                } = self;
+                drop((statuses, services, node));
+                release_run(&run)?;
+                reserve.release();
+                discard_run_folder(&out, created_out);
+                Err(failure)
+            }
+        }
+    }
+
+    /// The real-time profile as it took effect (off in lockstep).
+    fn realtime_summary(&self, set: &ProcessSet) -> RealtimeSummary {
+        match self.args.lockstep {
+            true => RealtimeSummary::off(),
+            false => RealtimeSummary::applied(
+                self.dma_hold.as_ref().map(|h| h.report.clone()),
+                set.realtime_reports(),
+            ),
+        }
+    }
+
+    /// Watches the set until the run ends, its watchers stepped meanwhile and stopped at the end.
+    fn watch(
+        &self,
+        set: &mut ProcessSet,
+        watchers: &mut [Box<dyn SetWatcher>],
+    ) -> Result<Watched, Failure> {
+        say!("{}", self.realtime_summary(set).line());
+        if !self.args.lockstep {
+            say!("machine: {}", MachineFacts::read().line());
+        }
+        let cpu_times_at_start = CpuTimes::read();
+        let watched_run = WatchedRun {
+            run: &self.run,
+            node: &self.node,
+            length: Duration::from_secs_f64(self.scenario.timing.duration_s),
+        };
+        for watcher in watchers.iter_mut() {
+            watcher.start(&watched_run)?;
+        }
+        let mut watch = Watch {
+            run: &self.run,
+            node: &self.node,
+            stop: &self.stop,
+            statuses: &self.statuses,
+            applied: Subscriber::open_polled(&self.node, &bus::APPLIED)?,
+            run_states: Subscriber::open_polled(&self.node, &bus::RUN_STATE)?,
+            final_seen: false,
+            checkpoints: CheckpointKeeper::open(&self.node, &self.out)?,
+            supervision: &self.scenario.supervision,
+            ticks: self.scenario.ticks(),
+            period: self.scenario.timing.period_s,
+            restarts: Vec::new(),
+            watchers,
+        };
+        let ending = watch.watch(set);
+        let restarts = std::mem::take(&mut watch.restarts);
+        drop(watch);
+        for watcher in watchers.iter_mut() {
+            watcher.stop();
+        }
+        Ok(Watched {
+            ending,
+            restarts,
+            cpu_times_at_start,
+        })
+    }
+
+    /// The set stopped, the run's files released, `summary.json` completed, the watchers'
+    /// verdicts taken, and the end said.
+    fn conclude(
+        self,
+        mut set: ProcessSet,
+        watched: Watched,
+        watchers: &[Box<dyn SetWatcher>],
+    ) -> Result<ProgramExit, Failure> {
+        set.stop_all();
+        let realtime_summary = self.realtime_summary(&set).with_spin(set.spin_reports());
+        let Prepared {
+            args,
+            run,
+            scenario,
+            out,
+            reserve,
+            node,
+            services,
+            statuses,
+            dma_hold,
+            started,
+            ..
+        } = self;
+        drop((statuses, services, node));
+        release_run(&run)?;
+        let leftover_files = bus::run_file_paths(&run)?;
+        drop(dma_hold);
+        let steal_percent = match (args.lockstep, watched.cpu_times_at_start, CpuTimes::read()) {
+            (false, Some(start), Some(end)) => end.steal_percent_since(&start),
+            _ => None,
+        };
+        reserve.release();
+        let Watched {
+            ending, restarts, ..
+        } = watched;
+        let failure = match &ending {
+            Ok(Ending::ChildFailed(message)) => Some(message.as_str()),
+            Err(failure) => Some(failure.message.as_str()),
+            _ => None,
+        };
+        let summary = add_supervisor_fields(
+            &out,
+            &set,
+            &SupervisorFacts {
+                restarts: &restarts,
+                realtime: &realtime_summary,
+                steal_percent,
+                failure,
+            },
+        )?;
+        let elapsed = started.elapsed().as_secs_f64();
+        if let Some(summary) = &summary {
+            let ended = EndedRun {
+                out: &out,
+                summary,
                 restarts: &restarts,
                 set: &set,
                 supervision: &scenario.supervision,
                 leftover_files: &leftover_files,
             };
-            chaos_check::report(&out, options, &end, summary)?
+            for watcher in watchers {
+                watcher.verdict(&ended)?;
+            }
         }
-        _ => None,
-    };
-    if let Some(failed) = chaos_failed {
-        return Err(Failure::runtime(format!(
-            "chaos: an invariant failed ({failed}); see {}",
-            out.join(run_folder::CHAOS_FILE).display()
-        )));
+        say_the_end(ending?, summary.as_ref(), &out, elapsed)
     }
-    match ending? {
+}
+
+/// The run's last lines, and the program's exit.
+fn say_the_end(
+    ending: Ending,
+    summary: Option<&serde_json::Value>,
+    out: &Path,
+    elapsed: f64,
+) -> Result<ProgramExit, Failure> {
+    match ending {
         Ending::Completed => {
             if let Some(summary) = summary {
-                print_human_summary(&summary, &out);
+                print_human_summary(summary, out);
             }
             say!("took {elapsed:.2} s");
             Ok(ProgramExit::Done)

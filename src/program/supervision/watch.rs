@@ -6,12 +6,12 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{Node, ipc};
 
-use super::chaos::Chaos;
 use super::checkpoints::CheckpointKeeper;
 use super::decision::{self, Ending, LOGGER_GRACE, OnExit, RunProgress};
 use super::process_set::{ProcessSet, STOP_GRACE, start_child};
 use super::report::{Restart, progress_line};
 use super::space;
+use super::watcher::SetWatcher;
 use crate::config::{Role, SupervisionConfig};
 use crate::process::bus::{self, RunName, Subscriber};
 use crate::process::cli::Failure;
@@ -34,8 +34,8 @@ pub struct Watch<'a> {
     pub ticks: u64,
     pub period: f64,
     pub restarts: Vec<Restart>,
-    /// `--chaos`: the faults injected while the set runs.
-    pub chaos: Option<Chaos>,
+    /// What runs beside the watch (`--chaos`: the soak's faults), stepped while the run goes.
+    pub watchers: &'a mut [Box<dyn SetWatcher>],
 }
 
 impl Watch<'_> {
@@ -105,8 +105,7 @@ impl Watch<'_> {
 
     /// Watches the running set until it ends one way or another.
     pub fn watch(&mut self, set: &mut ProcessSet) -> Result<Ending, Failure> {
-        let mut latest: Option<samples::Status> = None;
-        let mut plant: Option<samples::Applied> = None;
+        let mut seen = Seen::default();
         let mut last_report = Instant::now();
         let mut plant_done_at: Option<Instant> = None;
         loop {
@@ -116,38 +115,13 @@ impl Watch<'_> {
             // draws the figure): taken before the run state is read, a sample is kept only if
             // the end was not announced by then.
             let rss = (report_due && !self.final_seen).then(|| set.rss_now());
-            while let Some(status) = self.statuses.receive()? {
-                latest = Some(status);
-            }
-            while let Some(applied) = self.applied.receive()? {
-                plant = Some(applied);
-            }
-            self.checkpoints.poll()?;
-            if let Some(chaos) = self.chaos.as_mut().filter(|_| !self.final_seen) {
-                chaos.step(set)?;
-            }
+            self.take_in(set, &mut seen)?;
             if report_due {
                 last_report = Instant::now();
-                if let Some(status) = &latest {
-                    say!(
-                        "{}",
-                        progress_line(
-                            status,
-                            plant.as_ref(),
-                            self.ticks,
-                            self.period,
-                            &self.restarts
-                        )
-                    );
-                }
+                self.say_progress(&seen);
             }
             if self.stop.load(Ordering::SeqCst) {
-                // The plant first: it announces the interruption, so the logger writes a partial folder.
-                set.get(Role::Plant).stop(STOP_GRACE);
-                if set.get(Role::Logger).wait_exit(LOGGER_GRACE).is_none() {
-                    set.get(Role::Logger).stop(STOP_GRACE);
-                }
-                return Ok(Ending::Interrupted);
+                return Ok(Self::interrupt(set));
             }
             set.reap_all();
             // The run state after reaping: a child that exited on the plant's final state was
@@ -170,48 +144,117 @@ impl Watch<'_> {
                 plant_succeeded,
                 final_state_seen: self.final_seen,
             };
-            for index in 0..set.slots.len() {
-                let slot = &set.slots[index];
-                let Some(exit) = slot.child.exit().filter(|_| !slot.let_go) else {
-                    continue;
-                };
-                let policy = self.supervision.policy(slot.role());
-                match decision::on_exit(
-                    slot.role(),
-                    exit.status.success(),
-                    progress,
-                    policy,
-                    slot.restarts,
-                ) {
-                    OnExit::Expected => {}
-                    OnExit::Stop => {
-                        return Ok(Ending::ChildFailed(Self::failure_message(set, index)));
-                    }
-                    OnExit::LetGo => {
-                        eprintln!(
-                            "supervisor: {}; the run goes on without it",
-                            Self::failure_message(set, index)
-                        );
-                        set.slots[index].let_go = true;
-                    }
-                    OnExit::Restart { resume } => {
-                        if let Err(message) =
-                            self.restart(set, index, resume, latest.map(|s| s.tick))
-                        {
-                            return Ok(Ending::ChildFailed(message));
-                        }
-                    }
-                }
+            if let Some(ending) = self.answer_exits(set, progress, &seen) {
+                return Ok(ending);
             }
-            if let Some(done) = plant_done_at {
-                let logger_exited = set.get(Role::Logger).exit().is_some();
-                if let Some(ending) = decision::after_plant_done(logger_exited, done.elapsed()) {
-                    if matches!(ending, Ending::ChildFailed(_)) {
-                        set.get(Role::Logger).stop(STOP_GRACE);
-                    }
-                    return Ok(ending);
-                }
+            if let Some(ending) = plant_done_at.and_then(|done| Self::after_plant_done(set, done)) {
+                return Ok(ending);
             }
         }
     }
+
+    /// The newest status and applied command, the checkpoints, and a step of each watcher
+    /// while the run goes.
+    fn take_in(&mut self, set: &ProcessSet, seen: &mut Seen) -> Result<(), Failure> {
+        while let Some(status) = self.statuses.receive()? {
+            seen.status = Some(status);
+        }
+        while let Some(applied) = self.applied.receive()? {
+            seen.applied = Some(applied);
+        }
+        self.checkpoints.poll()?;
+        if !self.final_seen {
+            for watcher in self.watchers.iter_mut() {
+                watcher.step(set)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn say_progress(&self, seen: &Seen) {
+        if let Some(status) = &seen.status {
+            say!(
+                "{}",
+                progress_line(
+                    status,
+                    seen.applied.as_ref(),
+                    self.ticks,
+                    self.period,
+                    &self.restarts
+                )
+            );
+        }
+    }
+
+    /// A stop was asked for: the plant first, which announces the interruption, so that the
+    /// logger writes a partial folder.
+    fn interrupt(set: &mut ProcessSet) -> Ending {
+        set.get(Role::Plant).stop(STOP_GRACE);
+        if set.get(Role::Logger).wait_exit(LOGGER_GRACE).is_none() {
+            set.get(Role::Logger).stop(STOP_GRACE);
+        }
+        Ending::Interrupted
+    }
+
+    /// Each child that has exited, answered per its policy ([`decision::on_exit`]); the ending
+    /// when one of them ends the run.
+    fn answer_exits(
+        &mut self,
+        set: &mut ProcessSet,
+        progress: RunProgress,
+        seen: &Seen,
+    ) -> Option<Ending> {
+        for index in 0..set.slots.len() {
+            let slot = &set.slots[index];
+            let Some(exit) = slot.child.exit().filter(|_| !slot.let_go) else {
+                continue;
+            };
+            let policy = self.supervision.policy(slot.role());
+            match decision::on_exit(
+                slot.role(),
+                exit.status.success(),
+                progress,
+                policy,
+                slot.restarts,
+            ) {
+                OnExit::Expected => {}
+                OnExit::Stop => {
+                    return Some(Ending::ChildFailed(Self::failure_message(set, index)));
+                }
+                OnExit::LetGo => {
+                    eprintln!(
+                        "supervisor: {}; the run goes on without it",
+                        Self::failure_message(set, index)
+                    );
+                    set.slots[index].let_go = true;
+                }
+                OnExit::Restart { resume } => {
+                    let after_tick = seen.status.map(|s| s.tick);
+                    if let Err(message) = self.restart(set, index, resume, after_tick) {
+                        return Some(Ending::ChildFailed(message));
+                    }
+                }
+            }
+        }
+        None
+    }
+
+    /// The plant has ended the run `done` ago: the ending once the logger has written the
+    /// folder or its grace is over ([`decision::after_plant_done`]).
+    fn after_plant_done(set: &mut ProcessSet, done: Instant) -> Option<Ending> {
+        let logger_exited = set.get(Role::Logger).exit().is_some();
+        let ending = decision::after_plant_done(logger_exited, done.elapsed())?;
+        if matches!(ending, Ending::ChildFailed(_)) {
+            set.get(Role::Logger).stop(STOP_GRACE);
+        }
+        Some(ending)
+    }
+}
+
+/// The newest of what the watch takes in.
+#[derive(Default)]
+struct Seen {
+    status: Option<samples::Status>,
+    /// What the plant applied, tick by tick: the progress line says what it does in a stall.
+    applied: Option<samples::Applied>,
 }
