@@ -194,11 +194,26 @@ struct Prepared<'a> {
     created_out: bool,
     reserve: SummaryReserve,
     stop: Arc<AtomicBool>,
-    node: Node<ipc::Service>,
-    services: bus::ServiceHandles,
-    statuses: Subscriber<samples::Status>,
+    bus: RunBus,
     dma_hold: Option<DmaLatencyHold>,
     started: Instant,
+}
+
+/// The supervisor's hold on the run's services (dropped in this order: its subscriber, the
+/// services it created, its node).
+struct RunBus {
+    statuses: Subscriber<samples::Status>,
+    /// Held, never read: the services live as long as this handle.
+    _services: bus::ServiceHandles,
+    node: Node<ipc::Service>,
+}
+
+impl RunBus {
+    /// Let go of the services, then release the run's files.
+    fn close(self, run: &RunName) -> Result<(), Failure> {
+        drop(self);
+        release_run(run)
+    }
 }
 
 /// What the watch left: how the run ended and what the supervisor did meanwhile.
@@ -264,9 +279,11 @@ impl<'a> Prepared<'a> {
             created_out: claimed.created,
             reserve,
             stop,
-            node,
-            services,
-            statuses,
+            bus: RunBus {
+                statuses,
+                _services: services,
+                node,
+            },
             dma_hold,
             started: Instant::now(),
         })
@@ -301,13 +318,10 @@ impl<'a> Prepared<'a> {
                     out,
                     created_out,
                     reserve,
-                    node,
-                    services,
-                    statuses,
+                    bus,
                     ..
                 } = self;
-                drop((statuses, services, node));
-                release_run(&run)?;
+                bus.close(&run)?;
                 reserve.release();
                 discard_run_folder(&out, created_out);
                 Err(failure)
@@ -339,7 +353,7 @@ impl<'a> Prepared<'a> {
         let cpu_times_at_start = CpuTimes::read();
         let watched_run = WatchedRun {
             run: &self.run,
-            node: &self.node,
+            node: &self.bus.node,
             length: Duration::from_secs_f64(self.scenario.timing.duration_s),
         };
         for watcher in watchers.iter_mut() {
@@ -347,13 +361,13 @@ impl<'a> Prepared<'a> {
         }
         let mut watch = Watch {
             run: &self.run,
-            node: &self.node,
+            node: &self.bus.node,
             stop: &self.stop,
-            statuses: &self.statuses,
-            applied: Subscriber::open_polled(&self.node, &bus::APPLIED)?,
-            run_states: Subscriber::open_polled(&self.node, &bus::RUN_STATE)?,
+            statuses: &self.bus.statuses,
+            applied: Subscriber::open_polled(&self.bus.node, &bus::APPLIED)?,
+            run_states: Subscriber::open_polled(&self.bus.node, &bus::RUN_STATE)?,
             final_seen: false,
-            checkpoints: CheckpointKeeper::open(&self.node, &self.out)?,
+            checkpoints: CheckpointKeeper::open(&self.bus.node, &self.out)?,
             supervision: &self.scenario.supervision,
             ticks: self.scenario.ticks(),
             period: self.scenario.timing.period_s,
@@ -389,15 +403,12 @@ impl<'a> Prepared<'a> {
             scenario,
             out,
             reserve,
-            node,
-            services,
-            statuses,
+            bus,
             dma_hold,
             started,
             ..
         } = self;
-        drop((statuses, services, node));
-        release_run(&run)?;
+        bus.close(&run)?;
         let leftover_files = bus::run_file_paths(&run)?;
         drop(dma_hold);
         let steal_percent = match (args.lockstep, watched.cpu_times_at_start, CpuTimes::read()) {
