@@ -101,107 +101,90 @@ mod tests {
         command: None,
     };
 
-    #[test]
-    fn a_failed_controller_or_logger_is_restarted_with_resume() {
-        for role in [Role::Controller, Role::Logger] {
+    /// Each case: (role, exited successfully, progress, policy, restarts so far) and the answer.
+    type Case = (Role, bool, RunProgress, FailurePolicy, u32, OnExit);
+
+    fn assert_answers(cases: &[Case]) {
+        for (role, success, progress, policy, restarts, answer) in cases {
             assert_eq!(
-                on_exit(role, false, RUNNING, RESTART_3, 0),
-                OnExit::Restart { resume: true }
+                on_exit(*role, *success, *progress, policy.clone(), *restarts),
+                *answer,
+                "{role} exited (success: {success}) at {progress:?} after {restarts} restarts"
             );
         }
     }
 
+    const RESUME: OnExit = OnExit::Restart { resume: true };
+    const FRESH: OnExit = OnExit::Restart { resume: false };
+    const OVER: RunProgress = RunProgress {
+        plant_succeeded: false,
+        final_state_seen: true,
+    };
+
+    #[test]
+    fn a_failed_controller_or_logger_is_restarted_with_resume() {
+        assert_answers(&[
+            (Role::Controller, false, RUNNING, RESTART_3, 0, RESUME),
+            (Role::Logger, false, RUNNING, RESTART_3, 0, RESUME),
+        ]);
+    }
+
     #[test]
     fn a_failed_standby_resumes_then_is_let_go() {
-        assert_eq!(
-            on_exit(Role::Standby, false, RUNNING, RESTART_3, 0),
-            OnExit::Restart { resume: true }
-        );
-        assert_eq!(
-            on_exit(Role::Standby, false, RUNNING, RESTART_3, 3),
-            OnExit::LetGo
-        );
-        assert_eq!(
-            on_exit(Role::Standby, false, RUNNING, STOP, 0),
-            OnExit::Stop
-        );
+        assert_answers(&[
+            (Role::Standby, false, RUNNING, RESTART_3, 0, RESUME),
+            (Role::Standby, false, RUNNING, RESTART_3, 3, OnExit::LetGo),
+            (Role::Standby, false, RUNNING, STOP, 0, OnExit::Stop),
+        ]);
     }
 
     #[test]
     fn a_restarted_reference_starts_fresh() {
-        assert_eq!(
-            on_exit(Role::Reference, false, RUNNING, RESTART_3, 2),
-            OnExit::Restart { resume: false }
-        );
+        assert_answers(&[(Role::Reference, false, RUNNING, RESTART_3, 2, FRESH)]);
     }
 
     #[test]
     fn restarts_stop_at_the_policy_limit() {
-        assert_eq!(
-            on_exit(Role::Controller, false, RUNNING, RESTART_3, 3),
-            OnExit::Stop
-        );
+        assert_answers(&[(Role::Controller, false, RUNNING, RESTART_3, 3, OnExit::Stop)]);
     }
 
     #[test]
     fn a_stop_policy_stops_the_run() {
-        assert_eq!(on_exit(Role::Plant, false, RUNNING, STOP, 0), OnExit::Stop);
-        assert_eq!(
-            on_exit(Role::Reference, false, RUNNING, STOP, 0),
-            OnExit::Stop
-        );
+        assert_answers(&[
+            (Role::Plant, false, RUNNING, STOP, 0, OnExit::Stop),
+            (Role::Reference, false, RUNNING, STOP, 0, OnExit::Stop),
+        ]);
     }
 
     #[test]
     fn a_failed_bridge_is_restarted_then_let_go() {
-        assert_eq!(
-            on_exit(Role::Bridge, false, RUNNING, RESTART_3, 0),
-            OnExit::Restart { resume: false }
-        );
-        assert_eq!(
-            on_exit(Role::Bridge, false, RUNNING, RESTART_3, 3),
-            OnExit::LetGo
-        );
         let let_go = FailurePolicy {
             action: FailureAction::LetGo,
             ..STOP
         };
-        assert_eq!(
-            on_exit(Role::Bridge, false, RUNNING, let_go, 0),
-            OnExit::LetGo
-        );
-        // Asked for: a run that must be watched stops with its bridge.
-        assert_eq!(on_exit(Role::Bridge, false, RUNNING, STOP, 0), OnExit::Stop);
-        // Its own exit after the run's end is the normal one.
-        let over = RunProgress {
-            plant_succeeded: false,
-            final_state_seen: true,
-        };
-        assert_eq!(
-            on_exit(Role::Bridge, true, over, RESTART_3, 0),
-            OnExit::Expected
-        );
+        assert_answers(&[
+            (Role::Bridge, false, RUNNING, RESTART_3, 0, FRESH),
+            (Role::Bridge, false, RUNNING, RESTART_3, 3, OnExit::LetGo),
+            (Role::Bridge, false, RUNNING, let_go, 0, OnExit::LetGo),
+            // Asked for: a run that must be watched stops with its bridge.
+            (Role::Bridge, false, RUNNING, STOP, 0, OnExit::Stop),
+            // Its own exit after the run's end is the normal one.
+            (Role::Bridge, true, OVER, RESTART_3, 0, OnExit::Expected),
+        ]);
     }
 
     #[test]
     fn a_clean_exit_before_the_end_is_a_failure() {
         // A controller that exits 0 while the run goes on has still left the loop without a command.
-        assert_eq!(
-            on_exit(Role::Controller, true, RUNNING, RESTART_3, 0),
-            OnExit::Restart { resume: true }
-        );
-        assert_eq!(
-            on_exit(Role::Reference, true, RUNNING, STOP, 0),
-            OnExit::Stop
-        );
+        assert_answers(&[
+            (Role::Controller, true, RUNNING, RESTART_3, 0, RESUME),
+            (Role::Reference, true, RUNNING, STOP, 0, OnExit::Stop),
+        ]);
     }
 
     #[test]
     fn clean_exits_after_the_announced_end_are_expected() {
-        let announced = RunProgress {
-            plant_succeeded: false,
-            final_state_seen: true,
-        };
+        let announced = OVER;
         let plant_done = RunProgress {
             plant_succeeded: true,
             final_state_seen: false,
