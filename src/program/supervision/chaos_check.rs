@@ -137,6 +137,15 @@ pub fn check(record: &SoakRecord) -> Vec<Check> {
 
 /// The ticks without a row, the windows around the logger's kills, and the missing ticks
 /// outside those windows.
+/// The ticks outside every window.
+fn outside(ticks: &[u64], windows: &[[u64; 2]]) -> Vec<u64> {
+    ticks
+        .iter()
+        .copied()
+        .filter(|&t| !within(t, windows))
+        .collect()
+}
+
 fn lost_rows(record: &SoakRecord) -> (Vec<u64>, Vec<[u64; 2]>, Vec<u64>) {
     let missing = missing_ticks(record.rows, record.ticks_run);
     let logger_down = windows(
@@ -146,11 +155,7 @@ fn lost_rows(record: &SoakRecord) -> (Vec<u64>, Vec<[u64; 2]>, Vec<u64>) {
         LOGGER_ROWS_BEFORE,
         record.ticks_run,
     );
-    let unexplained = missing
-        .iter()
-        .copied()
-        .filter(|&t| !within(t, &logger_down))
-        .collect();
+    let unexplained = outside(&missing, &logger_down);
     (missing, logger_down, unexplained)
 }
 
@@ -246,11 +251,7 @@ fn substitutions(record: &SoakRecord) -> (Vec<u64>, Vec<u64>) {
         0,
         record.ticks_run,
     );
-    let uncovered = substituted
-        .iter()
-        .copied()
-        .filter(|&t| !within(t, &standby_down))
-        .collect();
+    let uncovered = outside(&substituted, &standby_down);
     (substituted, uncovered)
 }
 
