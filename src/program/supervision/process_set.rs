@@ -386,6 +386,79 @@ mod tests {
         plan.children().iter().map(ChildPlan::role).collect()
     }
 
+    /// A plan with every child and every flag the supervisor gives: a bridge with Zenoh's
+    /// file, a standby with a law; real time or lockstep.
+    fn everything_on(lockstep: bool) -> LaunchPlan {
+        LaunchPlan {
+            remote: Some(RemoteLink {
+                endpoint: "tcp/127.0.0.1:7447".into(),
+                zenoh_config: Some("tls.json5".into()),
+            }),
+            standby: Some(StandbyPlan {
+                law: Some(ControllerKind::Adaptive),
+                command: None,
+            }),
+            ..plan(lockstep)
+        }
+    }
+
+    #[test]
+    fn every_child_gets_the_command_line_it_always_had() {
+        let head = ["runs/x/scenario.toml", "--run", "x"];
+        let line = |tail: &[&str]| -> Vec<String> {
+            head.iter().chain(tail).map(|a| a.to_string()).collect()
+        };
+        // Restarted with --resume: the controller, the standby and the logger (decision.rs).
+        let real_time: Vec<Vec<String>> = everything_on(false)
+            .children()
+            .iter()
+            .flat_map(|child| {
+                let resumed = matches!(
+                    child.role(),
+                    Role::Logger | Role::Controller | Role::Standby
+                );
+                std::iter::once(args(child)).chain(resumed.then(|| args(&child.resumed())))
+            })
+            .collect();
+        assert_eq!(
+            real_time,
+            [
+                line(&[
+                    "--realtime",
+                    "--listen",
+                    "tcp/127.0.0.1:7447",
+                    "--zenoh-config",
+                    "tls.json5"
+                ]),
+                line(&["--realtime", "--out", "runs/x"]),
+                line(&["--realtime", "--out", "runs/x", "--resume"]),
+                line(&["--realtime"]),
+                line(&["--realtime", "--resume"]),
+                line(&["--realtime", "--standby", "--law", "adaptive"]),
+                line(&["--realtime", "--standby", "--law", "adaptive", "--resume"]),
+                line(&["--realtime"]),
+                line(&["--realtime"]),
+            ]
+        );
+        let lockstep: Vec<Vec<String>> = everything_on(true).children().iter().map(args).collect();
+        assert_eq!(
+            lockstep,
+            [
+                line(&[
+                    "--listen",
+                    "tcp/127.0.0.1:7447",
+                    "--zenoh-config",
+                    "tls.json5"
+                ]),
+                line(&["--out", "runs/x", "--lockstep"]),
+                line(&[]),
+                line(&["--standby", "--law", "adaptive"]),
+                line(&["--lockstep"]),
+                line(&["--lockstep", "--paced-by-logger"]),
+            ]
+        );
+    }
+
     #[test]
     fn the_logger_starts_first_and_the_plant_last() {
         assert_eq!(
