@@ -1,28 +1,20 @@
 //! `reference`: publishes the figure-of-eight reference ahead of its ticks, so the controller
-//! always has sample k when pose k arrives (`neuroadaptive::process::runner::reference`).
+//! always has sample k when pose k arrives (`neuroadaptive::process::runner::reference`; its
+//! flags: `neuroadaptive::process::role_args::ReferenceArgs`).
 
 use std::process::ExitCode;
 
 use clap::Parser;
-use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
+use neuroadaptive::config::Role;
+use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
+use neuroadaptive::process::role_args::ReferenceArgs;
 use neuroadaptive::process::runner::{Timing, reference};
 
-/// Reference generator of a run (eq 37).
-#[derive(Parser, Debug)]
-#[command(name = "reference", version)]
-struct Args {
-    #[command(flatten)]
-    process: ProcessArgs,
-    /// The plant runs in lockstep: follow its poses as they come.
-    #[arg(long)]
-    lockstep: bool,
-}
-
-fn run(args: Args) -> Result<(), Failure> {
+fn run(args: ReferenceArgs) -> Result<(), Failure> {
     let setup = args.process.setup()?;
     reference::run(&setup, Timing::lockstep(args.lockstep), &*stop_flag()?)
 }
 
 fn main() -> ExitCode {
-    exit_with("reference", run(Args::parse()))
+    exit_with(Role::Reference.as_str(), run(ReferenceArgs::parse()))
 }

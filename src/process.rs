@@ -7,6 +7,7 @@
 //!   polling windows where an input is due, and their cost
 //! - [`runner`]: each role's node driven over the bus
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
+//!   [`role_args`]: each child's own flags, one type that writes and reads its command line;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
 //! - `remote` (cargo feature `remote`): the Zenoh side of a run, for monitors on other machines
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect;
@@ -22,5 +23,6 @@ pub mod pacing;
 pub mod realtime;
 #[cfg(feature = "remote")]
 pub mod remote;
+pub mod role_args;
 pub mod runner;
 pub mod spin;

@@ -111,8 +111,9 @@ pub fn exit_with(program: &str, result: Result<impl Into<ProgramExit>, Failure>)
     }
 }
 
-/// The arguments every process of the set takes: `CONFIG [--run NAME] [--seed N]`.
-#[derive(clap::Args, Debug, Clone)]
+/// The arguments every process of the set takes: `CONFIG [--run NAME] [--seed N] [--realtime]`
+/// (each role's own are in [`crate::process::role_args`]).
+#[derive(clap::Args, Debug, Clone, PartialEq)]
 pub struct ProcessArgs {
     /// Scenario file, e.g. configs/paper.toml.
     pub config: std::path::PathBuf,
