@@ -9,12 +9,12 @@ use crate::config::Role;
 use crate::node::plant::PlantNode;
 use crate::node::reference::ReferenceNode;
 use crate::process::bus::{self, Publisher, RunName, Subscriber};
-use crate::process::cli::{Failure, load_scenario, stop_flag};
+use crate::process::cli::{Failure, ProcessArgs, load_scenario, stop_flag};
 use crate::process::clock::{TickClock, monotonic_ns};
-use crate::process::launch::Program;
 use crate::process::machine::{CpuTimes, MachineFacts};
 use crate::process::pacing::{Pacing, await_command};
 use crate::process::realtime::{DmaLatencyHold, apply_process_profile};
+use crate::process::role_args::controller::{ControllerArgs, start_in_slot};
 use crate::process::spin::{SpinMeter, SpinReport};
 use crate::program::latency::floor::{self, FloorWait};
 use crate::program::supervision::report::RealtimeSummary;
@@ -77,42 +77,15 @@ pub fn run(args: Args) -> Result<(), Failure> {
     if !attached {
         crate::process::cargo_run::build_siblings("latency").map_err(Failure::runtime)?;
         let _ = bus::cleanup_dead_nodes(&run);
-        let mut child_args = vec![
-            args.config.clone().into_os_string(),
-            "--run".into(),
-            run.as_str().into(),
-        ];
-        child_args.extend(
-            args.seed
-                .map(|s| ["--seed".into(), s.to_string().into()])
-                .into_iter()
-                .flatten(),
-        );
+        let process = ProcessArgs {
+            config: args.config.clone(),
+            run: run.as_str().into(),
+            seed: args.seed,
+            realtime,
+        };
         let command = scenario.supervision.controller.command.as_deref();
-        if args.echo {
-            if command.is_some() {
-                return Err(Failure::bad_input(
-                    "--echo: the scenario's controller command is not the project's controller",
-                ));
-            }
-            child_args.push("--echo".into());
-        }
-        if realtime {
-            child_args.push("--realtime".into());
-        }
-        // The project's controller predicts the next pose from the poses' wall period (a
-        // spinning one polls where it is due); the scenario's T stays the model's.
-        if command.is_none() && args.period_ms > 0.0 {
-            child_args.push("--wall-period-ms".into());
-            child_args.push(args.period_ms.to_string().into());
-        }
-        // The controller slot as the supervisor fills it: the scenario's own program, if any.
-        let program = Program::for_slot("controller", command)?;
-        controller = Some(
-            program
-                .start("controller", &child_args)
-                .map_err(Failure::runtime)?,
-        );
+        let flags = ControllerArgs::measured(process, args.echo, args.period_ms, command)?;
+        controller = Some(start_in_slot(command, &flags)?);
     } else if args.echo {
         eprintln!(
             "latency: attached to a running controller; --echo only applies to a controller the harness starts"

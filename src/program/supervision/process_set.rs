@@ -7,8 +7,11 @@ use std::time::Duration;
 
 use crate::config::{ControllerKind, Role, Scenario};
 use crate::process::bus::RunName;
-use crate::process::cli::Failure;
+use crate::process::cli::{Failure, ProcessArgs};
 use crate::process::launch::{ChildProcess, Program};
+use crate::process::role_args::{
+    BridgeArgs, ChildArgs, ControllerArgs, LoggerArgs, PlantArgs, ReferenceArgs,
+};
 use crate::run::run_folder;
 
 /// How long a child gets between SIGTERM and SIGKILL.
@@ -100,7 +103,8 @@ pub enum RoleFlags {
 }
 
 /// One child as the supervisor starts it. [`ChildPlan::args`] is the one place where it becomes
-/// a command line: `SCENARIO --run NAME [--realtime] [role's flags] [--resume]` (docs/protocol.md).
+/// a command line: `SCENARIO --run NAME [--realtime] [role's flags] [--resume]` (docs/protocol.md),
+/// written by the type its program parses ([`crate::process::role_args`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChildPlan {
     pub scenario: ResolvedScenario,
@@ -132,45 +136,57 @@ impl ChildPlan {
         }
     }
 
-    /// The arguments appended to the program's own (a scenario's command keeps its leading ones).
+    /// The arguments appended to the program's own (a scenario's command keeps its leading ones):
+    /// the typed flags of the role's program, written by the type its program parses. Only the
+    /// controller, the standby and the logger have `--resume`.
     pub fn args(&self) -> Vec<OsString> {
-        let mut args: Vec<OsString> = vec![
-            self.scenario.path().into(),
-            "--run".into(),
-            self.run.as_str().into(),
-        ];
-        fn flag(args: &mut Vec<OsString>, on: bool, name: &str) {
-            if on {
-                args.push(name.into());
-            }
-        }
-        flag(&mut args, self.realtime, "--realtime");
+        let process = ProcessArgs {
+            config: self.scenario.path().to_path_buf(),
+            run: self.run.as_str().into(),
+            seed: None,
+            realtime: self.realtime,
+        };
+        let resume = self.resume;
         match &self.flags {
-            RoleFlags::Bridge(link) => {
-                args.extend(["--listen".into(), link.endpoint.as_str().into()]);
-                if let Some(file) = &link.zenoh_config {
-                    args.extend(["--zenoh-config".into(), file.into()]);
-                }
+            RoleFlags::Bridge(link) => BridgeArgs {
+                process,
+                listen: link.endpoint.clone(),
+                zenoh_config: link.zenoh_config.clone(),
             }
-            RoleFlags::Logger { out, lockstep } => {
-                args.extend(["--out".into(), out.into()]);
-                flag(&mut args, *lockstep, "--lockstep");
+            .to_args(),
+            RoleFlags::Logger { out, lockstep } => LoggerArgs {
+                process,
+                out: Some(out.clone()),
+                duration: None,
+                lockstep: *lockstep,
+                resume,
             }
-            RoleFlags::Controller => {}
-            RoleFlags::Standby { law } => {
-                args.push("--standby".into());
-                if let Some(law) = law {
-                    args.extend(["--law".into(), law.as_str().into()]);
-                }
+            .to_args(),
+            RoleFlags::Controller => ControllerArgs {
+                resume,
+                ..ControllerArgs::new(process)
             }
-            RoleFlags::Reference { lockstep } => flag(&mut args, *lockstep, "--lockstep"),
-            RoleFlags::Plant { lockstep } => {
-                flag(&mut args, *lockstep, "--lockstep");
-                flag(&mut args, *lockstep, "--paced-by-logger");
+            .to_args(),
+            RoleFlags::Standby { law } => ControllerArgs {
+                resume,
+                standby: true,
+                law: *law,
+                ..ControllerArgs::new(process)
             }
+            .to_args(),
+            RoleFlags::Reference { lockstep } => ReferenceArgs {
+                process,
+                lockstep: *lockstep,
+            }
+            .to_args(),
+            RoleFlags::Plant { lockstep } => PlantArgs {
+                process,
+                lockstep: *lockstep,
+                paced_by_logger: *lockstep,
+                duration: None,
+            }
+            .to_args(),
         }
-        flag(&mut args, self.resume, "--resume");
-        args
     }
 }
 
@@ -457,6 +473,67 @@ mod tests {
                 line(&["--lockstep", "--paced-by-logger"]),
             ]
         );
+    }
+
+    #[test]
+    fn every_child_reads_back_the_flags_the_plan_means() {
+        use crate::process::role_args::parsed;
+        for lockstep in [false, true] {
+            let process = ProcessArgs {
+                config: "runs/x/scenario.toml".into(),
+                run: "x".into(),
+                seed: None,
+                realtime: !lockstep,
+            };
+            let controller = ControllerArgs::new(process.clone());
+            let children = everything_on(lockstep).children();
+            let [bridge, logger, control, standby, reference, plant] = &children[..] else {
+                panic!("six processes")
+            };
+            let bridge_args = BridgeArgs {
+                process: process.clone(),
+                listen: "tcp/127.0.0.1:7447".into(),
+                zenoh_config: Some("tls.json5".into()),
+            };
+            assert_eq!(parsed::<BridgeArgs>(&bridge.args()), bridge_args);
+            let logger_args = LoggerArgs {
+                process: process.clone(),
+                out: Some("runs/x".into()),
+                duration: None,
+                lockstep,
+                resume: false,
+            };
+            assert_eq!(parsed::<LoggerArgs>(&logger.args()), logger_args);
+            let resumed = LoggerArgs {
+                resume: true,
+                ..logger_args
+            };
+            assert_eq!(parsed::<LoggerArgs>(&logger.resumed().args()), resumed);
+            assert_eq!(parsed::<ControllerArgs>(&control.args()), controller);
+            let resumed = ControllerArgs {
+                resume: true,
+                ..controller.clone()
+            };
+            assert_eq!(parsed::<ControllerArgs>(&control.resumed().args()), resumed);
+            let standby_args = ControllerArgs {
+                standby: true,
+                law: Some(ControllerKind::Adaptive),
+                ..controller.clone()
+            };
+            assert_eq!(parsed::<ControllerArgs>(&standby.args()), standby_args);
+            let reference_args = ReferenceArgs {
+                process: process.clone(),
+                lockstep,
+            };
+            assert_eq!(parsed::<ReferenceArgs>(&reference.args()), reference_args);
+            let plant_args = PlantArgs {
+                process,
+                lockstep,
+                paced_by_logger: lockstep,
+                duration: None,
+            };
+            assert_eq!(parsed::<PlantArgs>(&plant.args()), plant_args);
+        }
     }
 
     #[test]
