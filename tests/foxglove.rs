@@ -510,11 +510,7 @@ fn the_python_example_clients_count_every_pose_of_the_run() {
     // examples/python/foxglove_clients.py: another client, on the documented protocol alone.
     let python = common::venv_python();
     let test = TestRun::new("foxglove-py");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = common::free_port();
     let address = format!("127.0.0.1:{port}");
     let mut supervisor = test.spawn_logged(&mut test.supervisor("3"), "supervisor");
     let mut monitor = test.spawn_logged(

@@ -5,7 +5,10 @@ mod common;
 
 use std::path::Path;
 
-use common::{TestRun, binary, json_written, names_starting_with, run, text, with_closed_stdout};
+use common::{
+    TestRun, assert_refusal, binary, json_written, names_starting_with, run, text,
+    with_closed_stdout,
+};
 
 fn harness(test: &TestRun, extra: &[&str]) -> serde_json::Value {
     let json = test.dir.path().join("latency.json");
@@ -65,23 +68,13 @@ fn real_time_periods_work() {
 #[test]
 fn bad_period_is_rejected() {
     let out = run(binary("latency").args(["--period-ms=-1", "--ticks", "1"]));
-    assert_eq!(out.status.code(), Some(2));
-    assert!(
-        text(&out.stderr).contains("--period-ms"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_refusal(&out, 2, "--period-ms");
 }
 
 #[test]
 fn zero_ticks_are_refused() {
     let out = run(binary("latency").args(["--ticks", "0", "--run", "lat-zero"]));
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("--ticks 0"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_refusal(&out, 2, "--ticks 0");
 }
 
 #[test]
@@ -214,10 +207,5 @@ fn tune_measures_every_candidate_and_writes_the_best_as_a_block_that_loads() {
 #[test]
 fn tune_needs_a_period() {
     let out = run(binary("latency").args(["--tune", "--period-ms", "0", "--run", "lat-tune-0"]));
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("--period-ms 0"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_refusal(&out, 2, "--period-ms 0");
 }

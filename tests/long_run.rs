@@ -11,17 +11,8 @@ use common::{TestRun, binary, text};
 #[test]
 fn an_hour_of_ticks_loses_no_sample_and_keeps_memory_flat() {
     let test = TestRun::new("long");
-    let mut supervisor = binary("supervisor")
-        .args([
-            "configs/paper.toml",
-            "--run",
-            &test.name,
-            "--lockstep",
-            "--duration",
-            "3600",
-            "--out",
-        ])
-        .arg(test.out())
+    let mut supervisor = test
+        .supervisor_of("configs/paper.toml", &["--lockstep", "--duration", "3600"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -5,17 +5,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{TestRun, binary, run, sim_trace, text};
-
-fn supervisor(test: &TestRun, config: &str, extra: &[&str]) -> std::process::Command {
-    let mut command = binary("supervisor");
-    command
-        .arg(config)
-        .args(["--run", &test.name, "--out"])
-        .arg(test.out())
-        .args(extra);
-    command
-}
+use common::{TestRun, assert_refusal, binary, run, sim_trace, text};
 
 #[test]
 fn lockstep_across_processes_equals_the_in_process_loop() {
@@ -26,11 +16,7 @@ fn lockstep_across_processes_equals_the_in_process_loop() {
         ("configs/ukf.toml", "2"),
     ] {
         let test = TestRun::new("lockstep");
-        let out = run(&mut supervisor(
-            &test,
-            config,
-            &["--lockstep", "--seed", seed],
-        ));
+        let out = run(&mut test.supervisor_of(config, &["--lockstep", "--seed", seed]));
         assert!(
             out.status.success(),
             "{config}: {}{}",
@@ -64,7 +50,8 @@ fn lockstep_across_processes_equals_the_in_process_loop() {
 #[test]
 fn sigint_stops_the_set_cleanly_and_leaves_a_partial_run_folder() {
     let test = TestRun::new("sigint");
-    let mut child = supervisor(&test, "configs/paper.toml", &[])
+    let mut child = test
+        .supervisor_of("configs/paper.toml", &[])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -109,10 +96,12 @@ fn unsafe_kill(pid: u32, signal: &str) {
 #[test]
 fn two_runs_with_different_names_run_side_by_side() {
     let (a, b) = (TestRun::new("pair-a"), TestRun::new("pair-b"));
-    let mut first = supervisor(&a, "configs/paper.toml", &["--lockstep", "--seed", "5"])
+    let mut first = a
+        .supervisor_of("configs/paper.toml", &["--lockstep", "--seed", "5"])
         .spawn()
         .unwrap();
-    let mut second = supervisor(&b, "configs/paper.toml", &["--lockstep", "--seed", "6"])
+    let mut second = b
+        .supervisor_of("configs/paper.toml", &["--lockstep", "--seed", "6"])
         .spawn()
         .unwrap();
     assert!(first.wait().unwrap().success());
@@ -124,7 +113,8 @@ fn two_runs_with_different_names_run_side_by_side() {
 #[test]
 fn a_second_supervisor_for_a_running_run_is_refused() {
     let test = TestRun::new("twice");
-    let mut first = supervisor(&test, "configs/paper.toml", &["--duration", "3"])
+    let mut first = test
+        .supervisor_of("configs/paper.toml", &["--duration", "3"])
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
@@ -154,10 +144,5 @@ fn a_second_supervisor_for_a_running_run_is_refused() {
 #[test]
 fn bad_run_names_are_rejected() {
     let out = run(binary("supervisor").args(["configs/paper.toml", "--run", "no_underscores"]));
-    assert_eq!(out.status.code(), Some(2));
-    assert!(
-        text(&out.stderr).contains("run name"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_refusal(&out, 2, "run name");
 }

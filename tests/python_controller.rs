@@ -11,7 +11,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{
-    TestRun, binary, repo_file, run, run_bounded, sim_trace, text, venv_python, wait_until,
+    TestRun, assert_refusal, binary, repo_file, run, run_bounded, sim_trace, text, venv_python,
+    wait_until,
 };
 
 const CONFIG: &str = "configs/nominal-python.toml";
@@ -20,13 +21,7 @@ const NOMINAL: &str = "configs/nominal.toml";
 
 fn supervisor(test: &TestRun, extra: &[&str]) -> Command {
     venv_python();
-    let mut command = binary("supervisor");
-    command
-        .arg(CONFIG)
-        .args(["--run", &test.name, "--out"])
-        .arg(test.out())
-        .args(extra);
-    command
+    test.supervisor_of(CONFIG, extra)
 }
 
 /// Runs the set to its end (bounded) and asserts that it succeeded.
@@ -202,12 +197,7 @@ fn latency_measures_the_program_in_the_slot() {
     test.assert_left_nothing();
     // --echo is the project controller's flag: refused for a program of the user's.
     let echo = run(binary("latency").args([CONFIG, "--run", &test.name, "--echo"]));
-    assert_eq!(echo.status.code(), Some(2), "{}", text(&echo.stderr));
-    assert!(
-        text(&echo.stderr).contains("--echo"),
-        "{}",
-        text(&echo.stderr)
-    );
+    assert_refusal(&echo, 2, "--echo");
 }
 
 /// The standby slot takes a program too: the Python nominal controller as the standby of the
@@ -229,10 +219,7 @@ fn the_python_controller_stands_by_for_the_adaptive_one() {
     )
     .unwrap();
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(&scenario)
-            .args(["--run", &test.name, "--duration", "6", "--out"])
-            .arg(test.out()),
+        &mut test.supervisor_of(&scenario, &["--duration", "6"]),
         "supervisor",
     );
     wait_until(
@@ -242,11 +229,8 @@ fn the_python_controller_stands_by_for_the_adaptive_one() {
     );
     std::thread::sleep(Duration::from_secs(2));
     let controller = test.process("controller").unwrap();
-    common::send_signal(controller, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_secs(1));
-    common::send_signal(controller, libc::SIGCONT);
-    let status = common::wait_bounded(&mut supervisor, Duration::from_secs(90), "supervisor");
-    assert!(status.success(), "{:?}", test.log("supervisor"));
+    common::freeze(controller, Duration::from_secs(1));
+    test.assert_supervisor_succeeds(&mut supervisor, Duration::from_secs(90));
     let summary = test.summary();
     let standby_ticks = summary["standby"]["ticks"].as_u64().unwrap();
     assert!(standby_ticks >= 50, "a 1 s freeze: {summary}");

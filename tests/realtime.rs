@@ -6,7 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{TestRun, binary, repo_file, run, send_signal, text, wait_bounded};
+use common::{TestRun, binary, freeze, repo_file, run, text, wait_bounded};
 
 const PAPER: &str = "configs/paper.toml";
 const CHILDREN: [&str; 4] = ["plant", "reference", "controller", "logger"];
@@ -48,20 +48,14 @@ fn run_with_a_frozen_controller(
     frozen: Duration,
 ) {
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(config)
-            .args(["--run", &test.name, "--duration", duration, "--out"])
-            .arg(test.out()),
+        &mut test.supervisor_of(config, &["--duration", duration]),
         "supervisor",
     );
     test.wait_for_processes(&CHILDREN, START_TIMEOUT);
     std::thread::sleep(after);
     let controller = test.process("controller").expect("controller running");
-    send_signal(controller, libc::SIGSTOP);
-    std::thread::sleep(frozen);
-    send_signal(controller, libc::SIGCONT);
-    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
-    assert!(status.success(), "{:?}", test.log("supervisor"));
+    freeze(controller, frozen);
+    test.assert_supervisor_succeeds(&mut supervisor, RUN_TIMEOUT);
 }
 
 #[test]
@@ -192,10 +186,7 @@ fn a_knob_that_cannot_take_effect_warns_and_the_run_goes_on() {
     let test = TestRun::new("rt-knobs");
     let config = paper_with(test.dir.path(), "[realtime.logger]\ncpus = [1000]\n");
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(&config)
-            .args(["--run", &test.name, "--duration", "1", "--out"])
-            .arg(test.out()),
+        &mut test.supervisor_of(&config, &["--duration", "1"]),
         "supervisor",
     );
     let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");

@@ -49,10 +49,7 @@ fn a_spinning_run_reports_its_spin_and_a_stopped_plant_leaves_nobody_spinning() 
     let test = TestRun::new("spin-set");
     let config = spinning_paper(test.dir.path(), 300);
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(&config)
-            .args(["--run", &test.name, "--duration", "3", "--out"])
-            .arg(test.out()),
+        &mut test.supervisor_of(&config, &["--duration", "3"]),
         "supervisor",
     );
     test.wait_for_processes(&CHILDREN, TIMEOUT);
@@ -74,8 +71,7 @@ fn a_spinning_run_reports_its_spin_and_a_stopped_plant_leaves_nobody_spinning() 
     );
     // Thawed, the plant races through the ticks it owes with the robot braked, far behind the
     // reference: the run may end diverged (exit 0 all the same); what matters is the report.
-    let status = wait_bounded(&mut supervisor, TIMEOUT, "supervisor");
-    assert!(status.success(), "{:?}", test.log("supervisor"));
+    test.assert_supervisor_succeeds(&mut supervisor, TIMEOUT);
     let summary = test.summary();
     let ran = summary["ticks"].as_u64().unwrap() + summary["missing_ticks"].as_u64().unwrap();
     let spin = &summary["realtime"]["spin"];

@@ -9,7 +9,7 @@ mod common;
 use std::path::Path;
 use std::time::Duration;
 
-use common::{TestRun, binary, repo_file, send_signal, wait_bounded};
+use common::{TestRun, free_port, freeze, repo_file, wait_bounded};
 
 const START_TIMEOUT: Duration = Duration::from_secs(20);
 const RUN_TIMEOUT: Duration = Duration::from_secs(90);
@@ -53,10 +53,7 @@ fn trace_rows(test: &TestRun) -> Vec<(u64, u64, u64)> {
 /// An 8 s real-time run of `config` whose controller is frozen 3 s in, for 2 s.
 fn run_with_the_controller_frozen(test: &TestRun, config: &str, with_standby: bool) {
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(repo_file(config))
-            .args(["--run", &test.name, "--duration", "8", "--out"])
-            .arg(test.out()),
+        &mut test.supervisor_of(repo_file(config), &["--duration", "8"]),
         "supervisor",
     );
     common::wait_until(START_TIMEOUT, "the set running", || {
@@ -64,11 +61,8 @@ fn run_with_the_controller_frozen(test: &TestRun, config: &str, with_standby: bo
     });
     std::thread::sleep(Duration::from_secs(3));
     let controller = controller_pid(test, false).expect("the controller runs");
-    send_signal(controller, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_secs(2));
-    send_signal(controller, libc::SIGCONT);
-    let status = wait_bounded(&mut supervisor, RUN_TIMEOUT, "supervisor");
-    assert!(status.success(), "{:?}", test.log("supervisor"));
+    freeze(controller, Duration::from_secs(2));
+    test.assert_supervisor_succeeds(&mut supervisor, RUN_TIMEOUT);
 }
 
 #[test]
@@ -162,17 +156,13 @@ fn without_a_standby_a_frozen_controller_is_held_then_braked() {
 #[test]
 fn a_minute_of_chaos_keeps_the_runs_invariants() {
     let test = TestRun::new("chaos");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_port();
+    let remote = format!("tcp/127.0.0.1:{port}");
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .arg(repo_file("configs/chaos.toml"))
-            .args(["--run", &test.name, "--duration", "60", "--chaos", "11"])
-            .args(["--remote", &format!("tcp/127.0.0.1:{port}"), "--out"])
-            .arg(test.out()),
+        &mut test.supervisor_of(
+            repo_file("configs/chaos.toml"),
+            &["--duration", "60", "--chaos", "11", "--remote", &remote],
+        ),
         "supervisor",
     );
     let status = wait_bounded(&mut supervisor, Duration::from_secs(150), "supervisor");

@@ -38,18 +38,7 @@ fn iox2_in_a_run_folder_lists_and_explains_that_runs_services() {
     let _ = iox2();
     let test = TestRun::new("iox2");
     let mut supervisor = test.spawn_logged(
-        binary("supervisor")
-            .args([
-                "configs/paper.toml",
-                "--run",
-                &test.name,
-                "--seed",
-                "7",
-                "--duration",
-                "20",
-                "--out",
-            ])
-            .arg(test.out()),
+        &mut test.supervisor_of("configs/paper.toml", &["--seed", "7", "--duration", "20"]),
         "supervisor",
     );
     test.wait_for_processes(&["plant"], TIMEOUT);
@@ -173,17 +162,7 @@ fn a_foreign_node_attached_early_does_not_make_the_run_look_running() {
     // A program of some other kind (a script waiting for the run) attaches before the run.
     let waiting = bus::node(&run, "python-subscriber").expect("a node of the run's prefix");
     let out = run_bounded(
-        binary("supervisor")
-            .args([
-                "configs/paper.toml",
-                "--run",
-                &test.name,
-                "--lockstep",
-                "--duration",
-                "2",
-                "--out",
-            ])
-            .arg(test.out())
+        test.supervisor_of("configs/paper.toml", &["--lockstep", "--duration", "2"])
             .stdout(Stdio::null()),
         TIMEOUT,
     );
@@ -226,10 +205,7 @@ fn a_service_a_tool_created_first_is_warned_about_once() {
     let node = bus::node(&run, "early-tool").expect("a node of the run's prefix");
     let poses = bus::Subscriber::open_polled(&node, &bus::POSE).expect("the pose topic");
     let out = run_bounded(
-        binary("supervisor")
-            .args(["configs/paper.toml", "--run", &test.name, "--lockstep"])
-            .args(["--duration", "1", "--out"])
-            .arg(test.out())
+        test.supervisor_of("configs/paper.toml", &["--lockstep", "--duration", "1"])
             .stdout(Stdio::null()),
         TIMEOUT,
     );

@@ -149,18 +149,27 @@ impl TestRun {
     /// The supervisor of this test's run of the paper's scenario, `duration` s long, writing its
     /// folder to [`TestRun::out`].
     pub fn supervisor(&self, duration: &str) -> Command {
+        self.supervisor_of("configs/paper.toml", &["--duration", duration])
+    }
+
+    /// The supervisor of this test's run of `config` with `flags` (`--duration`, `--lockstep`,
+    /// ...), writing its folder to [`TestRun::out`].
+    pub fn supervisor_of(&self, config: impl AsRef<std::ffi::OsStr>, flags: &[&str]) -> Command {
         let mut supervisor = binary("supervisor");
         supervisor
-            .args([
-                "configs/paper.toml",
-                "--run",
-                &self.name,
-                "--duration",
-                duration,
-            ])
+            .arg(config)
+            .args(["--run", &self.name])
+            .args(flags)
             .arg("--out")
             .arg(self.out());
         supervisor
+    }
+
+    /// Waits at most `timeout` for the run's `supervisor` to end, and asserts that it succeeded
+    /// (with its log, from [`TestRun::spawn_logged`] as "supervisor", otherwise).
+    pub fn assert_supervisor_succeeds(&self, supervisor: &mut Child, timeout: Duration) {
+        let status = wait_bounded(supervisor, timeout, "supervisor");
+        assert!(status.success(), "{:?}", self.log("supervisor"));
     }
 
     /// A test's run, sharing the machine with the other tests' (see [`MachineShare`]).
@@ -487,6 +496,29 @@ pub fn run_bounded(command: &mut Command, timeout: Duration) -> Output {
         stdout: read(&mut out),
         stderr: read(&mut err),
     }
+}
+
+/// Freezes process `pid` (SIGSTOP) for `frozen`, then lets it go on (SIGCONT).
+pub fn freeze(pid: u32, frozen: Duration) {
+    send_signal(pid, libc::SIGSTOP);
+    std::thread::sleep(frozen);
+    send_signal(pid, libc::SIGCONT);
+}
+
+/// A loopback TCP port free at the time of asking.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Asserts that `out` is a program's refusal: exit code `code`, and a stderr that says `says`.
+pub fn assert_refusal(out: &Output, code: i32, says: &str) {
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{stderr}");
+    assert!(stderr.contains(says), "no `{says}` in: {stderr}");
 }
 
 /// Sends `signal` to `pid` (libc::kill).
