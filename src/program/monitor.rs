@@ -264,36 +264,27 @@ pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
     let mut ages = PoseAges::default();
     let ending = if let Some(address) = options.foxglove {
         serve_foxglove(options, source.as_mut(), address, &stop, &mut ages)
-    } else if options.plain {
-        say!("monitor: {}", source.attached_line());
-        let outputs = Outputs {
-            display: &mut Plain::default(),
-            tap: None,
-        };
-        follow(
-            run,
-            source.as_mut(),
-            outputs,
-            &stop,
-            period,
-            &mut ages,
-            wait,
-        )
     } else {
-        // The screen is dropped (the terminal restored) before anything is printed.
-        let outputs = Outputs {
-            display: &mut Screen::open()?,
-            tap: None,
+        if options.plain {
+            say!("monitor: {}", source.attached_line());
+        }
+        let mut show = |display: &mut dyn Display| {
+            let outputs = Outputs { display, tap: None };
+            follow(
+                run,
+                source.as_mut(),
+                outputs,
+                &stop,
+                period,
+                &mut ages,
+                wait,
+            )
         };
-        follow(
-            run,
-            source.as_mut(),
-            outputs,
-            &stop,
-            period,
-            &mut ages,
-            wait,
-        )
+        match options.plain {
+            true => show(&mut Plain::default()),
+            // The screen is dropped (the terminal restored) before anything is printed.
+            false => show(&mut Screen::open()?),
+        }
     };
     // `say!`: a reader that has gone gets no more lines, and no error.
     if let Some(line) = ages.report() {

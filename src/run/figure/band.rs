@@ -20,6 +20,14 @@ impl Band<'_> {
     }
 }
 
+/// `points` moved up by `top`: into the rows of a band that starts there.
+fn shifted(
+    top: i32,
+    points: impl IntoIterator<Item = BackendCoord>,
+) -> impl Iterator<Item = BackendCoord> {
+    points.into_iter().map(move |(x, y)| (x, y - top))
+}
+
 type Failure<'a> = DrawingErrorKind<<BitMapBackend<'a> as DrawingBackend>::ErrorType>;
 
 impl<'a> DrawingBackend for Band<'a> {
@@ -68,9 +76,7 @@ impl<'a> DrawingBackend for Band<'a> {
         path: I,
         style: &S,
     ) -> Result<(), Failure<'a>> {
-        let top = self.top;
-        self.inner
-            .draw_path(path.into_iter().map(|(x, y)| (x, y - top)), style)
+        self.inner.draw_path(shifted(self.top, path), style)
     }
 
     fn draw_circle<S: BackendStyle>(
@@ -89,8 +95,6 @@ impl<'a> DrawingBackend for Band<'a> {
         vert: I,
         style: &S,
     ) -> Result<(), Failure<'a>> {
-        let top = self.top;
-        self.inner
-            .fill_polygon(vert.into_iter().map(|(x, y)| (x, y - top)), style)
+        self.inner.fill_polygon(shifted(self.top, vert), style)
     }
 }

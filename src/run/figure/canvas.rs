@@ -10,6 +10,7 @@ use std::sync::OnceLock;
 use plotters::coord::Shift;
 use plotters::coord::combinators::{BindKeyPoints, LogCoord, WithKeyPoints};
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::element::IntoDynElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -253,6 +254,9 @@ pub fn plot_size(area: &Area) -> (f64, f64) {
     )
 }
 
+/// A panel's chart: x linear, y of the coordinate `Y` (linear or log).
+type Chart<'c, 'a, Y> = ChartContext<'c, Band<'a>, Cartesian2d<RangedCoordf64, Y>>;
+
 /// Curves on x-y axes with vertical marks, and a legend in the emptiest place. `y` is a range,
 /// or a [`log_axis`] together with a `y_format` such as [`log_label`].
 pub fn panel<Y>(
@@ -274,6 +278,25 @@ where
         .x_label_area_size(X_LABEL_AREA)
         .y_label_area_size(Y_LABEL_AREA)
         .build_cartesian_2d(x, y)?;
+    draw_mesh(&mut chart, axes, y_format)?;
+    draw_marks(&mut chart, marks)?;
+    draw_curves(&mut chart, curves)?;
+    let labels: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
+    if labels.iter().any(|l| !l.is_empty()) {
+        draw_legend(&mut chart, &labels, curves, marks)?;
+    }
+    Ok(())
+}
+
+/// The grid, the tick labels (`y_format`'s on y, when given) and the axes' descriptions.
+fn draw_mesh<Y>(
+    chart: &mut Chart<Y>,
+    axes: &Axes,
+    y_format: Option<fn(&f64) -> String>,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
     let (x_range, y_range) = (chart.x_range(), chart.y_range());
     let x_span = x_range.end - x_range.start;
     let y_span = y_range.end - y_range.start;
@@ -295,6 +318,12 @@ where
             None => &y_label,
         })
         .draw()?;
+    Ok(())
+}
+
+/// Each mark: a dashed vertical line across the panel, its label at the top.
+fn draw_marks<Y: Ranged<ValueType = f64>>(chart: &mut Chart<Y>, marks: &[Mark]) -> DrawResult {
+    let y_range = chart.y_range();
     for (i, mark) in marks.iter().enumerate() {
         let style = mark.color.stroke_width(2);
         chart.draw_series(DashedLineSeries::new(
@@ -312,6 +341,14 @@ where
                 ),
         ))?;
     }
+    Ok(())
+}
+
+/// Each curve in its stroke, with its legend entry.
+fn draw_curves<'c, 'a: 'c, Y: Ranged<ValueType = f64>>(
+    chart: &mut Chart<'c, 'a, Y>,
+    curves: &[Curve],
+) -> DrawResult {
     for curve in curves {
         let color = curve.color;
         let points = curve.points.iter().copied();
@@ -339,40 +376,48 @@ where
                 }
             });
     }
-    let labels: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
-    if labels.iter().any(|l| !l.is_empty()) {
-        let mut ink: Vec<Pixel> = Vec::new();
-        for curve in curves {
-            let pixels = curve.points.iter().map(|p| chart.backend_coord(p));
-            match curve.stroke {
-                Stroke::Dots => ink.extend(pixels),
-                Stroke::Solid | Stroke::Dashed => ink.extend(densified(pixels)),
-            }
+    Ok(())
+}
+
+/// The legend of `labels`, in the place the curves and marks leave emptiest.
+fn draw_legend<'c, 'a: 'c, Y: Ranged<ValueType = f64>>(
+    chart: &mut Chart<'c, 'a, Y>,
+    labels: &[&str],
+    curves: &[Curve],
+    marks: &[Mark],
+) -> DrawResult {
+    let y_range = chart.y_range();
+    let mut ink: Vec<Pixel> = Vec::new();
+    for curve in curves {
+        let pixels = curve.points.iter().map(|p| chart.backend_coord(p));
+        match curve.stroke {
+            Stroke::Dots => ink.extend(pixels),
+            Stroke::Solid | Stroke::Dashed => ink.extend(densified(pixels)),
         }
-        for (i, mark) in marks.iter().enumerate() {
-            let ends = [(mark.at, y_range.start), (mark.at, y_range.end)];
-            ink.extend(densified(ends.iter().map(|p| chart.backend_coord(p))));
-            let (x, top) = chart.backend_coord(&(mark.at, y_range.end));
-            let (w, h) = text(15.0).font.box_size(&mark.label).unwrap_or((0, 0));
-            let (x0, y0) = (x + mark_label_offset(i).0, top + mark_label_offset(i).1);
-            ink.extend(
-                (0..=w as i32)
-                    .step_by(4)
-                    .flat_map(|dx| (0..=h as i32).step_by(4).map(move |dy| (x0 + dx, y0 + dy))),
-            );
-        }
-        let (xs, ys) = chart.plotting_area().get_pixel_range();
-        let position = emptiest_corner(&ink, (xs, ys), legend_size(&labels));
-        chart
-            .configure_series_labels()
-            .position(position)
-            .label_font(text(15.0))
-            .legend_area_size(LEGEND_KEY)
-            .background_style(WHITE.mix(0.88))
-            .border_style(RGBColor(190, 190, 190))
-            .margin(LEGEND_MARGIN)
-            .draw()?;
     }
+    for (i, mark) in marks.iter().enumerate() {
+        let ends = [(mark.at, y_range.start), (mark.at, y_range.end)];
+        ink.extend(densified(ends.iter().map(|p| chart.backend_coord(p))));
+        let (x, top) = chart.backend_coord(&(mark.at, y_range.end));
+        let (w, h) = text(15.0).font.box_size(&mark.label).unwrap_or((0, 0));
+        let (x0, y0) = (x + mark_label_offset(i).0, top + mark_label_offset(i).1);
+        ink.extend(
+            (0..=w as i32)
+                .step_by(4)
+                .flat_map(|dx| (0..=h as i32).step_by(4).map(move |dy| (x0 + dx, y0 + dy))),
+        );
+    }
+    let (xs, ys) = chart.plotting_area().get_pixel_range();
+    let position = emptiest_corner(&ink, (xs, ys), legend_size(labels));
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font(text(15.0))
+        .legend_area_size(LEGEND_KEY)
+        .background_style(WHITE.mix(0.88))
+        .border_style(RGBColor(190, 190, 190))
+        .margin(LEGEND_MARGIN)
+        .draw()?;
     Ok(())
 }
 
