@@ -232,6 +232,17 @@ fn supervisor(test: &TestRun, duration: &str, out: &Path) -> Command {
     command
 }
 
+/// `test`'s real-time run started by root on the stage, `duration` s long, writing into `out`
+/// (output to "supervisor"); returns once its four children run.
+fn start_root_run(stage: &Stage, test: &TestRun, duration: &str, out: &Path) -> Child {
+    let run = test.spawn_logged(
+        &mut stage.as_root(&supervisor(test, duration, out)),
+        "supervisor",
+    );
+    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    run
+}
+
 /// Files of the run in the stage's shared memory (the test itself sees the machine's).
 fn staged_shm_files(stage: &Stage, test: &TestRun) -> Vec<String> {
     let mut ls = Command::new("ls");
@@ -269,11 +280,7 @@ fn another_user_can_neither_read_nor_write_a_runs_files() {
     let stage = stage_or_skip!();
     let test = TestRun::new("adv-private");
     let other = fresh_uid();
-    let mut run = test.spawn_logged(
-        &mut stage.as_root(&supervisor(&test, "8", &test.out())),
-        "supervisor",
-    );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    let mut run = start_root_run(&stage, &test, "8", &test.out());
     std::thread::sleep(Duration::from_millis(800));
     let files = staged_shm_files(&stage, &test);
     assert!(files.len() > 20, "{files:?}");
@@ -330,11 +337,7 @@ fn another_user_can_neither_read_nor_write_a_runs_files() {
 fn each_user_has_a_transport_root_of_their_own() {
     let mut stage = stage_or_skip!();
     let root_run = TestRun::new("adv-root");
-    let mut first = root_run.spawn_logged(
-        &mut stage.as_root(&supervisor(&root_run, "6", &root_run.out())),
-        "supervisor",
-    );
-    root_run.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    let mut first = start_root_run(&stage, &root_run, "6", &root_run.out());
 
     // An ordinary user runs beside it, and sees only their own run.
     let user = fresh_uid();
@@ -443,11 +446,7 @@ fn a_full_shared_memory_is_named_before_a_restart_and_a_start() {
     let stage = stage_or_skip!(Stage::with_shared_memory("96m"));
     let test = TestRun::new("adv-shm-full");
     let filler = fresh_uid();
-    let mut run = test.spawn_logged(
-        &mut stage.as_root(&supervisor(&test, "30", &test.out())),
-        "supervisor",
-    );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    let mut run = start_root_run(&stage, &test, "30", &test.out());
     std::thread::sleep(Duration::from_millis(500));
     let filled = stage.user_shell(filler, "dd if=/dev/zero of=/dev/shm/filler bs=1M count=96");
     assert!(
@@ -501,11 +500,7 @@ fn a_full_disk_under_the_run_folder_is_named_and_the_summary_still_written() {
         .arg(&disk);
     assert!(stage.as_root(&mount).status().unwrap().success());
     let out = disk.join("run");
-    let mut run = test.spawn_logged(
-        &mut stage.as_root(&supervisor(&test, "20", &out)),
-        "supervisor",
-    );
-    test.wait_for_processes(&CHILDREN, START_TIMEOUT);
+    let mut run = start_root_run(&stage, &test, "20", &out);
     let mut fill = Command::new("sh");
     fill.args([
         "-c",

@@ -158,13 +158,13 @@ fn after_everything_is_killed_the_same_run_starts_clean_and_matches_sim() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
     let short = paper_with_duration(test.dir.path(), 2.0);
-    let sim_trace = sim_trace(&test, &short, "7");
-    assert_eq!(sim_trace.lines().count(), 201);
-    assert_eq!(
-        test.read("trace.csv"),
-        sim_trace,
-        "lockstep after the restart differs from sim"
+    let lines = assert_trace_is_sims(
+        &test,
+        &short,
+        "7",
+        "lockstep after the restart differs from sim",
     );
+    assert_eq!(lines, 201);
     test.assert_left_nothing();
 }
 
@@ -202,7 +202,9 @@ fn children_end_with_their_supervisor_when_it_is_killed() {
 }
 
 /// Runs `sim` on `config` with `seed`; returns its trace.csv.
-fn sim_trace(test: &TestRun, config: &Path, seed: &str) -> String {
+/// Asserts that the run's trace.csv is the one `sim CONFIG --seed SEED` writes (`what` when it
+/// is not); its lines.
+fn assert_trace_is_sims(test: &TestRun, config: &Path, seed: &str, what: &str) -> usize {
     let out = test.dir.path().join("sim");
     let sim = run_bounded(
         binary("sim")
@@ -212,7 +214,9 @@ fn sim_trace(test: &TestRun, config: &Path, seed: &str) -> String {
         RUN_TIMEOUT,
     );
     assert!(sim.status.success(), "{}", text(&sim.stderr));
-    std::fs::read_to_string(out.join("trace.csv")).unwrap()
+    let sim_trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    assert_eq!(test.read("trace.csv"), sim_trace, "{what}");
+    sim_trace.lines().count()
 }
 
 #[test]
@@ -261,11 +265,7 @@ fn a_second_controller_is_refused_and_the_run_goes_on() {
     assert_eq!(summary["run_state"], "finished");
     assert_eq!(summary["missing_ticks"], 0);
     assert_eq!(summary["ticks"], 30_000);
-    assert_eq!(
-        test.read("trace.csv"),
-        sim_trace(&test, &long, "3"),
-        "the run was disturbed"
-    );
+    assert_trace_is_sims(&test, &long, "3", "the run was disturbed");
     test.assert_left_nothing();
 }
 

@@ -290,9 +290,7 @@ fn assert_the_layout_reads_served_channels(client: &FoxgloveClient) {
 #[test]
 fn clients_at_the_start_and_mid_run_receive_the_log_and_a_stalled_one_costs_nothing() {
     let test = TestRun::new("foxglove");
-    let mut supervisor = test.spawn_logged(&mut test.supervisor("6"), "supervisor");
-    let mut monitor = start_foxglove_monitor(&test, "monitor", &[]);
-    let address = served_address(&test, "monitor");
+    let (mut supervisor, mut monitor, address) = served_run(&test, "6");
 
     let first = std::thread::spawn(move || {
         let mut client = FoxgloveClient::connect(address, Duration::from_secs(10));
@@ -371,12 +369,18 @@ fn clients_at_the_start_and_mid_run_receive_the_log_and_a_stalled_one_costs_noth
     test.assert_left_nothing();
 }
 
+/// A run of the paper's scenario, `duration` s long, and a monitor serving it (as "monitor"):
+/// the supervisor, the monitor and the address it serves on.
+fn served_run(test: &TestRun, duration: &str) -> (Child, Child, SocketAddr) {
+    let supervisor = test.spawn_logged(&mut test.supervisor(duration), "supervisor");
+    let monitor = start_foxglove_monitor(test, "monitor", &[]);
+    (supervisor, monitor, served_address(test, "monitor"))
+}
+
 /// A 4 s run of the paper's scenario served by a monitor, and a client subscribed to everything
 /// that has received `poses` poses: the supervisor, the monitor and the client.
 fn watched_run(test: &TestRun, poses: usize) -> (Child, Child, FoxgloveClient) {
-    let supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
-    let monitor = start_foxglove_monitor(test, "monitor", &[]);
-    let address = served_address(test, "monitor");
+    let (supervisor, monitor, address) = served_run(test, "4");
     let mut client = FoxgloveClient::connect(address, Duration::from_secs(10));
     client.await_channels(&LOGGED, Duration::from_secs(10));
     client.subscribe_all();
@@ -392,9 +396,7 @@ fn a_client_offering_the_protocols_earlier_name_is_served_the_same() {
     // npm's @foxglove/ws-protocol client and older Lichtblick releases offer only
     // `foxglove.websocket.v1`; the SDK alone would answer them "400 Bad Request".
     let test = TestRun::new("foxglove-v1");
-    let mut supervisor = test.spawn_logged(&mut test.supervisor("4"), "supervisor");
-    let mut monitor = start_foxglove_monitor(&test, "monitor", &[]);
-    let address = served_address(&test, "monitor");
+    let (mut supervisor, mut monitor, address) = served_run(&test, "4");
     let mut client =
         FoxgloveClient::connect_offering(address, "foxglove.websocket.v1", Duration::from_secs(10));
     client.await_channels(&LOGGED, Duration::from_secs(10));

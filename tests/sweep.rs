@@ -25,6 +25,15 @@ fn sim(args: &[&str], out: &Path) -> (Option<i32>, String, String) {
     )
 }
 
+/// Asserts that `sim ARGS --out OUT` is refused (exit 2) with a message that says each of `says`.
+fn assert_sim_refuses(args: &[&str], out: &Path, says: &[&str]) {
+    let (status, _, stderr) = sim(args, out);
+    assert_eq!(status, Some(2), "{stderr}");
+    for said in says {
+        assert!(stderr.contains(said), "no `{said}` in: {stderr}");
+    }
+}
+
 /// The printed table, without the last line (which names the folder).
 fn table(stdout: &str) -> String {
     let lines: Vec<&str> = stdout.lines().collect();
@@ -261,12 +270,11 @@ fn the_threads_a_sweep_runs_on_are_said_and_change_nothing_in_its_folder() {
         assert!(stderr.contains(says), "{stderr}");
         assert_same_folder(&dir.path().join("default"), &out);
     }
-    let (status, _, stderr) = sim(
+    assert_sim_refuses(
         &["configs/nominal.toml", "--seeds", "0-5", "--threads", "0"],
         &dir.path().join("zero"),
+        &["--threads"],
     );
-    assert_eq!(status, Some(2), "{stderr}");
-    assert!(stderr.contains("--threads"), "{stderr}");
 }
 
 #[test]
@@ -298,17 +306,11 @@ fn a_sweep_killed_mid_way_and_resumed_equals_an_uninterrupted_one() {
         assert!(!killed.join("sweep.png").exists(), "{name} before the end");
 
         // The same folder without --resume is refused; another study is refused.
-        let (status, _, stderr) = sim(&args, &killed);
-        assert_eq!(status, Some(2), "{stderr}");
-        assert!(stderr.contains("--resume"), "{stderr}");
-        let (status, _, stderr) = sim(
+        assert_sim_refuses(&args, &killed, &["--resume"]);
+        assert_sim_refuses(
             &["configs/paper.toml", "--seeds", "0-58", "--resume"],
             &killed,
-        );
-        assert_eq!(status, Some(2), "{stderr}");
-        assert!(
-            stderr.contains("another study") && stderr.contains("0-58"),
-            "{stderr}"
+            &["another study", "0-58"],
         );
 
         let resumed: Vec<&str> = args.iter().copied().chain(["--resume"]).collect();
@@ -378,14 +380,10 @@ fn a_1000_seed_sweep_writes_at_most_keep_run_folders() {
 fn a_sweep_that_would_not_fit_on_the_disk_is_refused_before_it_starts() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let (status, _, stderr) = sim(
+    assert_sim_refuses(
         &["configs/paper.toml", "--seeds", "0-999999999", "--keep-all"],
         &out,
-    );
-    assert_eq!(status, Some(2), "{stderr}");
-    assert!(
-        stderr.contains("would write about") && stderr.contains("free"),
-        "{stderr}"
+        &["would write about", "free"],
     );
     assert!(!out.exists());
 }

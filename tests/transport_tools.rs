@@ -8,7 +8,7 @@ mod common;
 use std::process::Stdio;
 use std::time::Duration;
 
-use common::{TestRun, binary, iox2, run_bounded, text, wait_bounded, wait_until};
+use common::{TestRun, assert_refusal, binary, iox2, run_bounded, text, wait_bounded, wait_until};
 use neuroadaptive::process::bus::{self, RunName};
 
 const TIMEOUT: Duration = Duration::from_secs(30);
@@ -155,19 +155,28 @@ fn iox2_in_a_run_folder_lists_and_explains_that_runs_services() {
     test.assert_left_nothing();
 }
 
+/// A lockstep run of the paper's scenario, `duration` s long, to its successful end; its stderr.
+fn lockstep_run(test: &TestRun, duration: &str) -> String {
+    let out = run_bounded(
+        test.supervisor_of(
+            "configs/paper.toml",
+            &["--lockstep", "--duration", duration],
+        )
+        .stdout(Stdio::null()),
+        TIMEOUT,
+    );
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    stderr
+}
+
 #[test]
 fn a_foreign_node_attached_early_does_not_make_the_run_look_running() {
     let test = TestRun::new("foreign");
     let run = RunName::new(&test.name).unwrap();
     // A program of some other kind (a script waiting for the run) attaches before the run.
     let waiting = bus::node(&run, "python-subscriber").expect("a node of the run's prefix");
-    let out = run_bounded(
-        test.supervisor_of("configs/paper.toml", &["--lockstep", "--duration", "2"])
-            .stdout(Stdio::null()),
-        TIMEOUT,
-    );
-    let stderr = text(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stderr = lockstep_run(&test, "2");
     assert!(!stderr.contains("already running"), "{stderr}");
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished");
@@ -186,12 +195,7 @@ fn a_foreign_node_attached_early_does_not_make_the_run_look_running() {
         binary("supervisor").args(["configs/paper.toml", "--run", &test.name]),
         TIMEOUT,
     );
-    assert_eq!(refused.status.code(), Some(1));
-    assert!(
-        text(&refused.stderr).contains("is already running: plant (pid"),
-        "{}",
-        text(&refused.stderr)
-    );
+    assert_refusal(&refused, 1, "is already running: plant (pid");
     drop(plant);
     bus::remove_run_files(&run).unwrap();
     test.assert_left_nothing();
@@ -204,13 +208,7 @@ fn a_service_a_tool_created_first_is_warned_about_once() {
     // A tool waiting for the run opens the pose topic first: its samples and its events.
     let node = bus::node(&run, "early-tool").expect("a node of the run's prefix");
     let poses = bus::Subscriber::open_polled(&node, &bus::POSE).expect("the pose topic");
-    let out = run_bounded(
-        test.supervisor_of("configs/paper.toml", &["--lockstep", "--duration", "1"])
-            .stdout(Stdio::null()),
-        TIMEOUT,
-    );
-    let stderr = text(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stderr = lockstep_run(&test, "1");
     let warning = format!(
         "service {} was created before the run by another program",
         bus::POSE.name

@@ -124,12 +124,33 @@ mod tests {
         }
     }
 
+    /// A sample to push: the pose or the reference of a tick.
+    enum Push {
+        P(u64),
+        R(u64),
+    }
+    use Push::{P, R};
+
+    /// Pushes each of `pushes` in turn, each accepted.
+    fn push_all(pairer: &mut TickPairer, pushes: &[Push]) {
+        for push in pushes {
+            match *push {
+                P(tick) => pairer.push_pose(pose(tick)).unwrap(),
+                R(tick) => pairer.push_reference(reference(tick)).unwrap(),
+            }
+        }
+    }
+
+    /// A new pairer that has taken `pushes`.
+    fn fed(pushes: &[Push]) -> TickPairer {
+        let mut pairer = TickPairer::default();
+        push_all(&mut pairer, pushes);
+        pairer
+    }
+
     #[test]
     fn pairs_by_tick_whatever_arrives_first() {
-        let mut pairer = TickPairer::default();
-        pairer.push_reference(reference(0)).unwrap();
-        pairer.push_reference(reference(1)).unwrap();
-        pairer.push_pose(pose(0)).unwrap();
+        let mut pairer = fed(&[R(0), R(1), P(0)]);
         let (p, r) = pairer.take_pair().unwrap();
         assert_eq!((p.tick, r.tick), (0, 0));
         assert!(pairer.take_pair().is_none());
@@ -142,9 +163,7 @@ mod tests {
 
     #[test]
     fn stale_and_repeated_ticks_are_rejected() {
-        let mut pairer = TickPairer::default();
-        pairer.push_reference(reference(5)).unwrap();
-        pairer.push_pose(pose(5)).unwrap();
+        let mut pairer = fed(&[R(5), P(5)]);
         pairer.take_pair().unwrap();
         assert_eq!(pairer.push_pose(pose(5)), Err(Rejection::StaleTick));
         assert_eq!(pairer.push_pose(pose(3)), Err(Rejection::StaleTick));
@@ -204,10 +223,7 @@ mod tests {
 
     #[test]
     fn a_newer_pose_replaces_an_unanswered_older_one() {
-        let mut pairer = TickPairer::default();
-        pairer.push_pose(pose(7)).unwrap();
-        pairer.push_pose(pose(8)).unwrap();
-        pairer.push_reference(reference(7)).unwrap();
+        let mut pairer = fed(&[P(7), P(8), R(7)]);
         assert!(pairer.take_pair().is_none(), "pose 7 was superseded");
         pairer.push_reference(reference(8)).unwrap();
         assert_eq!(pairer.take_pair().map(|(p, _)| p.tick), Some(8));
@@ -216,12 +232,9 @@ mod tests {
 
     #[test]
     fn rejected_samples_leave_the_pairing_untouched() {
-        let mut pairer = TickPairer::default();
-        pairer.push_reference(reference(0)).unwrap();
-        pairer.push_pose(pose(0)).unwrap();
+        let mut pairer = fed(&[R(0), P(0)]);
         pairer.take_pair().unwrap();
-        pairer.push_pose(pose(2)).unwrap();
-        pairer.push_reference(reference(2)).unwrap();
+        push_all(&mut pairer, &[P(2), R(2)]);
         let before = format!("{pairer:?}");
         for _ in 0..3 {
             assert!(pairer.push_pose(pose(0)).is_err());

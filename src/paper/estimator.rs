@@ -206,29 +206,32 @@ impl SigmaModel for NetworksAtSigmaPoints<'_> {
 /// The estimator's name and tuning as `summary.json` reports them.
 pub fn describe(config: &ControllerConfig) -> (&'static str, BTreeMap<&'static str, f64>) {
     let kind = config.estimator;
+    // What both have: P0, R and Q.
+    let shared = |p0, r, q| {
+        BTreeMap::from([
+            ("p0", p0),
+            ("measurement_noise_variance", r),
+            ("process_noise", q),
+        ])
+    };
     let parameters = match kind {
         EstimatorKind::Ekf => {
             let e = &config.ekf;
-            BTreeMap::from([
-                ("p0", e.p0),
-                ("measurement_noise_variance", e.measurement_noise_variance),
-                ("process_noise", e.process_noise),
-            ])
+            shared(e.p0, e.measurement_noise_variance, e.process_noise)
         }
         EstimatorKind::Ukf => {
             let u = &config.ukf;
-            BTreeMap::from([
+            let mut parameters = shared(u.p0, u.measurement_noise_variance, u.process_noise);
+            parameters.extend([
                 ("alpha", u.alpha),
                 ("beta", u.beta),
                 ("kappa", u.kappa),
-                ("p0", u.p0),
-                ("measurement_noise_variance", u.measurement_noise_variance),
-                ("process_noise", u.process_noise),
                 (
                     "innovation_about_sigma_mean",
                     f64::from(u8::from(u.innovation_about_sigma_mean)),
                 ),
-            ])
+            ]);
+            parameters
         }
     };
     (kind.as_str(), parameters)

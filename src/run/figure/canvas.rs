@@ -521,6 +521,20 @@ pub fn note_panel(area: &Area, title: &str, note: &str) -> DrawResult {
     Ok(())
 }
 
+/// A test's check of a figure writer: `write` draws into a file of a new folder (or panics
+/// with `what`), and the file is a PNG.
+#[cfg(test)]
+pub(super) fn assert_writes_a_png(write: impl FnOnce(&Path) -> io::Result<()>, what: &str) {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let path = dir.path().join("sweep.png");
+    write(&path).expect(what);
+    assert!(
+        std::fs::read(&path)
+            .expect("written")
+            .starts_with(b"\x89PNG")
+    );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

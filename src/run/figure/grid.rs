@@ -144,8 +144,6 @@ mod tests {
 
     #[test]
     fn draws_a_grid_with_two_series() {
-        let dir = tempfile::tempdir().expect("a temporary folder");
-        let path = dir.path().join("sweep.png");
         let stat = |x: f64, bounded| GridStat {
             x,
             runs: 4,
@@ -170,11 +168,6 @@ mod tests {
             seeds: 4,
             series: &series,
         };
-        write_grid_figure(&path, &spread).expect("draws");
-        assert!(
-            std::fs::read(&path)
-                .expect("written")
-                .starts_with(b"\x89PNG")
-        );
+        canvas::assert_writes_a_png(|path| write_grid_figure(path, &spread), "draws");
     }
 }

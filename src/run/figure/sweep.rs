@@ -152,8 +152,6 @@ mod tests {
 
     #[test]
     fn draws_an_empty_sweep() {
-        let dir = tempfile::tempdir().expect("a temporary folder");
-        let path = dir.path().join("sweep.png");
         let spread = SeedSpread {
             controller: "adaptive",
             runs: 0,
@@ -163,11 +161,9 @@ mod tests {
             points: &[],
             drawn_every: 1,
         };
-        write_sweep_figure(&path, &spread).expect("an empty sweep still draws");
-        assert!(
-            std::fs::read(&path)
-                .expect("written")
-                .starts_with(b"\x89PNG")
+        canvas::assert_writes_a_png(
+            |path| write_sweep_figure(path, &spread),
+            "an empty sweep still draws",
         );
     }
 }
