@@ -14,7 +14,7 @@ use std::path::Path;
 use super::chaos::{ChaosOptions, Fault, FaultKind, TARGET_ROLES};
 use super::process_set::ProcessSet;
 use super::report::Restart;
-use crate::config::{FailureAction, SupervisionConfig};
+use crate::config::{FailureAction, Role, SupervisionConfig};
 use crate::process::cli::Failure;
 use crate::run::run_folder::{self, Open};
 use crate::run::trace::{CommandSource, parse_row};
@@ -93,14 +93,14 @@ fn ranges_text(ranges: &[[u64; 2]]) -> String {
 /// `before` and [`SETTLE_TICKS`]; a window never closed runs to `end`.
 fn windows(
     faults: &[Fault],
-    target: &str,
+    target: Role,
     kinds: impl Fn(&FaultKind) -> bool,
     before: u64,
     end: u64,
 ) -> Vec<[u64; 2]> {
     faults
         .iter()
-        .filter(|f| f.target == target && kinds(&f.kind))
+        .filter(|f| f.target == target.as_str() && kinds(&f.kind))
         .map(|f| {
             let back = f.back_at_tick.map_or(end, |t| t + SETTLE_TICKS);
             [f.tick.saturating_sub(before), back]
@@ -150,7 +150,7 @@ fn lost_rows(record: &SoakRecord) -> (Vec<u64>, Vec<[u64; 2]>, Vec<u64>) {
     let missing = missing_ticks(record.rows, record.ticks_run);
     let logger_down = windows(
         record.faults,
-        "logger",
+        Role::Logger,
         |k| *k == FaultKind::Kill,
         LOGGER_ROWS_BEFORE,
         record.ticks_run,
@@ -246,7 +246,7 @@ fn substitutions(record: &SoakRecord) -> (Vec<u64>, Vec<u64>) {
         .collect();
     let standby_down = windows(
         record.faults,
-        "standby",
+        Role::Standby,
         |k| matches!(k, FaultKind::Kill | FaultKind::Stop { .. }),
         0,
         record.ticks_run,
