@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::runner::{
-    Timing,
+    Cadence,
     logger::{self, LoggerOptions},
 };
 use neuroadaptive::run::run_folder::{self, OutFolder};
@@ -49,7 +49,7 @@ fn run(args: Args) -> Result<(), Failure> {
         out => OutFolder::new(out, false, setup.run.as_str()).claim()?.dir,
     };
     let options = LoggerOptions {
-        timing: Timing::lockstep(args.lockstep),
+        cadence: Cadence::lockstep(args.lockstep),
         resume: args.resume,
     };
     let written = logger::run(&setup, &out, options, &*stop_flag()?)?;

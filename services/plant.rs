@@ -8,7 +8,7 @@ use clap::Parser;
 use neuroadaptive::config::{MAX_TICKS, run_ticks};
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
 use neuroadaptive::process::runner::{
-    Timing,
+    Cadence,
     plant::{self, PlantOptions},
 };
 
@@ -42,7 +42,7 @@ fn run(args: Args) -> Result<(), Failure> {
         None => setup.scenario.ticks(),
     };
     let options = PlantOptions {
-        timing: Timing::lockstep(args.lockstep),
+        cadence: Cadence::lockstep(args.lockstep),
         paced_by_logger: args.paced_by_logger,
         ticks,
     };

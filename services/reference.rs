@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use neuroadaptive::process::cli::{Failure, ProcessArgs, exit_with, stop_flag};
-use neuroadaptive::process::runner::{Timing, reference};
+use neuroadaptive::process::runner::{Cadence, reference};
 
 /// Reference generator of a run (eq 37).
 #[derive(Parser, Debug)]
@@ -20,7 +20,7 @@ struct Args {
 
 fn run(args: Args) -> Result<(), Failure> {
     let setup = args.process.setup()?;
-    reference::run(&setup, Timing::lockstep(args.lockstep), &*stop_flag()?)
+    reference::run(&setup, Cadence::lockstep(args.lockstep), &*stop_flag()?)
 }
 
 fn main() -> ExitCode {

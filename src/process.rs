@@ -3,9 +3,10 @@
 //! built from them are [`crate::program`].
 //!
 //! - [`bus`]: the topology (services, limits, per-run prefix) and its open helpers
-//! - [`clock`], [`pacing`]: monotonic stamps, absolute deadlines, command pacing; [`spin`]:
-//!   polling windows where an input is due, and their cost
-//! - [`runner`]: each role's node driven over the bus
+//! - [`clock`]: monotonic stamps, absolute sleeps, the ticks' absolute deadlines
+//! - [`wait`]: every wait of a process in one [`wait::Waiter`]: on events, in poll windows where
+//!   an input is due (and their cost), to deadlines (with the deadline spin)
+//! - [`runner`]: each role's node driven over the bus, every runner built on one skeleton
 //! - [`cli`], [`launch`]: the programs' shared flags, exit codes and child processes;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
 //! - `remote` (cargo feature `remote`): the Zenoh side of a run, for monitors on other machines
@@ -18,9 +19,8 @@ pub mod cli;
 pub mod clock;
 pub mod launch;
 pub mod machine;
-pub mod pacing;
 pub mod realtime;
 #[cfg(feature = "remote")]
 pub mod remote;
 pub mod runner;
-pub mod spin;
+pub mod wait;

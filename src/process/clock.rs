@@ -1,5 +1,5 @@
 //! Time for the process set: CLOCK_MONOTONIC stamps that every process on the machine shares,
-//! and tick pacing on absolute deadlines (no drift: deadline k is start + k·T).
+//! absolute sleeps, and the ticks' absolute deadlines (no drift: deadline k is start + k·T).
 
 use std::time::Duration;
 
@@ -44,13 +44,12 @@ pub fn next_mid_phase_ns(tick_stamp_ns: u64, period_ns: u64, not_before_ns: u64)
     first + (not_before_ns - first).div_ceil(period_ns) * period_ns
 }
 
-/// Absolute tick deadlines: tick k is due at `start + k·period`.
+/// Absolute tick deadlines: tick k is due at `start + k·period` (a
+/// [`Waiter`](crate::process::wait::Waiter) waits for them).
 #[derive(Debug, Clone, Copy)]
 pub struct TickClock {
     start_ns: u64,
     period_ns: u64,
-    /// How long before a deadline [`TickClock::sleep_until`] stops sleeping and spins.
-    spin_ns: u64,
 }
 
 impl TickClock {
@@ -59,53 +58,12 @@ impl TickClock {
         TickClock {
             start_ns: monotonic_ns(),
             period_ns: period.as_nanos() as u64,
-            spin_ns: 0,
         }
-    }
-
-    /// The same clock, spinning the last `spin` before each deadline instead of sleeping it
-    /// (a sleeping thread wakes a few µs late; a spinning one does not).
-    pub fn spinning(self, spin: Duration) -> Self {
-        TickClock {
-            spin_ns: spin.as_nanos() as u64,
-            ..self
-        }
-    }
-
-    /// How long before a deadline this clock stops sleeping.
-    pub fn spin(&self) -> Duration {
-        Duration::from_nanos(self.spin_ns)
-    }
-
-    /// Waits until tick `tick` is due, for at most `longest` (so that a caller can look at a stop
-    /// flag); true once it is due.
-    pub fn sleep_until(&self, tick: u64, longest: Duration) -> bool {
-        let deadline = self.deadline_ns(tick);
-        let now = monotonic_ns();
-        if now >= deadline {
-            return true;
-        }
-        let wake = deadline.saturating_sub(self.spin_ns);
-        if wake > now {
-            sleep_until_ns(wake.min(now + longest.as_nanos() as u64));
-            if monotonic_ns() < wake {
-                return false;
-            }
-        }
-        while monotonic_ns() < deadline {
-            std::hint::spin_loop();
-        }
-        true
     }
 
     /// When tick `tick` is due, in CLOCK_MONOTONIC ns.
     pub fn deadline_ns(&self, tick: u64) -> u64 {
         self.start_ns + tick * self.period_ns
-    }
-
-    /// Time left until tick `tick` is due (zero when it is already due).
-    pub fn until(&self, tick: u64) -> Duration {
-        Duration::from_nanos(self.deadline_ns(tick).saturating_sub(monotonic_ns()))
     }
 
     /// How late tick `tick` started, if `started_ns` is when it actually began.
@@ -125,15 +83,5 @@ mod tests {
         assert_eq!(next_mid_phase_ns(1000, 100, 1050), 1050);
         assert_eq!(next_mid_phase_ns(1000, 100, 1051), 1150);
         assert_eq!(next_mid_phase_ns(1000, 100, 1449), 1450);
-    }
-
-    #[test]
-    fn sleeping_until_a_deadline_never_wakes_before_it() {
-        let clock =
-            TickClock::starting_now(Duration::from_millis(2)).spinning(Duration::from_micros(200));
-        for tick in 1..=5 {
-            while !clock.sleep_until(tick, Duration::from_millis(50)) {}
-            assert!(monotonic_ns() >= clock.deadline_ns(tick));
-        }
     }
 }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use crate::process::cli::{Failure, READY_LINE};
 use crate::process::realtime::{ProcessReport, REPORT_PREFIX};
-use crate::process::spin::{SPIN_REPORT_PREFIX, SpinReport};
+use crate::process::wait::{SPIN_REPORT_PREFIX, SpinReport};
 
 /// How a child ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,5 +1,5 @@
-//! The controller's runner: woken by a WaitSet when a pose, a reference or a run state arrives
-//! (or, with `wait = "spin"`, polling from the window before the next pose is due), it feeds the
+//! The controller's runner: woken when a pose, a reference or a run state arrives (or, with
+//! `wait = "spin"`, polling in a window around the moment the next pose is due), it feeds the
 //! [`ControllerNode`], sends the command the moment it is decided, then publishes the status and
 //! checkpoints after the node's deferred work.
 
@@ -10,8 +10,9 @@ use crate::config::{ControllerKind, Role};
 use crate::node::controller::{ControllerNode, Mode};
 use crate::process::bus::{self, CheckpointPublisher, CheckpointSubscriber, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
-use crate::process::clock::{monotonic_ns, sleep_until_ns};
-use crate::process::spin::SpinMeter;
+use crate::process::clock::monotonic_ns;
+use crate::process::runner::{Skeleton, run_over};
+use crate::process::wait::{Events, Waiter, poll_window};
 use crate::wire::samples;
 
 /// How long a resuming controller waits for the checkpoint.
@@ -60,6 +61,47 @@ fn resume(
     Ok(None)
 }
 
+/// The controller's ports: the command it sends, the status and checkpoints it publishes (the
+/// standby none), the samples it takes in.
+struct ControllerPorts {
+    commands: Publisher<samples::Command>,
+    statuses: Option<Publisher<samples::Status>>,
+    poses: Subscriber<samples::Pose>,
+    references: Subscriber<samples::Reference>,
+    states: Subscriber<samples::RunState>,
+    /// What the plant applied over each interval (sent before the next pose, waking nobody).
+    applied: Subscriber<samples::Applied>,
+}
+
+impl ControllerPorts {
+    fn open(skeleton: &Skeleton<'_>, standby: bool) -> Result<Self, Failure> {
+        let (node, role) = (skeleton.node(), skeleton.role());
+        let topic = match standby {
+            true => &bus::STANDBY_COMMAND,
+            false => &bus::COMMAND,
+        };
+        let commands = Publisher::open(node, topic).map_err(|e| {
+            Failure::runtime(format!(
+                "run `{}` already has a {role} (only one may publish on {}): {e}",
+                skeleton.setup().run,
+                topic.name
+            ))
+        })?;
+        Ok(ControllerPorts {
+            commands,
+            // The standby reports nothing: the run's status and checkpoints are the controller's.
+            statuses: match standby {
+                true => None,
+                false => Some(Publisher::open(node, &bus::STATUS)?),
+            },
+            poses: Subscriber::open(node, &bus::POSE)?,
+            references: Subscriber::open(node, &bus::REFERENCE)?,
+            states: Subscriber::open(node, &bus::RUN_STATE)?,
+            applied: Subscriber::open(node, &bus::APPLIED)?,
+        })
+    }
+}
+
 /// The controller of a run, until the plant announces the end or a stop is requested.
 pub fn run(
     setup: &ProcessSetup,
@@ -70,149 +112,150 @@ pub fn run(
     if let Some(law) = options.law {
         scenario.controller.kind = law;
     }
-    let scenario = &scenario;
     let role = match options.standby {
         true => Role::Standby,
         false => Role::Controller,
     };
-    let node = bus::node(&setup.run, role.as_str())?;
-    let topic = match options.standby {
-        true => &bus::STANDBY_COMMAND,
-        false => &bus::COMMAND,
-    };
-    let commands = Publisher::open(&node, topic).map_err(|e| {
-        Failure::runtime(format!(
-            "run `{}` already has a {role} (only one may publish on {}): {e}",
-            setup.run, topic.name
-        ))
-    })?;
-    // The standby reports nothing: the run's status and checkpoints are the controller's.
-    let statuses = match options.standby {
-        true => None,
-        false => Some(Publisher::open(&node, &bus::STATUS)?),
-    };
-    let poses = Subscriber::open(&node, &bus::POSE)?;
-    let references = Subscriber::open(&node, &bus::REFERENCE)?;
-    let states = Subscriber::open(&node, &bus::RUN_STATE)?;
-    // What the plant applied over each interval (sent before the next pose, waking nobody).
-    let applied = Subscriber::open(&node, &bus::APPLIED)?;
+    let skeleton = Skeleton::open(setup, role)?;
+    let ports = ControllerPorts::open(&skeleton, options.standby)?;
     let waitset = bus::waitset()?;
-    let _pose_guard = poses.attach_to(&waitset)?;
-    let _reference_guard = references.attach_to(&waitset)?;
-    let _state_guard = states.attach_to(&waitset)?;
-
-    let mut controller = ControllerNode::new(scenario, setup.seed, options.mode);
+    let events = Events::attach(&waitset, &[&ports.poses, &ports.references, &ports.states])?;
+    let mut node = ControllerNode::new(&scenario, setup.seed, options.mode);
     if options.standby {
-        controller = controller.as_standby();
+        node = node.as_standby();
     }
-    let checkpoint_source = if options.resume {
-        Some(CheckpointSubscriber::open(&node)?)
-    } else {
-        None
-    };
-    setup.announce_ready(role.as_str());
-    if let Some(source) = &checkpoint_source {
-        resume(source, &mut controller, role)?;
-    }
-    drop(checkpoint_source);
-    let checkpoints = match controller.checkpoint_len() {
-        0 => None,
-        len => Some(CheckpointPublisher::open(&node, len)?),
-    };
+    let checkpoints = start(&skeleton, &mut node, options.resume)?;
     let wall_period_s = options.wall_period_s.unwrap_or(scenario.timing.period_s);
     let period_ns = (wall_period_s * 1e9) as u64;
     // `wait = "spin"`: the next pose is due a period after the last one; poll for it from the
-    // window before that, on a timer, instead of waking on its event. A window is less than
-    // half a period: the poll never reaches back to the last pose.
-    let mut spin = setup
-        .realtime
-        .then(|| scenario.realtime.profile(role.as_str())?.spin_window())
-        .flatten()
-        .map(|window| {
-            SpinMeter::new(window.min(Duration::from_nanos((period_ns / 2).saturating_sub(1))))
-        });
-    let clock = monotonic_ns;
-    let mut next_pose_due_ns: Option<u64> = None;
-    while !stop.load(Ordering::SeqCst) {
-        let spun = match (spin.as_mut(), next_pose_due_ns.take()) {
-            (Some(meter), Some(due)) => {
-                spin_for_pose(meter, due, &poses, &mut || controller.warm_up(), stop)?
-            }
-            _ => None,
-        };
-        if spun.is_none() {
-            // Wakes on any of the three listeners (or after 100 ms, to see a stop request).
-            bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
-            poses.drain_events()?;
-            references.drain_events()?;
-            states.drain_events()?;
-        }
-        let now = monotonic_ns();
-        if let Some(pose) = spun {
-            controller.offer_pose(pose, now);
-        }
-        while let Some(reference) = references.receive()? {
-            controller.offer_reference(reference, now);
-        }
-        while let Some(pose) = poses.receive()? {
-            controller.offer_pose(pose, now);
-        }
-        // After the poses: the plant sent Applied of tick k−1 before pose k.
-        while let Some(sample) = applied.receive()? {
-            controller.offer_applied(sample);
-        }
-        while let Some(command) = controller.process(&clock) {
-            commands.send(command)?;
-            let Some(finished) = controller.postprocess(&clock) else {
-                break;
-            };
-            next_pose_due_ns = Some(finished.status.pose_stamp_ns + period_ns);
-            // The status goes out after the deferred work: whoever it wakes then does not
-            // compete with the plant (woken by the command) or with that work for a CPU.
-            if let Some(statuses) = &statuses {
-                statuses.send(finished.status)?;
-            }
-            if let (Some(publisher), Some((header, state))) = (&checkpoints, finished.checkpoint) {
-                publisher.send(header, state)?;
-            }
-        }
-        while let Some(state) = states.receive()? {
-            if !state.is_running() {
-                report_spin(spin.as_ref());
-                return Ok(());
-            }
-        }
-    }
-    report_spin(spin.as_ref());
+    // window before that, on a timer, instead of waking on its event.
+    let window = skeleton.poll_window();
+    let waiter = Waiter::new(window.map(|w| poll_window::under_half_period(w, period_ns)));
+    let mut serving = Serving {
+        ports: &ports,
+        events: &events,
+        waiter,
+        node,
+        checkpoints,
+        period_ns,
+    };
+    serving.serve(stop)?;
+    serving.waiter.print_report();
     Ok(())
 }
 
-/// Sleeps on a timer until the window before `due_ns`, rehearses the step (`warm_up`: its code
-/// and data back in the caches), then polls for the pose until it comes or the window after
-/// `due_ns` is over (then the caller waits on the pose's event, so a late pose is still
-/// answered). Once per pose: a pose that never comes (a stopped plant) costs one window.
-fn spin_for_pose(
-    meter: &mut SpinMeter,
-    due_ns: u64,
-    poses: &Subscriber<samples::Pose>,
-    warm_up: &mut dyn FnMut(),
-    stop: &AtomicBool,
-) -> Result<Option<samples::Pose>, Failure> {
-    let window = meter.window_ns();
-    let start = due_ns.saturating_sub(window);
-    loop {
-        let now = monotonic_ns();
-        if now >= start || stop.load(Ordering::SeqCst) {
-            break;
-        }
-        sleep_until_ns(start.min(now + 100_000_000));
+/// Announces the controller ready, resuming first from the run's latest checkpoint with
+/// `resume`; returns the publisher of its checkpoints, if its law has any.
+fn start(
+    skeleton: &Skeleton<'_>,
+    node: &mut ControllerNode,
+    resume: bool,
+) -> Result<Option<CheckpointPublisher>, Failure> {
+    let checkpoint_source = match resume {
+        true => Some(CheckpointSubscriber::open(skeleton.node())?),
+        false => None,
+    };
+    skeleton.announce_ready();
+    if let Some(source) = &checkpoint_source {
+        self::resume(source, node, skeleton.role())?;
     }
-    warm_up();
-    Ok(meter.spin(due_ns + window, || poses.receive())?)
+    drop(checkpoint_source);
+    Ok(match node.checkpoint_len() {
+        0 => None,
+        len => Some(CheckpointPublisher::open(skeleton.node(), len)?),
+    })
 }
 
-fn report_spin(spin: Option<&SpinMeter>) {
-    if let Some(meter) = spin {
-        meter.print_report();
+/// The controller's loop over its ports.
+struct Serving<'a, 'e> {
+    ports: &'a ControllerPorts,
+    events: &'a Events<'e, 'e>,
+    waiter: Waiter,
+    node: ControllerNode,
+    checkpoints: Option<CheckpointPublisher>,
+    /// The wall-clock period of the poses.
+    period_ns: u64,
+}
+
+impl Serving<'_, '_> {
+    /// Answers every pose until the plant announces the end or a stop is requested.
+    fn serve(&mut self, stop: &AtomicBool) -> Result<(), Failure> {
+        let mut next_pose_due_ns: Option<u64> = None;
+        while !stop.load(Ordering::SeqCst) {
+            let polled = match next_pose_due_ns.take() {
+                Some(due) => self.poll_for_pose(due, stop)?,
+                None => None,
+            };
+            if polled.is_none() {
+                // Wakes on any of the three inputs (or after 100 ms, to see a stop request).
+                self.waiter
+                    .sleep_on(self.events, Duration::from_millis(100))?;
+            }
+            self.take_in(polled)?;
+            next_pose_due_ns = self.answer()?;
+            if run_over(&self.ports.states)? {
+                return Ok(());
+            }
+        }
+        Ok(())
+    }
+
+    /// With a poll window: polls for the pose due at `due_ns` (see [`Waiter::poll_around`]),
+    /// rehearsing the step first. Once per pose: a pose that never comes (a stopped plant)
+    /// costs one window.
+    fn poll_for_pose(
+        &mut self,
+        due_ns: u64,
+        stop: &AtomicBool,
+    ) -> Result<Option<samples::Pose>, Failure> {
+        let (node, poses) = (&mut self.node, &self.ports.poses);
+        Ok(self
+            .waiter
+            .poll_around(due_ns, &mut || node.warm_up(), stop, || poses.receive())?)
+    }
+
+    /// Offers the node what came: the polled pose, the references, the poses, then what the
+    /// plant applied.
+    fn take_in(&mut self, polled: Option<samples::Pose>) -> Result<(), Failure> {
+        let now = monotonic_ns();
+        if let Some(pose) = polled {
+            self.node.offer_pose(pose, now);
+        }
+        while let Some(reference) = self.ports.references.receive()? {
+            self.node.offer_reference(reference, now);
+        }
+        while let Some(pose) = self.ports.poses.receive()? {
+            self.node.offer_pose(pose, now);
+        }
+        // After the poses: the plant sent Applied of tick k−1 before pose k.
+        while let Some(sample) = self.ports.applied.receive()? {
+            self.node.offer_applied(sample);
+        }
+        Ok(())
+    }
+
+    /// Sends each command the moment it is decided, then the status and checkpoint after the
+    /// node's deferred work; returns when the next pose is due, if a step finished.
+    fn answer(&mut self) -> Result<Option<u64>, Failure> {
+        let clock = monotonic_ns;
+        let mut next_pose_due_ns = None;
+        while let Some(command) = self.node.process(&clock) {
+            self.ports.commands.send(command)?;
+            let Some(finished) = self.node.postprocess(&clock) else {
+                break;
+            };
+            next_pose_due_ns = Some(finished.status.pose_stamp_ns + self.period_ns);
+            // The status goes out after the deferred work: whoever it wakes then does not
+            // compete with the plant (woken by the command) or with that work for a CPU.
+            if let Some(statuses) = &self.ports.statuses {
+                statuses.send(finished.status)?;
+            }
+            if let (Some(publisher), Some((header, state))) =
+                (&self.checkpoints, finished.checkpoint)
+            {
+                publisher.send(header, state)?;
+            }
+        }
+        Ok(next_pose_due_ns)
     }
 }

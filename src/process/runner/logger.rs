@@ -9,15 +9,19 @@
 //! critical instant. In lockstep it is woken by each status, and the plant keeps within its
 //! progress.
 
+use std::fmt::Debug;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use iceoryx2::prelude::{Node, ZeroCopySend, ipc};
+
 use crate::config::Role;
-use crate::process::bus::{self, Publisher, Subscriber};
+use crate::process::bus::{self, BusError, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
-use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
-use crate::process::runner::Timing;
+use crate::process::clock::{monotonic_ns, next_mid_phase_ns};
+use crate::process::runner::{Cadence, Skeleton};
+use crate::process::wait::Events;
 use crate::run::recorder::Recorder;
 use crate::wire::samples;
 
@@ -29,11 +33,13 @@ const DRAIN_EVERY_TICKS: u64 = 10;
 const DRAIN_GRACE: Duration = Duration::from_secs(2);
 /// Stopped by a signal, how long to wait for the plant's final word.
 const FINAL_WORD_WAIT: Duration = Duration::from_millis(500);
+/// Longest single wait, so that a stop request is seen promptly.
+const SLICE: Duration = Duration::from_millis(100);
 
 /// What the logger's command line chooses besides the common flags.
 #[derive(Debug, Clone, Copy)]
 pub struct LoggerOptions {
-    pub timing: Timing,
+    pub cadence: Cadence,
     /// Continue the run folder of a logger that died (the supervisor's restart).
     pub resume: bool,
 }
@@ -46,79 +52,98 @@ pub fn run(
     options: LoggerOptions,
     stop: &AtomicBool,
 ) -> Result<PathBuf, Failure> {
-    let lockstep = options.timing == Timing::Lockstep;
-    let node = bus::node(&setup.run, Role::Logger.as_str())?;
-    // Every topic's whole history: a restarted logger gets what was sent while it was down.
-    // Only a lockstep logger is woken, by the status and the run state.
-    let topics = Topics {
-        poses: Subscriber::open_with_backlog(&node, &bus::POSE, false)?,
-        references: Subscriber::open_with_backlog(&node, &bus::REFERENCE, false)?,
-        statuses: Subscriber::open_with_backlog(&node, &bus::STATUS, lockstep)?,
-        commands: Subscriber::open_with_backlog(&node, &bus::COMMAND, false)?,
-        applied: Subscriber::open_with_backlog(&node, &bus::APPLIED, false)?,
-        states: Subscriber::open_with_backlog(&node, &bus::RUN_STATE, lockstep)?,
-    };
-    let progress = Publisher::open(&node, &bus::LOGGER_PROGRESS)?;
+    let lockstep = options.cadence == Cadence::Lockstep;
+    let skeleton = Skeleton::open(setup, Role::Logger)?;
+    let topics = Topics::open(skeleton.node(), lockstep)?;
+    let progress = Publisher::open(skeleton.node(), &bus::LOGGER_PROGRESS)?;
     let waitset = bus::waitset()?;
-    let _guards = if lockstep {
-        Some((
-            topics.statuses.attach_to(&waitset)?,
-            topics.states.attach_to(&waitset)?,
-        ))
-    } else {
-        None
+    // Only a lockstep logger is woken, by the status and the run state.
+    let events = match lockstep {
+        true => Some(Events::attach(
+            &waitset,
+            &[&topics.statuses, &topics.states],
+        )?),
+        false => None,
     };
     let mut recorder =
         Recorder::create(out, &setup.scenario, setup.seed, lockstep, options.resume)?;
     if !options.resume {
         bus::write_tool_config(&setup.run, out)?;
     }
-    setup.announce_ready(Role::Logger.as_str());
+    skeleton.announce_ready();
+    let mut logging = Logging {
+        topics: &topics,
+        progress: &progress,
+        recorder: &mut recorder,
+    };
+    let interrupted_by_signal = logging.record(&skeleton, events.as_ref(), stop)?;
+    Ok(recorder.finish(interrupted_by_signal)?)
+}
 
-    let period_ns = (setup.scenario.timing.period_s * 1e9).round() as u64;
-    let mut drain_at = monotonic_ns();
-    let mut end_seen_at: Option<Instant> = None;
-    let interrupted_by_signal = loop {
-        if stop.load(Ordering::SeqCst) {
-            topics.await_final_word(&mut recorder)?;
-            break true;
-        }
-        if lockstep {
-            bus::wait_for_wakeup(&waitset, Duration::from_millis(100))?;
-            topics.statuses.drain_events()?;
-            topics.states.drain_events()?;
-        } else {
-            sleep_until_ns(drain_at.min(monotonic_ns() + 100_000_000));
-            if monotonic_ns() < drain_at {
-                continue;
+/// Real time: when the logger drains its topics next, `now_ns`: at the middle of a tick of the
+/// grid through `anchor_ns` (the newest pose's stamp), [`DRAIN_EVERY_TICKS`] from now.
+fn next_drain_ns(anchor_ns: Option<u64>, now_ns: u64, period_ns: u64) -> u64 {
+    let not_before = now_ns + (DRAIN_EVERY_TICKS * period_ns).saturating_sub(period_ns / 2);
+    next_mid_phase_ns(anchor_ns.unwrap_or(now_ns), period_ns, not_before)
+}
+
+/// The logger's loop: its topics into its recorder.
+struct Logging<'a> {
+    topics: &'a Topics,
+    progress: &'a Publisher<samples::LoggerProgress>,
+    recorder: &'a mut Recorder,
+}
+
+impl Logging<'_> {
+    /// Takes in the run until its end is written (false) or a stop is requested (true): woken
+    /// by `events` in lockstep, on its own in real time.
+    fn record(
+        &mut self,
+        skeleton: &Skeleton<'_>,
+        events: Option<&Events<'_, '_>>,
+        stop: &AtomicBool,
+    ) -> Result<bool, Failure> {
+        let (waiter, period_ns) = (skeleton.waiter(), skeleton.period_ns());
+        let mut drain_at = monotonic_ns();
+        let mut end_seen_at: Option<Instant> = None;
+        loop {
+            if stop.load(Ordering::SeqCst) {
+                self.topics.await_final_word(self.recorder)?;
+                return Ok(true);
+            }
+            match events {
+                Some(events) => waiter.sleep_on(events, SLICE)?,
+                None if !waiter.sleep_to(drain_at, SLICE) => continue,
+                None => {}
+            }
+            let newest_pose = self.take_in()?;
+            if self.recorder.run_ended() {
+                end_seen_at.get_or_insert_with(Instant::now);
+            }
+            drain_at = next_drain_ns(newest_pose.map(|p| p.stamp_ns), monotonic_ns(), period_ns);
+            if end_seen_at.is_some_and(|seen| {
+                self.recorder.all_rows_written() || seen.elapsed() > DRAIN_GRACE
+            }) {
+                return Ok(false);
             }
         }
-        let last_pose = recorder.newest_pose();
-        topics.take_in(&mut recorder)?;
-        if recorder.run_ended() {
-            end_seen_at.get_or_insert_with(Instant::now);
-        }
+    }
+
+    /// Takes in what came, writes what is ready and says how far it got; returns the newest pose.
+    fn take_in(&mut self) -> Result<Option<samples::Pose>, Failure> {
+        let last_pose = self.recorder.newest_pose();
+        self.topics.take_in(self.recorder)?;
         // What is written is safe from a kill, and a lockstep plant may go on.
-        recorder.write_ready()?;
-        let newest_pose = recorder.newest_pose();
+        self.recorder.write_ready()?;
+        let newest_pose = self.recorder.newest_pose();
         if let Some(pose) = newest_pose.filter(|_| newest_pose != last_pose) {
-            progress.send(samples::LoggerProgress {
+            self.progress.send(samples::LoggerProgress {
                 tick: pose.tick,
                 stamp_ns: monotonic_ns(),
             })?;
         }
-        // Real time: next at the middle of a tick, DRAIN_EVERY_TICKS from now.
-        let anchor = newest_pose.map_or(monotonic_ns(), |p| p.stamp_ns);
-        let not_before =
-            monotonic_ns() + (DRAIN_EVERY_TICKS * period_ns).saturating_sub(period_ns / 2);
-        drain_at = next_mid_phase_ns(anchor, period_ns, not_before);
-        if end_seen_at
-            .is_some_and(|seen| recorder.all_rows_written() || seen.elapsed() > DRAIN_GRACE)
-        {
-            break false;
-        }
-    };
-    Ok(recorder.finish(interrupted_by_signal)?)
+        Ok(newest_pose)
+    }
 }
 
 /// The topics the logger takes in.
@@ -131,28 +156,39 @@ struct Topics {
     states: Subscriber<samples::RunState>,
 }
 
+/// Hands `into` every sample `from` has received.
+fn take_all<T: Debug + Copy + ZeroCopySend>(
+    from: &Subscriber<T>,
+    mut into: impl FnMut(T) -> std::io::Result<()>,
+) -> Result<(), Failure> {
+    while let Some(sample) = from.receive()? {
+        into(sample)?;
+    }
+    Ok(())
+}
+
 impl Topics {
+    /// Every topic with its whole history: a restarted logger gets what was sent while it was
+    /// down. `woken`: the status and the run state wake the logger.
+    fn open(node: &Node<ipc::Service>, woken: bool) -> Result<Self, BusError> {
+        Ok(Topics {
+            poses: Subscriber::open_with_backlog(node, &bus::POSE, false)?,
+            references: Subscriber::open_with_backlog(node, &bus::REFERENCE, false)?,
+            statuses: Subscriber::open_with_backlog(node, &bus::STATUS, woken)?,
+            commands: Subscriber::open_with_backlog(node, &bus::COMMAND, false)?,
+            applied: Subscriber::open_with_backlog(node, &bus::APPLIED, false)?,
+            states: Subscriber::open_with_backlog(node, &bus::RUN_STATE, woken)?,
+        })
+    }
+
     /// Hands the recorder every sample received since the last call.
     fn take_in(&self, recorder: &mut Recorder) -> Result<(), Failure> {
-        while let Some(pose) = self.poses.receive()? {
-            recorder.pose(pose)?;
-        }
-        while let Some(reference) = self.references.receive()? {
-            recorder.reference(reference)?;
-        }
-        while let Some(status) = self.statuses.receive()? {
-            recorder.status(status)?;
-        }
-        while let Some(command) = self.commands.receive()? {
-            recorder.command(command)?;
-        }
-        while let Some(sample) = self.applied.receive()? {
-            recorder.applied(sample)?;
-        }
-        while let Some(state) = self.states.receive()? {
-            recorder.run_state(state)?;
-        }
-        Ok(())
+        take_all(&self.poses, |s| recorder.pose(s))?;
+        take_all(&self.references, |s| recorder.reference(s))?;
+        take_all(&self.statuses, |s| recorder.status(s))?;
+        take_all(&self.commands, |s| recorder.command(s))?;
+        take_all(&self.applied, |s| recorder.applied(s))?;
+        take_all(&self.states, |s| recorder.run_state(s))
     }
 
     /// Stopped by a signal: the plant, stopped with it (a supervisor that died takes every
@@ -167,5 +203,30 @@ impl Topics {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_realtime_logger_drains_at_the_middle_of_a_tick_some_ten_ticks_on() {
+        // T = 10 ms, the newest pose stamped at 1 s: mid-phases at 1.005 s + k·10 ms.
+        let period = 10_000_000;
+        assert_eq!(
+            next_drain_ns(Some(1_000_000_000), 1_000_200_000, period),
+            1_105_000_000
+        );
+        assert_eq!(
+            next_drain_ns(Some(1_000_000_000), 1_006_000_000, period),
+            1_105_000_000
+        );
+        assert_eq!(
+            next_drain_ns(Some(1_000_000_000), 1_010_500_000, period),
+            1_115_000_000
+        );
+        // No pose yet: the grid runs through now.
+        assert_eq!(next_drain_ns(None, 2_000_000_000, period), 2_095_000_000);
     }
 }

@@ -13,33 +13,23 @@ use crate::config::Role;
 use crate::node::reference::ReferenceNode;
 use crate::process::bus::{self, Publisher, Subscriber};
 use crate::process::cli::{Failure, ProcessSetup};
-use crate::process::clock::{monotonic_ns, next_mid_phase_ns, sleep_until_ns};
-use crate::process::runner::Timing;
+use crate::process::clock::{monotonic_ns, next_mid_phase_ns};
+use crate::process::runner::{Cadence, Skeleton, run_over};
 use crate::wire::samples;
 
 /// Real time: how many ticks ahead of the newest pose the reference is published (a late wake-up
 /// of up to a period and a half costs nothing).
 const LEAD: u64 = 2;
 /// Longest single sleep, so that a stop request is seen promptly.
-const SLICE_NS: u64 = 100_000_000;
-
-/// True once the plant has announced the end of the run.
-fn run_over(states: &Subscriber<samples::RunState>) -> Result<bool, Failure> {
-    while let Some(state) = states.receive()? {
-        if !state.is_running() {
-            return Ok(true);
-        }
-    }
-    Ok(false)
-}
+const SLICE: Duration = Duration::from_millis(100);
 
 /// The reference of a run, until the plant announces the end or a stop is requested.
-pub fn run(setup: &ProcessSetup, timing: Timing, stop: &AtomicBool) -> Result<(), Failure> {
-    let period_ns = (setup.scenario.timing.period_s * 1e9).round() as u64;
-    let node = bus::node(&setup.run, Role::Reference.as_str())?;
+pub fn run(setup: &ProcessSetup, cadence: Cadence, stop: &AtomicBool) -> Result<(), Failure> {
+    let skeleton = Skeleton::open(setup, Role::Reference)?;
+    let (node, period_ns) = (skeleton.node(), skeleton.period_ns());
     let mut reference = ReferenceNode::new(&setup.scenario);
-    let references = Publisher::open(&node, &bus::REFERENCE)?;
-    let lockstep = timing == Timing::Lockstep;
+    let references = Publisher::open(node, &bus::REFERENCE)?;
+    let lockstep = cadence == Cadence::Lockstep;
     let publish = |samples: Vec<samples::Reference>| -> Result<(), Failure> {
         for sample in samples {
             if lockstep {
@@ -51,24 +41,21 @@ pub fn run(setup: &ProcessSetup, timing: Timing, stop: &AtomicBool) -> Result<()
         Ok(())
     };
     let poses = if lockstep {
-        Subscriber::open(&node, &bus::POSE)?
+        Subscriber::open(node, &bus::POSE)?
     } else {
-        Subscriber::open_polled(&node, &bus::POSE)?
+        Subscriber::open_polled(node, &bus::POSE)?
     };
-    let states = Subscriber::open_polled(&node, &bus::RUN_STATE)?;
+    let states = Subscriber::open_polled(node, &bus::RUN_STATE)?;
     let lead = if lockstep { 1 } else { LEAD };
     publish(reference.through(lead - 1, LEAD, monotonic_ns()))?;
-    setup.announce_ready(Role::Reference.as_str());
+    skeleton.announce_ready();
+    let waiter = skeleton.waiter();
     let mut wake_at = monotonic_ns() + period_ns;
     while !stop.load(Ordering::SeqCst) {
         if lockstep {
             poses.wait(Duration::from_millis(100))?;
-        } else {
-            let now = monotonic_ns();
-            sleep_until_ns(wake_at.min(now + SLICE_NS));
-            if monotonic_ns() < wake_at {
-                continue;
-            }
+        } else if !waiter.sleep_to(wake_at, SLICE) {
+            continue;
         }
         let mut newest = None;
         while let Some(pose) = poses.receive()? {

@@ -12,6 +12,7 @@ use serde::Serialize;
 
 use crate::process::bus::{self, BusError, Publisher, RunName, Subscriber};
 use crate::process::clock::{TickClock, monotonic_ns};
+use crate::process::wait::Waiter;
 use crate::run::stats::{DurationHistogram, Percentiles};
 use crate::wire::samples;
 
@@ -105,7 +106,7 @@ pub fn ping(
     let clock = TickClock::starting_now(period);
     let mut round_trips = DurationHistogram::default();
     for tick in 1..=ticks {
-        while !clock.sleep_until(tick, Duration::from_millis(50)) {
+        while !Waiter::default().sleep_to(clock.deadline_ns(tick), Duration::from_millis(50)) {
             if stop.load(Ordering::Relaxed) {
                 return Ok(round_trips);
             }

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use crate::process::cli::Failure;
 use crate::process::machine::MachineFacts;
-use crate::process::spin::SpinReport;
+use crate::process::wait::SpinReport;
 use crate::program::latency::floor::Floor;
 use crate::program::supervision::report::RealtimeSummary;
 use crate::run::stats::Percentiles;

@@ -308,7 +308,7 @@ impl ProcessSet {
     }
 
     /// What each child that spun spent on it (its latest instance; call once the set stopped).
-    pub fn spin_reports(&mut self) -> Vec<(&'static str, crate::process::spin::SpinReport)> {
+    pub fn spin_reports(&mut self) -> Vec<(&'static str, crate::process::wait::SpinReport)> {
         self.slots
             .iter_mut()
             .filter_map(|s| Some((s.role().as_str(), s.child.spin_report()?)))

@@ -6,7 +6,7 @@ use std::path::Path;
 use super::process_set::ProcessSet;
 use crate::process::cli::Failure;
 use crate::process::realtime::{KnobReport, ProcessReport};
-use crate::process::spin::SpinReport;
+use crate::process::wait::SpinReport;
 use crate::run::run_folder;
 use crate::run::trace::CommandSource;
 use crate::wire::samples;
