@@ -6,7 +6,7 @@
 //!   input that is due instead of sleeping on its event, each window's time recorded and
 //!   charged as CPU ([`poll_window`], reported as a [`SpinReport`])
 //! - deadline waits: asleep on an absolute timer until a moment, with the deadline spin
-//!   (`realtime.deadline_spin_us`), its last µs busy-waited ([`deadline`])
+//!   (`realtime.deadline_spin_us`), its last µs busy-waited (`wait/deadline.rs`)
 
 mod deadline;
 mod events;
