@@ -8,11 +8,11 @@ use clap::Parser;
 use neuroadaptive::config::Role;
 use neuroadaptive::process::cli::{Failure, exit_with, stop_flag};
 use neuroadaptive::process::role_args::ReferenceArgs;
-use neuroadaptive::process::runner::{Timing, reference};
+use neuroadaptive::process::runner::{Cadence, reference};
 
 fn run(args: ReferenceArgs) -> Result<(), Failure> {
     let setup = args.process.setup()?;
-    reference::run(&setup, Timing::lockstep(args.lockstep), &*stop_flag()?)
+    reference::run(&setup, Cadence::lockstep(args.lockstep), &*stop_flag()?)
 }
 
 fn main() -> ExitCode {

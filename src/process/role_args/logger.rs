@@ -9,7 +9,7 @@ use clap::Parser;
 use super::{Argv, ChildArgs};
 use crate::config::Role;
 use crate::process::cli::{Failure, ProcessArgs, ProcessSetup};
-use crate::process::runner::{Timing, logger::LoggerOptions};
+use crate::process::runner::{Cadence, logger::LoggerOptions};
 use crate::run::run_folder::{self, OutFolder};
 
 /// Records a run of the process set into a run folder.
@@ -59,7 +59,7 @@ impl LoggerArgs {
     /// What the logger's runner is to do.
     pub fn options(&self) -> LoggerOptions {
         LoggerOptions {
-            timing: Timing::lockstep(self.lockstep),
+            cadence: Cadence::lockstep(self.lockstep),
             resume: self.resume,
         }
     }

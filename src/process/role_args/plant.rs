@@ -7,7 +7,7 @@ use clap::Parser;
 use super::{Argv, ChildArgs};
 use crate::config::{MAX_TICKS, Role, Scenario, run_ticks};
 use crate::process::cli::{Failure, ProcessArgs};
-use crate::process::runner::{Timing, plant::PlantOptions};
+use crate::process::runner::{Cadence, plant::PlantOptions};
 
 /// Simulated unicycle: publishes pose k on tick k, applies command k over [k, k+1).
 #[derive(Parser, Debug, Clone, PartialEq)]
@@ -42,7 +42,7 @@ impl PlantArgs {
             None => scenario.ticks(),
         };
         Ok(PlantOptions {
-            timing: Timing::lockstep(self.lockstep),
+            cadence: Cadence::lockstep(self.lockstep),
             paced_by_logger: self.paced_by_logger,
             ticks,
         })
