@@ -13,6 +13,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::service_name::ServiceNameError;
 
 use crate::run::run_folder;
 pub use crate::run::run_folder::TOOL_CONFIG_FILE;
@@ -20,7 +21,9 @@ use crate::wire::samples;
 use crate::wire::schema::WireSample;
 
 mod attributes;
+mod error;
 pub use attributes::{RunDescription, ServiceInfo, parse_period, period_from_attribute};
+pub use error::{BusError, Cause};
 mod private;
 mod sigbus;
 pub use private::{PrivacyError, RunFile, SHARED_MEMORY_DIR, current_uid, transport_root_of};
@@ -101,135 +104,11 @@ impl fmt::Display for RunName {
     }
 }
 
-/// Something on the bus failed: what was being done, on which service, node or run, and the
-/// text of iceoryx2's own error (its `Debug` form: the variant's name, e.g.
-/// `ExceedsMaxSupportedPublishers`).
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum BusError {
-    /// The run's iceoryx2 configuration: its prefix, or its text for the tools.
-    #[error("{part} of run {run}: {error}")]
-    RunConfig {
-        part: &'static str,
-        run: String,
-        error: String,
-    },
-    /// A name iceoryx2 does not accept.
-    #[error("{kind} {name}: {error}")]
-    Name {
-        kind: &'static str,
-        name: String,
-        error: String,
-    },
-    #[error("creating node {node} of run {run}: {error}")]
-    CreateNode {
-        node: String,
-        run: String,
-        error: String,
-    },
-    #[error("listing the nodes of run {run}: {error}")]
-    ListNodes { run: String, error: String },
-    #[error("creating a waitset: {error}")]
-    CreateWaitset { error: String },
-    #[error("waiting on a waitset: {error}")]
-    WaitOnWaitset { error: String },
-    /// The supervisor creating a service of the run.
-    #[error("creating service {service}: {error}")]
-    CreateService {
-        service: &'static str,
-        error: String,
-    },
-    #[error("opening service {service}: {error}")]
-    OpenService {
-        service: &'static str,
-        error: String,
-    },
-    #[error("opening event service {service}: {error}")]
-    OpenEventService {
-        service: &'static str,
-        error: String,
-    },
-    /// A publisher port (refused above all when the service's publishers are all taken).
-    #[error("publishing on {service} (at most {max_publishers} publisher(s) per run): {error}")]
-    Publish {
-        service: &'static str,
-        max_publishers: usize,
-        error: String,
-    },
-    #[error("subscribing to {service}: {error}")]
-    Subscribe {
-        service: &'static str,
-        error: String,
-    },
-    #[error("notifier of {service}: {error}")]
-    Notifier {
-        service: &'static str,
-        error: String,
-    },
-    #[error("listener of {service}: {error}")]
-    Listener {
-        service: &'static str,
-        error: String,
-    },
-    #[error("loaning on {service}: {error}")]
-    Loan {
-        service: &'static str,
-        error: String,
-    },
-    #[error("sending on {service}: {error}")]
-    Send {
-        service: &'static str,
-        error: String,
-    },
-    #[error("notifying {service}: {error}")]
-    Notify {
-        service: &'static str,
-        error: String,
-    },
-    #[error("receiving on {service}: {error}")]
-    Receive {
-        service: &'static str,
-        error: String,
-    },
-    #[error("waiting on {service}: {error}")]
-    Wait {
-        service: &'static str,
-        error: String,
-    },
-    #[error("attaching {service} to a waitset: {error}")]
-    Attach {
-        service: &'static str,
-        error: String,
-    },
-    #[error("{service} was subscribed without a listener: nothing to attach to a waitset")]
-    NoListener { service: &'static str },
-    /// A service's attribute (its description, [`RunDescription`]).
-    #[error("{what}: {error}")]
-    Attribute { what: String, error: String },
-    /// Cleaning up after dead nodes did not end in time (iceoryx2 waits on a file of the run).
-    #[error(
-        "cleaning up after the dead processes of run {run} did not end within {seconds} s: \
-         iceoryx2 is stuck on a file of the run ({suspect})"
-    )]
-    Stuck {
-        run: String,
-        seconds: u64,
-        suspect: String,
-    },
-    /// A transport file or folder of the run that is not this user's own.
-    #[error(transparent)]
-    Privacy(#[from] PrivacyError),
-}
-
-/// iceoryx2's error as the messages show it.
-fn iox(error: impl Debug) -> String {
-    format!("{error:?}")
-}
-
 /// An attribute of a service that iceoryx2 refused (`what` names it).
-fn bus_error(what: impl fmt::Display, error: impl Debug) -> BusError {
+fn bus_error(what: impl fmt::Display, error: impl Into<Cause>) -> BusError {
     BusError::Attribute {
         what: what.to_string(),
-        error: iox(error),
+        error: error.into(),
     }
 }
 
@@ -238,10 +117,10 @@ fn bus_error(what: impl fmt::Display, error: impl Debug) -> BusError {
 pub fn config(run: &RunName) -> Result<Config, BusError> {
     let mut config = Config::default();
     let part = |part: &'static str| {
-        move |e| BusError::RunConfig {
+        move |e: SemanticStringError| BusError::RunConfig {
             part,
             run: run.to_string(),
-            error: iox(e),
+            error: e.into(),
         }
     };
     config.global.prefix = FileName::new(run.prefix().as_bytes()).map_err(part("prefix"))?;
@@ -258,7 +137,7 @@ pub fn tool_config_text(run: &RunName) -> Result<String, BusError> {
     let settings = toml::to_string(&config(run)?).map_err(|e| BusError::RunConfig {
         part: "config",
         run: run.to_string(),
-        error: iox(e),
+        error: e.into(),
     })?;
     Ok(format!(
         "# iceoryx2 configuration of run `{run}`, written when the run started. Tools of iceoryx2\n\
@@ -285,11 +164,13 @@ pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
     // does on purpose; errors still show. IOX2_LOG_LEVEL overrides this.
     set_log_level_from_env_or(LogLevel::Error);
     sigbus::name_sigbus();
-    let node_name: NodeName = name.try_into().map_err(|e| BusError::Name {
-        kind: "node name",
-        name: name.to_string(),
-        error: iox(e),
-    })?;
+    let node_name: NodeName = name
+        .try_into()
+        .map_err(|e: SemanticStringError| BusError::Name {
+            kind: "node name",
+            name: name.to_string(),
+            error: e.into(),
+        })?;
     NodeBuilder::new()
         .name(&node_name)
         .config(&config(run)?)
@@ -298,7 +179,7 @@ pub fn node(run: &RunName, name: &str) -> Result<Node<ipc::Service>, BusError> {
         .map_err(|e| BusError::CreateNode {
             node: name.to_string(),
             run: run.to_string(),
-            error: iox(e),
+            error: e.into(),
         })
         .and_then(|node| {
             private::make_private(&run.prefix())?;
@@ -311,7 +192,7 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, BusError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| BusError::CreateWaitset { error: iox(e) })
+        .map_err(|e| BusError::CreateWaitset { error: e.into() })
 }
 
 /// Sleeps until a topic attached to `waitset` wakes it, `timeout` passes or a signal arrives
@@ -320,7 +201,7 @@ pub fn wait_for_wakeup(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Re
     waitset
         .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
         .map(|_| ())
-        .map_err(|e| BusError::WaitOnWaitset { error: iox(e) })
+        .map_err(|e| BusError::WaitOnWaitset { error: e.into() })
 }
 
 /// One topic: its service name, payload type, how many may publish, and what it says about
@@ -421,11 +302,12 @@ type CheckpointService = iceoryx2::service::port_factory::publish_subscribe::Por
 >;
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {
-    name.try_into().map_err(|e| BusError::Name {
-        kind: "service name",
-        name: name.to_string(),
-        error: iox(e),
-    })
+    name.try_into()
+        .map_err(|e: ServiceNameError| BusError::Name {
+            kind: "service name",
+            name: name.to_string(),
+            error: e.into(),
+        })
 }
 
 type PubSubBuilder<T> = iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>;
@@ -485,7 +367,7 @@ fn open_pubsub<T: Debug + Copy + ZeroCopySend + 'static>(
         .open_or_create()
         .map_err(|e| BusError::OpenService {
             service: topic.name,
-            error: iox(e),
+            error: e.into(),
         })
 }
 
@@ -494,7 +376,7 @@ fn open_event<T>(node: &Node<ipc::Service>, topic: &Topic<T>) -> Result<EventSer
         .open_or_create()
         .map_err(|e| BusError::OpenEventService {
             service: topic.name,
-            error: iox(e),
+            error: e.into(),
         })
 }
 
@@ -503,14 +385,14 @@ fn open_checkpoint_service(node: &Node<ipc::Service>) -> Result<CheckpointServic
         .open_or_create()
         .map_err(|e| BusError::OpenService {
             service: CHECKPOINT,
-            error: iox(e),
+            error: e.into(),
         })
 }
 
 /// A service just created with the run's attributes, or, when some other program created it
 /// before the run (a tool waiting for it), the existing one opened as it is, without them (then
 /// the flag is true).
-fn created_or_existing<S, E: Debug>(
+fn created_or_existing<S, E: Into<Cause>>(
     name: &'static str,
     created: Result<S, E>,
     already_exists: impl FnOnce(&E) -> bool,
@@ -521,7 +403,7 @@ fn created_or_existing<S, E: Debug>(
         Err(e) if already_exists(&e) => Ok((open()?, true)),
         Err(e) => Err(BusError::CreateService {
             service: name,
-            error: iox(e),
+            error: e.into(),
         }),
     }
 }
@@ -615,7 +497,7 @@ impl CheckpointPublisher {
             .map_err(|e| BusError::Publish {
                 service: CHECKPOINT,
                 max_publishers: CHECKPOINT_PUBLISHERS,
-                error: iox(e),
+                error: e.into(),
             })?;
         Ok(CheckpointPublisher {
             publisher,
@@ -629,7 +511,7 @@ impl CheckpointPublisher {
                 .loan_slice_uninit(state.len())
                 .map_err(|e| BusError::Loan {
                     service: CHECKPOINT,
-                    error: iox(e),
+                    error: e.into(),
                 })?;
         *sample.user_header_mut() = header;
         sample
@@ -637,7 +519,7 @@ impl CheckpointPublisher {
             .send()
             .map_err(|e| BusError::Send {
                 service: CHECKPOINT,
-                error: iox(e),
+                error: e.into(),
             })?;
         Ok(())
     }
@@ -658,7 +540,7 @@ impl CheckpointSubscriber {
                 .create()
                 .map_err(|e| BusError::Subscribe {
                     service: CHECKPOINT,
-                    error: iox(e),
+                    error: e.into(),
                 })?;
         Ok(CheckpointSubscriber {
             subscriber,
@@ -675,7 +557,7 @@ impl CheckpointSubscriber {
         loop {
             let received = self.subscriber.receive().map_err(|e| BusError::Receive {
                 service: CHECKPOINT,
-                error: iox(e),
+                error: e.into(),
             })?;
             let Some(sample) = received else { break };
             state.clear();
@@ -719,14 +601,14 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
             .map_err(|e| BusError::Publish {
                 service: topic.name,
                 max_publishers: topic.max_publishers,
-                error: iox(e),
+                error: e.into(),
             })?;
         let notifier = event
             .notifier_builder()
             .create()
             .map_err(|e| BusError::Notifier {
                 service: topic.name,
-                error: iox(e),
+                error: e.into(),
             })?;
         Ok(Publisher {
             name: topic.name,
@@ -747,7 +629,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
     pub fn notify(&self) -> Result<(), BusError> {
         self.notifier.notify().map_err(|e| BusError::Notify {
             service: self.name,
-            error: iox(e),
+            error: e.into(),
         })?;
         Ok(())
     }
@@ -759,7 +641,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
             .send_copy(sample)
             .map_err(|e| BusError::Send {
                 service: self.name,
-                error: iox(e),
+                error: e.into(),
             })?;
         Ok(())
     }
@@ -814,7 +696,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             .create()
             .map_err(|e| BusError::Subscribe {
                 service: topic.name,
-                error: iox(e),
+                error: e.into(),
             })?;
         let listener = if woken {
             Some(
@@ -823,7 +705,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
                     .create()
                     .map_err(|e| BusError::Listener {
                         service: topic.name,
-                        error: iox(e),
+                        error: e.into(),
                     })?,
             )
         } else {
@@ -852,7 +734,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             Ok(None) => Ok(None),
             Err(e) => Err(BusError::Receive {
                 service: self.name,
-                error: iox(e),
+                error: e.into(),
             }),
         }
     }
@@ -867,7 +749,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             .map(|_| ())
             .map_err(|e| BusError::Wait {
                 service: self.name,
-                error: iox(e),
+                error: e.into(),
             })
     }
 
@@ -889,7 +771,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
             Err(e) => Err(BusError::Wait {
                 service: self.name,
-                error: iox(e),
+                error: e.into(),
             }),
         }
     }
@@ -908,7 +790,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             .attach_notification(listener)
             .map_err(|e| BusError::Attach {
                 service: self.name,
-                error: iox(e),
+                error: e.into(),
             })
     }
 }
@@ -929,7 +811,7 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
     })
     .map_err(|e| BusError::ListNodes {
         run: run.to_string(),
-        error: iox(e),
+        error: e.into(),
     })?;
     Ok(alive)
 }
@@ -1012,12 +894,12 @@ pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, BusError> {
             });
             let _ = done.send(listing.map(|_| cleaned).map_err(|e| BusError::ListNodes {
                 run: listed.to_string(),
-                error: iox(e),
+                error: e.into(),
             }));
         })
         .map_err(|e| BusError::ListNodes {
             run: run.to_string(),
-            error: e.to_string(),
+            error: Cause::Thread(e.to_string()),
         })?;
     result.recv_timeout(CLEANUP_DEADLINE).unwrap_or_else(|_| {
         Err(BusError::Stuck {
@@ -1160,18 +1042,23 @@ mod tests {
             let BusError::Publish {
                 service,
                 max_publishers,
-                error: iceoryx2_error,
+                ..
             } = &error
             else {
                 panic!("not a publishing error: {error:?}");
             };
             assert_eq!((*service, *max_publishers), (COMMAND.name, 1));
-            assert!(iceoryx2_error.contains("Publisher"), "{iceoryx2_error}");
+            assert!(error.is_publisher_limit(), "{error:?}");
             assert_eq!(
                 error.to_string(),
-                format!(
-                    "publishing on neuroadaptive/command (at most 1 publisher(s) per run): {iceoryx2_error}"
-                )
+                "publishing on neuroadaptive/command (at most 1 publisher(s) per run): ExceedsMaxSupportedPublishers"
+            );
+            let cause = std::error::Error::source(&error).expect("iceoryx2's error");
+            assert_eq!(
+                cause.downcast_ref::<Cause>(),
+                Some(&Cause::PublisherCreate(
+                    iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers
+                ))
             );
             let polled = Subscriber::open_polled(&node, &COMMAND).unwrap();
             let waitset = waitset().unwrap();

@@ -80,11 +80,12 @@ pub fn run(
         true => &bus::STANDBY_COMMAND,
         false => &bus::COMMAND,
     };
-    let commands = Publisher::open(&node, topic).map_err(|e| {
-        Failure::runtime(format!(
+    let commands = Publisher::open(&node, topic).map_err(|e| match e.is_publisher_limit() {
+        true => Failure::runtime(format!(
             "run `{}` already has a {role} (only one may publish on {}): {e}",
             setup.run, topic.name
-        ))
+        )),
+        false => Failure::from(e),
     })?;
     // The standby reports nothing: the run's status and checkpoints are the controller's.
     let statuses = match options.standby {
