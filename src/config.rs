@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 
 mod realtime;
 mod role;
+mod validate;
+pub mod value;
 pub use realtime::{MAX_DEADLINE_SPIN_US, ProcessProfile, SchedulingClass, WaitStrategy};
 pub use role::Role;
 
@@ -294,44 +296,6 @@ impl RealtimeConfig {
             "standby" => Some(&self.standby),
             _ => None,
         }
-    }
-
-    fn check(&self, period_s: f64) -> Result<(), Invalid> {
-        positive("realtime.lockstep_timeout_s", self.lockstep_timeout_s)?;
-        check(
-            "realtime.lockstep_timeout_s",
-            self.lockstep_timeout_s,
-            self.lockstep_timeout_s <= MAX_LOCKSTEP_TIMEOUT_S,
-            &format!("must be at most {MAX_LOCKSTEP_TIMEOUT_S} s"),
-        )?;
-        if let Some(us) = self.cpu_dma_latency_us {
-            check(
-                "realtime.cpu_dma_latency_us",
-                us,
-                us <= i32::MAX as u32,
-                &format!("must be at most {} µs", i32::MAX),
-            )?;
-        }
-        check(
-            "realtime.deadline_spin_us",
-            self.deadline_spin_us,
-            self.deadline_spin_us <= MAX_DEADLINE_SPIN_US
-                && f64::from(self.deadline_spin_us) * 1e-6 < period_s,
-            &format!("must be at most {MAX_DEADLINE_SPIN_US} µs and shorter than timing.period_s"),
-        )?;
-        for name in [
-            "plant",
-            "controller",
-            "reference",
-            "logger",
-            "bridge",
-            "standby",
-        ] {
-            if let Some(profile) = self.profile(name) {
-                profile.check(name, period_s)?;
-            }
-        }
-        Ok(())
     }
 }
 
@@ -669,208 +633,6 @@ impl Scenario {
             .first()
             .map(|c| seconds_to_tick(c.at_s, self.timing.period_s))
     }
-
-    fn validate(&self) -> Result<(), Invalid> {
-        let t = &self.timing;
-        positive("timing.period_s", t.period_s)?;
-        check(
-            "timing.period_s",
-            t.period_s,
-            t.period_s <= MAX_PERIOD_S,
-            &format!("must be at most {MAX_PERIOD_S} s"),
-        )?;
-        positive("timing.duration_s", t.duration_s)?;
-        check(
-            "timing.duration_s",
-            t.duration_s,
-            t.duration_s >= t.period_s,
-            "must be at least one period (timing.period_s)",
-        )?;
-        check(
-            "timing.duration_s",
-            t.duration_s,
-            run_ticks(t.duration_s, t.period_s).is_some(),
-            &format!("must be at most {MAX_TICKS} periods (timing.period_s)"),
-        )?;
-        let r = &self.reference;
-        at_most("reference.amplitude_x_m", r.amplitude_x_m, MAX_AMPLITUDE_M)?;
-        positive("reference.omega_x_rad_s", r.omega_x_rad_s)?;
-        at_most("reference.amplitude_y_m", r.amplitude_y_m, MAX_AMPLITUDE_M)?;
-        positive("reference.omega_y_rad_s", r.omega_y_rad_s)?;
-        non_negative("plant.noise_variance", self.plant.noise_variance)?;
-        let mut previous_at = f64::NEG_INFINITY;
-        for (i, change) in self.plant.model_changes.iter().enumerate() {
-            let at = format!("plant.model_changes[{i}].at_s");
-            non_negative(&at, change.at_s)?;
-            check(
-                &at,
-                change.at_s,
-                change.at_s > previous_at,
-                "model changes must be in increasing time order",
-            )?;
-            previous_at = change.at_s;
-            positive(
-                &format!("plant.model_changes[{i}].period_scale"),
-                change.period_scale,
-            )?;
-        }
-        let c = &self.controller;
-        for (i, &pole) in c.poles.iter().enumerate() {
-            check(
-                &format!("controller.poles[{i}]"),
-                pole,
-                pole.is_finite() && pole.abs() < 1.0,
-                "a closed-loop pole must lie strictly inside the unit circle (|λ| < 1)",
-            )?;
-        }
-        let n = &c.network;
-        check_count("controller.network.hidden_f", n.hidden_f)?;
-        check_count("controller.network.hidden_g", n.hidden_g)?;
-        let p_bytes = n.covariance_bytes();
-        check(
-            "controller.network.hidden_f",
-            n.hidden_f,
-            p_bytes <= MAX_COVARIANCE_BYTES,
-            &format!(
-                "with hidden_g = {} the EKF's P would take {} MiB (a = 7 hidden_f + 9 hidden_g = {} weights, P is a × a f64); at most {} MiB",
-                n.hidden_g,
-                p_bytes >> 20,
-                n.weight_count(),
-                MAX_COVARIANCE_BYTES >> 20
-            ),
-        )?;
-        non_negative(
-            "controller.network.initial_weight_sigma",
-            n.initial_weight_sigma,
-        )?;
-        check(
-            "controller.network.initial_weight_sigma",
-            Number(n.initial_weight_sigma),
-            n.initial_weight_sigma <= MAX_INITIAL_WEIGHT_SIGMA,
-            &format!("must be at most {MAX_INITIAL_WEIGHT_SIGMA}"),
-        )?;
-        positive("controller.ekf.p0", c.ekf.p0)?;
-        positive(
-            "controller.ekf.measurement_noise_variance",
-            c.ekf.measurement_noise_variance,
-        )?;
-        non_negative("controller.ekf.process_noise", c.ekf.process_noise)?;
-        let u = &c.ukf;
-        check(
-            "controller.ukf.alpha",
-            u.alpha,
-            u.alpha.is_finite() && u.alpha > 0.0 && u.alpha <= 1.0,
-            "must be in (0, 1]",
-        )?;
-        non_negative("controller.ukf.beta", u.beta)?;
-        check(
-            "controller.ukf.kappa",
-            u.kappa,
-            u.kappa.is_finite() && u.alpha * u.alpha * (a_of(n) + u.kappa) > 0.0,
-            "must be finite with α²(a + κ) > 0 (a = the number of weights)",
-        )?;
-        positive("controller.ukf.p0", u.p0)?;
-        positive(
-            "controller.ukf.measurement_noise_variance",
-            u.measurement_noise_variance,
-        )?;
-        non_negative("controller.ukf.process_noise", u.process_noise)?;
-        let g = &c.t_hat_guard;
-        check(
-            "controller.t_hat_guard.min_factor",
-            g.min_factor,
-            g.min_factor.is_finite() && g.min_factor > 0.0 && g.min_factor <= 1.0,
-            "must be in (0, 1]",
-        )?;
-        check(
-            "controller.t_hat_guard.max_factor",
-            g.max_factor,
-            g.max_factor.is_finite() && g.max_factor >= 1.0,
-            "must be finite and at least 1",
-        )?;
-        if let Some(limits) = &c.limits {
-            positive("controller.limits.v", limits.v)?;
-            positive("controller.limits.w", limits.w)?;
-        }
-        let e = &self.evaluation;
-        non_negative("evaluation.bounded_after_s", e.bounded_after_s)?;
-        positive("evaluation.bounded_limit_m", e.bounded_limit_m)?;
-        check(
-            "evaluation.divergence_limit_m",
-            e.divergence_limit_m,
-            e.divergence_limit_m.is_finite() && e.divergence_limit_m > e.bounded_limit_m,
-            "must be finite and larger than evaluation.bounded_limit_m",
-        )?;
-        self.realtime.check(self.timing.period_s)?;
-        let sup = &self.supervision;
-        check(
-            "supervision.checkpoint_every_ticks",
-            sup.checkpoint_every_ticks,
-            sup.checkpoint_every_ticks >= 1,
-            "must be at least 1",
-        )?;
-        for (name, policy) in [
-            ("controller", &sup.controller),
-            ("reference", &sup.reference),
-            ("plant", &sup.plant),
-            ("logger", &sup.logger),
-            ("bridge", &sup.bridge),
-        ] {
-            let action = format!("\"{}\"", policy.action.as_str());
-            let field = format!("supervision.{name}.action");
-            if name == "plant" {
-                check(
-                    &field,
-                    &action,
-                    policy.action == FailureAction::Stop,
-                    "only \"stop\" is supported: the plant is the robot, a new one would start over",
-                )?;
-            }
-            if name != "bridge" {
-                check(
-                    &field,
-                    &action,
-                    policy.action != FailureAction::LetGo,
-                    "only the bridge may be let go: the loop cannot go on without this process",
-                )?;
-            }
-            if name != "controller" {
-                check(
-                    &format!("supervision.{name}.command"),
-                    format!("{:?}", policy.command.as_deref().unwrap_or_default()),
-                    policy.command.is_none(),
-                    "only the controller slot takes a program of your own",
-                )?;
-            }
-        }
-        let standby_command = sup.standby.as_ref().and_then(|s| s.command.as_ref());
-        for (field, command) in [
-            (
-                "supervision.controller.command",
-                sup.controller.command.as_ref(),
-            ),
-            ("supervision.standby.command", standby_command),
-        ] {
-            if let Some(command) = command {
-                check(
-                    field,
-                    format!("{command:?}"),
-                    command.first().is_some_and(|program| !program.is_empty())
-                        && command.iter().all(|arg| !arg.contains('\0')),
-                    "must start with a program: [\"program\", \"arg\", ...]",
-                )?;
-            }
-        }
-        if let Some(policy) = self.realtime.late_command {
-            check(
-                "realtime.late_command",
-                format!("\"{}\"", policy.as_str()),
-                policy != LateCommand::Standby || sup.standby.is_some(),
-                "\"standby\" needs a standby controller: add a [supervision.standby] section",
-            )?;
-        }
-        Ok(())
-    }
 }
 
 /// Resolves a slot command against `folder`: the program when it is a path (contains a '/'; a
@@ -913,33 +675,6 @@ pub fn seconds_to_tick(seconds: f64, period_s: f64) -> u64 {
     (seconds / period_s).round() as u64
 }
 
-struct Invalid {
-    field: String,
-    value: String,
-    reason: String,
-}
-
-fn check(field: &str, value: impl fmt::Display, ok: bool, reason: &str) -> Result<(), Invalid> {
-    if ok {
-        Ok(())
-    } else {
-        Err(Invalid {
-            field: field.to_string(),
-            value: value.to_string(),
-            reason: reason.to_string(),
-        })
-    }
-}
-
-fn positive(field: &str, value: f64) -> Result<(), Invalid> {
-    check(
-        field,
-        value,
-        value.is_finite() && value > 0.0,
-        "must be a finite number > 0",
-    )
-}
-
 /// The file's text, if it is at most [`MAX_SCENARIO_BYTES`] long (read through a bound, so a
 /// file that grows while it is read is caught too).
 fn read_bounded(path: &Path) -> Result<String, String> {
@@ -956,54 +691,6 @@ fn read_bounded(path: &Path) -> Result<String, String> {
         ));
     }
     Ok(text)
-}
-
-/// A finite number in (0, max].
-fn at_most(field: &str, value: f64, max: f64) -> Result<(), Invalid> {
-    positive(field, value)?;
-    check(
-        field,
-        Number(value),
-        value <= max,
-        &format!("must be at most {max}"),
-    )
-}
-
-/// A number as an error shows it: in exponent form when the digits would run long (1e308).
-struct Number(f64);
-
-impl fmt::Display for Number {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let magnitude = self.0.abs();
-        if magnitude >= 1e15 || (magnitude > 0.0 && magnitude < 1e-6) {
-            write!(f, "{:e}", self.0)
-        } else {
-            write!(f, "{}", self.0)
-        }
-    }
-}
-
-fn non_negative(field: &str, value: f64) -> Result<(), Invalid> {
-    check(
-        field,
-        value,
-        value.is_finite() && value >= 0.0,
-        "must be a finite number >= 0",
-    )
-}
-
-/// a, the number of weights of networks of these sizes (eq 18: 7 L_f + 9 L_G).
-fn a_of(n: &NetworkConfig) -> f64 {
-    (7 * n.hidden_f + 9 * n.hidden_g) as f64
-}
-
-fn check_count(field: &str, value: usize) -> Result<(), Invalid> {
-    check(
-        field,
-        value,
-        (1..=1024).contains(&value),
-        "must be between 1 and 1024",
-    )
 }
 
 /// The value a type error points at, as written, when the message does not show it already

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::Invalid;
+use super::value::Invalid;
 
 /// Longest spin before a deadline accepted, in µs.
 pub const MAX_DEADLINE_SPIN_US: u32 = 1000;

@@ -7,6 +7,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 
 use super::{BusError, bus_error};
+use crate::config::value;
 use crate::wire::schema::WireSample;
 
 /// The run a service belongs to, as the supervisor starts it.
@@ -103,10 +104,7 @@ pub fn period_from_attribute(value: &str) -> Option<f64> {
 /// A tick period written as a decimal number of seconds (> 0), as the run's services and its
 /// bridge carry it.
 pub fn parse_period(seconds: &str) -> Option<f64> {
-    seconds
-        .parse()
-        .ok()
-        .filter(|p: &f64| p.is_finite() && *p > 0.0)
+    seconds.parse().ok().and_then(value::positive_finite)
 }
 
 impl ServiceInfo {
