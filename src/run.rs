@@ -5,15 +5,15 @@
 //! - [`sweep`]: Monte-Carlo studies over seeds and parameter grids, in shards
 //! - [`stall`]: a controller stall (frozen or restarted) scripted in one process
 //! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder
-//! - [`record`]: rows from received samples (the logger's side); [`switches`]: the standby's
-//!   ticks and switches
+//! - [`tick_rows`]: a tick's row from its received samples, whatever order they come in;
+//!   [`recorder`]: the logger's node, which writes the run folder from them; [`switches`]: the
+//!   standby's ticks and switches
 //! - [`figure`]: `figure.png` (the paper's Figure 1 from a run) and `sweep.png`;
 //!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
 
 pub mod figure;
 pub mod mcap_log;
 pub mod mcap_read;
-pub mod record;
 pub mod recorder;
 pub mod replay;
 pub mod run_folder;
@@ -23,4 +23,5 @@ pub mod stats;
 pub mod summary;
 pub mod sweep;
 pub mod switches;
+pub mod tick_rows;
 pub mod trace;

@@ -1,6 +1,7 @@
 //! The plant's node: the simulated robot (eq 7 with the scheduled model changes) behind the
 //! plant's rule for commands: pose k out, then command k in (or its deadline passed), held or
-//! braked ([`CommandHold`]), applied over [k, k+1), and the `Applied` sample that says which.
+//! braked ([`CommandHold`]), applied over [k, k+1), and its [`TickOutcome`]: the `Applied` sample
+//! that says which.
 
 use crate::config::{LateCommand, Scenario};
 use crate::paper::flags;
@@ -14,9 +15,9 @@ pub struct Arrival {
     pub round_trip_ns: u64,
 }
 
-/// What the plant did with tick k's command.
+/// What the plant did with tick k's command: the outcome of applying it over [k, k+1).
 #[derive(Debug, Clone, Copy)]
-pub struct Applied {
+pub struct TickOutcome {
     /// The `Applied` sample of tick k (sent before pose k+1).
     pub sample: samples::Applied,
     /// The command carried [`flags::DIVERGED`]: the run stops here.
@@ -116,7 +117,7 @@ impl PlantNode {
         arrival: Option<&Arrival>,
         standby: Option<&Arrival>,
         stamp_ns: u64,
-    ) -> Applied {
+    ) -> TickOutcome {
         let tick = self.plant.tick();
         let standby = standby.filter(|_| arrival.is_none() && self.takes_standby);
         let (applied, bits, late) = match (arrival, standby) {
@@ -140,7 +141,7 @@ impl PlantNode {
         self.interval_flags = bits;
         self.latency_ns = arrival.map_or(0, |a| a.round_trip_ns);
         self.plant.step(applied);
-        Applied {
+        TickOutcome {
             sample: samples::Applied {
                 tick,
                 stamp_ns,

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use crate::run::run_folder::MCAP_FILE;
 use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
-use crate::wire::schema::{FieldType, Logged, Role};
+use crate::wire::schema::{FieldRole, FieldType, Logged};
 
 /// Why a log could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -116,21 +116,21 @@ pub fn decode<S: Logged>(message: &serde_json::Value) -> Result<S, String> {
                 .ok_or_else(|| format!("field `{name}` is not a number")),
         };
         match (field.role, field.ty) {
-            (Role::Count | Role::Stamp | Role::Named(..), FieldType::U32) => {
+            (FieldRole::Count | FieldRole::Stamp | FieldRole::Named(..), FieldType::U32) => {
                 let value = u32::try_from(integer()?)
                     .map_err(|_| format!("field `{}` is out of range", field.name))?;
                 at.copy_from_slice(&value.to_ne_bytes());
             }
-            (Role::Count | Role::Stamp | Role::Named(..), _) => {
+            (FieldRole::Count | FieldRole::Stamp | FieldRole::Named(..), _) => {
                 at.copy_from_slice(&integer()?.to_ne_bytes())
             }
-            (Role::Number, _) => at.copy_from_slice(&number(field.name)?.to_ne_bytes()),
-            (Role::Numbers(names), _) => {
+            (FieldRole::Number, _) => at.copy_from_slice(&number(field.name)?.to_ne_bytes()),
+            (FieldRole::Numbers(names), _) => {
                 for (chunk, name) in at.chunks_exact_mut(8).zip(names.iter()) {
                     chunk.copy_from_slice(&number(name)?.to_ne_bytes());
                 }
             }
-            (Role::Padding, _) => {}
+            (FieldRole::Padding, _) => {}
         }
     }
     Ok(sample)

@@ -7,8 +7,8 @@ use crate::config::Scenario;
 use crate::node::controller::{ControllerNode, Mode};
 use crate::node::plant::{Arrival, PlantNode};
 use crate::node::reference::ReferenceNode;
-use crate::run::record::{RowReference, row_of};
 use crate::run::summary::{Summary, SummaryBuilder};
+use crate::run::tick_rows::{RowReference, row_of};
 use crate::run::trace::TraceRow;
 use crate::wire::samples;
 

@@ -9,7 +9,7 @@
 
 use serde::ser::{Serialize, SerializeMap, Serializer};
 
-use crate::wire::schema::{Logged, Role};
+use crate::wire::schema::{FieldRole, Logged};
 
 /// What a message field holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,26 +35,26 @@ pub fn message<S: Logged>(sample: &S) -> Vec<(&'static str, Value)> {
     for field in S::SCHEMA.fields {
         let integer = || field.integer(sample).unwrap_or_default();
         match field.role {
-            Role::Count => message.push((field.name, Value::Count(integer()))),
-            Role::Stamp => {
+            FieldRole::Count => message.push((field.name, Value::Count(integer()))),
+            FieldRole::Stamp => {
                 let time_name = field.name.strip_suffix("_ns").unwrap_or(field.name);
                 message.push((field.name, Value::Count(integer())));
                 message.push((time_name, Value::Time(integer())));
             }
-            Role::Number => message.extend(
+            FieldRole::Number => message.extend(
                 (field.numbers(sample).into_iter()).map(|x| (field.name, Value::Number(x))),
             ),
-            Role::Numbers(names) => message.extend(
+            FieldRole::Numbers(names) => message.extend(
                 (names.iter().zip(field.numbers(sample)))
                     .map(|(name, x)| (*name, Value::Number(x))),
             ),
-            Role::Named(name_field, name_of) => {
+            FieldRole::Named(name_field, name_of) => {
                 let code = integer();
                 message.push((field.name, Value::Count(code)));
                 let name = u32::try_from(code).map_or("unknown", name_of);
                 message.push((name_field, Value::Text(name)));
             }
-            Role::Padding => {}
+            FieldRole::Padding => {}
         }
     }
     message

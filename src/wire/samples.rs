@@ -291,7 +291,7 @@ pub fn from_bytes<T: Pod>(bytes: &[u8]) -> Option<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::schema::{FieldType, Role, WireSample};
+    use crate::wire::schema::{FieldRole, FieldType, WireSample};
 
     #[test]
     fn samples_round_trip_through_their_bytes() {
@@ -368,12 +368,14 @@ mod tests {
         for schema in SCHEMAS {
             for field in schema.fields {
                 let fits = match field.role {
-                    Role::Count => matches!(field.ty, FieldType::U32 | FieldType::U64),
-                    Role::Stamp => field.ty == FieldType::U64 && field.name.ends_with("_ns"),
-                    Role::Number => field.ty == FieldType::F64,
-                    Role::Numbers(names) => field.ty == FieldType::F64s(names.len()),
-                    Role::Named(..) => field.ty == FieldType::U32,
-                    Role::Padding => field.ty == FieldType::U32 && field.name.starts_with("_pad"),
+                    FieldRole::Count => matches!(field.ty, FieldType::U32 | FieldType::U64),
+                    FieldRole::Stamp => field.ty == FieldType::U64 && field.name.ends_with("_ns"),
+                    FieldRole::Number => field.ty == FieldType::F64,
+                    FieldRole::Numbers(names) => field.ty == FieldType::F64s(names.len()),
+                    FieldRole::Named(..) => field.ty == FieldType::U32,
+                    FieldRole::Padding => {
+                        field.ty == FieldType::U32 && field.name.starts_with("_pad")
+                    }
                 };
                 assert!(
                     fits,

@@ -64,7 +64,7 @@ impl<const N: usize> WireValue for [f64; N] {
 
 /// What a field means to a reader of the log (`run.mcap`): which message fields it becomes.
 #[derive(Debug, Clone, Copy)]
-pub enum Role {
+pub enum FieldRole {
     /// An integer (`u32`, `u64`): one integer field.
     Count,
     /// A ns instant `<name>_ns` (`u64`): the integer, then `<name>` as a time `{sec, nsec}`.
@@ -88,7 +88,7 @@ pub struct Field {
     pub offset: usize,
     /// Unit or note the `layout` attribute adds after the type (`[m]`, `(so far)`), or "".
     pub unit: &'static str,
-    pub role: Role,
+    pub role: FieldRole,
 }
 
 impl Field {
@@ -168,7 +168,7 @@ pub trait Logged: WireSample {
 /// Declares the samples: each `#[repr(C)]` struct with its [`WireSample`] schema (and
 /// [`Logged`] when it has `#[logged(DESCRIPTION)]`), and `SCHEMAS`, every schema in order.
 ///
-/// A field is `pub NAME: TYPE as ROLE "UNIT"`: its [`Role`] in the log and the unit or note of
+/// A field is `pub NAME: TYPE as ROLE "UNIT"`: its [`FieldRole`] in the log and the unit or note of
 /// the `layout` attribute ("" for none).
 macro_rules! wire_samples {
     ($(
@@ -210,7 +210,7 @@ macro_rules! wire_samples {
                             ty: <$field_type as $crate::wire::schema::WireValue>::TYPE,
                             offset: std::mem::offset_of!($name, $field),
                             unit: $unit,
-                            role: $crate::wire::schema::Role::$role $(($($role_arg),*))?,
+                            role: $crate::wire::schema::FieldRole::$role $(($($role_arg),*))?,
                         },
                     )*],
                 };
