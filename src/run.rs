@@ -4,7 +4,8 @@
 //! - [`sim`]: the whole loop in one process
 //! - [`sweep`]: Monte-Carlo studies over seeds and parameter grids, in shards
 //! - [`stall`]: a controller stall (frozen or restarted) scripted in one process
-//! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder
+//! - [`trace`], [`summary`], [`stats`], [`run_folder`]: the rows, the summary and the folder;
+//!   [`folder_io`]: its files opened and written, never through a symbolic link
 //! - [`tick_rows`]: a tick's row from its received samples, whatever order they come in;
 //!   [`recorder`]: the logger's node, which writes the run folder from them; [`switches`]: the
 //!   standby's ticks and switches
@@ -12,6 +13,7 @@
 //!   [`mcap_log`]: `run.mcap`, every sample as JSON messages for Foxglove and PlotJuggler
 
 pub mod figure;
+pub mod folder_io;
 pub mod mcap_log;
 pub mod mcap_read;
 pub mod recorder;

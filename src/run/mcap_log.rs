@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 use crate::config::Scenario;
 use crate::paper::flags;
-use crate::run::run_folder::{self, Open};
+use crate::run::folder_io::{self, Open};
 use crate::run::sim::RunOutcome;
 use crate::run::trace::TraceRow;
 use crate::wire::json;
@@ -56,7 +56,7 @@ pub struct McapLog {
 impl McapLog {
     /// Creates `path` and writes the run's metadata: the scenario as run and the stamp clock.
     pub fn create(path: &Path, scenario: &Scenario, seed: u64, stamps: Stamps) -> io::Result<Self> {
-        let file = run_folder::open_file(path, Open::New)?;
+        let file = folder_io::open_file(path, Open::New)?;
         let options = mcap::WriteOptions::new()
             .library(concat!("neuroadaptive ", env!("CARGO_PKG_VERSION")))
             // Compress in the calling thread: sweeps already run one log per core.

@@ -6,17 +6,18 @@
 //!
 //! A run or a study that starts gets a folder of its own ([`OutFolder::claim`]): a new one, or
 //! an empty one; a folder that holds an earlier run is refused unless `--replace` asks for its
-//! files to go first. Every file of the folder is written through [`open_file`], which never
-//! follows a symbolic link.
+//! files to go first. Every file of the folder is written through [`open_file`] (of
+//! [`crate::run::folder_io`]), which never follows a symbolic link.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Read, Seek, SeekFrom, Write};
-use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
 use crate::config::Scenario;
+pub use crate::run::folder_io::{Open, create_new_dir, open_file, write_file};
+use crate::run::folder_io::{open_unnamed, with_path};
 use crate::run::sim::RunOutcome;
 use crate::run::summary::Summary;
 use crate::run::trace::{TraceRow, TraceWriter, parse_row};
@@ -54,66 +55,9 @@ fn default_run_dir(name: &str) -> PathBuf {
     PathBuf::from(RUNS_DIR).join(format!("{compact}-{name}"))
 }
 
-fn with_path(path: &Path, e: io::Error) -> io::Error {
-    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
-}
-
 /// `.NAME.partial`: what is written under a temporary name in a folder, renamed when complete.
 pub fn partial_name(name: &str) -> String {
     format!(".{name}.partial")
-}
-
-/// Creates the folder `dir`, which must not exist yet (its parents are created as needed).
-pub fn create_new_dir(dir: &Path) -> io::Result<()> {
-    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| with_path(parent, e))?;
-    }
-    std::fs::create_dir(dir).map_err(|e| with_path(dir, e))
-}
-
-/// How [`open_file`] opens a file of a run or sweep folder.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Open {
-    /// A file this run creates: it must not be there yet.
-    New,
-    /// Created, or emptied when it is there (a file written again: `summary.json`, ...).
-    Replace,
-    /// A file already there, read and then written in place (a resumed trace, `sweep.csv`).
-    Continue,
-}
-
-/// [`open_file`] with errors that do not name the file.
-fn open_unnamed(path: &Path, how: Open) -> io::Result<File> {
-    let mut options = std::fs::OpenOptions::new();
-    options.write(true).custom_flags(libc::O_NOFOLLOW);
-    match how {
-        Open::New => options.create_new(true),
-        Open::Replace => options.create(true).truncate(true),
-        Open::Continue => options.read(true),
-    };
-    options
-        .open(path)
-        .map_err(|e| match std::fs::symlink_metadata(path) {
-            Ok(meta) if meta.file_type().is_symlink() => io::Error::new(
-                e.kind(),
-                "is a symbolic link, and no file of a run folder is written through one \
-                 (remove it, or choose another --out)",
-            ),
-            _ => e,
-        })
-}
-
-/// Opens the file `path` of a run or sweep folder for writing, never through a symbolic link: a
-/// link planted there is an error that names it, and what it points to is left alone.
-pub fn open_file(path: &Path, how: Open) -> io::Result<File> {
-    open_unnamed(path, how).map_err(|e| with_path(path, e))
-}
-
-/// Writes the whole file `path` of a run or sweep folder (opened by [`open_file`]).
-pub fn write_file(path: &Path, how: Open, text: &str) -> io::Result<()> {
-    open_file(path, how)?
-        .write_all(text.as_bytes())
-        .map_err(|e| with_path(path, e))
 }
 
 /// Why a run or a study was not given its folder: the folder holds something (bad input), or I/O.
