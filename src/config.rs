@@ -560,14 +560,9 @@ impl Scenario {
             reason: toml_reason(text, &e),
         })?;
         let scenario: Scenario = serde_path_to_error::deserialize(deserializer).map_err(|e| {
-            let field = e.path().to_string();
-            let error = e.into_inner();
-            ConfigError {
-                file: file.to_path_buf(),
-                field: if field == "." { String::new() } else { field },
-                value: written_value(text, &error),
-                reason: toml_reason(text, &error),
-            }
+            field_error(file, e, |error| {
+                (written_value(text, error), toml_reason(text, error))
+            })
         })?;
         scenario.validated(file)
     }
@@ -577,18 +572,10 @@ impl Scenario {
     /// was never text in that file.
     pub fn from_value(value: toml::Value, file: &Path) -> Result<Scenario, ConfigError> {
         let scenario: Scenario = serde_path_to_error::deserialize(value).map_err(|e| {
-            let field = e.path().to_string();
-            let error = e.into_inner();
-            ConfigError {
-                file: file.to_path_buf(),
-                field: if field == "." { String::new() } else { field },
-                value: None,
-                reason: error
-                    .message()
-                    .split_whitespace()
-                    .collect::<Vec<_>>()
-                    .join(" "),
-            }
+            field_error(file, e, |error| {
+                let words = error.message().split_whitespace();
+                (None, words.collect::<Vec<_>>().join(" "))
+            })
         })?;
         scenario.validated(file)
     }
@@ -693,6 +680,23 @@ fn read_bounded(path: &Path) -> Result<String, String> {
     Ok(text)
 }
 
+/// The error of the field at `e`'s path (none: the file as a whole), with the value and the
+/// reason `describe` gives for the parser's error.
+fn field_error(
+    file: &Path,
+    e: serde_path_to_error::Error<toml::de::Error>,
+    describe: impl FnOnce(&toml::de::Error) -> (Option<String>, String),
+) -> ConfigError {
+    let field = e.path().to_string();
+    let (value, reason) = describe(&e.into_inner());
+    ConfigError {
+        file: file.to_path_buf(),
+        field: if field == "." { String::new() } else { field },
+        value,
+        reason,
+    }
+}
+
 /// The value a type error points at, as written, when the message does not show it already
 /// (e.g. `kind = 7`: "wanted string or table"). None for errors about keys, and for long or
 /// multi-line values.
@@ -735,6 +739,14 @@ fn toml_reason(text: &str, error: &toml::de::Error) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The text of `configs/<name>.toml`.
+    fn shipped(name: &str) -> String {
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/{name}.toml")),
+        )
+        .unwrap()
+    }
 
     fn resolved(command: &[&str], folder: &str) -> Vec<String> {
         let mut command: Vec<String> = command.iter().map(|s| s.to_string()).collect();
@@ -808,10 +820,7 @@ mod tests {
 
     #[test]
     fn only_the_bridge_may_be_let_go() {
-        let paper = std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml"),
-        )
-        .unwrap();
+        let paper = shipped("paper");
         let default = "bridge = { action = \"restart\", max_restarts = 3 }";
         assert!(paper.contains(default));
         let let_go = paper.replace(default, "bridge = { action = \"let_go\" }");
@@ -836,10 +845,7 @@ mod tests {
 
     #[test]
     fn only_the_controller_slot_takes_a_command() {
-        let nominal = std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/nominal.toml"),
-        )
-        .unwrap();
+        let nominal = shipped("nominal");
         let bad = nominal.replace(
             "logger = { action = \"restart\", max_restarts = 3 }",
             "logger = { action = \"restart\", max_restarts = 3, command = [\"mine\"] }",
@@ -860,10 +866,7 @@ mod tests {
 
     #[test]
     fn wait_strategies_are_checked_field_by_field() {
-        let paper = std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml"),
-        )
-        .unwrap();
+        let paper = shipped("paper");
         let controller = "controller = { nice = -20, timer_slack_ns = 1 }";
         assert!(paper.contains(controller));
         let with =

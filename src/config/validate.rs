@@ -5,7 +5,9 @@
 
 use std::ops::Bound::{Excluded, Included, Unbounded};
 
-use super::value::{Invalid, Number, at_most, check, count, in_range, non_negative, positive};
+use super::value::{
+    Invalid, Number, at_most, check, count, in_range, non_negative, positive, seconds_at_most,
+};
 use super::{
     ControllerConfig, EkfConfig, EvaluationConfig, FailureAction, LateCommand,
     MAX_COVARIANCE_BYTES, MAX_INITIAL_WEIGHT_SIGMA, MAX_LOCKSTEP_TIMEOUT_S, MAX_PERIOD_S,
@@ -37,13 +39,7 @@ impl Scenario {
 
 impl Timing {
     fn check(&self) -> Result<(), Invalid> {
-        positive("timing.period_s", self.period_s)?;
-        check(
-            "timing.period_s",
-            self.period_s,
-            self.period_s <= MAX_PERIOD_S,
-            &format!("must be at most {MAX_PERIOD_S} s"),
-        )?;
+        seconds_at_most("timing.period_s", self.period_s, MAX_PERIOD_S)?;
         positive("timing.duration_s", self.duration_s)?;
         check(
             "timing.duration_s",
@@ -152,14 +148,23 @@ impl NetworkConfig {
     }
 }
 
+/// An estimator's noise (`[controller.<estimator>]`): its initial covariance `p0` and its
+/// measurement noise variance are finite numbers > 0, its process noise a finite number >= 0.
+fn noise(estimator: &str, p0: f64, measurement: f64, process: f64) -> Result<(), Invalid> {
+    let field = |name: &str| format!("controller.{estimator}.{name}");
+    positive(&field("p0"), p0)?;
+    positive(&field("measurement_noise_variance"), measurement)?;
+    non_negative(&field("process_noise"), process)
+}
+
 impl EkfConfig {
     fn check(&self) -> Result<(), Invalid> {
-        positive("controller.ekf.p0", self.p0)?;
-        positive(
-            "controller.ekf.measurement_noise_variance",
+        noise(
+            "ekf",
+            self.p0,
             self.measurement_noise_variance,
-        )?;
-        non_negative("controller.ekf.process_noise", self.process_noise)
+            self.process_noise,
+        )
     }
 }
 
@@ -180,12 +185,12 @@ impl UkfConfig {
             self.kappa.is_finite() && self.alpha * self.alpha * (a + self.kappa) > 0.0,
             "must be finite with α²(a + κ) > 0 (a = the number of weights)",
         )?;
-        positive("controller.ukf.p0", self.p0)?;
-        positive(
-            "controller.ukf.measurement_noise_variance",
+        noise(
+            "ukf",
+            self.p0,
             self.measurement_noise_variance,
-        )?;
-        non_negative("controller.ukf.process_noise", self.process_noise)
+            self.process_noise,
+        )
     }
 }
 
@@ -221,12 +226,10 @@ impl EvaluationConfig {
 
 impl RealtimeConfig {
     fn check(&self, period_s: f64) -> Result<(), Invalid> {
-        positive("realtime.lockstep_timeout_s", self.lockstep_timeout_s)?;
-        check(
+        seconds_at_most(
             "realtime.lockstep_timeout_s",
             self.lockstep_timeout_s,
-            self.lockstep_timeout_s <= MAX_LOCKSTEP_TIMEOUT_S,
-            &format!("must be at most {MAX_LOCKSTEP_TIMEOUT_S} s"),
+            MAX_LOCKSTEP_TIMEOUT_S,
         )?;
         if let Some(us) = self.cpu_dma_latency_us {
             check(

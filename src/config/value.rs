@@ -81,6 +81,17 @@ pub(super) fn at_most(field: &str, value: f64, max: f64) -> Result<(), Invalid> 
     )
 }
 
+/// A finite number of seconds in (0, max].
+pub(super) fn seconds_at_most(field: &str, value: f64, max: f64) -> Result<(), Invalid> {
+    positive(field, value)?;
+    check(
+        field,
+        value,
+        value <= max,
+        &format!("must be at most {max} s"),
+    )
+}
+
 /// A finite number in `range`, else `reason`.
 pub(super) fn in_range(
     field: &str,

@@ -204,6 +204,9 @@ pub fn wait_for_wakeup(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Re
         .map_err(|e| BusError::WaitOnWaitset { error: e.into() })
 }
 
+/// How many may publish on a topic: one (the checkpoints, not a topic, take two).
+const ONE_PUBLISHER: usize = 1;
+
 /// One topic: its service name, payload type, how many may publish, and what it says about
 /// itself to the transport's tools (`iox2 service details`).
 pub struct Topic<T> {
@@ -216,20 +219,20 @@ pub struct Topic<T> {
 
 impl<T: WireSample> Topic<T> {
     /// The topic of `T`'s service (`neuroadaptive/<topic>` of its schema).
-    const fn new(max_publishers: usize, about: &'static str) -> Self {
+    const fn new(about: &'static str) -> Self {
         Topic {
             name: T::SCHEMA.service,
-            max_publishers,
+            max_publishers: ONE_PUBLISHER,
             about,
             _payload: std::marker::PhantomData,
         }
     }
 
     /// A second topic of `T`'s payload under its own service name.
-    const fn named(name: &'static str, max_publishers: usize, about: &'static str) -> Self {
+    const fn named(name: &'static str, about: &'static str) -> Self {
         Topic {
             name,
-            max_publishers,
+            max_publishers: ONE_PUBLISHER,
             about,
             _payload: std::marker::PhantomData,
         }
@@ -242,44 +245,36 @@ impl<T: WireSample> Topic<T> {
 
 /// q_k from the plant.
 pub const POSE: Topic<samples::Pose> = Topic::new(
-    1,
     "pose q_k of the simulated unicycle (wheeled robot) at the start of tick k; sent by the plant once per tick; read by controller, reference, logger, monitors",
 );
 /// Reference sample k, one tick ahead, from the reference generator.
 pub const REFERENCE: Topic<samples::Reference> = Topic::new(
-    1,
     "reference sample k of the figure-of-eight to track, eq (37); sent by the reference generator one tick ahead (on pose k-1); read by controller, logger, monitors",
 );
 /// u_k to the plant: exactly one publisher may command it.
 pub const COMMAND: Topic<samples::Command> = Topic::new(
-    1,
     "command u_k = (v, w) for the robot over [k, k+1); sent by the controller on pose k (exactly one publisher may command the plant); read by plant and logger",
 );
 /// The controller's report of each tick.
 pub const STATUS: Topic<samples::Status> = Topic::new(
-    1,
     "what the controller computed on tick k: tracking errors, command, EKF state, timings; sent by the controller after each command; read by logger, supervisor, monitors",
 );
 /// The command the plant applied over each tick's interval (sent without waking anyone).
 pub const APPLIED: Topic<samples::Applied> = Topic::new(
-    1,
     "the command the plant actually applied over [k, k+1): u_k when it came in time, else the held command or the braking step; sent by the plant at the end of each tick, waking nobody; read by the logger",
 );
 /// The standby controller's u_k, which the plant applies when the controller's is late.
 pub const STANDBY_COMMAND: Topic<samples::Command> = Topic::named(
     "neuroadaptive/standby_command",
-    1,
     "the standby controller's command u_k = (v, w) for [k, k+1), same layout as command; sent by the standby on pose k; the plant applies it only when command k missed its deadline (realtime.late_command = standby)",
 );
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new(
-    1,
     "where the run is: sent by the plant at the start, once a second and at the end; everyone reads it to know when to stop",
 );
 
 /// The logger's progress, which paces a lockstep plant.
 pub const LOGGER_PROGRESS: Topic<samples::LoggerProgress> = Topic::new(
-    1,
     "the newest tick the logger has taken in; a lockstep plant keeps within 512 ticks of it so the logger loses no sample",
 );
 

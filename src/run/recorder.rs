@@ -172,16 +172,23 @@ impl Recorder {
         Ok(())
     }
 
-    pub fn reference(&mut self, reference: samples::Reference) -> io::Result<()> {
-        self.log(&reference)?;
-        self.assembler.push_reference(reference);
+    /// Logs `sample`, then gives it to the tick's row (`push`).
+    fn log_into_row<S: Logged>(
+        &mut self,
+        sample: S,
+        push: fn(&mut TickAssembler, S),
+    ) -> io::Result<()> {
+        self.log(&sample)?;
+        push(&mut self.assembler, sample);
         Ok(())
     }
 
+    pub fn reference(&mut self, reference: samples::Reference) -> io::Result<()> {
+        self.log_into_row(reference, TickAssembler::push_reference)
+    }
+
     pub fn status(&mut self, status: samples::Status) -> io::Result<()> {
-        self.log(&status)?;
-        self.assembler.push_status(status);
-        Ok(())
+        self.log_into_row(status, TickAssembler::push_status)
     }
 
     pub fn command(&mut self, command: samples::Command) -> io::Result<()> {
@@ -189,9 +196,7 @@ impl Recorder {
     }
 
     pub fn applied(&mut self, applied: samples::Applied) -> io::Result<()> {
-        self.log(&applied)?;
-        self.assembler.push_applied(applied);
-        Ok(())
+        self.log_into_row(applied, TickAssembler::push_applied)
     }
 
     pub fn run_state(&mut self, state: samples::RunState) -> io::Result<()> {
@@ -316,6 +321,17 @@ mod tests {
     use crate::paper::flags;
     use crate::run::sim::{self, TickSamples};
 
+    /// A temporary folder (kept while the guard lives) with the two run folders to compare:
+    /// what the logger wrote, and what `sim` wrote.
+    fn logged_and_simulated() -> (tempfile::TempDir, PathBuf, PathBuf) {
+        let folder = tempfile::tempdir().unwrap();
+        let (logged, simulated) = (folder.path().join("logged"), folder.path().join("sim"));
+        for dir in [&logged, &simulated] {
+            std::fs::create_dir(dir).unwrap();
+        }
+        (folder, logged, simulated)
+    }
+
     fn short_scenario() -> Scenario {
         let mut scenario = Scenario::from_toml(
             include_str!("../../configs/paper.toml"),
@@ -377,11 +393,7 @@ mod tests {
     #[test]
     fn the_samples_of_the_in_process_loop_make_sims_own_run_folder() {
         let (scenario, seed) = (short_scenario(), 4);
-        let folder = tempfile::tempdir().unwrap();
-        let (logged, simulated) = (folder.path().join("logged"), folder.path().join("sim"));
-        for dir in [&logged, &simulated] {
-            std::fs::create_dir(dir).unwrap();
-        }
+        let (_folder, logged, simulated) = logged_and_simulated();
         let mut recorder = Recorder::create(&logged, &scenario, seed, true, false).unwrap();
         record(&mut recorder, &ticks_of(&scenario, seed), 7, &[]).unwrap();
         assert!(recorder.all_rows_written());
@@ -490,11 +502,7 @@ mod tests {
     #[test]
     fn a_resumed_logger_handed_the_history_writes_the_folder_sim_writes() {
         let (scenario, seed) = (short_scenario(), 4);
-        let folder = tempfile::tempdir().unwrap();
-        let (logged, simulated) = (folder.path().join("logged"), folder.path().join("sim"));
-        for dir in [&logged, &simulated] {
-            std::fs::create_dir(dir).unwrap();
-        }
+        let (_folder, logged, simulated) = logged_and_simulated();
         let ticks = ticks_of(&scenario, seed);
         // The first logger takes in ticks 0-149 and has written the rows up to about 140 when
         // it is killed (dropped unfinished).

@@ -165,31 +165,30 @@ impl TickAssembler {
         (tick >= self.next_tick).then(|| self.pending.entry(tick).or_default())
     }
 
+    /// Puts a sample of `tick` into its row with `put` (unless the row was written already).
+    fn fill(&mut self, tick: u64, put: impl FnOnce(&mut Partial)) {
+        if let Some(slot) = self.slot(tick) {
+            put(slot);
+        }
+    }
+
     pub fn push_pose(&mut self, pose: samples::Pose) {
         self.newest_pose = self.newest_pose.max(Some(pose.tick));
-        if let Some(slot) = self.slot(pose.tick) {
-            slot.pose = Some(pose);
-        }
+        self.fill(pose.tick, |slot| slot.pose = Some(pose));
     }
 
     pub fn push_reference(&mut self, reference: samples::Reference) {
         self.newest_reference = self.newest_reference.max(Some(reference.tick));
-        if let Some(slot) = self.slot(reference.tick) {
-            slot.reference = Some(reference);
-        }
+        self.fill(reference.tick, |slot| slot.reference = Some(reference));
     }
 
     pub fn push_applied(&mut self, applied: samples::Applied) {
-        if let Some(slot) = self.slot(applied.tick) {
-            slot.applied = Some(applied);
-        }
+        self.fill(applied.tick, |slot| slot.applied = Some(applied));
     }
 
     pub fn push_status(&mut self, status: samples::Status) {
         self.newest_status = self.newest_status.max(Some(status.tick));
-        if let Some(slot) = self.slot(status.tick) {
-            slot.status = Some(status);
-        }
+        self.fill(status.tick, |slot| slot.status = Some(status));
     }
 
     /// The plant's samples of the tick are in: its row can be written.
