@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::value::Invalid;
+use super::value::{Invalid, check};
 
 /// Longest spin before a deadline accepted, in µs.
 pub const MAX_DEADLINE_SPIN_US: u32 = 1000;
@@ -155,68 +155,62 @@ impl ProcessProfile {
         let field = |name: &str| format!("realtime.{process}.{name}");
         let class = self.scheduler.unwrap_or(SchedulingClass::Other);
         if let Some(priority) = self.priority {
-            if !class.is_realtime() {
-                return Err(Invalid {
-                    field: field("priority"),
-                    value: priority.to_string(),
-                    reason: "a priority goes with scheduler = \"fifo\" or \"rr\" (use nice for the others)"
-                        .into(),
-                });
-            }
-            if !(1..=99).contains(&priority) {
-                return Err(Invalid {
-                    field: field("priority"),
-                    value: priority.to_string(),
-                    reason: "must be from 1 to 99".into(),
-                });
-            }
-        } else if class.is_realtime() {
-            return Err(Invalid {
-                field: field("scheduler"),
-                value: format!("\"{}\"", class.as_str()),
-                reason: "a real-time class needs a priority (1-99)".into(),
-            });
+            check(
+                &field("priority"),
+                priority,
+                class.is_realtime(),
+                "a priority goes with scheduler = \"fifo\" or \"rr\" (use nice for the others)",
+            )?;
+            check(
+                &field("priority"),
+                priority,
+                (1..=99).contains(&priority),
+                "must be from 1 to 99",
+            )?;
+        } else {
+            check(
+                &field("scheduler"),
+                format!("\"{}\"", class.as_str()),
+                !class.is_realtime(),
+                "a real-time class needs a priority (1-99)",
+            )?;
         }
         if let Some(nice) = self.nice {
-            if class.is_realtime() || class == SchedulingClass::Idle {
-                return Err(Invalid {
-                    field: field("nice"),
-                    value: nice.to_string(),
-                    reason: "nice goes with scheduler = \"other\" or \"batch\"".into(),
-                });
-            }
-            if !(-20..=19).contains(&nice) {
-                return Err(Invalid {
-                    field: field("nice"),
-                    value: nice.to_string(),
-                    reason: "must be from -20 to 19".into(),
-                });
-            }
+            check(
+                &field("nice"),
+                nice,
+                !class.is_realtime() && class != SchedulingClass::Idle,
+                "nice goes with scheduler = \"other\" or \"batch\"",
+            )?;
+            check(
+                &field("nice"),
+                nice,
+                (-20..=19).contains(&nice),
+                "must be from -20 to 19",
+            )?;
         }
         if let Some(cpus) = &self.cpus {
-            if cpus.is_empty() {
-                return Err(Invalid {
-                    field: field("cpus"),
-                    value: "[]".into(),
-                    reason: "name at least one CPU (leave the key out for all)".into(),
-                });
-            }
-            if let Some(cpu) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
-                return Err(Invalid {
-                    field: field("cpus"),
-                    value: cpu.to_string(),
-                    reason: format!("CPU numbers go from 0 to {}", libc::CPU_SETSIZE - 1),
-                });
-            }
+            check(
+                &field("cpus"),
+                "[]",
+                !cpus.is_empty(),
+                "name at least one CPU (leave the key out for all)",
+            )?;
+            let beyond = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize);
+            check(
+                &field("cpus"),
+                beyond.map_or(String::new(), usize::to_string),
+                beyond.is_none(),
+                &format!("CPU numbers go from 0 to {}", libc::CPU_SETSIZE - 1),
+            )?;
         }
-        if let Some(slack) = self.timer_slack_ns
-            && !(1..=1_000_000_000).contains(&slack)
-        {
-            return Err(Invalid {
-                field: field("timer_slack_ns"),
-                value: slack.to_string(),
-                reason: "must be from 1 ns to 1 s".into(),
-            });
+        if let Some(slack) = self.timer_slack_ns {
+            check(
+                &field("timer_slack_ns"),
+                slack,
+                (1..=1_000_000_000).contains(&slack),
+                "must be from 1 ns to 1 s",
+            )?;
         }
         Ok(())
     }
