@@ -80,12 +80,15 @@ impl ControllerPorts {
             true => &bus::STANDBY_COMMAND,
             false => &bus::COMMAND,
         };
-        let commands = Publisher::open(node, topic).map_err(|e| {
-            Failure::runtime(format!(
+        // Only the publisher limit means another one holds the slot; any other failure says
+        // what it was.
+        let commands = Publisher::open(node, topic).map_err(|e| match e.is_publisher_limit() {
+            true => Failure::runtime(format!(
                 "run `{}` already has a {role} (only one may publish on {}): {e}",
                 skeleton.setup().run,
                 topic.name
-            ))
+            )),
+            false => Failure::from(e),
         })?;
         Ok(ControllerPorts {
             commands,

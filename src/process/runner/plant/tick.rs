@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::{Node, ipc};
 
-use crate::node::plant::{Applied, Arrival, PlantNode};
+use crate::node::plant::{Arrival, PlantNode, TickOutcome};
 use crate::process::bus::{self, BusError, Publisher, Subscriber};
 use crate::process::clock::{TickClock, monotonic_ns};
 use crate::process::runner::Cadence;
@@ -180,7 +180,7 @@ impl<'a, 'e> PlantTick<'a, 'e> {
         &mut self,
         pose: &samples::Pose,
         arrival: Option<&Arrival>,
-    ) -> Result<Applied, BusError> {
+    ) -> Result<TickOutcome, BusError> {
         // The standby's answer is drained every tick, so that an old one is never taken.
         let standby = match &self.ports.standby {
             Some(commands) => receive_command(commands, pose.tick, pose.stamp_ns)?,
