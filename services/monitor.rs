@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use neuroadaptive::config::value::{non_negative_finite, positive_finite};
 use neuroadaptive::process::bus::{self, RunName};
 use neuroadaptive::process::cli::{Failure, exit_with};
 use neuroadaptive::program::monitor::{self, MonitorOptions, watch};
@@ -47,13 +48,13 @@ struct Args {
 
 fn options(args: Args) -> Result<MonitorOptions, Failure> {
     let run = RunName::new(&args.run).map_err(Failure::bad_input)?;
-    if let Some(period) = args.period.filter(|p| !(p.is_finite() && *p > 0.0)) {
+    if let Some(period) = args.period.filter(|p| positive_finite(*p).is_none()) {
         return Err(Failure::bad_input(format!(
             "--period {period}: must be a positive number of seconds"
         )));
     }
     let wait = match args.wait {
-        Some(s) if s.is_finite() && s >= 0.0 => Some(Duration::from_secs_f64(s)),
+        Some(s) if non_negative_finite(s).is_some() => Some(Duration::from_secs_f64(s)),
         Some(s) => {
             return Err(Failure::bad_input(format!(
                 "--wait {s}: must be a number of seconds, 0 or more"

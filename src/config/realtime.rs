@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::Role;
 use super::value::{Invalid, check};
 
 /// Longest spin before a deadline accepted, in µs.
@@ -68,7 +69,7 @@ impl WaitStrategy {
 }
 
 /// The processes that wait on the control loop's critical path (the only ones `wait` applies to).
-pub const LOOP_PROCESSES: [&str; 2] = ["controller", "plant"];
+pub const LOOP_PROCESSES: [Role; 2] = [Role::Controller, Role::Plant];
 
 /// What one process of the set asks for (`[realtime.controller]`, `[realtime.plant]`, ...).
 /// Each knob left out is left as the process was started.
@@ -115,7 +116,7 @@ impl ProcessProfile {
         let field = |name: &str| format!("realtime.{process}.{name}");
         let spin = self.wait == Some(WaitStrategy::Spin);
         if let Some(wait) = self.wait
-            && !LOOP_PROCESSES.contains(&process)
+            && !LOOP_PROCESSES.iter().any(|role| role.as_str() == process)
         {
             return Err(Invalid {
                 field: field("wait"),

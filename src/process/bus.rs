@@ -15,6 +15,7 @@ use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::service_name::ServiceNameError;
 
+use crate::config::Role;
 use crate::run::run_folder;
 pub use crate::run::run_folder::TOOL_CONFIG_FILE;
 use crate::wire::samples;
@@ -811,17 +812,15 @@ pub fn alive_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
     Ok(alive)
 }
 
-/// Node names of a run's own processes. Only these make a run "running": a monitor, an `iox2`
-/// tool or some other program attached under the run's prefix does not.
-pub const RUN_PROCESS_NODES: [&str; 7] = [
-    "supervisor",
-    "plant",
-    "reference",
-    "controller",
-    "standby",
-    "logger",
-    "bridge",
-];
+/// The supervisor's node (and program) name.
+pub const SUPERVISOR_NODE: &str = "supervisor";
+
+/// Whether `name` is the node of one of a run's own processes: the supervisor or a role of the
+/// set. Only these make a run "running": a monitor, an `iox2` tool or some other program
+/// attached under the run's prefix does not.
+pub fn is_run_process_node(name: &str) -> bool {
+    name == SUPERVISOR_NODE || Role::ALL.iter().any(|role| role.as_str() == name)
+}
 
 /// The names of this user's runs going now (a process of the run's own alive), in order: what a
 /// monitor of a run that is not there names instead.
@@ -847,7 +846,7 @@ pub fn runs_going() -> Vec<String> {
 /// The run's own processes that are alive right now, as (name, pid).
 pub fn run_process_nodes(run: &RunName) -> Result<Vec<(String, u32)>, BusError> {
     let mut alive = alive_nodes(run)?;
-    alive.retain(|(name, _)| RUN_PROCESS_NODES.contains(&name.as_str()));
+    alive.retain(|(name, _)| is_run_process_node(name));
     Ok(alive)
 }
 
@@ -1029,7 +1028,7 @@ mod tests {
     fn a_second_publisher_is_refused_with_the_service_and_the_limit() {
         let run = TestRun::new("bus-error");
         {
-            let node = node(&run.0, "supervisor").unwrap();
+            let node = node(&run.0, SUPERVISOR_NODE).unwrap();
             let _first = Publisher::open(&node, &COMMAND).unwrap();
             let Err(error) = Publisher::open(&node, &COMMAND) else {
                 panic!("a second publisher of the command was accepted");
@@ -1069,7 +1068,7 @@ mod tests {
     #[test]
     fn every_role_of_the_set_makes_a_run_running() {
         for role in crate::config::Role::ALL {
-            assert!(RUN_PROCESS_NODES.contains(&role.as_str()), "{role}");
+            assert!(is_run_process_node(role.as_str()), "{role}");
         }
     }
 

@@ -7,6 +7,7 @@ use clap::Parser;
 use clap::builder::PossibleValue;
 
 use super::{Argv, ChildArgs};
+use crate::config::value::positive_finite;
 use crate::config::{ControllerKind, Role};
 use crate::node::controller::Mode;
 use crate::process::cli::{Failure, ProcessArgs};
@@ -67,7 +68,7 @@ impl ControllerArgs {
     /// bad input.
     pub fn check(&self) -> Result<ControllerOptions, Failure> {
         let wall_period_s = match self.wall_period_ms {
-            Some(ms) if ms.is_finite() && ms > 0.0 => Some(ms / 1e3),
+            Some(ms) if positive_finite(ms).is_some() => Some(ms / 1e3),
             Some(ms) => {
                 return Err(Failure::bad_input(format!(
                     "--wall-period-ms {ms}: must be a number > 0"

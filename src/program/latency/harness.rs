@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use crate::config::value::finite_in;
 use crate::config::{Role, Scenario};
 use crate::node::plant::{Arrival, PlantNode};
 use crate::node::reference::ReferenceNode;
@@ -56,7 +57,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
 
 /// The flags a measurement refuses.
 fn check(args: &Args) -> Result<(), Failure> {
-    if !(args.period_ms.is_finite() && (0.0..=60_000.0).contains(&args.period_ms)) {
+    if finite_in(args.period_ms, 0.0..=60_000.0).is_none() {
         return Err(Failure::bad_input(format!(
             "--period-ms {}: must be a number from 0 to 60000",
             args.period_ms

@@ -5,6 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::profiles;
 use crate::config::Scenario;
+use crate::config::value::finite_in;
 use crate::process::bus::RunName;
 use crate::process::cli::Failure;
 use crate::process::machine::MachineFacts;
@@ -151,7 +152,7 @@ fn check_tune_flags(args: &Args) -> Result<(), Failure> {
             "--tune --period-ms 0: the profiles are compared on a period (a wait strategy needs one)",
         ));
     }
-    if !(args.cpu_budget.is_finite() && (0.0..=100.0).contains(&args.cpu_budget)) {
+    if finite_in(args.cpu_budget, 0.0..=100.0).is_none() {
         return Err(Failure::bad_input(format!(
             "--cpu-budget {}: must be a number from 0 to 100 (% of one CPU)",
             args.cpu_budget

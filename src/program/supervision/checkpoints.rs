@@ -98,7 +98,7 @@ mod tests {
     /// A run of its own for one test, its files removed at the end.
     fn with_run(tag: &str, test: impl FnOnce(&Node<ipc::Service>)) {
         let run = TestRun::new(tag);
-        let node = bus::node(&run.0, "supervisor").unwrap();
+        let node = bus::node(&run.0, bus::SUPERVISOR_NODE).unwrap();
         test(&node);
     }
 

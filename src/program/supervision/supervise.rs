@@ -228,7 +228,8 @@ impl<'a> Prepared<'a> {
     /// scenario written, the run's services created.
     fn prepare(args: &'a SupervisorArgs, checked: Checked) -> Result<Self, Failure> {
         let Checked { run, scenario, .. } = checked;
-        crate::process::cargo_run::build_siblings("supervisor").map_err(Failure::runtime)?;
+        crate::process::cargo_run::build_siblings(bus::SUPERVISOR_NODE)
+            .map_err(Failure::runtime)?;
         claim_run(&run)?;
         let stop = stop_flag()?;
         let out_root = args
@@ -239,7 +240,7 @@ impl<'a> Prepared<'a> {
         let claimed = OutFolder::new(args.out.clone(), args.replace, run.as_str()).claim()?;
         let reserve = SummaryReserve::hold(&claimed.dir)?;
         let resolved = ResolvedScenario::write(&claimed.dir, &scenario, scenario.seed)?;
-        let node = bus::node(&run, "supervisor")?;
+        let node = bus::node(&run, bus::SUPERVISOR_NODE)?;
         let services = bus::create_services(
             &node,
             &RunDescription {
@@ -269,7 +270,7 @@ impl<'a> Prepared<'a> {
             .realtime
             .cpu_dma_latency_us
             .filter(|_| !args.lockstep)
-            .map(|us| DmaLatencyHold::hold(us, "supervisor"));
+            .map(|us| DmaLatencyHold::hold(us, bus::SUPERVISOR_NODE));
         Ok(Prepared {
             args,
             run,
