@@ -1,7 +1,7 @@
 //! The checks of a single number, in one place: "a finite number > 0", "finite and in this
 //! range". The predicates ([`positive_finite`], [`non_negative_finite`], [`finite_in`]) serve a
 //! command line's options as well as a scenario's fields; the field checks below them say which
-//! field of the scenario is at fault, with its value and the reason (an [`Invalid`]).
+//! field of the scenario is at fault, with its value and the reason (an `Invalid`).
 
 use std::fmt;
 use std::ops::RangeBounds;

@@ -10,7 +10,7 @@
 //! - [`controller`] takes `[--echo] [--wall-period-ms MS] [--standby] [--law LAW] [--resume]`
 //!   (the standby is the controller with `--standby`); it also starts the controller that the
 //!   latency harness measures
-//! - [`reference`] takes `[--lockstep]`
+//! - [`reference`](mod@reference) takes `[--lockstep]`
 //! - [`plant`] takes `[--lockstep [--paced-by-logger]] [--duration S]`
 
 use std::ffi::OsString;

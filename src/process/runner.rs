@@ -11,7 +11,7 @@
 //!
 //! - [`plant`]: pose out, command in, applied out; [`plant::tick`], that tick, which the latency
 //!   harness plays too
-//! - [`controller`], [`reference`], [`logger`]: the other roles of the loop
+//! - [`controller`], [`reference`](mod@reference), [`logger`]: the other roles of the loop
 
 pub mod controller;
 pub mod logger;

@@ -146,7 +146,7 @@ pub enum BusError {
     },
     #[error("{service} was subscribed without a listener: nothing to attach to a waitset")]
     NoListener { service: &'static str },
-    /// A service's attribute (its description, [`RunDescription`]).
+    /// A service's attribute (its description, [`RunDescription`](super::RunDescription)).
     #[error("{what}: {error}")]
     Attribute {
         what: String,
