@@ -11,7 +11,26 @@ use clap::Parser;
 use neuroadaptive::config::value::{non_negative_finite, positive_finite};
 use neuroadaptive::process::bus::{self, RunName};
 use neuroadaptive::process::cli::{Failure, exit_with};
-use neuroadaptive::program::monitor::{self, MonitorOptions, watch};
+use neuroadaptive::program::monitor::{self, MonitorOptions, Ros2Options, watch};
+
+/// `--namespace` and `ROS_DOMAIN_ID` checked, before any run is waited for (a build without
+/// ROS 2 refuses `--ros2` itself).
+#[cfg(feature = "ros2")]
+fn ros2_options(namespace: &str) -> Result<Ros2Options, Failure> {
+    use neuroadaptive::process::ros2::participant;
+    Ok(Ros2Options {
+        domain: participant::domain_from_environment()?,
+        namespace: participant::namespace(namespace)?,
+    })
+}
+
+#[cfg(not(feature = "ros2"))]
+fn ros2_options(namespace: &str) -> Result<Ros2Options, Failure> {
+    Ok(Ros2Options {
+        domain: 0,
+        namespace: namespace.to_string(),
+    })
+}
 
 /// Live view of a running set: charts of the errors, command, mean diag(P) and timing, the
 /// x-y path against the reference, and the latest numbers.
@@ -44,6 +63,14 @@ struct Args {
     /// (open `ws://ADDR:PORT` in Foxglove or Lichtblick); one line a second on stdout, as --plain.
     #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
     foxglove: Option<String>,
+    /// Mirror the run into the ROS 2 graph instead of showing it: standard topics (odom, /tf,
+    /// the reference, the commands, the paths, /diagnostics) on the domain ROS_DOMAIN_ID names
+    /// (docs/ros2.md); one line a second on stdout, as --plain.
+    #[arg(long, conflicts_with = "foxglove")]
+    ros2: bool,
+    /// The ROS 2 namespace of the mirror's node and relative topics, e.g. /robot1.
+    #[arg(long, value_name = "NS", requires = "ros2", default_value = "/")]
+    namespace: String,
 }
 
 fn options(args: Args) -> Result<MonitorOptions, Failure> {
@@ -66,9 +93,14 @@ fn options(args: Args) -> Result<MonitorOptions, Failure> {
         .foxglove
         .map(|a| monitor::listen_address(&a).map_err(Failure::bad_input))
         .transpose()?;
+    let ros2 = match args.ros2 {
+        true => Some(ros2_options(&args.namespace)?),
+        false => None,
+    };
     Ok(MonitorOptions {
         run,
         foxglove,
+        ros2,
         plain: args.plain,
         wait,
         period: args.period,

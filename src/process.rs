@@ -11,6 +11,7 @@
 //!   [`role_args`]: each child's own flags, one type that writes and reads its command line;
 //!   [`cargo_run`]: under `cargo run`, the sibling programs built before they are started
 //! - `remote` (cargo feature `remote`): the Zenoh side of a run, for monitors on other machines
+//! - `ros2` (cargo feature `ros2`): the run in the ROS 2 graph, over DDS, in standard messages
 //! - [`realtime`]: the real-time profile applied to the machine, and what took effect;
 //!   [`machine`]: what the machine is (CPU, hypervisor, idle states, kernel), named with every figure
 
@@ -24,5 +25,7 @@ pub mod realtime;
 #[cfg(feature = "remote")]
 pub mod remote;
 pub mod role_args;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod runner;
 pub mod wait;

@@ -13,6 +13,7 @@
 //! - [`numbers`], [`charts`], [`path`]: the panels
 //! - [`screen`]: the whole view, and what the keys change
 //! - [`staleness`]: how old the poses are on arrival and on display
+//! - [`trail`]: a path so far, thinned to a bound (the Foxglove scene's and the ROS 2 mirror's)
 
 pub mod charts;
 pub mod health;
@@ -24,6 +25,7 @@ pub mod path;
 pub mod screen;
 pub mod series;
 pub mod staleness;
+pub mod trail;
 
 pub use health::{
     Health, NODE_NAME, Presence, SILENCE_LIMIT, STARTUP_LIMIT, ending_message, judge,

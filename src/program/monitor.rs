@@ -19,6 +19,8 @@ pub mod display;
 pub mod foxglove;
 #[cfg(feature = "remote")]
 pub mod remote_source;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod source;
 
 use std::net::SocketAddr;
@@ -54,6 +56,16 @@ pub struct MonitorOptions {
     pub zenoh_config: Option<PathBuf>,
     /// Serve the run to Foxglove on this address instead of showing it.
     pub foxglove: Option<SocketAddr>,
+    /// Mirror the run into ROS 2 instead of showing it, in this namespace (absolute).
+    pub ros2: Option<Ros2Options>,
+}
+
+/// Where a mirror puts the run in the ROS 2 graph.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Ros2Options {
+    /// The DDS domain (`ROS_DOMAIN_ID`'s).
+    pub domain: u16,
+    pub namespace: String,
 }
 
 /// How often the view is refreshed.
@@ -94,7 +106,8 @@ fn link_change(
     }
 }
 
-/// Where a followed run goes: shown on `display`, and every sample to `tap` (a Foxglove server).
+/// Where a followed run goes: shown on `display`, and every sample to `tap` (a Foxglove server,
+/// a ROS 2 mirror).
 struct Outputs<'a> {
     display: &'a mut dyn Display,
     tap: Option<&'a mut (dyn SampleTap + 'static)>,
@@ -124,11 +137,15 @@ fn follow(
             return Ok(Ending::Stopped);
         }
         // Wakes on a run-state sample (locally: so the end is seen at once), else at the next
-        // refresh.
+        // refresh, or sooner when the tap asks.
+        let slice = tap
+            .as_deref()
+            .and_then(|tap| tap.poll_every())
+            .map_or(SLICE, |every| every.min(SLICE));
         source.wait(
             next_refresh
                 .saturating_duration_since(Instant::now())
-                .min(SLICE),
+                .min(slice),
         )?;
         let mut delivery = Delivery {
             view: &mut view,
@@ -144,6 +161,10 @@ fn follow(
             (last_sample, received_any) = (Instant::now(), true);
         }
         if let Some(state) = view.ended() {
+            // The tap sees the final state too (a mirror reports it at once).
+            if let Some(tap) = tap.as_deref_mut() {
+                tap.refresh(&view, &health);
+            }
             return Ok(Ending::RunEnded(ending_message(run.as_str(), state)));
         }
         if Instant::now() < next_refresh {
@@ -155,6 +176,9 @@ fn follow(
             display.event(&message)?;
         }
         health = now;
+        if let Some(tap) = tap.as_deref_mut() {
+            tap.refresh(&view, &health);
+        }
         match health {
             Health::NoRun => {
                 return Err(Failure::runtime(no_run_message(
@@ -231,9 +255,9 @@ fn open_source(
     match &options.remote {
         None => {
             await_local_run(run, options.wait, stop)?;
-            let topics = match options.foxglove {
-                Some(_) => Topics::Logged,
-                None => Topics::Viewed,
+            let topics = match options.foxglove.is_some() || options.ros2.is_some() {
+                true => Topics::Logged,
+                false => Topics::Viewed,
             };
             Ok(Box::new(LocalSource::open(run, topics)?))
         }
@@ -264,6 +288,8 @@ pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
     let mut ages = PoseAges::default();
     let ending = if let Some(address) = options.foxglove {
         serve_foxglove(options, source.as_mut(), address, &stop, &mut ages)
+    } else if let Some(ros2) = &options.ros2 {
+        serve_ros2(options, ros2, source.as_mut(), &stop, &mut ages)
     } else {
         if options.plain {
             say!("monitor: {}", source.attached_line());
@@ -373,6 +399,57 @@ fn serve_foxglove(
         }
     );
     ending
+}
+
+/// Follows the run as `--plain` does, every sample mirrored into ROS 2; says the node and
+/// domain, and at the end what it published.
+#[cfg(feature = "ros2")]
+fn serve_ros2(
+    options: &MonitorOptions,
+    ros2: &Ros2Options,
+    source: &mut dyn SampleSource,
+    stop: &AtomicBool,
+    ages: &mut PoseAges,
+) -> Result<Ending, Failure> {
+    use ros2::{Ros2Mirror, StampSource};
+    let stamps = match options.remote {
+        Some(_) => StampSource::Remote,
+        None => StampSource::ThisMachine,
+    };
+    let mut mirror = Ros2Mirror::start(&options.run, ros2.domain, &ros2.namespace, stamps)?;
+    say!("monitor: {}", source.attached_line());
+    say!("monitor: {}", mirror.serving_line());
+    let outputs = Outputs {
+        display: &mut Plain::default(),
+        tap: Some(&mut mirror),
+    };
+    let ending = follow(
+        &options.run,
+        source,
+        outputs,
+        stop,
+        options.period,
+        ages,
+        options.wait,
+    );
+    // DDS sends from its own threads: a moment for the last messages (the final report) to
+    // reach the readers before the participant goes.
+    std::thread::sleep(ros2::FINAL_GRACE);
+    say!("monitor: {}", mirror.finish_line());
+    ending
+}
+
+#[cfg(not(feature = "ros2"))]
+fn serve_ros2(
+    _options: &MonitorOptions,
+    _ros2: &Ros2Options,
+    _source: &mut dyn SampleSource,
+    _stop: &AtomicBool,
+    _ages: &mut PoseAges,
+) -> Result<Ending, Failure> {
+    Err(Failure::bad_input(
+        "--ros2: this build has no ROS 2 mirror (build with the cargo feature `ros2`)",
+    ))
 }
 
 #[cfg(not(feature = "foxglove"))]

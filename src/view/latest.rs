@@ -163,6 +163,16 @@ impl RunView {
         self.deadline_misses
     }
 
+    /// Poses seen that said the interval before them had the standby's command.
+    pub fn standby_ticks(&self) -> u64 {
+        self.standby_ticks
+    }
+
+    /// The latest run state the plant announced.
+    pub fn run_state(&self) -> Option<&RunState> {
+        self.state.as_ref()
+    }
+
     /// The deadline misses, with the standby's part when it had one: "12 (the standby's
     /// command on 10 ticks seen, now)"; "now" while the last interval was the standby's.
     pub fn misses_text(&self) -> String {

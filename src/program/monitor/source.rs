@@ -28,6 +28,14 @@ pub enum AnySample {
 /// Takes every sample a source delivers, in the order it came.
 pub trait SampleTap {
     fn take(&mut self, sample: AnySample);
+
+    /// Called at each refresh of the view (four times a second) with what it shows.
+    fn refresh(&mut self, _view: &RunView, _health: &Health) {}
+
+    /// How often the tap wants the samples looked for, when more often than the view's refresh.
+    fn poll_every(&self) -> Option<Duration> {
+        None
+    }
 }
 
 /// Which topics a source takes in: those the view shows (pose, reference, status, run state),

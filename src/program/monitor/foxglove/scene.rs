@@ -12,6 +12,7 @@ use foxglove::messages::{
 };
 use foxglove::{Channel, Context};
 
+use crate::view::trail::Trail;
 use crate::wire::json::sec_nsec;
 use crate::wire::samples::{Pose, Reference};
 
@@ -58,50 +59,16 @@ fn in_world(stamp_ns: u64, x: f64, y: f64, theta: f64) -> PoseInFrame {
     }
 }
 
-/// A path so far, thinned by halves so that it never holds more than [`PATH_POINTS`].
-#[derive(Debug, Default)]
-pub struct Path {
-    points: Vec<(f64, f64, f64)>,
-    /// Only every `stride`-th point offered is kept.
-    stride: u64,
-    offered: u64,
-}
-
-impl Path {
-    pub fn push(&mut self, x: f64, y: f64, theta: f64) {
-        let stride = self.stride.max(1);
-        if self.offered.is_multiple_of(stride) {
-            if self.points.len() == PATH_POINTS {
-                let mut i = 0;
-                self.points.retain(|_| {
-                    i += 1;
-                    i % 2 == 1
-                });
-                self.stride = stride * 2;
-            }
-            self.points.push((x, y, theta));
-        }
-        self.offered += 1;
-    }
-
-    pub fn len(&self) -> usize {
-        self.points.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
-    }
-
-    fn message(&self, stamp_ns: u64) -> PosesInFrame {
-        PosesInFrame {
-            timestamp: Some(timestamp(stamp_ns)),
-            frame_id: WORLD_FRAME.into(),
-            poses: self
-                .points
-                .iter()
-                .map(|&(x, y, theta)| scene_pose(x, y, theta))
-                .collect(),
-        }
+/// A trail's points as one message in the `world` frame.
+fn path_message(trail: &Trail, stamp_ns: u64) -> PosesInFrame {
+    PosesInFrame {
+        timestamp: Some(timestamp(stamp_ns)),
+        frame_id: WORLD_FRAME.into(),
+        poses: trail
+            .points()
+            .iter()
+            .map(|&(x, y, theta)| scene_pose(x, y, theta))
+            .collect(),
     }
 }
 
@@ -112,8 +79,8 @@ pub struct Scene {
     robot_path: Channel<PosesInFrame>,
     reference_path: Channel<PosesInFrame>,
     transforms: Channel<FrameTransforms>,
-    robot_points: Path,
-    reference_points: Path,
+    robot_points: Trail,
+    reference_points: Trail,
 }
 
 impl Scene {
@@ -124,8 +91,8 @@ impl Scene {
             robot_path: context.channel_builder("/scene/robot_path").build(),
             reference_path: context.channel_builder("/scene/reference_path").build(),
             transforms: context.channel_builder("/tf").build(),
-            robot_points: Path::default(),
-            reference_points: Path::default(),
+            robot_points: Trail::new(PATH_POINTS),
+            reference_points: Trail::new(PATH_POINTS),
         }
     }
 
@@ -151,13 +118,13 @@ impl Scene {
             stamp,
         );
         // The paths go out with the first pose and every PATH_EVERY-th after it.
-        let paths_due = self.robot_points.offered.is_multiple_of(PATH_EVERY);
+        let paths_due = self.robot_points.offered().is_multiple_of(PATH_EVERY);
         self.robot_points.push(pose.x, pose.y, pose.theta);
         if paths_due {
             self.robot_path
-                .log_with_time(&self.robot_points.message(stamp), stamp);
+                .log_with_time(&path_message(&self.robot_points, stamp), stamp);
             self.reference_path
-                .log_with_time(&self.reference_points.message(stamp), stamp);
+                .log_with_time(&path_message(&self.reference_points, stamp), stamp);
         }
     }
 
@@ -186,29 +153,5 @@ mod tests {
     #[test]
     fn a_timestamp_splits_ns_exactly() {
         assert_eq!(timestamp(12_345_678_901), Timestamp::new(12, 345_678_901));
-    }
-
-    #[test]
-    fn a_path_thins_by_halves_and_keeps_its_ends_and_its_order() {
-        let mut path = Path::default();
-        let offered = 3 * PATH_POINTS as u64;
-        for i in 0..offered {
-            path.push(i as f64, 0.0, 0.0);
-        }
-        assert!(
-            path.len() <= PATH_POINTS && path.len() > PATH_POINTS / 2,
-            "{}",
-            path.len()
-        );
-        let xs: Vec<f64> = path.points.iter().map(|p| p.0).collect();
-        assert_eq!(xs[0], 0.0);
-        assert!(
-            xs.windows(2).all(|w| w[1] - w[0] == 4.0),
-            "an even stride after two halvings"
-        );
-        assert!(
-            offered as f64 - 1.0 - xs[xs.len() - 1] < 4.0,
-            "the newest point is near the end"
-        );
     }
 }

@@ -1,0 +1,12 @@
+//! The ROS 2 side of a run (cargo feature `ros2`): a participant in the ROS 2 graph over DDS
+//! and the standard messages the run's samples become. The mirror (`monitor --ros2`) publishes
+//! through it; ROS 2 programs in the run's slots are to share the same layer and mapping.
+//!
+//! - [`participant`]: the DDS participant, its node, publishers with the QoS of each kind of
+//!   topic, `ROS_DOMAIN_ID` and namespaces checked
+//! - [`msgs`]: the standard messages (geometry, nav, tf2, diagnostics) as serde types
+//! - [`mapping`]: samples → messages (REP 103/105 frames and units, the run's stamps as ROS time)
+
+pub mod mapping;
+pub mod msgs;
+pub mod participant;
