@@ -114,6 +114,8 @@ pub struct SupervisionConfig {
     /// The bridge of remote monitors (`supervisor --remote`): restarted, or let go; the run
     /// goes on either way unless this says `stop`.
     pub bridge: FailurePolicy,
+    /// The mirror into ROS 2 (`supervisor --ros2`): restarted, or let go, as the bridge.
+    pub mirror: FailurePolicy,
     /// A second controller on the same inputs, whose command the plant applies on a tick the
     /// controller's is late (`realtime.late_command = "standby"`). Left out: none.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -180,6 +182,11 @@ impl Default for SupervisionConfig {
                 max_restarts: 3,
                 command: None,
             },
+            mirror: FailurePolicy {
+                action: FailureAction::Restart,
+                max_restarts: 3,
+                command: None,
+            },
             standby: None,
         }
     }
@@ -193,6 +200,7 @@ impl SupervisionConfig {
             Role::Reference => self.reference.clone(),
             Role::Plant => self.plant.clone(),
             Role::Bridge => self.bridge.clone(),
+            Role::Mirror => self.mirror.clone(),
             Role::Logger => self.logger.clone(),
             Role::Standby => self.standby.as_ref().map_or(
                 FailurePolicy {

@@ -4,7 +4,8 @@
 //! receives is the run's own numbers for its tick, bit for bit (trace.csv, and run.mcap for the
 //! controller's commands and the stamps), whether it listened from the start or joined mid-run;
 //! a listener frozen for the whole run costs the run nothing; `ROS_DOMAIN_ID` keeps two runs
-//! apart; a remote source (`--remote`) mirrors the same; bad flags are refused at once.
+//! apart; a remote source (`--remote`) mirrors the same; `supervisor --ros2` starts the mirror
+//! with the run; bad flags are refused at once.
 #![cfg(feature = "ros2")]
 
 mod common;
@@ -397,6 +398,43 @@ fn a_remote_source_mirrors_the_same() {
 }
 
 #[test]
+fn supervisor_ros2_starts_the_mirror_with_the_run() {
+    ros2_python();
+    let test = TestRun::new("ros2-supervised");
+    let domain = domain_of(&test, 0);
+    let (listener, listener_out) = start_listener(&test, "listener", domain, "/sup");
+    let mut supervisor = test.spawn_logged(
+        test.supervisor("4")
+            .args(["--ros2", "--ros2-namespace", "/sup"])
+            .env("ROS_DOMAIN_ID", domain.to_string()),
+        "supervisor",
+    );
+    test.assert_supervisor_succeeds(&mut supervisor, RUN_LIMIT);
+    let (out, _) = test.log("supervisor");
+    let run = neuroadaptive::process::bus::RunName::new(&test.name).unwrap();
+    assert!(
+        out.contains(&format!(
+            "[mirror] monitor: mirroring into ROS 2 as node /sup/{} on domain {domain}",
+            node_name(&run)
+        )),
+        "{out}"
+    );
+    let summary = test.assert_every_tick_logged_and_only_the_runs_commands_applied(400);
+    assert_eq!(summary["restarts"], serde_json::json!([]), "{summary}");
+    let got = listened(&test, listener, &listener_out, "listener");
+    assert_graph(&got, &test, "/sup");
+    let ticks = assert_messages_are_the_runs(&got, &RunRecord::of(&test), "listener");
+    assert!(
+        ticks.len() as u64 * 10 >= (400 - ticks[0]) * 9 && ticks[0] < 200,
+        "{} of ticks {}..",
+        ticks.len(),
+        ticks[0]
+    );
+    assert_final_report(&got, &test, 400);
+    test.assert_left_nothing();
+}
+
+#[test]
 fn a_bad_domain_or_namespace_is_refused_before_any_run() {
     let refused = |domain: &str, namespace: &str| {
         common::run_bounded(
@@ -415,6 +453,26 @@ fn a_bad_domain_or_namespace_is_refused_before_any_run() {
         &refused("3", "/9lab"),
         2,
         "--namespace /9lab: not a ROS 2 namespace",
+    );
+    // The supervisor checks both before anything of the run exists.
+    let supervisor = |domain: &str, namespace: &str| {
+        common::run_bounded(
+            binary("supervisor")
+                .args(["--run", "nobody-here", "--duration", "1", "--ros2"])
+                .args(["--ros2-namespace", namespace])
+                .env("ROS_DOMAIN_ID", domain),
+            Duration::from_secs(20),
+        )
+    };
+    common::assert_refusal(
+        &supervisor("x", "/"),
+        2,
+        "ROS_DOMAIN_ID=x: not a ROS 2 domain",
+    );
+    common::assert_refusal(
+        &supervisor("0", "a__b"),
+        2,
+        "--namespace a__b: not a ROS 2 namespace",
     );
 }
 

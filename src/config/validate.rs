@@ -282,6 +282,7 @@ impl SupervisionConfig {
             ("plant", &self.plant),
             ("logger", &self.logger),
             ("bridge", &self.bridge),
+            ("mirror", &self.mirror),
         ] {
             let action = format!("\"{}\"", policy.action.as_str());
             let field = format!("supervision.{name}.action");
@@ -293,12 +294,12 @@ impl SupervisionConfig {
                     "only \"stop\" is supported: the plant is the robot, a new one would start over",
                 )?;
             }
-            if name != "bridge" {
+            if !matches!(name, "bridge" | "mirror") {
                 check(
                     &field,
                     &action,
                     policy.action != FailureAction::LetGo,
-                    "only the bridge may be let go: the loop cannot go on without this process",
+                    "only the bridge and the mirror may be let go: the loop cannot go on without this process",
                 )?;
             }
             if name != "controller" {

@@ -2,10 +2,12 @@
 //! supervisor and the latency harness build a value and turn it into arguments
 //! ([`ChildArgs::to_args`]), the role's program parses the same type (`clap::Parser`) and checks
 //! what clap cannot (`check`, with the messages of bad input) before it calls its runner. Every
-//! line begins `SCENARIO --run NAME [--seed N]` ([`ProcessArgs`]); docs/protocol.md describes
+//! line but the monitor's begins `SCENARIO --run NAME [--seed N]` ([`ProcessArgs`]); docs/protocol.md describes
 //! what the supervisor gives each child.
 //!
 //! - [`bridge`] takes `--listen ENDPOINT [--zenoh-config FILE]`
+//! - [`monitor`] (the mirror's program, and every monitor's) takes `--run NAME [--wait S] ...
+//!   [--ros2 --namespace NS [--supervised]]`: no scenario, its own line
 //! - [`logger`] takes `[--out DIR] [--duration S] [--lockstep] [--resume]`
 //! - [`controller`] takes `[--echo] [--wall-period-ms MS] [--standby] [--law LAW] [--resume]`
 //!   (the standby is the controller with `--standby`); it also starts the controller that the
@@ -21,18 +23,21 @@ use crate::process::cli::ProcessArgs;
 pub mod bridge;
 pub mod controller;
 pub mod logger;
+pub mod monitor;
 pub mod plant;
 pub mod reference;
 
 pub use bridge::BridgeArgs;
 pub use controller::ControllerArgs;
 pub use logger::LoggerArgs;
+pub use monitor::MonitorArgs;
 pub use plant::PlantArgs;
 pub use reference::ReferenceArgs;
 
 /// The flags of one role's program, as its command line is written and parsed.
 pub trait ChildArgs: clap::Parser {
-    /// The program that reads them (the standby's is the controller's).
+    /// The role whose program reads them ([`Role::program`]: the standby's is the controller,
+    /// the mirror's the monitor).
     const PROGRAM: Role;
 
     /// The arguments that parse back to `self`, the scenario first (what follows the program).
@@ -78,7 +83,7 @@ impl Argv {
 /// `args` parsed as the command line of `T`'s program (the tests' way back from an argv).
 #[cfg(test)]
 pub(crate) fn parsed<T: ChildArgs>(args: &[OsString]) -> T {
-    let program = OsString::from(T::PROGRAM.as_str());
+    let program = OsString::from(T::PROGRAM.program());
     T::try_parse_from(std::iter::once(program).chain(args.iter().cloned()))
         .unwrap_or_else(|e| panic!("{} {args:?}: {e}", T::PROGRAM))
 }

@@ -58,6 +58,8 @@ pub struct MonitorOptions {
     pub foxglove: Option<SocketAddr>,
     /// Mirror the run into ROS 2 instead of showing it, in this namespace (absolute).
     pub ros2: Option<Ros2Options>,
+    /// Started by the supervisor (`--supervised`): say `ready` once mirroring, no line a second.
+    pub supervised: bool,
 }
 
 /// Where a mirror puts the run in the ROS 2 graph.
@@ -419,8 +421,15 @@ fn serve_ros2(
     let mut mirror = Ros2Mirror::start(&options.run, ros2.domain, &ros2.namespace, stamps)?;
     say!("monitor: {}", source.attached_line());
     say!("monitor: {}", mirror.serving_line());
+    let mut display = match options.supervised {
+        true => {
+            crate::process::cli::announce_ready();
+            Plain::events_only()
+        }
+        false => Plain::default(),
+    };
     let outputs = Outputs {
-        display: &mut Plain::default(),
+        display: &mut display,
         tap: Some(&mut mirror),
     };
     let ending = follow(

@@ -29,11 +29,21 @@ pub trait Display {
 #[derive(Default)]
 pub struct Plain {
     last_line: Option<Instant>,
+    /// Only what happens, no line a second (a mirror the supervisor started).
+    events_only: bool,
     /// Whoever read the lines has gone (`monitor --plain | head -1`): the monitor ends, quietly.
     reader_gone: bool,
 }
 
 impl Plain {
+    /// Says what happens (the link lost or back), and no line a second.
+    pub fn events_only() -> Plain {
+        Plain {
+            events_only: true,
+            ..Plain::default()
+        }
+    }
+
     fn print(&mut self, line: &str) -> Result<(), Failure> {
         let mut out = std::io::stdout().lock();
         match writeln!(out, "{line}").and_then(|()| out.flush()) {
@@ -49,7 +59,7 @@ impl Plain {
 impl Display for Plain {
     fn show(&mut self, view: &RunView, health: &Health) -> Result<bool, Failure> {
         let due = self.last_line.is_none_or(|t| t.elapsed() >= PLAIN_EVERY);
-        if !(due && view.last_tick().is_some()) {
+        if self.events_only || !(due && view.last_tick().is_some()) {
             return Ok(false);
         }
         self.last_line = Some(Instant::now());

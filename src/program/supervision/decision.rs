@@ -60,7 +60,7 @@ pub fn on_exit(
             resume: matches!(role, Role::Controller | Role::Standby | Role::Logger),
         },
         FailureAction::Restart | FailureAction::LetGo
-            if matches!(role, Role::Bridge | Role::Standby) =>
+            if matches!(role, Role::Bridge | Role::Mirror | Role::Standby) =>
         {
             OnExit::LetGo
         }
@@ -157,20 +157,22 @@ mod tests {
     }
 
     #[test]
-    fn a_failed_bridge_is_restarted_then_let_go() {
+    fn a_failed_bridge_or_mirror_is_restarted_then_let_go() {
         let let_go = FailurePolicy {
             action: FailureAction::LetGo,
             ..STOP
         };
-        assert_answers(&[
-            (Role::Bridge, false, RUNNING, RESTART_3, 0, FRESH),
-            (Role::Bridge, false, RUNNING, RESTART_3, 3, OnExit::LetGo),
-            (Role::Bridge, false, RUNNING, let_go, 0, OnExit::LetGo),
-            // Asked for: a run that must be watched stops with its bridge.
-            (Role::Bridge, false, RUNNING, STOP, 0, OnExit::Stop),
-            // Its own exit after the run's end is the normal one.
-            (Role::Bridge, true, OVER, RESTART_3, 0, OnExit::Expected),
-        ]);
+        for role in [Role::Bridge, Role::Mirror] {
+            assert_answers(&[
+                (role, false, RUNNING, RESTART_3, 0, FRESH),
+                (role, false, RUNNING, RESTART_3, 3, OnExit::LetGo),
+                (role, false, RUNNING, let_go.clone(), 0, OnExit::LetGo),
+                // Asked for: a run that must be watched stops with its bridge (or mirror).
+                (role, false, RUNNING, STOP, 0, OnExit::Stop),
+                // Its own exit after the run's end is the normal one.
+                (role, true, OVER, RESTART_3, 0, OnExit::Expected),
+            ]);
+        }
     }
 
     #[test]

@@ -10,7 +10,7 @@ use crate::process::bus::RunName;
 use crate::process::cli::{Failure, ProcessArgs};
 use crate::process::launch::{ChildProcess, Program};
 use crate::process::role_args::{
-    BridgeArgs, ChildArgs, ControllerArgs, LoggerArgs, PlantArgs, ReferenceArgs,
+    BridgeArgs, ChildArgs, ControllerArgs, LoggerArgs, MonitorArgs, PlantArgs, ReferenceArgs,
 };
 use crate::run::run_folder;
 
@@ -59,7 +59,21 @@ pub struct LaunchPlan {
     pub remote: Option<RemoteLink>,
     /// `[supervision.standby]`: the standby controller.
     pub standby: Option<StandbyPlan>,
+    /// `supervisor --ros2`: the mirror into ROS 2, and where it puts the run.
+    pub mirror: Option<MirrorPlan>,
 }
+
+/// The run's mirror into ROS 2: `monitor --ros2` in a namespace (on the domain `ROS_DOMAIN_ID`
+/// names, which it inherits).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MirrorPlan {
+    /// Absolute, checked.
+    pub namespace: String,
+}
+
+/// How long the mirror waits for the run it mirrors (it starts once the loop's first
+/// processes are up, so the run is there at once unless the machine is very busy).
+const MIRROR_WAIT_S: f64 = 30.0;
 
 /// The standby controller of a run: the project's controller with a law, or a program.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -82,6 +96,8 @@ pub struct RemoteLink {
 pub enum RoleFlags {
     /// `--listen ENDPOINT [--zenoh-config FILE]`.
     Bridge(RemoteLink),
+    /// `monitor --run NAME --wait S --ros2 --namespace NS --supervised`.
+    Mirror(MirrorPlan),
     /// `--out DIR [--lockstep]`.
     Logger {
         out: PathBuf,
@@ -120,6 +136,7 @@ impl ChildPlan {
     pub fn role(&self) -> Role {
         match self.flags {
             RoleFlags::Bridge(_) => Role::Bridge,
+            RoleFlags::Mirror(_) => Role::Mirror,
             RoleFlags::Logger { .. } => Role::Logger,
             RoleFlags::Controller => Role::Controller,
             RoleFlags::Standby { .. } => Role::Standby,
@@ -154,6 +171,9 @@ impl ChildPlan {
                 zenoh_config: link.zenoh_config.clone(),
             }
             .to_args(),
+            RoleFlags::Mirror(mirror) => {
+                MonitorArgs::mirror(self.run.as_str(), &mirror.namespace, MIRROR_WAIT_S).to_args()
+            }
             RoleFlags::Logger { out, lockstep } => LoggerArgs {
                 process,
                 out: Some(out.clone()),
@@ -203,20 +223,23 @@ impl LaunchPlan {
                 Role::Controller.as_str(),
                 self.standby.as_ref().and_then(|s| s.command.as_deref()),
             )?,
-            _ => Program::for_slot(role.as_str(), None)?,
+            _ => Program::for_slot(role.program(), None)?,
         })
     }
 
     /// Each child, in start order. In lockstep the plant, the reference and the logger follow
     /// the commands; in real time every process applies the scenario's real-time profile. The
     /// bridge, when there is one, starts first, so that a remote monitor can see the run from its
-    /// first tick; the standby, when there is one, right after the controller.
+    /// first tick; the standby, when there is one, right after the controller; the mirror, when
+    /// there is one, before the reference and the plant: the run is there for it (the logger
+    /// and the controller are), and it mirrors from the first tick.
     pub fn children(&self) -> Vec<ChildPlan> {
         let lockstep = self.lockstep;
         let bridge = self.remote.clone().map(RoleFlags::Bridge);
         let standby = self.standby.as_ref().map(|standby| RoleFlags::Standby {
             law: standby.law.filter(|_| standby.command.is_none()),
         });
+        let mirror = self.mirror.clone().map(RoleFlags::Mirror);
         let loop_set = [
             RoleFlags::Reference { lockstep },
             RoleFlags::Plant { lockstep },
@@ -229,6 +252,7 @@ impl LaunchPlan {
             .into_iter()
             .chain([logger, RoleFlags::Controller])
             .chain(standby)
+            .chain(mirror)
             .chain(loop_set)
             .map(|flags| ChildPlan {
                 scenario: self.scenario.clone(),
@@ -387,6 +411,7 @@ mod tests {
             controller_command: None,
             remote: None,
             standby: None,
+            mirror: None,
         }
     }
 
@@ -414,6 +439,9 @@ mod tests {
                 law: Some(ControllerKind::Adaptive),
                 command: None,
             }),
+            mirror: Some(MirrorPlan {
+                namespace: "/lab/r1".into(),
+            }),
             ..plan(lockstep)
         }
     }
@@ -424,6 +452,19 @@ mod tests {
         let line = |tail: &[&str]| -> Vec<String> {
             head.iter().chain(tail).map(|a| a.to_string()).collect()
         };
+        // The mirror's program is the monitor, which takes no scenario and no real-time profile.
+        let mirror_line: Vec<String> = [
+            "--run",
+            "x",
+            "--wait",
+            "30",
+            "--ros2",
+            "--namespace",
+            "/lab/r1",
+            "--supervised",
+        ]
+        .map(String::from)
+        .to_vec();
         // Restarted with --resume: the controller, the standby and the logger (decision.rs).
         let real_time: Vec<Vec<String>> = everything_on(false)
             .children()
@@ -452,6 +493,7 @@ mod tests {
                 line(&["--realtime", "--resume"]),
                 line(&["--realtime", "--standby", "--law", "adaptive"]),
                 line(&["--realtime", "--standby", "--law", "adaptive", "--resume"]),
+                mirror_line.clone(),
                 line(&["--realtime"]),
                 line(&["--realtime"]),
             ]
@@ -469,6 +511,7 @@ mod tests {
                 line(&["--out", "runs/x", "--lockstep"]),
                 line(&[]),
                 line(&["--standby", "--law", "adaptive"]),
+                mirror_line,
                 line(&["--lockstep"]),
                 line(&["--lockstep", "--paced-by-logger"]),
             ]
@@ -487,9 +530,13 @@ mod tests {
             };
             let controller = ControllerArgs::new(process.clone());
             let children = everything_on(lockstep).children();
-            let [bridge, logger, control, standby, reference, plant] = &children[..] else {
-                panic!("six processes")
+            let [bridge, logger, control, standby, mirror, reference, plant] = &children[..] else {
+                panic!("seven processes")
             };
+            assert_eq!(
+                parsed::<MonitorArgs>(&mirror.args()),
+                MonitorArgs::mirror("x", "/lab/r1", MIRROR_WAIT_S)
+            );
             let bridge_args = BridgeArgs {
                 process: process.clone(),
                 listen: "tcp/127.0.0.1:7447".into(),

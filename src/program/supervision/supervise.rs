@@ -11,7 +11,9 @@ use iceoryx2::prelude::{Node, ipc};
 
 use super::chaos::{self, ChaosOptions};
 use super::checkpoints::CheckpointKeeper;
-use super::process_set::{LaunchPlan, ProcessSet, RemoteLink, ResolvedScenario, StandbyPlan};
+use super::process_set::{
+    LaunchPlan, MirrorPlan, ProcessSet, RemoteLink, ResolvedScenario, StandbyPlan,
+};
 use super::report::{
     RealtimeSummary, Restart, SupervisorFacts, add_supervisor_fields, print_human_summary,
 };
@@ -63,6 +65,14 @@ pub struct SupervisorArgs {
     /// and the bridge's access control are set over it (docs/remote.md).
     #[arg(long, value_name = "FILE", requires = "remote")]
     pub zenoh_config: Option<PathBuf>,
+    /// Mirror the run into ROS 2 (docs/ros2.md): start `monitor --ros2` with it, on the DDS
+    /// domain ROS_DOMAIN_ID names (node mirror_of_RUN: odom, /tf, the reference, the commands,
+    /// the paths, /diagnostics).
+    #[arg(long)]
+    pub ros2: bool,
+    /// The ROS 2 namespace of the mirror's node and relative topics (--ros2), e.g. /robot1.
+    #[arg(long, value_name = "NS", requires = "ros2", default_value = "/")]
+    pub ros2_namespace: String,
     /// A chaos soak: while the run goes, SIGKILL or SIGSTOP (up to 1 s) the controller, the
     /// standby, the logger and the bridge, and attach and end monitors, at moments drawn from
     /// this seed; at the end check the run's invariants (chaos.json; exit 1 if one failed).
@@ -104,6 +114,24 @@ fn remote_link(_: &str, _: Option<&Path>) -> Result<RemoteLink, Failure> {
     ))
 }
 
+/// The mirror's namespace and `ROS_DOMAIN_ID`, checked before anything of the run exists (the
+/// mirror inherits the domain).
+#[cfg(feature = "ros2")]
+fn mirror_plan(namespace: &str) -> Result<MirrorPlan, Failure> {
+    use crate::process::ros2::participant;
+    participant::domain_from_environment()?;
+    Ok(MirrorPlan {
+        namespace: participant::namespace(namespace)?,
+    })
+}
+
+#[cfg(not(feature = "ros2"))]
+fn mirror_plan(_: &str) -> Result<MirrorPlan, Failure> {
+    Err(Failure::bad_input(
+        "--ros2: this build has no ROS 2 mirror (build with the cargo feature `ros2`)",
+    ))
+}
+
 /// The scenario as this run goes: `--seed` and `--duration` applied (bad input when out of range).
 fn scenario_of(args: &SupervisorArgs) -> Result<Scenario, Failure> {
     let mut scenario = load_scenario(&args.config)?;
@@ -141,6 +169,7 @@ fn long_enough_for_chaos(scenario: &Scenario) -> Result<(), Failure> {
 struct Checked {
     run: RunName,
     remote: Option<RemoteLink>,
+    mirror: Option<MirrorPlan>,
     scenario: Scenario,
     chaos: Option<ChaosOptions>,
 }
@@ -151,6 +180,10 @@ fn check(args: &SupervisorArgs) -> Result<Checked, Failure> {
         .remote
         .as_ref()
         .map(|endpoint| remote_link(endpoint, args.zenoh_config.as_deref()))
+        .transpose()?;
+    let mirror = args
+        .ros2
+        .then(|| mirror_plan(&args.ros2_namespace))
         .transpose()?;
     let scenario = scenario_of(args)?;
     let chaos = args
@@ -164,6 +197,7 @@ fn check(args: &SupervisorArgs) -> Result<Checked, Failure> {
     Ok(Checked {
         run,
         remote,
+        mirror,
         scenario,
         chaos,
     })
@@ -178,8 +212,8 @@ pub fn supervise(args: &SupervisorArgs) -> Result<ProgramExit, Failure> {
     if let Some(options) = checked.chaos {
         watchers.push(Box::new(ChaosSoak::new(options)));
     }
-    let remote = checked.remote.clone();
-    let (run, mut set) = Prepared::prepare(args, checked)?.start_set(remote)?;
+    let outside = (checked.remote.clone(), checked.mirror.clone());
+    let (run, mut set) = Prepared::prepare(args, checked)?.start_set(outside)?;
     let watched = run.watch(&mut set, &mut watchers)?;
     run.conclude(set, watched, &watchers)
 }
@@ -291,7 +325,11 @@ impl<'a> Prepared<'a> {
     }
 
     /// The set started in order; a set that did not start leaves no run files and no folder.
-    fn start_set(self, remote: Option<RemoteLink>) -> Result<(Self, ProcessSet), Failure> {
+    /// Starts the set, with the bridge and the mirror that let the run be seen from outside.
+    fn start_set(
+        self,
+        (remote, mirror): (Option<RemoteLink>, Option<MirrorPlan>),
+    ) -> Result<(Self, ProcessSet), Failure> {
         let scenario = &self.scenario;
         let started_set = ProcessSet::start(&LaunchPlan {
             scenario: self.resolved.clone(),
@@ -300,6 +338,7 @@ impl<'a> Prepared<'a> {
             lockstep: self.args.lockstep,
             controller_command: scenario.supervision.controller.command.clone(),
             remote,
+            mirror,
             standby: scenario
                 .supervision
                 .standby
