@@ -24,6 +24,13 @@ impl Command {
 }
 
 /// Wraps an angle to (−π, π].
+/// The heading θ as the rotation about z, a unit quaternion [x, y, z, w] = [0, 0, sin θ/2,
+/// cos θ/2] (how the viewers' messages carry a pose in the plane).
+pub fn heading_quaternion(theta: f64) -> [f64; 4] {
+    let half = theta / 2.0;
+    [0.0, 0.0, half.sin(), half.cos()]
+}
+
 pub fn wrap_angle(angle: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
     let wrapped = angle - TAU * (angle / TAU).round();

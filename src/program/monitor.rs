@@ -325,6 +325,32 @@ pub fn watch(options: &MonitorOptions) -> Result<(), Failure> {
     Ok(())
 }
 
+/// Follows the run as the options say, every sample to `tap` (the Foxglove server, the ROS 2
+/// mirror), the view to `display`.
+#[cfg(any(feature = "foxglove", feature = "ros2"))]
+fn serve(
+    options: &MonitorOptions,
+    source: &mut dyn SampleSource,
+    display: &mut dyn Display,
+    tap: &mut (dyn SampleTap + 'static),
+    stop: &AtomicBool,
+    ages: &mut PoseAges,
+) -> Result<Ending, Failure> {
+    let outputs = Outputs {
+        display,
+        tap: Some(tap),
+    };
+    follow(
+        &options.run,
+        source,
+        outputs,
+        stop,
+        options.period,
+        ages,
+        options.wait,
+    )
+}
+
 /// Fails at once, before waiting for the run, when `address` cannot be served (a port in use,
 /// an address not of this machine): the server itself binds it once the run is there.
 fn check_can_serve(address: SocketAddr) -> Result<(), Failure> {
@@ -374,18 +400,13 @@ fn serve_foxglove(
         "monitor: serving Foxglove on ws://{} (Foxglove: Open connection, Foxglove WebSocket)",
         server.address()
     );
-    let outputs = Outputs {
-        display: &mut Plain::default(),
-        tap: Some(&mut server),
-    };
-    let ending = follow(
-        &options.run,
+    let ending = serve(
+        options,
         source,
-        outputs,
+        &mut Plain::default(),
+        &mut server,
         stop,
-        options.period,
         ages,
-        options.wait,
     );
     let address = server.address();
     let (clients, cut_off) = server.finish();
@@ -428,19 +449,7 @@ fn serve_ros2(
         }
         false => Plain::default(),
     };
-    let outputs = Outputs {
-        display: &mut display,
-        tap: Some(&mut mirror),
-    };
-    let ending = follow(
-        &options.run,
-        source,
-        outputs,
-        stop,
-        options.period,
-        ages,
-        options.wait,
-    );
+    let ending = serve(options, source, &mut display, &mut mirror, stop, ages);
     // DDS sends from its own threads: a moment for the last messages (the final report) to
     // reach the readers before the participant goes.
     std::thread::sleep(ros2::FINAL_GRACE);

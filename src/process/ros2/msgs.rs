@@ -72,13 +72,8 @@ pub struct Quaternion {
 impl Quaternion {
     /// The rotation by `theta` about z (a heading in the plane).
     pub fn yaw(theta: f64) -> Quaternion {
-        let half = theta / 2.0;
-        Quaternion {
-            x: 0.0,
-            y: 0.0,
-            z: half.sin(),
-            w: half.cos(),
-        }
+        let [x, y, z, w] = crate::paper::robot::heading_quaternion(theta);
+        Quaternion { x, y, z, w }
     }
 }
 

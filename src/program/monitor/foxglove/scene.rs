@@ -28,13 +28,8 @@ const PATH_EVERY: u64 = 50;
 
 /// The rotation by `theta` about z.
 pub fn yaw(theta: f64) -> Quaternion {
-    let half = theta / 2.0;
-    Quaternion {
-        x: 0.0,
-        y: 0.0,
-        z: half.sin(),
-        w: half.cos(),
-    }
+    let [x, y, z, w] = crate::paper::robot::heading_quaternion(theta);
+    Quaternion { x, y, z, w }
 }
 
 /// A CLOCK_MONOTONIC ns stamp as Foxglove's timestamp.
