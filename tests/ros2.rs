@@ -43,12 +43,23 @@ fn start_mirror(test: &TestRun, label: &str, domain: u16, extra: &[&str]) -> Chi
     )
 }
 
-/// An rclpy listener on `domain` of the mirror in `namespace`, writing what it got to
+/// An rclpy (Kilted) listener on `domain` of the mirror in `namespace`, writing what it got to
 /// `label.json` in the test's folder.
 fn start_listener(test: &TestRun, label: &str, domain: u16, namespace: &str) -> (Child, PathBuf) {
+    start_listener_in(&ros2_python(), test, label, domain, namespace)
+}
+
+/// The same with the rclpy of `python`'s environment.
+fn start_listener_in(
+    python: &Path,
+    test: &TestRun,
+    label: &str,
+    domain: u16,
+    namespace: &str,
+) -> (Child, PathBuf) {
     let out = test.dir.path().join(format!("{label}.json"));
     let child = test.spawn_logged(
-        Command::new(ros2_python())
+        Command::new(python)
             .arg(repo_file("examples/ros2/mirror_listener.py"))
             .args(["--seconds", "90", "--namespace", namespace])
             .arg(&out)
@@ -397,12 +408,11 @@ fn a_remote_source_mirrors_the_same() {
     test.assert_left_nothing();
 }
 
-#[test]
-fn supervisor_ros2_starts_the_mirror_with_the_run() {
-    ros2_python();
-    let test = TestRun::new("ros2-supervised");
+/// `supervisor --ros2 --ros2-namespace /sup`, read by an rclpy of `python`'s environment.
+fn supervised_mirror_read_by(python: &Path, label: &str) {
+    let test = TestRun::new(label);
     let domain = domain_of(&test, 0);
-    let (listener, listener_out) = start_listener(&test, "listener", domain, "/sup");
+    let (listener, listener_out) = start_listener_in(python, &test, "listener", domain, "/sup");
     let mut supervisor = test.spawn_logged(
         test.supervisor("4")
             .args(["--ros2", "--ros2-namespace", "/sup"])
@@ -432,6 +442,16 @@ fn supervisor_ros2_starts_the_mirror_with_the_run() {
     );
     assert_final_report(&got, &test, 400);
     test.assert_left_nothing();
+}
+
+#[test]
+fn supervisor_ros2_starts_the_mirror_with_the_run() {
+    supervised_mirror_read_by(&ros2_python(), "ros2-supervised");
+}
+
+#[test]
+fn a_jazzy_rclpy_reads_the_same() {
+    supervised_mirror_read_by(&common::ros2_jazzy_python(), "ros2-jazzy");
 }
 
 #[test]

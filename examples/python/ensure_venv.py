@@ -6,7 +6,8 @@ exclusive lock makes concurrent first calls (parallel tests) wait for one anothe
 building the same folder twice. Nothing is installed outside that folder.
 
 `ensure_venv.py ros2` does the same for the ROS 2 examples: a real ROS 2 (rclpy of Kilted over
-Fast DDS, from PyPI, no system ROS) from examples/ros2/requirements.txt in target/ros2-venv.
+Fast DDS, from PyPI, no system ROS) from examples/ros2/requirements.txt in target/ros2-venv;
+`ensure_venv.py ros2-jazzy` the same of ROS 2 Jazzy in target/ros2-jazzy-venv.
 """
 
 import fcntl
@@ -25,6 +26,8 @@ MARKER = ".neuroadaptive-complete"
 ENVIRONMENTS = {
     "python": (HERE / "requirements.txt", "python-venv", "NEUROADAPTIVE_PYTHON_VENV"),
     "ros2": (REPO / "examples" / "ros2" / "requirements.txt", "ros2-venv", "NEUROADAPTIVE_ROS2_VENV"),
+    "ros2-jazzy": (REPO / "examples" / "ros2" / "requirements-jazzy.txt", "ros2-jazzy-venv",
+                   "NEUROADAPTIVE_ROS2_JAZZY_VENV"),
 }
 KIND = sys.argv[1] if len(sys.argv) > 1 else "python"
 if KIND not in ENVIRONMENTS:

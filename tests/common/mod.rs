@@ -398,6 +398,11 @@ pub fn ros2_python() -> PathBuf {
     ensured_python("ros2")
 }
 
+/// The python of the ROS 2 Jazzy environment (the same, of the distribution before Kilted).
+pub fn ros2_jazzy_python() -> PathBuf {
+    ensured_python("ros2-jazzy")
+}
+
 fn ensured_python(kind: &str) -> PathBuf {
     let out = run_bounded(
         Command::new("python3")
