@@ -408,8 +408,10 @@ fn a_remote_source_mirrors_the_same() {
     test.assert_left_nothing();
 }
 
-/// `supervisor --ros2 --ros2-namespace /sup`, read by an rclpy of `python`'s environment.
-fn supervised_mirror_read_by(python: &Path, label: &str) {
+/// `supervisor --ros2 --ros2-namespace /sup`, read by an rclpy of `python`'s environment; with
+/// `kill_controller`, the controller SIGKILLed 2 s in (the supervisor restarts it, and the
+/// mirror's report counts it).
+fn supervised_mirror_read_by(python: &Path, label: &str, kill_controller: bool) {
     let test = TestRun::new(label);
     let domain = domain_of(&test, 0);
     let (listener, listener_out) = start_listener_in(python, &test, "listener", domain, "/sup");
@@ -419,6 +421,12 @@ fn supervised_mirror_read_by(python: &Path, label: &str) {
             .env("ROS_DOMAIN_ID", domain.to_string()),
         "supervisor",
     );
+    if kill_controller {
+        test.wait_for_processes(&["controller"], Duration::from_secs(30));
+        std::thread::sleep(Duration::from_secs(2));
+        let controller = test.process("controller").expect("the controller");
+        common::send_signal(controller, libc::SIGKILL);
+    }
     test.assert_supervisor_succeeds(&mut supervisor, RUN_LIMIT);
     let (out, _) = test.log("supervisor");
     let run = neuroadaptive::process::bus::RunName::new(&test.name).unwrap();
@@ -430,8 +438,27 @@ fn supervised_mirror_read_by(python: &Path, label: &str) {
         "{out}"
     );
     let summary = test.assert_every_tick_logged_and_only_the_runs_commands_applied(400);
-    assert_eq!(summary["restarts"], serde_json::json!([]), "{summary}");
+    let restarts = summary["restarts"].as_array().unwrap();
     let got = listened(&test, listener, &listener_out, "listener");
+    let report = &got["messages"]["/diagnostics"]
+        .as_array()
+        .unwrap()
+        .last()
+        .unwrap()["values"];
+    if kill_controller {
+        assert_eq!(restarts.len(), 1, "{summary}");
+        assert_eq!(restarts[0]["process"], "controller");
+        assert_eq!(
+            (&report["restarts"], &report["restarted"]),
+            (&"1".into(), &"controller 1".into())
+        );
+    } else {
+        assert!(restarts.is_empty(), "{summary}");
+        assert_eq!(
+            (&report["restarts"], &report["restarted"]),
+            (&"0".into(), &"".into())
+        );
+    }
     assert_graph(&got, &test, "/sup");
     let ticks = assert_messages_are_the_runs(&got, &RunRecord::of(&test), "listener");
     assert!(
@@ -445,13 +472,13 @@ fn supervised_mirror_read_by(python: &Path, label: &str) {
 }
 
 #[test]
-fn supervisor_ros2_starts_the_mirror_with_the_run() {
-    supervised_mirror_read_by(&ros2_python(), "ros2-supervised");
+fn supervisor_ros2_starts_the_mirror_with_the_run_and_it_reports_a_restart() {
+    supervised_mirror_read_by(&ros2_python(), "ros2-supervised", true);
 }
 
 #[test]
 fn a_jazzy_rclpy_reads_the_same() {
-    supervised_mirror_read_by(&common::ros2_jazzy_python(), "ros2-jazzy");
+    supervised_mirror_read_by(&common::ros2_jazzy_python(), "ros2-jazzy", false);
 }
 
 #[test]

@@ -179,6 +179,10 @@ fn follow(
         }
         health = now;
         if let Some(tap) = tap.as_deref_mut() {
+            // The run's processes, for the restarts a tap reports (a mirror's /diagnostics).
+            if let Some(alive) = source.processes()? {
+                view.see_processes(alive);
+            }
             tap.refresh(&view, &health);
         }
         match health {

@@ -2,7 +2,7 @@
 //! compute time over the last second, the charts' [`History`], and the rows of numbers both views
 //! show (`--plain` as one line).
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use super::health::Health;
 use super::history::History;
@@ -70,6 +70,9 @@ pub struct RunView {
     latency: RecentDurations,
     compute: RecentDurations,
     history: History,
+    /// Each process of the run seen alive, by name, with every pid it has had; None where the
+    /// source cannot see processes (a remote monitor).
+    processes: Option<BTreeMap<String, BTreeSet<u32>>>,
 }
 
 impl RunView {
@@ -87,6 +90,7 @@ impl RunView {
             latency: RecentDurations::default(),
             compute: RecentDurations::default(),
             history: History::new(period_s),
+            processes: None,
         }
     }
 
@@ -166,6 +170,25 @@ impl RunView {
     /// Poses seen that said the interval before them had the standby's command.
     pub fn standby_ticks(&self) -> u64 {
         self.standby_ticks
+    }
+
+    /// The run's processes alive now, as (name, pid): a name seen with a new pid was restarted.
+    pub fn see_processes(&mut self, alive: impl IntoIterator<Item = (String, u32)>) {
+        let seen = self.processes.get_or_insert_with(BTreeMap::new);
+        for (name, pid) in alive {
+            seen.entry(name).or_default().insert(pid);
+        }
+    }
+
+    /// The restarts seen so far, by process (those restarted only); None where the monitor
+    /// cannot see the run's processes.
+    pub fn restarts_seen(&self) -> Option<BTreeMap<&str, usize>> {
+        self.processes.as_ref().map(|seen| {
+            seen.iter()
+                .filter(|(_, pids)| pids.len() > 1)
+                .map(|(name, pids)| (name.as_str(), pids.len() - 1))
+                .collect()
+        })
     }
 
     /// The latest run state the plant announced.

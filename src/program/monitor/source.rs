@@ -117,6 +117,11 @@ pub trait SampleSource {
     fn wait(&mut self, timeout: Duration) -> Result<(), Failure>;
     /// What a silence of `silent` means (`received_any`: whether a sample ever came).
     fn health(&mut self, silent: Duration, received_any: bool) -> Result<Health, Failure>;
+    /// The run's own processes alive now, as (role, pid), where the source can see them (on the
+    /// run's machine).
+    fn processes(&mut self) -> Result<Option<Vec<(String, u32)>>, Failure> {
+        Ok(None)
+    }
     /// Leaves the run once it has ended, quietly.
     fn leave(self: Box<Self>);
 }
@@ -238,6 +243,16 @@ impl SampleSource for LocalSource {
 
     fn health(&mut self, silent: Duration, received_any: bool) -> Result<Health, Failure> {
         judge(silent, received_any, || presence(&self.run))
+    }
+
+    fn processes(&mut self) -> Result<Option<Vec<(String, u32)>>, Failure> {
+        let nodes = bus::alive_nodes(&self.run)?;
+        Ok(Some(
+            nodes
+                .into_iter()
+                .filter(|(name, _)| bus::is_run_process_node(name))
+                .collect(),
+        ))
     }
 
     fn leave(self: Box<Self>) {

@@ -72,6 +72,17 @@ pub fn status(
         values.put_some(&format!("{name}_p50_us"), percentiles.map(|p| p.p50));
         values.put_some(&format!("{name}_p99_us"), percentiles.map(|p| p.p99));
     }
+    match view.restarts_seen() {
+        Some(restarts) => {
+            values.put("restarts", restarts.values().sum::<usize>());
+            let each: Vec<String> = restarts.iter().map(|(p, n)| format!("{p} {n}")).collect();
+            values.put("restarted", each.join(", "));
+        }
+        None => {
+            values.put("restarts", "-");
+            values.put("restarted", "-");
+        }
+    }
     values.put("standby_ticks", view.standby_ticks());
     values.put_some("p_mean_diag", view.status().map(|s| s.p_mean_diag));
     values.put_some("rejected_inputs", view.status().map(|s| s.rejected_inputs));
@@ -180,5 +191,16 @@ mod tests {
         assert_eq!(value(&status, "p_mean_diag"), "-");
         assert_eq!(value(&status, "stamp_offset_ns"), "-5");
         assert_eq!(value(&status, "mirror_published"), "9");
+        assert_eq!(
+            value(&status, "restarts"),
+            "-",
+            "a view that sees no process"
+        );
+        let mut view = view;
+        view.see_processes([("controller".into(), 10), ("plant".into(), 11)]);
+        view.see_processes([("controller".into(), 12), ("plant".into(), 11)]);
+        let status = super::status(&view, &Health::Live, 0, counts);
+        assert_eq!(value(&status, "restarts"), "1");
+        assert_eq!(value(&status, "restarted"), "controller 1");
     }
 }
