@@ -17,11 +17,8 @@ use neuroadaptive::program::monitor::{self, MonitorOptions, Ros2Options, watch};
 /// ROS 2 refuses `--ros2` itself).
 #[cfg(feature = "ros2")]
 fn ros2_options(namespace: &str) -> Result<Ros2Options, Failure> {
-    use neuroadaptive::process::ros2::participant;
-    Ok(Ros2Options {
-        domain: participant::domain_from_environment()?,
-        namespace: participant::namespace(namespace)?,
-    })
+    let (domain, namespace) = neuroadaptive::process::ros2::participant::place(namespace)?;
+    Ok(Ros2Options { domain, namespace })
 }
 
 #[cfg(not(feature = "ros2"))]

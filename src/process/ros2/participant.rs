@@ -107,6 +107,12 @@ pub fn namespace(text: &str) -> Result<String, Failure> {
     }
 }
 
+/// Where a program is to join the graph, checked before it does anything else: the domain
+/// `ROS_DOMAIN_ID` names and `namespace` made absolute (the monitor's and the supervisor's flags).
+pub fn place(namespace_text: &str) -> Result<(u16, String), Failure> {
+    Ok((domain_from_environment()?, namespace(namespace_text)?))
+}
+
 /// One node in the ROS 2 graph, with its participant.
 pub struct Participant {
     node: Node,

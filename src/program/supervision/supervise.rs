@@ -118,11 +118,8 @@ fn remote_link(_: &str, _: Option<&Path>) -> Result<RemoteLink, Failure> {
 /// mirror inherits the domain).
 #[cfg(feature = "ros2")]
 fn mirror_plan(namespace: &str) -> Result<MirrorPlan, Failure> {
-    use crate::process::ros2::participant;
-    participant::domain_from_environment()?;
-    Ok(MirrorPlan {
-        namespace: participant::namespace(namespace)?,
-    })
+    let (_, namespace) = crate::process::ros2::participant::place(namespace)?;
+    Ok(MirrorPlan { namespace })
 }
 
 #[cfg(not(feature = "ros2"))]
