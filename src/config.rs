@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 mod realtime;
 mod role;
+pub mod ros2;
 mod validate;
 pub mod value;
 pub use realtime::{MAX_DEADLINE_SPIN_US, ProcessProfile, SchedulingClass, WaitStrategy};
@@ -59,6 +60,9 @@ pub struct Scenario {
     /// What the supervisor does when a process fails (optional section; defaults below).
     #[serde(default)]
     pub supervision: SupervisionConfig,
+    /// Slots filled through ROS 2 (optional section; left out: none).
+    #[serde(default, skip_serializing_if = "ros2::Ros2Config::is_empty")]
+    pub ros2: ros2::Ros2Config,
 }
 
 /// What to do when a process of the set dies before the run is over.

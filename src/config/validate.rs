@@ -25,6 +25,15 @@ impl Scenario {
         self.evaluation.check()?;
         self.realtime.check(self.timing.period_s)?;
         self.supervision.check()?;
+        self.ros2.check(self.timing.period_s)?;
+        if let Some(command) = &self.supervision.controller.command {
+            check(
+                "supervision.controller.command",
+                format!("{command:?}"),
+                self.ros2.controller.is_none(),
+                "the controller slot is filled by [ros2.controller]: give one or the other",
+            )?;
+        }
         if let Some(policy) = self.realtime.late_command {
             check(
                 "realtime.late_command",

@@ -2,6 +2,7 @@
 //! reject what does not fit (a tick out of order or repeated, a stamp that cannot be right).
 //! Pure logic, no transport: the current time is passed in.
 
+use crate::paper::flags;
 use crate::wire::samples;
 
 /// Why an input sample was not used.
@@ -11,6 +12,8 @@ pub enum Rejection {
     StaleTick,
     /// Its `stamp_ns` is 0 (never stamped) or more than [`MAX_STAMP_AHEAD_NS`] in the future.
     BadStamp,
+    /// A pose the plant does not trust ([`flags::ODOMETRY_STALE`]): no command is decided on it.
+    UntrustedPose,
 }
 
 /// How far ahead of the receiver's clock a sample's stamp may be (CLOCK_MONOTONIC is shared by
@@ -55,6 +58,9 @@ impl TickPairer {
     /// Offers a pose received at `now_ns`: its stamp is checked, then its tick.
     pub fn offer_pose(&mut self, pose: samples::Pose, now_ns: u64) -> Result<(), Rejection> {
         check_stamp(pose.stamp_ns, now_ns)?;
+        if pose.flags & flags::ODOMETRY_STALE != 0 {
+            return Err(Rejection::UntrustedPose);
+        }
         self.push_pose(pose)
     }
 
@@ -264,6 +270,27 @@ mod tests {
         );
         assert_eq!(check_stamp(u64::MAX, now), Err(Rejection::BadStamp));
         assert_eq!(check_stamp(u64::MAX, u64::MAX), Ok(()), "no overflow");
+    }
+
+    #[test]
+    fn a_pose_the_plant_does_not_trust_is_not_answered_and_its_tick_not_used_up() {
+        let now = 10_000_000_000;
+        let stale = samples::Pose {
+            tick: 3,
+            stamp_ns: now - 1,
+            flags: flags::ODOMETRY_STALE | flags::COMMAND_HELD,
+            ..Default::default()
+        };
+        let mut pairer = fed(&[R(3), R(4)]);
+        assert_eq!(pairer.offer_pose(stale, now), Err(Rejection::UntrustedPose));
+        assert!(pairer.take_pair().is_none());
+        let trusted = samples::Pose {
+            tick: 4,
+            flags: flags::COMMAND_HELD,
+            ..stale
+        };
+        pairer.offer_pose(trusted, now).unwrap();
+        assert_eq!(pairer.take_pair().map(|(p, _)| p.tick), Some(4));
     }
 
     #[test]

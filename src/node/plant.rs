@@ -1,12 +1,55 @@
-//! The plant's node: the simulated robot (eq 7 with the scheduled model changes) behind the
-//! plant's rule for commands: pose k out, then command k in (or its deadline passed), held or
-//! braked ([`CommandHold`]), applied over [k, k+1), and its [`TickOutcome`]: the `Applied` sample
-//! that says which.
+//! The plant's node: a [`Robot`] (the simulated one of eq 7 with the scheduled model changes,
+//! or a real one reached over a link) behind the plant's rule for commands: pose k out, then
+//! command k in (or its deadline passed), held or braked ([`CommandHold`]), applied over
+//! [k, k+1), and its [`TickOutcome`]: the `Applied` sample that says which.
 
 use crate::config::{LateCommand, Scenario};
 use crate::paper::flags;
 use crate::paper::plant::{CommandHold, Plant};
+use crate::paper::robot::{Command, Pose};
 use crate::wire::samples::{self, RunPhase};
+
+/// What the plant drives, one tick at a time.
+pub trait Robot: Send + std::fmt::Debug {
+    /// At the start of each tick, before [`Robot::pose`]: a real robot takes its newest
+    /// odometry here. The simulated robot has nothing to do.
+    fn measure(&mut self) {}
+    /// The pose at the start of the current tick.
+    fn pose(&self) -> Pose;
+    /// The tick whose pose comes next.
+    fn tick(&self) -> u64;
+    /// The robot's own flags for the current tick ([`flags::MODEL_CHANGED`],
+    /// [`flags::ODOMETRY_STALE`]).
+    fn flags(&self) -> u32;
+    /// Command k has come on time: a real robot acts on it now, as soon as it can (the
+    /// simulated one integrates it at the end of the tick, in [`Robot::step`]).
+    fn command_came(&mut self, _command: Command) {}
+    /// Applies `command` over [k, k+1) (the one that came, or the plant's hold, braking step or
+    /// the standby's) and moves to tick k+1.
+    fn step(&mut self, command: Command);
+    /// What a real robot's link did over the run, for the plant's last words.
+    fn report(&mut self) -> Option<String> {
+        None
+    }
+}
+
+impl Robot for Plant {
+    fn pose(&self) -> Pose {
+        Plant::pose(self)
+    }
+
+    fn tick(&self) -> u64 {
+        Plant::tick(self)
+    }
+
+    fn flags(&self) -> u32 {
+        plant_flags(self)
+    }
+
+    fn step(&mut self, command: Command) {
+        Plant::step(self, command)
+    }
+}
 
 /// Command k as it arrived, with its round trip from pose k's stamp to its receipt.
 #[derive(Debug, Clone, Copy)]
@@ -34,9 +77,9 @@ pub fn plant_flags(plant: &Plant) -> u32 {
 }
 
 /// The robot and its command rule, one tick at a time.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct PlantNode {
-    plant: Plant,
+    robot: Box<dyn Robot>,
     hold: CommandHold,
     /// Whether a late command is replaced by the standby's (when it has answered the tick).
     takes_standby: bool,
@@ -47,10 +90,22 @@ pub struct PlantNode {
     interval_flags: u32,
     /// Round trip of the last tick's command (0 when it did not arrive in time).
     latency_ns: u64,
+    /// The tick whose command the robot was handed the moment it came.
+    handed_over: Option<u64>,
 }
 
 impl PlantNode {
+    /// The simulated robot of the scenario, its noise drawn from `seed`.
     pub fn new(scenario: &Scenario, seed: u64, ticks_planned: u64) -> Self {
+        Self::driving(
+            Box::new(Plant::new(scenario, seed)),
+            scenario,
+            ticks_planned,
+        )
+    }
+
+    /// `robot` under the scenario's rule for commands.
+    pub fn driving(robot: Box<dyn Robot>, scenario: &Scenario, ticks_planned: u64) -> Self {
         let policy = scenario.late_command();
         let held_ticks = match policy {
             LateCommand::Brake => 0,
@@ -59,19 +114,30 @@ impl PlantNode {
             }
         };
         PlantNode {
-            plant: Plant::new(scenario, seed),
+            robot,
             hold: CommandHold::new(held_ticks),
             takes_standby: policy == LateCommand::Standby,
             standby_ticks: 0,
             ticks_planned,
             interval_flags: 0,
             latency_ns: 0,
+            handed_over: None,
         }
     }
 
     /// The tick whose pose comes next.
     pub fn tick(&self) -> u64 {
-        self.plant.tick()
+        self.robot.tick()
+    }
+
+    /// The robot's report on its link (a real robot's), at the end.
+    pub fn robot_report(&mut self) -> Option<String> {
+        self.robot.report()
+    }
+
+    /// Takes the robot's measurement of the tick that starts (before [`Self::pose`]).
+    pub fn measure(&mut self) {
+        self.robot.measure();
     }
 
     pub fn ticks_planned(&self) -> u64 {
@@ -92,18 +158,32 @@ impl PlantNode {
         self.standby_ticks
     }
 
+    /// Command k has come on time: the robot gets it at once (once per tick; not on a tick
+    /// whose pose it does not trust). The plant's rule still decides, in [`Self::apply`], what
+    /// is applied over the interval.
+    pub fn command_came(&mut self, arrival: &Arrival) {
+        let tick = self.robot.tick();
+        if arrival.command.tick == tick
+            && self.handed_over != Some(tick)
+            && self.robot.flags() & flags::ODOMETRY_STALE == 0
+        {
+            self.handed_over = Some(tick);
+            self.robot.command_came(arrival.command.command());
+        }
+    }
+
     /// Pose k, stamped `stamp_ns`, with what the plant knows of the interval before it.
     pub fn pose(&self, stamp_ns: u64) -> samples::Pose {
-        let q = self.plant.pose();
+        let q = self.robot.pose();
         samples::Pose {
-            tick: self.plant.tick(),
+            tick: self.robot.tick(),
             stamp_ns,
             x: q.x,
             y: q.y,
             theta: q.theta,
             command_latency_ns: self.latency_ns,
             deadline_misses: self.hold.total_misses(),
-            flags: self.interval_flags | plant_flags(&self.plant),
+            flags: self.interval_flags | self.robot.flags(),
             _pad: 0,
         }
     }
@@ -111,16 +191,26 @@ impl PlantNode {
     /// Applies what arrived for the current tick (None: its deadline passed) over [k, k+1): the
     /// command; or, when it is late, the standby's command for the tick (`standby`, when the
     /// policy takes it and it came), the last one held, or the braking step; then moves to
-    /// tick k+1.
+    /// tick k+1. On a tick whose pose the robot did not trust ([`flags::ODOMETRY_STALE`]) no
+    /// command is taken: the last one is held, then the robot brakes.
     pub fn apply(
         &mut self,
         arrival: Option<&Arrival>,
         standby: Option<&Arrival>,
         stamp_ns: u64,
     ) -> TickOutcome {
-        let tick = self.plant.tick();
+        let tick = self.robot.tick();
+        let untrusted = self.robot.flags() & flags::ODOMETRY_STALE;
+        let (arrival, standby) = match untrusted {
+            0 => (arrival, standby),
+            _ => (None, None),
+        };
         let standby = standby.filter(|_| arrival.is_none() && self.takes_standby);
         let (applied, bits, late) = match (arrival, standby) {
+            (None, None) if untrusted != 0 => {
+                let (applied, bits) = self.hold.without_command();
+                (applied, bits, untrusted)
+            }
             (Some(arrival), _) => {
                 let (applied, bits) = self.hold.resolve(Some(arrival.command.command()));
                 (applied, bits, 0)
@@ -140,7 +230,7 @@ impl PlantNode {
         let used = arrival.or(standby);
         self.interval_flags = bits;
         self.latency_ns = arrival.map_or(0, |a| a.round_trip_ns);
-        self.plant.step(applied);
+        self.robot.step(applied);
         TickOutcome {
             sample: samples::Applied {
                 tick,
@@ -300,6 +390,82 @@ mod tests {
         assert!(applied.diverged);
         assert_eq!(applied.sample.v, 1.0);
         assert!(!node.apply(Some(&arrival(1, 1.0, 0.0, 0)), None, 2).diverged);
+    }
+
+    /// What a robot was handed: (tick, "came" or "step", the command).
+    type Handed = std::sync::Arc<std::sync::Mutex<Vec<(u64, &'static str, Command)>>>;
+
+    /// A robot that records what it is handed, and when its odometry is stale.
+    #[derive(Debug, Default)]
+    struct Recorder {
+        tick: u64,
+        stale_at: Vec<u64>,
+        handed: Handed,
+    }
+
+    impl Robot for Recorder {
+        fn pose(&self) -> Pose {
+            Pose::default()
+        }
+        fn tick(&self) -> u64 {
+            self.tick
+        }
+        fn flags(&self) -> u32 {
+            match self.stale_at.contains(&self.tick) {
+                true => flags::ODOMETRY_STALE,
+                false => 0,
+            }
+        }
+        fn command_came(&mut self, command: Command) {
+            self.handed
+                .lock()
+                .unwrap()
+                .push((self.tick, "came", command));
+        }
+        fn step(&mut self, command: Command) {
+            self.handed
+                .lock()
+                .unwrap()
+                .push((self.tick, "step", command));
+            self.tick += 1;
+        }
+    }
+
+    #[test]
+    fn a_real_robot_gets_its_command_when_it_comes_and_nothing_on_a_tick_it_cannot_see() {
+        let handed = std::sync::Arc::default();
+        let robot = Recorder {
+            stale_at: vec![1],
+            handed: std::sync::Arc::clone(&handed),
+            ..Default::default()
+        };
+        let mut node = PlantNode::driving(Box::new(robot), &scenario(), 10);
+        let go = arrival(0, 0.3, 0.1, 0);
+        node.command_came(&go);
+        node.command_came(&go);
+        node.command_came(&arrival(5, 9.0, 9.0, 0));
+        node.apply(Some(&go), None, 1);
+        // Tick 1's odometry is stale: a command that came is neither handed over nor applied,
+        // and the tick is not a deadline miss.
+        let late_eyes = arrival(1, 0.5, 0.0, 0);
+        assert_eq!(
+            node.pose(2).flags & flags::ODOMETRY_STALE,
+            flags::ODOMETRY_STALE
+        );
+        node.command_came(&late_eyes);
+        let held = node.apply(Some(&late_eyes), None, 3).sample;
+        assert_eq!((held.v, held.w), (0.3, 0.1));
+        assert_eq!(held.flags, flags::ODOMETRY_STALE | flags::COMMAND_HELD);
+        assert_eq!(node.deadline_misses(), 0);
+        let c = |v, w| Command { v, w };
+        assert_eq!(
+            *handed.lock().unwrap(),
+            [
+                (0, "came", c(0.3, 0.1)),
+                (0, "step", c(0.3, 0.1)),
+                (1, "step", c(0.3, 0.1)),
+            ]
+        );
     }
 
     #[test]

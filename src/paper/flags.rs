@@ -42,9 +42,14 @@ pub const STANDBY_COMMAND: u32 = 1 << 13;
 /// scenario (eq 37, the same numbers the reference process computes), and `e` follows from it
 /// when the controller did not answer (logger).
 pub const REFERENCE_NOT_RECEIVED: u32 = 1 << 14;
+/// The robot's newest odometry was older than `ros2.robot.odometry_timeout_s` at this tick (a
+/// ROS 2 robot as the plant): the pose is the last one it had and is not trusted. The
+/// controller does not answer it; the plant applies its rule for a missing command over
+/// [k, k+1) (hold, then brake), without counting a deadline miss (plant).
+pub const ODOMETRY_STALE: u32 = 1 << 15;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 15] = [
+pub const ALL: [(u32, &str); 16] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -60,4 +65,5 @@ pub const ALL: [(u32, &str); 15] = [
     (COMMAND_LIMITED, "command_limited"),
     (STANDBY_COMMAND, "standby_command"),
     (REFERENCE_NOT_RECEIVED, "reference_not_received"),
+    (ODOMETRY_STALE, "odometry_stale"),
 ];

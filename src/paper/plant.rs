@@ -109,14 +109,21 @@ impl CommandHold {
                 (command, 0)
             }
             None => {
-                self.consecutive_misses += 1;
                 self.total_misses += 1;
-                if self.consecutive_misses > self.max_consecutive_misses {
-                    (Command::default(), flags::COMMAND_HELD | flags::BRAKING)
-                } else {
-                    (self.last, flags::COMMAND_HELD)
-                }
+                self.without_command()
             }
+        }
+    }
+
+    /// No command may be applied over the interval, though none missed its deadline (the
+    /// tick's pose was not trusted): held or braked as after a miss, and counted in the same
+    /// run of ticks without one, but not as a deadline miss.
+    pub fn without_command(&mut self) -> (Command, u32) {
+        self.consecutive_misses += 1;
+        if self.consecutive_misses > self.max_consecutive_misses {
+            (Command::default(), flags::COMMAND_HELD | flags::BRAKING)
+        } else {
+            (self.last, flags::COMMAND_HELD)
         }
     }
 
@@ -151,6 +158,20 @@ mod tests {
         let back = Command { v: 0.2, w: 0.0 };
         assert_eq!(hold.resolve(Some(back)), (back, 0));
         assert_eq!(hold.total_misses(), 3);
+    }
+
+    #[test]
+    fn ticks_without_a_trusted_pose_hold_and_brake_but_miss_no_deadline() {
+        let mut hold = CommandHold::new(1);
+        let go = Command { v: 1.0, w: 0.5 };
+        hold.resolve(Some(go));
+        assert_eq!(hold.without_command(), (go, flags::COMMAND_HELD));
+        // A miss in the same run of ticks without a command brakes.
+        assert_eq!(
+            hold.resolve(None),
+            (Command::default(), flags::COMMAND_HELD | flags::BRAKING)
+        );
+        assert_eq!(hold.total_misses(), 1);
     }
 
     #[test]

@@ -5,8 +5,12 @@
 //! - [`participant`]: the DDS participant, its node, publishers with the QoS of each kind of
 //!   topic, `ROS_DOMAIN_ID` and namespaces checked
 //! - [`msgs`]: the standard messages (geometry, nav, tf2, diagnostics) as serde types
+//! - [`answers`]: the controller slot's rule for a ROS 2 node's answers
+//! - [`robot`]: a ROS 2 robot as the plant's robot (`cmd_vel` out, `odom` in)
 //! - [`mapping`]: samples → messages (REP 103/105 frames and units, the run's stamps as ROS time)
 
+pub mod answers;
 pub mod mapping;
 pub mod msgs;
 pub mod participant;
+pub mod robot;

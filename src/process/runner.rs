@@ -12,11 +12,14 @@
 //! - [`plant`]: pose out, command in, applied out; [`plant::tick`], that tick, which the latency
 //!   harness plays too
 //! - [`controller`], [`reference`](mod@reference), [`logger`]: the other roles of the loop
+//! - `ros2_slot` (feature `ros2`): the controller slot handed to a ROS 2 node
 
 pub mod controller;
 pub mod logger;
 pub mod plant;
 pub mod reference;
+#[cfg(feature = "ros2")]
+pub mod ros2_slot;
 mod skeleton;
 
 pub use skeleton::Skeleton;

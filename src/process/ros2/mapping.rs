@@ -10,7 +10,7 @@
 
 use super::msgs::{
     Header, Odometry, Path, Pose as RosPose, PoseStamped, PoseWithCovariance, TfMessage, Time,
-    Transform, TransformStamped, Twist, TwistStamped, TwistWithCovariance, Vector3,
+    Transform, TransformStamped, Twist, TwistStamped, TwistWithCovariance, Vector3, Vector3Stamped,
 };
 use crate::process::clock::monotonic_ns;
 use crate::wire::samples::{Applied, Command, Pose, Reference};
@@ -26,7 +26,8 @@ pub struct StampClock {
     offset_ns: i64,
 }
 
-fn realtime_ns() -> i64 {
+/// The system clock now, ns since the epoch (ROS time).
+pub fn system_time_ns() -> i64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
@@ -34,7 +35,7 @@ fn realtime_ns() -> i64 {
 
 /// The system clock now, as ROS time (the stamp of what is not a sample of the run).
 pub fn system_time_now() -> Time {
-    Time::from_ns(realtime_ns().max(0) as u64)
+    Time::from_ns(system_time_ns().max(0) as u64)
 }
 
 impl StampClock {
@@ -43,7 +44,7 @@ impl StampClock {
     pub fn of_this_machine() -> StampClock {
         let monotonic = monotonic_ns() as i64;
         StampClock {
-            offset_ns: realtime_ns() - monotonic,
+            offset_ns: system_time_ns() - monotonic,
         }
     }
 
@@ -51,7 +52,7 @@ impl StampClock {
     /// now, so stamps are late by the link's delay at that moment and no more.
     pub fn anchored_at(stamp_ns: u64) -> StampClock {
         StampClock {
-            offset_ns: realtime_ns() - stamp_ns as i64,
+            offset_ns: system_time_ns() - stamp_ns as i64,
         }
     }
 
@@ -93,6 +94,53 @@ pub fn odometry(pose: &Pose, applied: &Applied, clock: &StampClock) -> Odometry 
             covariance: [0.0; 36],
         },
     }
+}
+
+/// Tick k's reference as the controller slot hands it to a ROS 2 node, under the tick's
+/// `stamp`: the pose (x_r, y_r, θ_r) in `odom`, and the velocities (v_r, w_r) along it in the
+/// twist (eq 37).
+pub fn reference_odometry(reference: &Reference, stamp: Time) -> Odometry {
+    Odometry {
+        header: Header {
+            stamp,
+            frame_id: ODOM_FRAME.into(),
+        },
+        child_frame_id: BASE_FRAME.into(),
+        pose: PoseWithCovariance {
+            pose: RosPose::planar(reference.x, reference.y, reference.theta),
+            covariance: [0.0; 36],
+        },
+        twist: TwistWithCovariance {
+            twist: Twist::unicycle(reference.v, reference.w),
+            covariance: [0.0; 36],
+        },
+    }
+}
+
+/// The headings of tick k to the bit, under the tick's `stamp`: x = θ (the plant's, not wrapped),
+/// y = θ_r. A quaternion carries a heading only modulo 2π and rounded by sin and cos; a law that
+/// is to give the numbers of the project's own takes them from here.
+pub fn headings(theta: f64, theta_r: f64, stamp: Time) -> Vector3Stamped {
+    Vector3Stamped {
+        header: Header {
+            stamp,
+            frame_id: ODOM_FRAME.into(),
+        },
+        vector: Vector3 {
+            x: theta,
+            y: theta_r,
+            z: 0.0,
+        },
+    }
+}
+
+/// The planar pose an odometry message gives: (x, y) and the heading about z, in (−π, π]
+/// (from the quaternion, whatever its tilt).
+pub fn planar_pose(odometry: &Odometry) -> (f64, f64, f64) {
+    let p = &odometry.pose.pose;
+    let q = p.orientation;
+    let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+    (p.position.x, p.position.y, yaw)
 }
 
 /// `odom` → `base_link` at the plant's pose, for `/tf`.

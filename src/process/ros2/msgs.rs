@@ -146,6 +146,16 @@ pub struct PoseStamped {
 }
 ros_message!(PoseStamped, "geometry_msgs", "PoseStamped");
 
+ros_message!(Twist, "geometry_msgs", "Twist");
+
+/// `geometry_msgs/msg/Vector3Stamped`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Vector3Stamped {
+    pub header: Header,
+    pub vector: Vector3,
+}
+ros_message!(Vector3Stamped, "geometry_msgs", "Vector3Stamped");
+
 /// `geometry_msgs/msg/TwistStamped`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TwistStamped {

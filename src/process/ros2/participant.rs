@@ -3,13 +3,17 @@
 //! kind of topic. Pure Rust (`ros2-client` on `rustdds`): no ROS installation is needed to build
 //! or run it, and it speaks the DDS wire protocol of ROS 2 Jazzy and Kilted (Fast DDS, Cyclone
 //! DDS). Publishing never waits: a reader that does not keep up loses samples, the writer goes
-//! on ([`WhenFull::Fail`]).
+//! on ([`WhenFull::Fail`]). Subscriptions are taken from without waiting; a [`Wakeup`] sleeps
+//! until one of them has data (or a timeout), for the slots that wait on a ROS 2 answer.
+
+use std::time::Duration;
 
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile,
-    WriteError,
+    Context, ContextOptions, Gid, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile,
+    ReadError, WriteError,
 };
+use serde::de::DeserializeOwned;
 
 use super::msgs::RosMessage;
 use crate::process::cli::Failure;
@@ -89,22 +93,22 @@ pub fn domain_id(text: &str) -> Result<u16, Failure> {
 /// A ROS 2 namespace as a user writes it (`/`, `robot1`, `/lab/robot1`), made absolute; an error
 /// naming what is wrong otherwise.
 pub fn namespace(text: &str) -> Result<String, Failure> {
-    let absolute = format!("/{}", text.trim_matches('/'));
-    // As ROS 2 names: letters, digits and _, not starting with a digit, no "__".
-    let ok_token = |t: &str| {
-        !t.is_empty()
-            && !t.starts_with(|c: char| c.is_ascii_digit())
-            && !t.contains("__")
-            && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-    };
-    if absolute == "/" || absolute[1..].split('/').all(ok_token) {
-        Ok(absolute)
-    } else {
-        Err(Failure::bad_input(format!(
-            "--namespace {text}: not a ROS 2 namespace (names of letters, digits and single _ \
-             separated by /, none starting with a digit, e.g. /robot1)"
-        )))
+    crate::config::ros2::absolute_namespace(text)
+        .map_err(|why| Failure::bad_input(format!("--namespace {text}: {why}")))
+}
+
+/// `<role>_of_<run>`: a node name for the run's process of a role (a run's name may hold
+/// characters a ROS 2 name may not: each run of them becomes one `_`).
+pub fn node_name(role: &str, run: &crate::process::bus::RunName) -> String {
+    let mut name = format!("{role}_of_");
+    for c in run.as_str().chars() {
+        match c.is_ascii_alphanumeric() {
+            true => name.push(c),
+            false if !name.ends_with('_') => name.push('_'),
+            false => {}
+        }
     }
+    name.trim_end_matches('_').to_string()
 }
 
 /// Where a program is to join the graph, checked before it does anything else: the domain
@@ -146,6 +150,11 @@ impl Participant {
         self.domain
     }
 
+    /// The node's namespace (absolute).
+    pub fn namespace(&self) -> String {
+        self.node.namespace().to_string()
+    }
+
     /// The node's full name (`/namespace/name`).
     pub fn node_name(&self) -> String {
         self.node.fully_qualified_name()
@@ -158,25 +167,129 @@ impl Participant {
         topic: &str,
         qos: Qos,
     ) -> Result<Publisher<M>, Failure> {
-        let full = match topic.starts_with('/') {
-            true => topic.to_string(),
-            false => format!("{}/{topic}", self.node.namespace().trim_end_matches('/')),
-        };
-        let name =
-            Name::parse(&full).map_err(|e| ros_failure(&format!("the topic name {full}"), e))?;
-        let ros_topic = self
-            .node
-            .create_topic(
-                &name,
-                MessageTypeName::new(M::PACKAGE, M::NAME),
-                &qos.profile(),
-            )
-            .map_err(|e| ros_failure(&format!("the topic {topic}"), e))?;
+        let ros_topic = self.topic::<M>(topic, qos)?;
         let writer = self
             .node
             .create_publisher::<M>(&ros_topic, None)
             .map_err(|e| ros_failure(&format!("a publisher on {topic}"), e))?;
         Ok(Publisher { writer, dropped: 0 })
+    }
+
+    /// A reader of `topic` (relative to the node's namespace unless it starts with `/`).
+    /// `Qos::SensorData` (best effort) takes from reliable and best-effort writers alike.
+    pub fn subscription<M: RosMessage + DeserializeOwned + 'static>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Subscription<M>, Failure> {
+        let ros_topic = self.topic::<M>(topic, qos)?;
+        let reader = self
+            .node
+            .create_subscription::<M>(&ros_topic, None)
+            .map_err(|e| ros_failure(&format!("a subscription to {topic}"), e))?;
+        Ok(Subscription { reader })
+    }
+
+    /// `topic` made absolute in the node's namespace.
+    pub fn full_name(&self, topic: &str) -> String {
+        match topic.starts_with('/') {
+            true => topic.to_string(),
+            false => format!("{}/{topic}", self.node.namespace().trim_end_matches('/')),
+        }
+    }
+
+    fn topic<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<ros2_client::dds::rustdds::Topic, Failure> {
+        let full = self.full_name(topic);
+        let name =
+            Name::parse(&full).map_err(|e| ros_failure(&format!("the topic name {full}"), e))?;
+        self.node
+            .create_topic(
+                &name,
+                MessageTypeName::new(M::PACKAGE, M::NAME),
+                &qos.profile(),
+            )
+            .map_err(|e| ros_failure(&format!("the topic {topic}"), e))
+    }
+
+    /// Writers on `topic` (relative to the namespace) the participant has discovered.
+    pub fn writers_on(&self, topic: &str) -> usize {
+        self.node.publisher_count(&self.full_name(topic))
+    }
+
+    /// Readers of `topic` (relative to the namespace) the participant has discovered.
+    pub fn readers_of(&self, topic: &str) -> usize {
+        self.node.subscription_count(&self.full_name(topic))
+    }
+}
+
+/// What a subscription gave.
+#[derive(Debug)]
+pub enum Received<M> {
+    /// A message, and the writer that sent it.
+    Message(M, Gid),
+    /// A sample that is not a message of the topic's type (what was wrong).
+    Undecodable(String),
+}
+
+/// A topic's reader.
+pub struct Subscription<M: RosMessage> {
+    reader: ros2_client::Subscription<M>,
+}
+
+impl<M: RosMessage + DeserializeOwned + 'static> Subscription<M> {
+    /// The next sample received, without waiting (None: nothing more now).
+    pub fn take(&self) -> Result<Option<Received<M>>, Failure> {
+        match self.reader.take() {
+            Ok(Some((message, info))) => Ok(Some(Received::Message(message, info.publisher_gid()))),
+            Ok(None) => Ok(None),
+            Err(ReadError::Deserialization { reason }) => Ok(Some(Received::Undecodable(reason))),
+            Err(e) => Err(ros_failure("reading a subscription", e)),
+        }
+    }
+}
+
+/// Sleeps until one of the subscriptions registered with it has data, or a timeout.
+pub struct Wakeup {
+    poll: mio::Poll,
+    events: mio::Events,
+}
+
+impl Wakeup {
+    pub fn new() -> Result<Self, Failure> {
+        Ok(Wakeup {
+            poll: mio::Poll::new().map_err(|e| ros_failure("a poll for DDS readers", e))?,
+            events: mio::Events::with_capacity(8),
+        })
+    }
+
+    /// Wakes on data on `subscription`.
+    pub fn watch<M: RosMessage + DeserializeOwned + 'static>(
+        &self,
+        subscription: &mut Subscription<M>,
+        token: usize,
+    ) -> Result<(), Failure> {
+        self.poll
+            .registry()
+            .register(
+                &mut subscription.reader,
+                mio::Token(token),
+                mio::Interest::READABLE,
+            )
+            .map_err(|e| ros_failure("watching a DDS reader", e))
+    }
+
+    /// Sleeps until a watched subscription has data (or `timeout`). The readiness is an edge:
+    /// take from every watched subscription until it gives nothing before sleeping again.
+    pub fn sleep(&mut self, timeout: Duration) -> Result<(), Failure> {
+        match self.poll.poll(&mut self.events, Some(timeout)) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => Ok(()),
+            Err(e) => Err(ros_failure("waiting on DDS readers", e)),
+        }
     }
 }
 
@@ -223,20 +336,15 @@ mod tests {
     }
 
     #[test]
-    fn a_namespace_is_made_absolute_and_checked() {
-        assert_eq!(namespace("/").unwrap(), "/");
-        assert_eq!(namespace("").unwrap(), "/");
-        assert_eq!(namespace("robot1").unwrap(), "/robot1");
-        assert_eq!(namespace("/lab/robot_1/").unwrap(), "/lab/robot_1");
-        for bad in ["1robot", "a b", "lab//r", "r-1", "a__b"] {
-            let failure = namespace(bad).unwrap_err();
-            assert!(
-                failure
-                    .message
-                    .starts_with(&format!("--namespace {bad}: not a ROS 2 namespace")),
-                "{}",
-                failure.message
-            );
-        }
+    fn a_bad_namespace_is_refused_naming_the_flag() {
+        assert_eq!(namespace("lab/robot_1/").unwrap(), "/lab/robot_1");
+        let failure = namespace("a b").unwrap_err();
+        assert!(
+            failure
+                .message
+                .starts_with("--namespace a b: not a ROS 2 namespace"),
+            "{}",
+            failure.message
+        );
     }
 }

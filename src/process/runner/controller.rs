@@ -63,18 +63,18 @@ fn resume(
 
 /// The controller's ports: the command it sends, the status and checkpoints it publishes (the
 /// standby none), the samples it takes in.
-struct ControllerPorts {
-    commands: Publisher<samples::Command>,
-    statuses: Option<Publisher<samples::Status>>,
-    poses: Subscriber<samples::Pose>,
-    references: Subscriber<samples::Reference>,
-    states: Subscriber<samples::RunState>,
+pub(super) struct ControllerPorts {
+    pub(super) commands: Publisher<samples::Command>,
+    pub(super) statuses: Option<Publisher<samples::Status>>,
+    pub(super) poses: Subscriber<samples::Pose>,
+    pub(super) references: Subscriber<samples::Reference>,
+    pub(super) states: Subscriber<samples::RunState>,
     /// What the plant applied over each interval (sent before the next pose, waking nobody).
-    applied: Subscriber<samples::Applied>,
+    pub(super) applied: Subscriber<samples::Applied>,
 }
 
 impl ControllerPorts {
-    fn open(skeleton: &Skeleton<'_>, standby: bool) -> Result<Self, Failure> {
+    pub(super) fn open(skeleton: &Skeleton<'_>, standby: bool) -> Result<Self, Failure> {
         let (node, role) = (skeleton.node(), skeleton.role());
         let topic = match standby {
             true => &bus::STANDBY_COMMAND,
@@ -111,6 +111,15 @@ pub fn run(
     options: ControllerOptions,
     stop: &AtomicBool,
 ) -> Result<(), Failure> {
+    // `[ros2.controller]`: a ROS 2 node decides; the standby and the harness's echo run the
+    // project's own law.
+    if let Some(slot) = &setup.scenario.ros2.controller
+        && !options.standby
+        && options.law.is_none()
+        && options.mode == Mode::Control
+    {
+        return ros2_slot(setup, slot, stop);
+    }
     let mut scenario = setup.scenario.clone();
     if let Some(law) = options.law {
         scenario.controller.kind = law;
@@ -145,6 +154,26 @@ pub fn run(
     serving.serve(stop)?;
     serving.waiter.print_report();
     Ok(())
+}
+
+#[cfg(feature = "ros2")]
+fn ros2_slot(
+    setup: &ProcessSetup,
+    slot: &crate::config::ros2::Ros2ControllerSlot,
+    stop: &AtomicBool,
+) -> Result<(), Failure> {
+    crate::process::runner::ros2_slot::run(setup, slot, stop)
+}
+
+#[cfg(not(feature = "ros2"))]
+fn ros2_slot(
+    _setup: &ProcessSetup,
+    _slot: &crate::config::ros2::Ros2ControllerSlot,
+    _stop: &AtomicBool,
+) -> Result<(), Failure> {
+    Err(Failure::bad_input(
+        "[ros2.controller]: this controller was built without the `ros2` feature (cargo build --release --features ros2)".to_string(),
+    ))
 }
 
 /// Announces the controller ready, resuming first from the run's latest checkpoint with

@@ -79,7 +79,7 @@ impl LoggerWindow {
 pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Result<(), Failure> {
     let skeleton = Skeleton::open(setup, Role::Plant)?;
     let scenario = skeleton.scenario();
-    let plant = PlantNode::new(scenario, setup.seed, options.ticks);
+    let plant = plant_node(setup, options, stop)?;
     let standby = plant.takes_standby() && options.cadence == Cadence::Realtime;
     let ports = PlantPorts::open(skeleton.node(), standby)?;
     let waitset = bus::waitset()?;
@@ -108,6 +108,9 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
     let (outcome, last_tick) = drive(&mut tick, options.cadence, logger, lockstep_timeout, stop)?;
     ports.announce(&tick.plant, last_tick, outcome)?;
     tick.waiter().print_report();
+    if let Some(report) = tick.plant.robot_report() {
+        eprintln!("plant: {report}");
+    }
     match outcome {
         RunPhase::Failed => Err(Failure::runtime(format!(
             "no command for tick {last_tick} within {} s (lockstep): is the controller running for run `{}`?",
@@ -115,6 +118,48 @@ pub fn run(setup: &ProcessSetup, options: PlantOptions, stop: &AtomicBool) -> Re
         ))),
         _ => Ok(()),
     }
+}
+
+/// The plant's node: driving the simulated robot, or (`[ros2.robot]`) a ROS 2 robot once it
+/// is there.
+fn plant_node(
+    setup: &ProcessSetup,
+    options: PlantOptions,
+    stop: &AtomicBool,
+) -> Result<PlantNode, Failure> {
+    let scenario = &setup.scenario;
+    let Some(robot) = &scenario.ros2.robot else {
+        return Ok(PlantNode::new(scenario, setup.seed, options.ticks));
+    };
+    if options.cadence == Cadence::Lockstep {
+        return Err(Failure::bad_input(
+            "[ros2.robot]: a ROS 2 robot moves in real time; run it without --lockstep".to_string(),
+        ));
+    }
+    ros2_robot(setup, robot, options.ticks, stop)
+}
+
+#[cfg(feature = "ros2")]
+fn ros2_robot(
+    setup: &ProcessSetup,
+    robot: &crate::config::ros2::Ros2Robot,
+    ticks: u64,
+    stop: &AtomicBool,
+) -> Result<PlantNode, Failure> {
+    let robot = crate::process::ros2::robot::Ros2Robot::connect(robot, &setup.run, stop)?;
+    Ok(PlantNode::driving(Box::new(robot), &setup.scenario, ticks))
+}
+
+#[cfg(not(feature = "ros2"))]
+fn ros2_robot(
+    _setup: &ProcessSetup,
+    _robot: &crate::config::ros2::Ros2Robot,
+    _ticks: u64,
+    _stop: &AtomicBool,
+) -> Result<PlantNode, Failure> {
+    Err(Failure::bad_input(
+        "[ros2.robot]: this plant was built without the `ros2` feature (cargo build --release --features ros2)".to_string(),
+    ))
 }
 
 /// The plant's ticks until the last, a stop, a divergence or (lockstep) a command that never

@@ -126,15 +126,7 @@ const POSES_PENDING: usize = 128;
 /// The ROS 2 node's name for a run: `mirror_of_<run>`, each run of `-` as one `_` (ROS names
 /// have letters, digits and single underscores).
 pub fn node_name(run: &RunName) -> String {
-    let mut name = String::from("mirror_of_");
-    for c in run.as_str().chars() {
-        match c.is_ascii_alphanumeric() {
-            true => name.push(c),
-            false if !name.ends_with('_') => name.push('_'),
-            false => {}
-        }
-    }
-    name.trim_end_matches('_').to_string()
+    crate::process::ros2::participant::node_name("mirror", run)
 }
 
 /// Where the stamps' offset comes from.

@@ -61,6 +61,8 @@ pub struct LaunchPlan {
     pub standby: Option<StandbyPlan>,
     /// `supervisor --ros2`: the mirror into ROS 2, and where it puts the run.
     pub mirror: Option<MirrorPlan>,
+    /// `[ros2]`: the slots filled through ROS 2 (they wait for their counterparts).
+    pub ros2: crate::config::ros2::Ros2Config,
 }
 
 /// The run's mirror into ROS 2: `monitor --ros2` in a namespace (on the domain `ROS_DOMAIN_ID`
@@ -215,6 +217,13 @@ impl LaunchPlan {
     /// the scenario's own program (started with exactly the same arguments).
     /// The standby is the project's `controller` (with `--standby`) or its own program.
     pub fn program(&self, role: Role) -> Result<Program, Failure> {
+        let mut program = self.program_of_slot(role)?;
+        // A slot filled through ROS 2 says ready once its counterpart is there.
+        program.ready_timeout += Duration::from_secs_f64(self.ros2.wait_s(role));
+        Ok(program)
+    }
+
+    fn program_of_slot(&self, role: Role) -> Result<Program, Failure> {
         Ok(match role {
             Role::Controller => {
                 Program::for_slot(role.as_str(), self.controller_command.as_deref())?
@@ -409,6 +418,7 @@ mod tests {
             out: "runs/x".into(),
             lockstep,
             controller_command: None,
+            ros2: Default::default(),
             remote: None,
             standby: None,
             mirror: None,
@@ -755,6 +765,7 @@ mod tests {
     fn the_scenario_command_fills_the_controller_slot_only() {
         let plan = LaunchPlan {
             controller_command: Some(vec!["/opt/my/ctl".into(), "--fast".into()]),
+            ros2: Default::default(),
             ..plan(false)
         };
         let program = plan.program(Role::Controller).unwrap();

@@ -334,6 +334,7 @@ impl<'a> Prepared<'a> {
             out: self.out.clone(),
             lockstep: self.args.lockstep,
             controller_command: scenario.supervision.controller.command.clone(),
+            ros2: scenario.ros2.clone(),
             remote,
             mirror,
             standby: scenario

@@ -146,6 +146,7 @@ impl<'a, 'e> PlantTick<'a, 'e> {
 
     /// Sends the pose of the tick (and, when it is time, the run's state); returns it.
     pub fn send_pose(&mut self) -> Result<samples::Pose, BusError> {
+        self.plant.measure();
         let pose = self.plant.pose(monotonic_ns());
         self.ports.poses.send(pose)?;
         let tick = pose.tick;
@@ -158,19 +159,26 @@ impl<'a, 'e> PlantTick<'a, 'e> {
         Ok(pose)
     }
 
-    /// Waits for the command of `pose`'s tick (see [`Waiter::await_answer`]).
+    /// Waits for the command of `pose`'s tick (see [`Waiter::await_answer`]); the robot is
+    /// handed it the moment it comes.
     pub fn await_command(
         &mut self,
         pose: &samples::Pose,
         stop: &AtomicBool,
     ) -> Result<Option<Arrival>, BusError> {
-        let (commands, tick) = (&self.ports.commands, pose.tick);
+        let (commands, tick, plant) = (&self.ports.commands, pose.tick, &mut self.plant);
         self.waiter.await_answer(
             self.events,
             self.pace.until(tick),
             pose.stamp_ns,
             stop,
-            || receive_command(commands, tick, pose.stamp_ns),
+            || {
+                let arrival = receive_command(commands, tick, pose.stamp_ns)?;
+                if let Some(arrival) = &arrival {
+                    plant.command_came(arrival);
+                }
+                Ok(arrival)
+            },
         )
     }
 
