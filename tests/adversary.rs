@@ -321,7 +321,12 @@ fn another_user_can_neither_read_nor_write_a_runs_files() {
     let (stdout, stderr) = test.log("supervisor");
     assert!(status.success(), "{stdout}{stderr}");
     let summary = test.summary();
-    assert_eq!(summary["run_state"], "finished", "{summary}");
+    // The run ends by itself: finished, or diverged on the re-entry after the restart when a
+    // loaded machine made the restart take seconds (the plant braked meanwhile; docs/stalls.md).
+    assert!(
+        summary["run_state"] == "finished" || summary["run_state"] == "diverged",
+        "{summary}"
+    );
     assert_eq!(
         summary["restarts"].as_array().map(Vec::len),
         Some(1),

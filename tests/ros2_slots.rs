@@ -117,13 +117,7 @@ fn rows(test: &TestRun) -> Vec<TraceRow> {
 fn lockstep_with_an_rclpy_controller_equals_sim_bit_for_bit() {
     let test = TestRun::new("ros2-slot-lockstep");
     let domain = domain_of(&test);
-    let (node, report) = start_node(
-        &test,
-        "node",
-        domain,
-        "nominal_controller_node.py",
-        &[CONTROLLER_CONFIG],
-    );
+    let (node, report) = start_controller_node(&test, domain, &[]);
     let stderr = run_set(
         &test,
         CONTROLLER_CONFIG,
@@ -153,13 +147,7 @@ fn answers_not_the_controllers_for_the_open_tick_are_refused_counted_and_never_a
     let domain = domain_of(&test);
     // Every 10th tick the node also sends, before its answer, one with NaN, one under a stamp
     // no tick has, one for a tick 3 back, undecodable bytes; and after it, a repeat.
-    let (node, node_report) = start_node(
-        &test,
-        "node",
-        domain,
-        "nominal_controller_node.py",
-        &[CONTROLLER_CONFIG, "--misbehave", "10"],
-    );
+    let (node, node_report) = start_controller_node(&test, domain, &["--misbehave", "10"]);
     // Another node answers every tick after the first 50, under the right stamp.
     let (rogue, rogue_report) = start_node(
         &test,
@@ -221,13 +209,7 @@ fn answers_not_the_controllers_for_the_open_tick_are_refused_counted_and_never_a
 fn the_rclpy_controller_drives_a_run_in_real_time() {
     let test = TestRun::new("ros2-slot-realtime");
     let domain = domain_of(&test);
-    let (node, report) = start_node(
-        &test,
-        "node",
-        domain,
-        "nominal_controller_node.py",
-        &[CONTROLLER_CONFIG],
-    );
+    let (node, report) = start_controller_node(&test, domain, &[]);
     let stderr = run_set(&test, CONTROLLER_CONFIG, domain, &["--duration", "3"]);
     // Every tick has its row, and every command applied is one the slot sent for that very
     // tick (or the plant's hold on a late one).
@@ -253,13 +235,7 @@ fn answers_that_come_after_their_tick_are_counted_late_and_never_applied() {
     let test = TestRun::new("ros2-slot-late");
     let domain = domain_of(&test);
     // 15 ms after each question, at a 10 ms tick: every answer comes after the next pose.
-    let (node, report) = start_node(
-        &test,
-        "node",
-        domain,
-        "nominal_controller_node.py",
-        &[CONTROLLER_CONFIG, "--answer-delay-ms", "15"],
-    );
+    let (node, report) = start_controller_node(&test, domain, &["--answer-delay-ms", "15"]);
     let stderr = run_set(&test, CONTROLLER_CONFIG, domain, &["--duration", "2"]);
     let node = report_of(&test, node, &report, "node");
     assert!(count(&node, &["answered"]) > 20, "{node}");
@@ -279,6 +255,13 @@ fn answers_that_come_after_their_tick_are_counted_late_and_never_applied() {
         assert_ne!(row.flags & flags::COMMAND_LATE, 0, "tick {}", row.tick);
     }
     test.assert_left_nothing();
+}
+
+/// The rclpy nominal controller node on `domain`, with `extra` flags, as `node.*`.
+fn start_controller_node(test: &TestRun, domain: u16, extra: &[&str]) -> (Child, PathBuf) {
+    let mut args = vec![CONTROLLER_CONFIG];
+    args.extend_from_slice(extra);
+    start_node(test, "node", domain, "nominal_controller_node.py", &args)
 }
 
 /// The rclpy robot on `domain`, with `extra` flags.

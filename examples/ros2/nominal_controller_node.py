@@ -4,8 +4,8 @@ node: the controller of a run whose controller slot is reached over ROS 2.
     examples/ros2/run-node.sh nominal_controller_node.py SCENARIO [--namespace NS]
         [--misbehave N] [--answer-delay-ms D] [--report OUT.json] [--seconds S] [--idle-end S]
 
-Node `nominal_controller` in NS (default: the scenario's `ros2.controller.namespace`, or its
-`supervision.controller.ros2.namespace`, else /neuroadaptive/controller). Every tick the run
+Node `nominal_controller` in NS (default: the scenario's `ros2.controller.namespace`, else
+/neuroadaptive/controller). Every tick the run
 publishes, all with the tick's stamp (the tick's identity):
 
 - `odom` (nav_msgs/Odometry): the robot's pose of the tick (position x, y);
@@ -38,9 +38,7 @@ For tests of the other side:
 import argparse
 import collections
 import gc
-import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
@@ -49,20 +47,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
 from nominal_law import (BadInput, NominalLaw, load_scenario,  # noqa: E402
                          read_scenario, tracking_error)
 
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import TwistStamped, Vector3Stamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 
+from node_life import (EXIT_BAD_INPUT, QOS, add_lifetime_args, run_node,  # noqa: E402
+                       scenario_namespace)
+
 NAME = "nominal_controller_node"
 DEFAULT_NAMESPACE = "/neuroadaptive/controller"
-EXIT_BAD_INPUT = 2
-# Reliable, volatile, keep last 10.
-QOS = QoSProfile(depth=10)
 # Stamps waiting for their other inputs (a tick whose input never comes is dropped once a later
 # tick is answered, or when this many are waiting).
 MAX_PENDING = 64
@@ -82,50 +76,13 @@ def parse_args(argv):
                         help="on every N-th answered tick, also send wrong answers")
     parser.add_argument("--answer-delay-ms", type=float, default=0.0, metavar="D",
                         help="sleep D ms before answering each tick")
-    parser.add_argument("--report", type=Path, metavar="OUT.json")
-    parser.add_argument("--seconds", type=float, default=600.0, help="end after this long")
-    parser.add_argument("--idle-end", type=float, metavar="S",
-                        help="end when no input came for S seconds, once some did")
+    add_lifetime_args(parser, "input")
     args = parser.parse_args(argv)
     if args.misbehave is not None and args.misbehave < 1:
         parser.error("--misbehave N needs N >= 1")
     if args.answer_delay_ms < 0:
         parser.error("--answer-delay-ms needs D >= 0")
     return args
-
-
-def optional_field(scenario: dict, dotted: str):
-    """The value at `dotted`, or None when the scenario has none."""
-    value = scenario
-    for key in dotted.split("."):
-        if not isinstance(value, dict) or key not in value:
-            return None
-        value = value[key]
-    return value
-
-
-def ros2_namespace(path: Path, scenario: dict, section: str, slot: str, default: str) -> str:
-    """The scenario's `ros2.<section>.namespace` (src/config/ros2.rs), else its
-    `supervision.<slot>.ros2.namespace`, else `default`; made absolute, as the run makes it."""
-    for dotted in (f"ros2.{section}.namespace", f"supervision.{slot}.ros2.namespace"):
-        value = optional_field(scenario, dotted)
-        if value is None:
-            continue
-        if not isinstance(value, str):
-            raise BadInput(f"{path}: field `{dotted}` is not a string")
-        return "/" + value.strip("/")
-    return default
-
-
-def install_stop_flag():
-    stop = {"requested": False}
-
-    def handler(_signum, _frame):
-        stop["requested"] = True
-
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, handler)
-    return stop
 
 
 def key_of(stamp):
@@ -154,6 +111,7 @@ class Controller:
         self.misbehaved = {"nan": 0, "unknown_stamp": 0, "stale": 0, "garbage": 0,
                            "repeated": 0}
         self.last_input = None
+        self.collected_at = time.monotonic()
         self.out = TwistStamped()
         self.out.header.frame_id = "base_link"
         node.create_subscription(Odometry, "odom", lambda m: self.offer(ODOM, m), QOS)
@@ -225,6 +183,12 @@ class Controller:
         out.twist.angular.z = w
         self.publisher.publish(out)
 
+    def after_spin(self, now: float):
+        """A pass of the cycle collector once a second (see `main`)."""
+        if now - self.collected_at > 1.0:
+            gc.collect()
+            self.collected_at = now
+
     def report(self):
         last = self.answered_key if self.answered else None
         return {"answered": self.answered, "misbehaved": self.misbehaved,
@@ -238,53 +202,24 @@ def main(argv) -> int:
         period, poles, _divergence_limit = load_scenario(args.scenario, standby=False)
         namespace = args.namespace
         if namespace is None:
-            namespace = ros2_namespace(args.scenario, read_scenario(args.scenario),
-                                       "controller", "controller", DEFAULT_NAMESPACE)
+            namespace = scenario_namespace(args.scenario, read_scenario(args.scenario),
+                                           "controller", DEFAULT_NAMESPACE, BadInput)
     except BadInput as e:
         print(f"{NAME}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     law = NominalLaw(poles, period)
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = install_stop_flag()
-    try:
-        node = Node("nominal_controller", namespace=namespace)
-    except Exception as e:  # an invalid namespace
-        print(f"{NAME}: cannot create the node in namespace {namespace!r}: {e}",
-              file=sys.stderr)
-        rclpy.shutdown()
-        return EXIT_BAD_INPUT
-    controller = Controller(node, law, args.misbehave, args.answer_delay_ms / 1000.0)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    print(f"{NAME}: ready", flush=True)
+    def make(node: Node):
+        controller = Controller(node, law, args.misbehave, args.answer_delay_ms / 1000.0)
+        # Reference counting frees every per-tick object (the executor's per-callback objects
+        # make no cycles: measured); the cycle collector would only add pauses. A pass once a
+        # second (after_spin), over the few objects made since the freeze, frees any cycle.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        return controller
 
-    # Reference counting frees every per-tick object (the executor's per-callback objects make no
-    # cycles: measured); the cycle collector would only add pauses. A pass once a second, over the
-    # few objects made since the freeze, frees any cycle all the same.
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    started = last_collect = time.monotonic()
-    try:
-        while not stop["requested"]:
-            executor.spin_once(timeout_sec=0.1)
-            now = time.monotonic()
-            if now - started > args.seconds:
-                break
-            if args.idle_end is not None and controller.last_input is not None \
-                    and now - controller.last_input > args.idle_end:
-                break
-            if now - last_collect > 1.0:
-                gc.collect()
-                last_collect = now
-    finally:
-        if args.report is not None:
-            args.report.write_text(json.dumps(controller.report()) + "\n")
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NAME, "nominal_controller", namespace, make, args)
 
 
 if __name__ == "__main__":

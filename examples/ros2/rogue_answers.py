@@ -14,23 +14,16 @@ writes {"sent": n}. `ROS_DOMAIN_ID` picks the domain, as for any ROS 2 program.
 """
 
 import argparse
-import json
-import signal
 import sys
 import time
-from pathlib import Path
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 
+from node_life import QOS, add_lifetime_args, run_node
+
 NAME = "rogue_answers"
 DEFAULT_NAMESPACE = "/neuroadaptive/controller"
-QOS = QoSProfile(depth=10)
 ROGUE_V, ROGUE_W = 9.0, -9.0
 
 
@@ -39,75 +32,43 @@ def parse_args(argv):
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     parser.add_argument("--after", type=int, default=50, metavar="N",
                         help="answer every odom after the first N")
-    parser.add_argument("--report", type=Path, metavar="OUT.json")
-    parser.add_argument("--seconds", type=float, default=600.0, help="end after this long")
-    parser.add_argument("--idle-end", type=float, metavar="S",
-                        help="end when no odom came for S seconds, once some did")
+    add_lifetime_args(parser, "odom")
     args = parser.parse_args(argv)
     if args.after < 0:
         parser.error("--after needs N >= 0")
     return args
 
 
-def install_stop_flag():
-    stop = {"requested": False}
+class Rogue:
+    """Answers every odom after the first `after` with its own command, under the odom's stamp."""
 
-    def handler(_signum, _frame):
-        stop["requested"] = True
+    def __init__(self, node, after: int):
+        self.after = after
+        self.seen = self.sent = 0
+        self.last_input = None
+        self.publisher = node.create_publisher(TwistStamped, "cmd_vel", QOS)
+        self.out = TwistStamped()
+        self.out.header.frame_id = "base_link"
+        self.out.twist.linear.x = ROGUE_V
+        self.out.twist.angular.z = ROGUE_W
+        node.create_subscription(Odometry, "odom", self.on_odom, QOS)
 
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, handler)
-    return stop
+    def on_odom(self, message):
+        self.last_input = time.monotonic()
+        self.seen += 1
+        if self.seen <= self.after:
+            return
+        self.out.header.stamp = message.header.stamp
+        self.publisher.publish(self.out)
+        self.sent += 1
+
+    def report(self):
+        return {"sent": self.sent}
 
 
 def main(argv) -> int:
     args = parse_args(argv)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = install_stop_flag()
-    try:
-        node = Node("rogue", namespace=args.namespace)
-    except Exception as e:  # an invalid namespace
-        print(f"{NAME}: cannot create the node in namespace {args.namespace!r}: {e}",
-              file=sys.stderr)
-        rclpy.shutdown()
-        return 2
-    publisher = node.create_publisher(TwistStamped, "cmd_vel", QOS)
-    state = {"seen": 0, "sent": 0, "last_input": None}
-    out = TwistStamped()
-    out.header.frame_id = "base_link"
-    out.twist.linear.x = ROGUE_V
-    out.twist.angular.z = ROGUE_W
-
-    def on_odom(message):
-        state["last_input"] = time.monotonic()
-        state["seen"] += 1
-        if state["seen"] <= args.after:
-            return
-        out.header.stamp = message.header.stamp
-        publisher.publish(out)
-        state["sent"] += 1
-
-    node.create_subscription(Odometry, "odom", on_odom, QOS)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    print(f"{NAME}: ready", flush=True)
-    started = time.monotonic()
-    try:
-        while not stop["requested"]:
-            executor.spin_once(timeout_sec=0.1)
-            now = time.monotonic()
-            if now - started > args.seconds:
-                break
-            if args.idle_end is not None and state["last_input"] is not None \
-                    and now - state["last_input"] > args.idle_end:
-                break
-    finally:
-        if args.report is not None:
-            args.report.write_text(json.dumps({"sent": state["sent"]}) + "\n")
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NAME, "rogue", args.namespace, lambda node: Rogue(node, args.after), args)
 
 
 if __name__ == "__main__":

@@ -1,14 +1,13 @@
 """A unicycle robot as a plain rclpy node, with the paper's kinematics: what a run's plant slot can
 drive over ROS 2 as it would drive a real robot (`cmd_vel` in, `odom` out).
 
-    examples/ros2/run-node.sh unicycle_robot.py SCENARIO [--namespace NS] [--free-running] [--stamped]
-        [--start X Y THETA] [--silent-after S --silent-for D] [--odom-delay-ms D]
+    examples/ros2/run-node.sh unicycle_robot.py SCENARIO [--namespace NS] [--free-running]
+        [--stamped] [--start X Y THETA] [--silent-after S --silent-for D] [--odom-delay-ms D]
         [--report OUT.json] [--seconds S] [--idle-end S]
 
-Node `unicycle` in NS (default: the scenario's `ros2.robot.namespace`, or its
-`supervision.plant.ros2.namespace`, else /robot). It subscribes `cmd_vel` (geometry_msgs/Twist;
-geometry_msgs/TwistStamped with --stamped or the scenario's `ros2.robot.cmd_vel` =
-"twist_stamped"). Each command received moves it by one Euler step of eq (7) without noise,
+Node `unicycle` in NS (default: the scenario's `ros2.robot.namespace`, else /robot). It
+subscribes `cmd_vel` (geometry_msgs/Twist; geometry_msgs/TwistStamped with --stamped or the
+scenario's `ros2.robot.cmd_vel` = "twist_stamped"). Each command received moves it by one Euler step of eq (7) without noise,
 
     q ← q + c·T·[v cos θ, v sin θ, w],
 
@@ -41,9 +40,7 @@ picks the domain, as for any ROS 2 program.
 
 import argparse
 import collections
-import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
@@ -51,18 +48,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
 from nominal_law import BadInput, read_scenario, scenario_field  # noqa: E402
 
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 
+from node_life import (EXIT_BAD_INPUT, QOS, add_lifetime_args, optional_field,  # noqa: E402
+                       run_node, scenario_namespace)
+
 NAME = "unicycle_robot"
 DEFAULT_NAMESPACE = "/robot"
-EXIT_BAD_INPUT = 2
-QOS = QoSProfile(depth=10)
 # A command older than this is no longer applied (the robot stops).
 CMD_VEL_TIMEOUT_S = 0.5
 
@@ -86,39 +80,13 @@ def parse_args(argv):
     parser.add_argument("--silent-for", type=float, metavar="D", help="... for D seconds")
     parser.add_argument("--odom-delay-ms", type=float, default=0.0, metavar="D",
                         help="publish each odom D ms after its measurement")
-    parser.add_argument("--report", type=Path, metavar="OUT.json")
-    parser.add_argument("--seconds", type=float, default=600.0, help="end after this long")
-    parser.add_argument("--idle-end", type=float, metavar="S",
-                        help="end when no cmd_vel came for S seconds, once some did")
+    add_lifetime_args(parser, "cmd_vel")
     args = parser.parse_args(argv)
     if (args.silent_after is None) != (args.silent_for is None):
         parser.error("--silent-after and --silent-for go together")
     if args.odom_delay_ms < 0:
         parser.error("--odom-delay-ms needs D >= 0")
     return args
-
-
-def optional_field(scenario: dict, dotted: str):
-    """The value at `dotted`, or None when the scenario has none."""
-    value = scenario
-    for key in dotted.split("."):
-        if not isinstance(value, dict) or key not in value:
-            return None
-        value = value[key]
-    return value
-
-
-def ros2_namespace(path: Path, scenario: dict, section: str, slot: str, default: str) -> str:
-    """The scenario's `ros2.<section>.namespace` (src/config/ros2.rs), else its
-    `supervision.<slot>.ros2.namespace`, else `default`; made absolute, as the run makes it."""
-    for dotted in (f"ros2.{section}.namespace", f"supervision.{slot}.ros2.namespace"):
-        value = optional_field(scenario, dotted)
-        if value is None:
-            continue
-        if not isinstance(value, str):
-            raise BadInput(f"{path}: field `{dotted}` is not a string")
-        return "/" + value.strip("/")
-    return default
 
 
 def number(path: Path, dotted: str, value) -> float:
@@ -160,23 +128,12 @@ def load_robot(path: Path):
 
     (x0, y0), (x1, y1) = position(0), position(1)
     start = (x0, y0, math.atan2(y1 - y0, x1 - x0))
-    namespace = ros2_namespace(path, scenario, "robot", "plant", DEFAULT_NAMESPACE)
+    namespace = scenario_namespace(path, scenario, "robot", DEFAULT_NAMESPACE, BadInput)
     cmd_vel = optional_field(scenario, "ros2.robot.cmd_vel")
     if cmd_vel not in (None, "twist", "twist_stamped"):
         raise BadInput(f"{path}: field `ros2.robot.cmd_vel` = {cmd_vel!r}: "
                        "\"twist\" or \"twist_stamped\"")
     return period, changes, start, namespace, cmd_vel == "twist_stamped"
-
-
-def install_stop_flag():
-    stop = {"requested": False}
-
-    def handler(_signum, _frame):
-        stop["requested"] = True
-
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, handler)
-    return stop
 
 
 class Robot:
@@ -194,7 +151,7 @@ class Robot:
         self.command = (0.0, 0.0)
         self.command_at = None
         self.first_command_at = None
-        self.last_received_at = None
+        self.last_input = None
         self.received = 0
         self.ignored = 0
         self.max_abs_v = 0.0
@@ -211,7 +168,7 @@ class Robot:
         v, w = twist.linear.x, twist.angular.z
         now = time.monotonic()
         self.received += 1
-        self.last_received_at = now
+        self.last_input = now
         if self.first_command_at is None:
             self.first_command_at = now
         if not (math.isfinite(v) and math.isfinite(w)):
@@ -282,8 +239,14 @@ class Robot:
         while self.delayed and self.delayed[0][0] <= now:
             self.publish(self.delayed.popleft()[1])
 
-    def next_due(self):
-        return self.delayed[0][0] if self.delayed else None
+    def spin_timeout(self) -> float:
+        """Until the next delayed odometry is due (at most 0.1 s)."""
+        if not self.delayed:
+            return 0.1
+        return min(0.1, max(0.0, self.delayed[0][0] - time.monotonic()))
+
+    def after_spin(self, now: float):
+        self.publish_due(now)
 
     def report(self):
         return {"odom_published": self.published, "cmd_vel_received": self.received,
@@ -304,41 +267,8 @@ def main(argv) -> int:
     if args.namespace is not None:
         namespace = args.namespace
     args.stamped = args.stamped or stamped
-
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = install_stop_flag()
-    try:
-        node = Node("unicycle", namespace=namespace)
-    except Exception as e:  # an invalid namespace
-        print(f"{NAME}: cannot create the node in namespace {namespace!r}: {e}",
-              file=sys.stderr)
-        rclpy.shutdown()
-        return EXIT_BAD_INPUT
-    robot = Robot(node, args, period, changes, start)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    print(f"{NAME}: ready", flush=True)
-    started = time.monotonic()
-    try:
-        while not stop["requested"]:
-            due = robot.next_due()
-            now = time.monotonic()
-            timeout = 0.1 if due is None else min(0.1, max(0.0, due - now))
-            executor.spin_once(timeout_sec=timeout)
-            now = time.monotonic()
-            robot.publish_due(now)
-            if now - started > args.seconds:
-                break
-            if args.idle_end is not None and robot.last_received_at is not None \
-                    and now - robot.last_received_at > args.idle_end:
-                break
-    finally:
-        if args.report is not None:
-            args.report.write_text(json.dumps(robot.report()) + "\n")
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NAME, "unicycle", namespace,
+                    lambda node: Robot(node, args, period, changes, start), args)
 
 
 if __name__ == "__main__":

@@ -14,3 +14,19 @@ pub mod mapping;
 pub mod msgs;
 pub mod participant;
 pub mod robot;
+
+/// "p50 X µs, p99 Y µs, max Z µs (n N)" of durations in ns, for a process's last words.
+pub fn percentiles(values_ns: &mut [i64]) -> String {
+    values_ns.sort_unstable();
+    let Some(&max) = values_ns.last() else {
+        return "none".into();
+    };
+    let at = |q: f64| values_ns[((values_ns.len() - 1) as f64 * q).round() as usize] as f64 / 1e3;
+    format!(
+        "p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs (n {})",
+        at(0.5),
+        at(0.99),
+        max as f64 / 1e3,
+        values_ns.len()
+    )
+}

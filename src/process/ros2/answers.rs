@@ -76,14 +76,39 @@ struct Asked {
     closed: bool,
 }
 
+/// The one writer a slot takes from: the first whose message it used; any other is foreign
+/// until that one has been silent for [`REBIND_AFTER_NS`].
+#[derive(Debug, Default, Clone, Copy)]
+pub struct WriterBinding {
+    bound: Option<Gid>,
+    /// When the bound writer was last heard.
+    heard_ns: u64,
+}
+
+impl WriterBinding {
+    /// Whether a message of `writer` at `now_ns` may be used (it is the bound writer's, or the
+    /// bound writer has been silent long enough, or none is bound yet).
+    pub fn admits(&mut self, writer: Gid, now_ns: u64) -> bool {
+        if self.bound.is_none_or(|bound| bound == writer) {
+            self.heard_ns = now_ns;
+            return true;
+        }
+        now_ns.saturating_sub(self.heard_ns) >= REBIND_AFTER_NS
+    }
+
+    /// `writer`'s message was used at `now_ns`: it is the bound writer from now on.
+    pub fn bind(&mut self, writer: Gid, now_ns: u64) {
+        self.bound = Some(writer);
+        self.heard_ns = now_ns;
+    }
+}
+
 /// The ticks asked, the controller's writer, and the count of every refusal.
 #[derive(Debug, Default)]
 pub struct AnswerDesk {
     /// Newest last; the newest is the open question.
     asked: VecDeque<Asked>,
-    controller: Option<Gid>,
-    /// When the controller's writer was last heard (any answer of it).
-    controller_heard_ns: u64,
+    controller: WriterBinding,
     refused: [u64; Refusal::ALL.len()],
     /// Ticks asked that had no answer when the next one was asked.
     missing: u64,
@@ -136,12 +161,7 @@ impl AnswerDesk {
             Received::Message(message, writer) => (message, writer),
             Received::Undecodable(_) => return Err(Refusal::Undecodable),
         };
-        let from_controller = self.controller.is_none_or(|c| c == writer);
-        if from_controller {
-            self.controller_heard_ns = now_ns;
-        }
-        let may_take_over = now_ns.saturating_sub(self.controller_heard_ns) >= REBIND_AFTER_NS;
-        if !from_controller && !may_take_over {
+        if !self.controller.admits(writer, now_ns) {
             return Err(Refusal::Foreign);
         }
         let stamp = message.header.stamp;
@@ -163,8 +183,7 @@ impl AnswerDesk {
         }
         let tick = asked.tick;
         self.asked[index].answered = true;
-        self.controller = Some(writer);
-        self.controller_heard_ns = now_ns;
+        self.controller.bind(writer, now_ns);
         Ok(Answer { tick, v, w })
     }
 

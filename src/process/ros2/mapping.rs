@@ -82,15 +82,28 @@ impl StampClock {
 /// and the command it applied from it (in `base_link`): the numbers of one row of `trace.csv`.
 /// The pose is exact (a simulation): its covariance is zero.
 pub fn odometry(pose: &Pose, applied: &Applied, clock: &StampClock) -> Odometry {
+    planar_odometry(
+        clock.time(pose.stamp_ns),
+        (pose.x, pose.y, pose.theta),
+        (applied.v, applied.w),
+    )
+}
+
+/// A unicycle's odometry in `odom` → `base_link` under `stamp`: at (x, y) heading θ, moving at
+/// (v, w); exact numbers, so a zero covariance.
+fn planar_odometry(stamp: Time, (x, y, theta): (f64, f64, f64), (v, w): (f64, f64)) -> Odometry {
     Odometry {
-        header: clock.header(pose.stamp_ns, ODOM_FRAME),
+        header: Header {
+            stamp,
+            frame_id: ODOM_FRAME.into(),
+        },
         child_frame_id: BASE_FRAME.into(),
         pose: PoseWithCovariance {
-            pose: RosPose::planar(pose.x, pose.y, pose.theta),
+            pose: RosPose::planar(x, y, theta),
             covariance: [0.0; 36],
         },
         twist: TwistWithCovariance {
-            twist: Twist::unicycle(applied.v, applied.w),
+            twist: Twist::unicycle(v, w),
             covariance: [0.0; 36],
         },
     }
@@ -100,21 +113,11 @@ pub fn odometry(pose: &Pose, applied: &Applied, clock: &StampClock) -> Odometry 
 /// `stamp`: the pose (x_r, y_r, θ_r) in `odom`, and the velocities (v_r, w_r) along it in the
 /// twist (eq 37).
 pub fn reference_odometry(reference: &Reference, stamp: Time) -> Odometry {
-    Odometry {
-        header: Header {
-            stamp,
-            frame_id: ODOM_FRAME.into(),
-        },
-        child_frame_id: BASE_FRAME.into(),
-        pose: PoseWithCovariance {
-            pose: RosPose::planar(reference.x, reference.y, reference.theta),
-            covariance: [0.0; 36],
-        },
-        twist: TwistWithCovariance {
-            twist: Twist::unicycle(reference.v, reference.w),
-            covariance: [0.0; 36],
-        },
-    }
+    planar_odometry(
+        stamp,
+        (reference.x, reference.y, reference.theta),
+        (reference.v, reference.w),
+    )
 }
 
 /// The headings of tick k to the bit, under the tick's `stamp`: x = θ (the plant's, not wrapped),

@@ -6,7 +6,9 @@
 //! from it; the plant holds, then brakes): older than `odometry_timeout_s` by its stamp (late:
 //! measured long ago; ROS 2 clocks are synchronised), or taken from DDS that long ago (silent:
 //! nothing new came), or stamped before the last command was sent (it cannot show that
-//! command's effect: the robot or the link was slower than a tick). The heading is unwrapped across ticks (odometry gives it in
+//! command's effect: the robot or the link was slower than a tick). The robot is the first
+//! writer of `odom` whose odometry was used: another's is refused (as the controller slot
+//! refuses a foreign answer), unless the robot has been silent for a second. The heading is unwrapped across ticks (odometry gives it in
 //! (−π, π]; the estimator learns from its differences). When the plant ends, the robot is told
 //! to stop.
 
@@ -20,6 +22,7 @@ use crate::process::bus::RunName;
 use crate::process::cli::Failure;
 use crate::process::clock::monotonic_ns;
 
+use super::answers::WriterBinding;
 use super::mapping::{self, BASE_FRAME, StampClock};
 use super::msgs::{Header, Odometry, Twist, TwistStamped};
 use super::participant::{self, Participant, Publisher, Qos, Received, Subscription};
@@ -71,6 +74,11 @@ struct LinkRecord {
     /// Age of the odometry used, per tick: the system clock minus its stamp (ns; the robot's
     /// clock, so a link's delay only when the robot is on this machine or its clock is synced).
     ages_ns: Vec<i64>,
+    /// From a command sent to the stamp of the first odometry after it (ns; the robot's
+    /// reaction and the link's delay, on the same two clocks).
+    reactions_ns: Vec<i64>,
+    /// The command whose reaction is not measured yet.
+    awaiting_reaction: bool,
 }
 
 /// A robot on ROS 2, one tick at a time.
@@ -84,6 +92,8 @@ pub struct Ros2Robot {
     newest: Option<Fix>,
     pose: Pose,
     stale: bool,
+    /// The robot's odometry writer (another one's odometry is refused).
+    odometry_writer: WriterBinding,
     /// The last command sent to the robot, and when (system clock, ns): a tick's odometry must
     /// be stamped after it.
     last_sent: Option<(Command, i64)>,
@@ -131,6 +141,7 @@ impl Ros2Robot {
             pose: Pose::default(),
             stale: true,
             last_sent: None,
+            odometry_writer: WriterBinding::default(),
             record: LinkRecord::default(),
         };
         robot.wait_for_robot(config, domain, &namespace, stop)?;
@@ -196,27 +207,31 @@ impl Ros2Robot {
 
     fn send(&mut self, command: Command) {
         self.last_sent = Some((command, mapping::system_time_ns()));
+        self.record.awaiting_reaction = true;
         self.cmd_vel.send(command, &self.clock);
     }
 
     /// Takes every odometry message that came; the newest finite one is kept.
     fn take_odometry(&mut self) -> Result<(), Failure> {
         while let Some(received) = self.odom.take()? {
-            let Received::Message(odometry, _) = received else {
+            let now = monotonic_ns();
+            let Received::Message(odometry, writer) = received else {
                 self.record.refused += 1;
                 continue;
             };
             let (x, y, yaw) = mapping::planar_pose(&odometry);
-            if !(x.is_finite() && y.is_finite() && yaw.is_finite()) {
+            let finite = x.is_finite() && y.is_finite() && yaw.is_finite();
+            if !(finite && self.odometry_writer.admits(writer, now)) {
                 self.record.refused += 1;
                 continue;
             }
+            self.odometry_writer.bind(writer, now);
             self.record.odometry += 1;
             self.newest = Some(Fix {
                 x,
                 y,
                 yaw,
-                received_ns: monotonic_ns(),
+                received_ns: now,
                 stamp_ns: i64::from(odometry.header.stamp.sec) * 1_000_000_000
                     + i64::from(odometry.header.stamp.nanosec),
             });
@@ -242,6 +257,12 @@ impl Robot for Ros2Robot {
         match fresh {
             Some(fix) => {
                 self.record.ages_ns.push(system_now - fix.stamp_ns);
+                if let Some((_, sent_ns)) = self.last_sent
+                    && self.record.awaiting_reaction
+                {
+                    self.record.reactions_ns.push(fix.stamp_ns - sent_ns);
+                    self.record.awaiting_reaction = false;
+                }
                 // The heading's turns are the run's own: odometry gives it in (−π, π].
                 let theta = self.pose.theta + wrap_angle(fix.yaw - self.pose.theta);
                 self.pose = Pose {
@@ -286,18 +307,13 @@ impl Robot for Ros2Robot {
 
     fn report(&mut self) -> Option<String> {
         let record = &mut self.record;
-        record.ages_ns.sort_unstable();
-        let at = |q: f64| match record.ages_ns.len() {
-            0 => f64::NAN,
-            n => record.ages_ns[((n - 1) as f64 * q).round() as usize] as f64 / 1e3,
-        };
         Some(format!(
-            "ROS 2 robot: {} odometry messages ({} refused), {} ticks with stale odometry; age of the odometry at its tick (system clock minus its stamp) p50 {:.0} µs, p99 {:.0} µs",
+            "ROS 2 robot: {} odometry messages ({} refused), {} ticks with stale odometry; odometry's age at its tick (system clock minus its stamp) {}; command sent to the next odometry's stamp {}",
             record.odometry,
             record.refused,
             record.stale_ticks,
-            at(0.5),
-            at(0.99)
+            super::percentiles(&mut record.ages_ns),
+            super::percentiles(&mut record.reactions_ns),
         ))
     }
 }

@@ -136,27 +136,6 @@ impl Ros2Side {
     }
 }
 
-/// The DDS round trips of the ticks answered, for the report at the end.
-#[derive(Debug, Default)]
-struct RoundTrips(Vec<u64>);
-
-impl RoundTrips {
-    fn describe(&mut self) -> String {
-        if self.0.is_empty() {
-            return "no round trip".into();
-        }
-        self.0.sort_unstable();
-        let at = |q: f64| self.0[((self.0.len() - 1) as f64 * q).round() as usize] as f64 / 1e3;
-        format!(
-            "DDS round trip p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs (n {})",
-            at(0.5),
-            at(0.99),
-            at(1.0),
-            self.0.len()
-        )
-    }
-}
-
 /// The slot of a run, until the plant announces the end or a stop is requested.
 pub fn run(
     setup: &ProcessSetup,
@@ -178,16 +157,16 @@ pub fn run(
         rejected: 0,
         applied_before: samples::Applied::default(),
         last_sent: (0.0, 0.0),
-        round_trips: RoundTrips::default(),
+        round_trips: Vec::new(),
         evaluation: setup.scenario.evaluation.clone(),
         over: false,
     };
     let outcome = relay.serve(&events, stop);
     relay.desk.close();
     eprintln!(
-        "controller: ROS 2 answers: {}; {}; {} inputs rejected; {} messages to the node dropped",
+        "controller: ROS 2 answers: {}; DDS round trip {}; {} inputs rejected; {} messages to the node dropped",
         relay.desk.describe(),
-        relay.round_trips.describe(),
+        crate::process::ros2::percentiles(&mut relay.round_trips),
         relay.rejected,
         relay.ros2.dropped()
     );
@@ -206,7 +185,8 @@ struct Relay<'a> {
     applied_before: samples::Applied,
     /// The last command sent (held on a tick whose inputs are not finite).
     last_sent: (f64, f64),
-    round_trips: RoundTrips,
+    /// The DDS round trips of the ticks answered (ns), for the report at the end.
+    round_trips: Vec<i64>,
     evaluation: crate::config::EvaluationConfig,
     /// The plant has announced the end of the run.
     over: bool,
@@ -296,7 +276,7 @@ impl Relay<'_> {
         })?;
         let round_trip_ns = answered_ns.saturating_sub(asked_ns);
         if finite {
-            self.round_trips.0.push(round_trip_ns);
+            self.round_trips.push(round_trip_ns as i64);
         }
         if let Some(statuses) = &self.ports.statuses {
             statuses.send(samples::Status {
