@@ -257,6 +257,33 @@ fn answers_that_come_after_their_tick_are_counted_late_and_never_applied() {
     test.assert_left_nothing();
 }
 
+#[test]
+fn a_standby_takes_the_ticks_a_late_ros2_node_leaves() {
+    let test = TestRun::new("ros2-slot-standby");
+    let domain = domain_of(&test);
+    // The same scenario with a standby running the project's own nominal law.
+    let scenario = std::fs::read_to_string(repo_file(CONTROLLER_CONFIG)).unwrap()
+        + "\n[supervision.standby]\nlaw = \"nominal\"\n";
+    let config = test.dir.path().join("with-standby.toml");
+    std::fs::write(&config, scenario).unwrap();
+    let (node, report) = start_controller_node(&test, domain, &["--answer-delay-ms", "15"]);
+    let stderr = run_set(
+        &test,
+        config.to_str().unwrap(),
+        domain,
+        &["--duration", "2"],
+    );
+    assert!(answers(&stderr, "late") > 20, "{stderr}");
+    let summary = test.summary();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    // Every answer of the node is late: the standby's command is what the plant applied.
+    let sources = &summary["command_sources"];
+    assert_eq!(sources["controller"], 0, "{summary}");
+    assert!(sources["standby"].as_u64().unwrap() > 150, "{summary}");
+    report_of(&test, node, &report, "node");
+    test.assert_left_nothing();
+}
+
 /// The rclpy nominal controller node on `domain`, with `extra` flags, as `node.*`.
 fn start_controller_node(test: &TestRun, domain: u16, extra: &[&str]) -> (Child, PathBuf) {
     let mut args = vec![CONTROLLER_CONFIG];
