@@ -328,6 +328,20 @@ pub struct ReferenceConfig {
     pub omega_x_rad_s: f64,
     pub amplitude_y_m: f64,
     pub omega_y_rad_s: f64,
+    /// How many ticks ahead of the newest pose the reference process publishes the samples the
+    /// loop will need (`neuroadaptive/reference_ahead`): a reference process stalled for fewer
+    /// ticks than this costs the loop nothing. Not part of eq (37): `sim` has no processes.
+    #[serde(default = "default_horizon_ticks")]
+    pub horizon_ticks: u64,
+}
+
+/// `reference.horizon_ticks` by default: 2 s at the paper's T = 10 ms.
+pub const DEFAULT_HORIZON_TICKS: u64 = 200;
+/// The longest horizon: the subscribers' buffers hold it beside a lockstep logger's window.
+pub const MAX_HORIZON_TICKS: u64 = 500;
+
+fn default_horizon_ticks() -> u64 {
+    DEFAULT_HORIZON_TICKS
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

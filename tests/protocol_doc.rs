@@ -98,6 +98,7 @@ fn the_python_structures_are_the_rust_layouts() {
         [
             "pose",
             "reference",
+            "reference_ahead",
             "command",
             "standby_command",
             "status",
@@ -106,9 +107,11 @@ fn the_python_structures_are_the_rust_layouts() {
         "the topics the mirror opens"
     );
     for (topic, payload) in topics {
-        // A standby's commands are Command samples under the standby's service name.
+        // A standby's commands are Command samples under the standby's service name, the
+        // references ahead Reference samples under theirs.
         let (sample, service) = match topic.as_str() {
             "standby_command" => ("command", bus::STANDBY_COMMAND.name),
+            "reference_ahead" => ("reference", bus::REFERENCE_AHEAD.name),
             other => (other, ""),
         };
         let schema = SCHEMAS

@@ -17,6 +17,7 @@ const COMMAND_LATE: u64 = 1 << 9;
 const BRAKING: u64 = 1 << 8;
 const LEARNING_SKIPPED: u64 = 1 << 11;
 const COMMAND_LIMITED: u64 = 1 << 12;
+const REFERENCE_NOT_RECEIVED: u64 = 1 << 14;
 
 /// trace.csv as rows of named numbers.
 fn rows(test: &TestRun) -> Vec<std::collections::HashMap<String, f64>> {
@@ -38,10 +39,12 @@ fn flags(row: &std::collections::HashMap<String, f64>) -> u64 {
     row["flags"] as u64
 }
 
-/// A real-time run of `config` for `duration` s whose controller is frozen (SIGSTOP) `after`
-/// the set started, for `frozen`; returns once the supervisor has ended the run, successfully.
-fn run_with_a_frozen_controller(
+/// A real-time run of `config` for `duration` s whose `child` (one of [`CHILDREN`]) is frozen
+/// (SIGSTOP) `after` the set started, for `frozen`; returns once the supervisor has ended the
+/// run, successfully.
+fn run_with_a_frozen(
     test: &TestRun,
+    child: &str,
     config: &Path,
     duration: &str,
     after: Duration,
@@ -53,16 +56,19 @@ fn run_with_a_frozen_controller(
     );
     test.wait_for_processes(&CHILDREN, START_TIMEOUT);
     std::thread::sleep(after);
-    let controller = test.process("controller").expect("controller running");
-    freeze(controller, frozen);
+    let pid = test
+        .process(child)
+        .unwrap_or_else(|| panic!("{child} running"));
+    freeze(pid, frozen);
     test.assert_supervisor_succeeds(&mut supervisor, RUN_TIMEOUT);
 }
 
 #[test]
 fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
     let test = TestRun::new("freeze");
-    run_with_a_frozen_controller(
+    run_with_a_frozen(
         &test,
+        "controller",
         &repo_file(PAPER),
         "4",
         Duration::from_millis(1500),
@@ -145,8 +151,9 @@ fn a_frozen_controller_leaves_no_tick_out_of_the_log() {
 fn a_frozen_controller_with_limits_comes_back_inside_them() {
     let test = TestRun::new("freeze-limits");
     let config = paper_with(test.dir.path(), "[controller.limits]\nv = 3.0\nw = 3.0\n");
-    run_with_a_frozen_controller(
+    run_with_a_frozen(
         &test,
+        "controller",
         &config,
         "5",
         Duration::from_millis(2500),
@@ -170,6 +177,112 @@ fn a_frozen_controller_with_limits_comes_back_inside_them() {
     );
     let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
     assert_eq!(summary["run_state"], "finished", "{summary}");
+    test.assert_left_nothing();
+}
+
+/// A reference process frozen for 1 s mid-run costs the loop nothing: the controller and the
+/// logger hold its samples 200 ticks ahead (`reference.horizon_ticks`), so every tick is
+/// answered and every row has its reference.
+#[test]
+fn a_reference_frozen_for_a_second_costs_no_tick() {
+    let test = TestRun::new("freeze-reference");
+    run_with_a_frozen(
+        &test,
+        "reference",
+        &repo_file(PAPER),
+        "4",
+        Duration::from_millis(1500),
+        Duration::from_secs(1),
+    );
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    assert_eq!(summary["missing_ticks"], 0, "{summary}");
+    assert_eq!(summary["reference_not_received_ticks"], 0, "{summary}");
+    let rows = rows(&test);
+    assert_eq!(rows.len(), 400, "every planned tick has its row");
+    let silent = rows
+        .iter()
+        .filter(|r| flags(r) & CONTROLLER_SILENT != 0)
+        .count();
+    assert_eq!(silent, 0, "the controller answered every tick: {summary}");
+    // The loop read the ahead topic: about one sample per tick, plus the horizon at start.
+    let ahead = summary["samples_received"]["reference_ahead"]
+        .as_u64()
+        .unwrap();
+    assert!((400..=601).contains(&ahead), "{summary}");
+    test.assert_left_nothing();
+}
+
+/// Past its horizon a frozen reference costs the ticks it was late by, as a missing input does:
+/// those poses are not answered (the plant holds, then brakes), their rows are flagged, and the
+/// loop answers again once the reference is back.
+#[test]
+fn past_its_horizon_a_frozen_reference_leaves_its_ticks_unanswered_and_flagged() {
+    let test = TestRun::new("freeze-reference-short");
+    let text = std::fs::read_to_string(repo_file(PAPER)).unwrap();
+    let edited: Vec<String> = text
+        .lines()
+        .map(|line| match line.starts_with("[reference]") {
+            true => format!("{line}\nhorizon_ticks = 10"),
+            false => line.to_string(),
+        })
+        .collect();
+    let config = test.dir.path().join("short-horizon.toml");
+    std::fs::write(&config, edited.join("\n")).unwrap();
+    run_with_a_frozen(
+        &test,
+        "reference",
+        &config,
+        "4",
+        Duration::from_millis(1500),
+        Duration::from_secs(1),
+    );
+    let summary: serde_json::Value = serde_json::from_str(&test.read("summary.json")).unwrap();
+    assert_eq!(summary["run_state"], "finished", "{summary}");
+    let rows = rows(&test);
+    assert_eq!(rows.len(), 400, "every planned tick has its row");
+    let unreferenced: Vec<usize> = (0..rows.len())
+        .filter(|&i| flags(&rows[i]) & REFERENCE_NOT_RECEIVED != 0)
+        .collect();
+    // 1 s frozen, 10 ticks ahead: some 90 ticks without their sample.
+    assert!(unreferenced.len() >= 50, "{summary}");
+    assert_eq!(
+        summary["reference_not_received_ticks"],
+        unreferenced.len(),
+        "{summary}"
+    );
+    for &i in &unreferenced {
+        let row = &rows[i];
+        assert_ne!(flags(row) & CONTROLLER_SILENT, 0, "tick {i}: {row:?}");
+        assert_ne!(flags(row) & COMMAND_LATE, 0, "tick {i}: {row:?}");
+    }
+    assert!(
+        rows.iter().any(|r| flags(r) & BRAKING != 0),
+        "the plant braked"
+    );
+    let last = *unreferenced.last().unwrap();
+    assert!(
+        last < 350,
+        "the reference came back: last tick without it {last}"
+    );
+    // The tick the reference comes back in has its sample, but after its pose: the sample wakes
+    // no one (the reference runs ahead, it is never waited for), and the controller, which
+    // sees it with the next pose, answers that one. From the tick after, every tick is answered.
+    assert_eq!(
+        flags(&rows[last + 1]) & REFERENCE_NOT_RECEIVED,
+        0,
+        "tick {}",
+        last + 1
+    );
+    let unanswered_after: Vec<(u64, u64)> = rows[last + 2..]
+        .iter()
+        .filter(|r| flags(r) & (REFERENCE_NOT_RECEIVED | CONTROLLER_SILENT) != 0)
+        .map(|r| (r["tick"] as u64, flags(r)))
+        .collect();
+    assert!(
+        unanswered_after.is_empty(),
+        "answered after the thaw (last without a reference {last}): {unanswered_after:?}"
+    );
     test.assert_left_nothing();
 }
 

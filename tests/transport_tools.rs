@@ -68,6 +68,7 @@ fn iox2_in_a_run_folder_lists_and_explains_that_runs_services() {
         "logger_progress",
         "pose",
         "reference",
+        "reference_ahead",
         "run_state",
         "standby_command",
         "status",

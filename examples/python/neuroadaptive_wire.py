@@ -118,6 +118,10 @@ class RunState(_Payload):
 TOPICS = {
     "pose": ("neuroadaptive/pose", Pose, 1),
     "reference": ("neuroadaptive/reference", Reference, 1),
+    # The reference samples reference.horizon_ticks ahead of the newest pose: Reference's layout
+    # under its own name (what the project's controller reads, so that a late reference process
+    # costs no tick).
+    "reference_ahead": ("neuroadaptive/reference_ahead", Reference, 1),
     "command": ("neuroadaptive/command", Command, 1),
     # A standby's commands: Command's layout under its own name (the plant reads them only on a
     # tick whose command is late).

@@ -14,7 +14,7 @@ use super::{
     MAX_TICKS, NetworkConfig, PlantConfig, RealtimeConfig, ReferenceConfig, Scenario,
     SupervisionConfig, THatGuard, Timing, UkfConfig, run_ticks,
 };
-use super::{MAX_AMPLITUDE_M, MAX_DEADLINE_SPIN_US};
+use super::{MAX_AMPLITUDE_M, MAX_DEADLINE_SPIN_US, MAX_HORIZON_TICKS};
 
 impl Scenario {
     pub(super) fn validate(&self) -> Result<(), Invalid> {
@@ -78,7 +78,13 @@ impl ReferenceConfig {
             self.amplitude_y_m,
             MAX_AMPLITUDE_M,
         )?;
-        positive("reference.omega_y_rad_s", self.omega_y_rad_s)
+        positive("reference.omega_y_rad_s", self.omega_y_rad_s)?;
+        check(
+            "reference.horizon_ticks",
+            self.horizon_ticks,
+            (1..=MAX_HORIZON_TICKS).contains(&self.horizon_ticks),
+            &format!("must be 1 to {MAX_HORIZON_TICKS} ticks"),
+        )
     }
 }
 

@@ -30,16 +30,28 @@ pub fn check_stamp(stamp_ns: u64, now_ns: u64) -> Result<(), Rejection> {
     }
 }
 
-/// References kept while waiting for their pose (the reference runs one tick ahead).
-const REFERENCE_SLOTS: usize = 8;
+/// References kept while waiting for their pose: the reference runs up to
+/// `reference.horizon_ticks` ahead, and a few more absorb a pose that is late.
+const REFERENCE_SLOTS: usize = crate::config::MAX_HORIZON_TICKS as usize + 8;
 
 /// Pairs poses and references by tick.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct TickPairer {
     /// Last tick a pair was produced for.
     answered: Option<u64>,
     pose: Option<samples::Pose>,
-    references: [Option<samples::Reference>; REFERENCE_SLOTS],
+    /// Reference k in slot k mod [`REFERENCE_SLOTS`], allocated once.
+    references: Box<[Option<samples::Reference>]>,
+}
+
+impl Default for TickPairer {
+    fn default() -> Self {
+        TickPairer {
+            answered: None,
+            pose: None,
+            references: vec![None; REFERENCE_SLOTS].into_boxed_slice(),
+        }
+    }
 }
 
 impl TickPairer {
@@ -83,14 +95,19 @@ impl TickPairer {
         Ok(())
     }
 
-    /// Offers a reference sample.
+    /// Offers a reference sample. The same sample again (a restarted reference process sends
+    /// its horizon anew) is taken as it was; a different one for a tick already held is
+    /// rejected and the first kept.
     pub fn push_reference(&mut self, reference: samples::Reference) -> Result<(), Rejection> {
         if self.is_stale(reference.tick) {
             return Err(Rejection::StaleTick);
         }
         let slot = &mut self.references[(reference.tick % REFERENCE_SLOTS as u64) as usize];
-        if slot.is_some_and(|r| r.tick >= reference.tick) {
-            return Err(Rejection::StaleTick);
+        if let Some(held) = slot.filter(|r| r.tick >= reference.tick) {
+            return match held.tick == reference.tick && held.sample() == reference.sample() {
+                true => Ok(()),
+                false => Err(Rejection::StaleTick),
+            };
         }
         *slot = Some(reference);
         Ok(())
@@ -212,6 +229,35 @@ mod tests {
     }
 
     #[test]
+    fn a_whole_horizon_of_references_ahead_pairs_tick_by_tick() {
+        let horizon = crate::config::MAX_HORIZON_TICKS;
+        let mut pairer = TickPairer::default();
+        for tick in 0..=horizon {
+            pairer.push_reference(reference(tick)).unwrap();
+        }
+        for tick in 0..=horizon {
+            pairer.push_pose(pose(tick)).unwrap();
+            assert_eq!(pairer.take_pair().map(|(_, r)| r.tick), Some(tick));
+            // The horizon moves on as the ticks are answered.
+            pairer
+                .push_reference(reference(tick + horizon + 1))
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn the_same_reference_again_is_taken_as_it_was() {
+        // A restarted reference process sends its horizon anew.
+        let mut pairer = fed(&[R(6), R(6), R(7)]);
+        pairer.push_pose(pose(6)).unwrap();
+        assert_eq!(pairer.take_pair().map(|(_, r)| r.tick), Some(6));
+        assert_eq!(
+            pairer.push_reference(reference(6)),
+            Err(Rejection::StaleTick)
+        );
+    }
+
+    #[test]
     fn references_out_of_order_within_the_window_still_pair() {
         let mut pairer = TickPairer::default();
         for tick in [3, 1, 2] {
@@ -247,7 +293,11 @@ mod tests {
             assert!(pairer.push_pose(pose(1)).is_err());
             assert!(pairer.push_pose(pose(2)).is_err());
             assert!(pairer.push_reference(reference(0)).is_err());
-            assert!(pairer.push_reference(reference(2)).is_err());
+            let other = samples::Reference {
+                v: 1.0,
+                ..reference(2)
+            };
+            assert!(pairer.push_reference(other).is_err());
         }
         assert_eq!(format!("{pairer:?}"), before);
         assert_eq!(pairer.take_pair().map(|(p, _)| p.tick), Some(2));

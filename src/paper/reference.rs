@@ -108,6 +108,7 @@ mod tests {
             omega_x_rad_s: 0.25,
             amplitude_y_m: 2.0,
             omega_y_rad_s: 0.5,
+            horizon_ticks: crate::config::DEFAULT_HORIZON_TICKS,
         }
     }
 

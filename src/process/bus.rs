@@ -250,8 +250,15 @@ pub const POSE: Topic<samples::Pose> = Topic::new(
 );
 /// Reference sample k, one tick ahead, from the reference generator.
 pub const REFERENCE: Topic<samples::Reference> = Topic::new(
-    "reference sample k of the figure-of-eight to track, eq (37); sent by the reference generator one tick ahead (on pose k-1); read by controller, logger, monitors",
+    "reference sample k of the figure-of-eight to track, eq (37); sent by the reference generator one tick ahead (on pose k-1); read by logger (run.mcap), monitors and programs in the controller slot",
 );
+/// The reference samples the loop will need, `reference.horizon_ticks` ahead of the newest pose.
+pub const REFERENCE_AHEAD: Topic<samples::Reference> = Topic::named(
+    "neuroadaptive/reference_ahead",
+    "reference samples k+1..k+H ahead of pose k (H = reference.horizon_ticks), same layout as reference, each tick once in order; sent by the reference generator; read by controller, standby and logger, so that a late reference process costs no tick",
+);
+// The ahead topic's unread samples fit a subscriber's buffer beside a lockstep logger's window.
+const _: () = assert!(crate::config::MAX_HORIZON_TICKS + LOGGER_WINDOW < SUBSCRIBER_BUFFER as u64);
 /// u_k to the plant: exactly one publisher may command it.
 pub const COMMAND: Topic<samples::Command> = Topic::new(
     "command u_k = (v, w) for the robot over [k, k+1); sent by the controller on pose k (exactly one publisher may command the plant); read by plant and logger",
@@ -467,6 +474,7 @@ pub fn create_services(
     Ok(ServiceHandles {
         _pose: create_topic(node, &POSE, run)?,
         _reference: create_topic(node, &REFERENCE, run)?,
+        _reference_ahead: create_topic(node, &REFERENCE_AHEAD, run)?,
         _command: create_topic(node, &COMMAND, run)?,
         _standby_command: create_topic(node, &STANDBY_COMMAND, run)?,
         _status: create_topic(node, &STATUS, run)?,
@@ -568,6 +576,7 @@ impl CheckpointSubscriber {
 pub struct ServiceHandles {
     _pose: (PubSub<samples::Pose>, EventService),
     _reference: (PubSub<samples::Reference>, EventService),
+    _reference_ahead: (PubSub<samples::Reference>, EventService),
     _command: (PubSub<samples::Command>, EventService),
     _standby_command: (PubSub<samples::Command>, EventService),
     _status: (PubSub<samples::Status>, EventService),
@@ -676,6 +685,17 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
         woken: bool,
     ) -> Result<Self, BusError> {
         Self::open_with(node, topic, woken, HISTORY)
+    }
+
+    /// Subscribes asking for the last `history` samples published before (at most
+    /// [`HISTORY`]), with a listener: a restarted controller gets the reference samples ahead
+    /// that were sent while it was down.
+    pub fn open_with_history(
+        node: &Node<ipc::Service>,
+        topic: &Topic<T>,
+        history: usize,
+    ) -> Result<Self, BusError> {
+        Self::open_with(node, topic, true, history.min(HISTORY))
     }
 
     fn open_with(

@@ -21,6 +21,9 @@ use crate::run::trace::{CommandSource, TraceRow};
 use crate::wire::samples::{self, run_state_name};
 use crate::wire::schema::Logged;
 
+/// `summary.json`'s `samples_received` key of the reference samples taken ahead.
+const REFERENCE_AHEAD: &str = "reference_ahead";
+
 /// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
 const FIGURE_ROWS: usize = 5000;
 
@@ -183,8 +186,17 @@ impl Recorder {
         Ok(())
     }
 
+    /// A sample of `neuroadaptive/reference`: logged, and given to its row.
     pub fn reference(&mut self, reference: samples::Reference) -> io::Result<()> {
         self.log_into_row(reference, TickAssembler::push_reference)
+    }
+
+    /// A sample of `neuroadaptive/reference_ahead`: the same sample as the reference topic's
+    /// (which run.mcap logs), taken ahead of its tick so that its row has it even when the
+    /// reference process was late; counted under its own topic.
+    pub fn reference_ahead(&mut self, reference: samples::Reference) {
+        *self.received.entry(REFERENCE_AHEAD).or_insert(0) += 1;
+        self.assembler.push_reference(reference);
     }
 
     pub fn status(&mut self, status: samples::Status) -> io::Result<()> {

@@ -67,6 +67,7 @@ pub(super) struct ControllerPorts {
     pub(super) commands: Publisher<samples::Command>,
     pub(super) statuses: Option<Publisher<samples::Status>>,
     pub(super) poses: Subscriber<samples::Pose>,
+    /// `neuroadaptive/reference_ahead`: the horizon of reference samples ahead of the poses.
     pub(super) references: Subscriber<samples::Reference>,
     pub(super) states: Subscriber<samples::RunState>,
     /// What the plant applied over each interval (sent before the next pose, waking nobody).
@@ -98,7 +99,12 @@ impl ControllerPorts {
                 false => Some(Publisher::open(node, &bus::STATUS)?),
             },
             poses: Subscriber::open(node, &bus::POSE)?,
-            references: Subscriber::open(node, &bus::REFERENCE)?,
+            // The horizon sent before it joined too (a restart, a standby started later).
+            references: Subscriber::open_with_history(
+                node,
+                &bus::REFERENCE_AHEAD,
+                skeleton.setup().scenario.reference.horizon_ticks as usize + 1,
+            )?,
             states: Subscriber::open(node, &bus::RUN_STATE)?,
             applied: Subscriber::open(node, &bus::APPLIED)?,
         })

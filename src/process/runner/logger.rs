@@ -150,6 +150,8 @@ impl Logging<'_> {
 struct Topics {
     poses: Subscriber<samples::Pose>,
     references: Subscriber<samples::Reference>,
+    /// The loop's references, for the rows (`references` is what run.mcap logs).
+    references_ahead: Subscriber<samples::Reference>,
     statuses: Subscriber<samples::Status>,
     commands: Subscriber<samples::Command>,
     applied: Subscriber<samples::Applied>,
@@ -174,6 +176,7 @@ impl Topics {
         Ok(Topics {
             poses: Subscriber::open_with_backlog(node, &bus::POSE, false)?,
             references: Subscriber::open_with_backlog(node, &bus::REFERENCE, false)?,
+            references_ahead: Subscriber::open_with_backlog(node, &bus::REFERENCE_AHEAD, false)?,
             statuses: Subscriber::open_with_backlog(node, &bus::STATUS, woken)?,
             commands: Subscriber::open_with_backlog(node, &bus::COMMAND, false)?,
             applied: Subscriber::open_with_backlog(node, &bus::APPLIED, false)?,
@@ -184,6 +187,10 @@ impl Topics {
     /// Hands the recorder every sample received since the last call.
     fn take_in(&self, recorder: &mut Recorder) -> Result<(), Failure> {
         take_all(&self.poses, |s| recorder.pose(s))?;
+        take_all(&self.references_ahead, |s| {
+            recorder.reference_ahead(s);
+            Ok(())
+        })?;
         take_all(&self.references, |s| recorder.reference(s))?;
         take_all(&self.statuses, |s| recorder.status(s))?;
         take_all(&self.commands, |s| recorder.command(s))?;

@@ -1,10 +1,16 @@
-//! The reference's runner: publishes the [`ReferenceNode`]'s samples ahead of their ticks.
+//! The reference's runner: publishes the [`ReferenceNode`]'s samples ahead of their ticks, on
+//! two topics.
 //!
-//! - Real time: [`LEAD`] ticks ahead, at the middle of each tick (half a period after the newest
-//!   pose), without waking anyone: it never runs at the loop's critical instant, when the pose has
-//!   gone out and the command is on its way back, and the controller reads it with the next pose.
-//! - Lockstep: sample k+1 as soon as pose k is out, waking the controller, since the next pose
-//!   follows at once.
+//! - `neuroadaptive/reference_ahead`, which the loop reads (controller, standby, logger):
+//!   `reference.horizon_ticks` (H) ahead of the newest pose, each tick once and in order, so
+//!   that this process stalled for fewer than H ticks costs the loop nothing.
+//! - `neuroadaptive/reference`, for monitors and programs in the controller slot: [`LEAD`] ticks
+//!   ahead, as sample k was always published (before pose k).
+//!
+//! Real time: at the middle of each tick (half a period after the newest pose), without waking
+//! anyone: it never runs at the loop's critical instant, when the pose has gone out and the
+//! command is on its way back. Lockstep: on each pose at once, waking the controller, since the
+//! next pose follows at once.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -17,37 +23,68 @@ use crate::process::clock::{monotonic_ns, next_mid_phase_ns};
 use crate::process::runner::{Cadence, Skeleton, run_over};
 use crate::wire::samples;
 
-/// Real time: how many ticks ahead of the newest pose the reference is published (a late wake-up
-/// of up to a period and a half costs nothing).
+/// Real time: how many ticks ahead of the newest pose `neuroadaptive/reference` is published
+/// (a late wake-up of up to a period and a half costs its readers nothing).
 const LEAD: u64 = 2;
 /// Longest single sleep, so that a stop request is seen promptly.
 const SLICE: Duration = Duration::from_millis(100);
+
+/// One topic's samples: its own [`ReferenceNode`], published `lead` ticks ahead of a pose.
+struct Ahead {
+    node: ReferenceNode,
+    lead: u64,
+    publisher: Publisher<samples::Reference>,
+    /// Each sample wakes the readers (lockstep's ahead topic).
+    wakes: bool,
+}
+
+impl Ahead {
+    /// Publishes the samples through `newest_pose + lead` (through `lead` before any pose).
+    fn publish(&mut self, newest_pose: Option<u64>) -> Result<(), Failure> {
+        let through = newest_pose.map_or(self.lead, |tick| tick + self.lead);
+        for sample in self.node.through(through, self.lead, monotonic_ns()) {
+            match self.wakes {
+                true => self.publisher.send(sample)?,
+                false => self.publisher.send_quietly(sample)?,
+            }
+        }
+        Ok(())
+    }
+}
 
 /// The reference of a run, until the plant announces the end or a stop is requested.
 pub fn run(setup: &ProcessSetup, cadence: Cadence, stop: &AtomicBool) -> Result<(), Failure> {
     let skeleton = Skeleton::open(setup, Role::Reference)?;
     let (node, period_ns) = (skeleton.node(), skeleton.period_ns());
-    let mut reference = ReferenceNode::new(&setup.scenario);
-    let references = Publisher::open(node, &bus::REFERENCE)?;
     let lockstep = cadence == Cadence::Lockstep;
-    let publish = |samples: Vec<samples::Reference>| -> Result<(), Failure> {
-        for sample in samples {
-            if lockstep {
-                references.send(sample)?;
-            } else {
-                references.send_quietly(sample)?;
-            }
-        }
-        Ok(())
-    };
+    let mut topics = [
+        Ahead {
+            node: ReferenceNode::new(&setup.scenario),
+            lead: setup.scenario.reference.horizon_ticks,
+            publisher: Publisher::open(node, &bus::REFERENCE_AHEAD)?,
+            wakes: lockstep,
+        },
+        Ahead {
+            node: ReferenceNode::new(&setup.scenario),
+            lead: if lockstep { 1 } else { LEAD },
+            publisher: Publisher::open(node, &bus::REFERENCE)?,
+            wakes: false,
+        },
+    ];
     let poses = if lockstep {
         Subscriber::open(node, &bus::POSE)?
     } else {
         Subscriber::open_polled(node, &bus::POSE)?
     };
     let states = Subscriber::open_polled(node, &bus::RUN_STATE)?;
-    let lead = if lockstep { 1 } else { LEAD };
-    publish(reference.through(lead - 1, LEAD, monotonic_ns()))?;
+    // A restarted reference starts from the run's newest pose (the subscriber's history).
+    let mut newest = None;
+    while let Some(pose) = poses.receive()? {
+        newest = Some(pose);
+    }
+    for topic in &mut topics {
+        topic.publish(newest.map(|p| p.tick))?;
+    }
     skeleton.announce_ready();
     let waiter = skeleton.waiter();
     let mut wake_at = monotonic_ns() + period_ns;
@@ -62,7 +99,9 @@ pub fn run(setup: &ProcessSetup, cadence: Cadence, stop: &AtomicBool) -> Result<
             newest = Some(pose);
         }
         if let Some(pose) = newest {
-            publish(reference.through(pose.tick + lead, LEAD, monotonic_ns()))?;
+            for topic in &mut topics {
+                topic.publish(Some(pose.tick))?;
+            }
             wake_at = next_mid_phase_ns(pose.stamp_ns, period_ns, monotonic_ns() + 1);
         } else {
             wake_at = monotonic_ns() + period_ns / 2;

@@ -207,7 +207,10 @@ impl Session<'_> {
     ) -> Result<Measured, Failure> {
         let node = bus::node(self.run, "latency-harness")?;
         let ports = PlantPorts::open(&node, false)?;
-        let references = Publisher::open(&node, &bus::REFERENCE)?;
+        let references = [
+            Publisher::open(&node, &bus::REFERENCE_AHEAD)?,
+            Publisher::open(&node, &bus::REFERENCE)?,
+        ];
         let statuses = Subscriber::open_polled(&node, &bus::STATUS)?;
         let waitset = bus::waitset()?;
         let events = Events::attach(&waitset, &[&ports.commands])?;
@@ -310,7 +313,7 @@ impl Session<'_> {
     fn play(
         &self,
         tick: &mut PlantTick<'_, '_>,
-        references: &Publisher<samples::Reference>,
+        references: &[Publisher<samples::Reference>; 2],
         statuses: &Subscriber<samples::Status>,
         stop: &AtomicBool,
     ) -> Result<Figures, Failure> {
@@ -320,8 +323,12 @@ impl Session<'_> {
             if stop.load(Ordering::SeqCst) {
                 break;
             }
-            // Sent just before the pose, which wakes the controller for both.
-            references.send_quietly(reference.next(monotonic_ns()))?;
+            // Sent just before the pose, which wakes the controller for both, on the topic the
+            // project's controller reads and on the one other programs in the slot read.
+            let sample = reference.next(monotonic_ns());
+            for topic in references {
+                topic.send_quietly(sample)?;
+            }
             let pose = tick.send_pose()?;
             let arrival = tick.await_command(&pose, stop)?;
             figures.answer(arrival.as_ref());
