@@ -124,7 +124,40 @@ fn a_frozen_controller_is_replaced_by_the_standby_and_taken_back() {
             .filter(|r| r.0 >= back)
             .all(|r| r.2 == FROM_CONTROLLER)
     );
+    assert_standby_rows_are_the_logged_standby_commands(&test, standby_ticks);
     test.assert_left_nothing();
+}
+
+/// run.mcap's `/standby_command` holds the standby's commands, one per tick it answered, and
+/// each row the standby's command was applied on has exactly that command.
+fn assert_standby_rows_are_the_logged_standby_commands(test: &TestRun, standby_ticks: u64) {
+    let logged = neuroadaptive::run::mcap_read::read_run_logs(&test.out()).expect("run.mcap");
+    let by_tick: std::collections::BTreeMap<u64, (f64, f64)> = logged
+        .standby_commands
+        .iter()
+        .map(|c| (c.tick, (c.v, c.w)))
+        .collect();
+    assert_eq!(by_tick.len(), logged.standby_commands.len(), "one per tick");
+    // The standby answers every tick of the run, not only those it was applied on.
+    assert!(by_tick.len() >= 700, "{} standby commands", by_tick.len());
+    let summary = test.summary();
+    assert_eq!(
+        summary["samples_received"]["standby_command"],
+        logged.standby_commands.len() as u64
+    );
+    let trace = test.read("trace.csv");
+    let mut applied_from_standby = 0;
+    for line in trace.lines().skip(1) {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells[18].parse::<u64>().unwrap() != FROM_STANDBY {
+            continue;
+        }
+        let tick: u64 = cells[0].parse().unwrap();
+        let (v, w): (f64, f64) = (cells[13].parse().unwrap(), cells[14].parse().unwrap());
+        assert_eq!(by_tick.get(&tick), Some(&(v, w)), "tick {tick}");
+        applied_from_standby += 1;
+    }
+    assert_eq!(applied_from_standby, standby_ticks);
 }
 
 #[test]

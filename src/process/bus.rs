@@ -218,9 +218,19 @@ pub struct Topic<T> {
     _payload: std::marker::PhantomData<T>,
 }
 
+/// A topic's description is an attribute of its service: longer than iceoryx2 keeps, the run
+/// could not create it (checked when the topic's constant is compiled).
+const fn assert_fits_an_attribute(about: &str) {
+    assert!(
+        about.len() <= iceoryx2::constants::MAX_ATTRIBUTE_VALUE_LENGTH,
+        "a topic's description is longer than an iceoryx2 attribute"
+    );
+}
+
 impl<T: WireSample> Topic<T> {
     /// The topic of `T`'s service (`neuroadaptive/<topic>` of its schema).
     const fn new(about: &'static str) -> Self {
+        assert_fits_an_attribute(about);
         Topic {
             name: T::SCHEMA.service,
             max_publishers: ONE_PUBLISHER,
@@ -231,6 +241,7 @@ impl<T: WireSample> Topic<T> {
 
     /// A second topic of `T`'s payload under its own service name.
     const fn named(name: &'static str, about: &'static str) -> Self {
+        assert_fits_an_attribute(about);
         Topic {
             name,
             max_publishers: ONE_PUBLISHER,
@@ -274,7 +285,7 @@ pub const APPLIED: Topic<samples::Applied> = Topic::new(
 /// The standby controller's u_k, which the plant applies when the controller's is late.
 pub const STANDBY_COMMAND: Topic<samples::Command> = Topic::named(
     "neuroadaptive/standby_command",
-    "the standby controller's command u_k = (v, w) for [k, k+1), same layout as command; sent by the standby on pose k; the plant applies it only when command k missed its deadline (realtime.late_command = standby)",
+    "the standby controller's command u_k = (v, w) for [k, k+1), same layout as command; sent by the standby on pose k; the plant applies it only when command k missed its deadline (late_command = standby); the logger logs it (run.mcap)",
 );
 /// Where the run is (running, finished, ...), from the plant.
 pub const RUN_STATE: Topic<samples::RunState> = Topic::new(

@@ -39,6 +39,9 @@ pub enum Stamps {
 /// Uncompressed bytes of one MCAP chunk.
 const CHUNK_BYTES: u64 = 256 * 1024;
 
+/// The channel of the standby's commands (`Command`'s layout, beside `/command`).
+pub const STANDBY_COMMAND_CHANNEL: &str = "/standby_command";
+
 struct Channel {
     id: u16,
     sequence: u32,
@@ -109,8 +112,14 @@ impl McapLog {
 
     /// Writes one sample on its channel (the channel and its schema are added on first use).
     pub fn write<S: Logged>(&mut self, sample: &S) -> io::Result<()> {
+        self.write_on(S::CHANNEL, sample)
+    }
+
+    /// Writes one sample on the channel `topic`, for a second topic of the same layout (the
+    /// standby's commands beside the controller's).
+    pub fn write_on<S: Logged>(&mut self, topic: &'static str, sample: &S) -> io::Result<()> {
         let path = &self.path;
-        let channel = match self.channels.entry(S::CHANNEL) {
+        let channel = match self.channels.entry(topic) {
             Entry::Occupied(entry) => entry.into_mut(),
             Entry::Vacant(entry) => {
                 let schema = serde_json::to_vec(&json::schema::<S>()).map_err(io::Error::other)?;
@@ -120,7 +129,7 @@ impl McapLog {
                     .map_err(|e| in_file(path, e))?;
                 let id = self
                     .writer
-                    .add_channel(schema_id, S::CHANNEL, "json", &BTreeMap::new())
+                    .add_channel(schema_id, topic, "json", &BTreeMap::new())
                     .map_err(|e| in_file(path, e))?;
                 entry.insert(Channel { id, sequence: 0 })
             }

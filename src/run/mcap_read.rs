@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::run::mcap_log::STANDBY_COMMAND_CHANNEL;
 use crate::run::run_folder::MCAP_FILE;
 use crate::wire::samples::{Applied, Command, Pose, Reference, RunState, Status};
 use crate::wire::schema::{FieldRole, FieldType, Logged};
@@ -33,6 +34,8 @@ pub struct LoggedSamples {
     pub poses: Vec<Pose>,
     pub references: Vec<Reference>,
     pub commands: Vec<Command>,
+    /// The standby's commands (`/standby_command`; none in a run without a standby).
+    pub standby_commands: Vec<Command>,
     pub statuses: Vec<Status>,
     pub applied: Vec<Applied>,
     pub run_states: Vec<RunState>,
@@ -87,6 +90,7 @@ fn read_file(file: &Path, into: &mut LoggedSamples) -> Result<(), LogReadError> 
             _ if topic == Pose::CHANNEL => into.poses.push(decode(&json).map_err(bad)?),
             _ if topic == Reference::CHANNEL => into.references.push(decode(&json).map_err(bad)?),
             _ if topic == Command::CHANNEL => into.commands.push(decode(&json).map_err(bad)?),
+            STANDBY_COMMAND_CHANNEL => into.standby_commands.push(decode(&json).map_err(bad)?),
             _ if topic == Status::CHANNEL => into.statuses.push(decode(&json).map_err(bad)?),
             _ if topic == Applied::CHANNEL => into.applied.push(decode(&json).map_err(bad)?),
             _ if topic == RunState::CHANNEL => into.run_states.push(decode(&json).map_err(bad)?),

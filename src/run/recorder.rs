@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use crate::config::Scenario;
 use crate::paper::flags;
 use crate::run::figure;
-use crate::run::mcap_log::{McapLog, Stamps};
+use crate::run::mcap_log::{McapLog, STANDBY_COMMAND_CHANNEL, Stamps};
 use crate::run::run_folder;
 use crate::run::stats::DurationHistogram;
 use crate::run::summary::{ProcessSetSummary, SummaryBuilder};
@@ -23,6 +23,8 @@ use crate::wire::schema::Logged;
 
 /// `summary.json`'s `samples_received` key of the reference samples taken ahead.
 const REFERENCE_AHEAD: &str = "reference_ahead";
+/// `summary.json`'s `samples_received` key of the standby's commands.
+const STANDBY_COMMAND: &str = "standby_command";
 
 /// Rows kept for figure.png (about 1 MB; longer runs are thinned evenly).
 const FIGURE_ROWS: usize = 5000;
@@ -205,6 +207,13 @@ impl Recorder {
 
     pub fn command(&mut self, command: samples::Command) -> io::Result<()> {
         self.log(&command)
+    }
+
+    /// A command of the standby's (`neuroadaptive/standby_command`): logged on its own channel,
+    /// so that a switch can be looked at; the row has what the plant applied.
+    pub fn standby_command(&mut self, command: samples::Command) -> io::Result<()> {
+        *self.received.entry(STANDBY_COMMAND).or_insert(0) += 1;
+        self.mcap.write_on(STANDBY_COMMAND_CHANNEL, &command)
     }
 
     pub fn applied(&mut self, applied: samples::Applied) -> io::Result<()> {

@@ -154,6 +154,7 @@ struct Topics {
     references_ahead: Subscriber<samples::Reference>,
     statuses: Subscriber<samples::Status>,
     commands: Subscriber<samples::Command>,
+    standby_commands: Subscriber<samples::Command>,
     applied: Subscriber<samples::Applied>,
     states: Subscriber<samples::RunState>,
 }
@@ -179,6 +180,7 @@ impl Topics {
             references_ahead: Subscriber::open_with_backlog(node, &bus::REFERENCE_AHEAD, false)?,
             statuses: Subscriber::open_with_backlog(node, &bus::STATUS, woken)?,
             commands: Subscriber::open_with_backlog(node, &bus::COMMAND, false)?,
+            standby_commands: Subscriber::open_with_backlog(node, &bus::STANDBY_COMMAND, false)?,
             applied: Subscriber::open_with_backlog(node, &bus::APPLIED, false)?,
             states: Subscriber::open_with_backlog(node, &bus::RUN_STATE, woken)?,
         })
@@ -194,6 +196,7 @@ impl Topics {
         take_all(&self.references, |s| recorder.reference(s))?;
         take_all(&self.statuses, |s| recorder.status(s))?;
         take_all(&self.commands, |s| recorder.command(s))?;
+        take_all(&self.standby_commands, |s| recorder.standby_command(s))?;
         take_all(&self.applied, |s| recorder.applied(s))?;
         take_all(&self.states, |s| recorder.run_state(s))
     }
