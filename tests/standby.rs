@@ -2,7 +2,8 @@
 //! mid-run, with `configs/paper-standby.toml` the plant applies the standby's command on each of
 //! those ticks and goes back to the controller when it answers again; without a standby it holds
 //! and then brakes, as before (and the run may diverge when the controller comes back). And a chaos soak of a minute (`supervisor --chaos`) that kills and
-//! freezes the controller, the standby, the logger and the bridge while monitors come and go.
+//! freezes the controller, the standby, the logger and the bridge while monitors come and go and
+//! bursts of load hit the machine.
 
 mod common;
 
@@ -213,6 +214,24 @@ fn a_minute_of_chaos_keeps_the_runs_invariants() {
     let faults = report["faults"].as_array().unwrap().len();
     assert!(faults >= 10, "a fault every 2-5 s for a minute: {counts}");
     assert!(counts.as_object().unwrap().len() >= 3, "{counts}");
+    // Seed 11 loads the machine too: each burst is listed with what it was, and it ended.
+    let bursts: Vec<&serde_json::Value> = report["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["target"] == "machine")
+        .collect();
+    assert!(!bursts.is_empty(), "{counts}");
+    for burst in &bursts {
+        let kind = &burst["kind"];
+        let ms = kind["cpu_load"]["ms"]
+            .as_u64()
+            .or(kind["memory_pressure"]["ms"].as_u64())
+            .unwrap_or_else(|| panic!("a burst of load: {burst}"));
+        assert!((50..=300).contains(&ms), "{burst}");
+        assert!(burst["back_at_tick"].as_u64().unwrap() >= burst["tick"].as_u64().unwrap());
+        assert!(stderr.contains(&format!("chaos: machine at tick {}: ", burst["tick"])));
+    }
     // One invariant depends on the machine's timing (both controllers late on the same tick
     // when the machine stalls them all, as a test suite running beside can): there, what
     // matters is that it is rare. The others hold whatever the load: every tick has its row,

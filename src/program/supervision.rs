@@ -15,12 +15,14 @@
 //! - [`supervise`]: a supervised run from its set-up to its ending (the `supervisor` program)
 //! - [`watcher`]: what a run can be given to do beside the watch ([`SetWatcher`]); [`soak`]:
 //!   the chaos soak as one, from [`chaos`] (`--chaos SEED`, faults injected at moments drawn
-//!   from the seed) and [`chaos_check`] (the invariants a soak must leave true, `chaos.json`)
+//!   from the seed, among them bursts of load from [`load_burst`]) and [`chaos_check`] (the
+//!   invariants a soak must leave true, `chaos.json`)
 
 pub mod chaos;
 pub mod chaos_check;
 pub mod checkpoints;
 pub mod decision;
+pub mod load_burst;
 pub mod process_set;
 pub mod report;
 pub mod run_files;

@@ -1,9 +1,10 @@
 //! `supervisor --chaos SEED`: faults injected into a running set at moments drawn from the seed.
 //! Every few seconds (`--chaos-every MIN-MAX`) one of the controller, the standby, the logger or
 //! the bridge is SIGKILLed or SIGSTOPped (for up to a second, then SIGCONT), or a monitor
-//! attaches or leaves. The supervisor's own policies answer (restart, resume, let go); what the
-//! faults were and when is kept for [`super::chaos_check`], which says at the end whether the
-//! run kept its promises.
+//! attaches or leaves, or the machine is loaded: a burst of CPU load on every CPU or of memory
+//! pressure, 50-300 ms ([`super::load_burst`]). The supervisor's own policies answer (restart,
+//! resume, let go); what the faults were and when is kept for [`super::chaos_check`], which says
+//! at the end whether the run kept its promises.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -15,6 +16,7 @@ use serde::Serialize;
 
 use iceoryx2::prelude::{Node, ipc};
 
+use super::load_burst::Burst;
 use super::process_set::ProcessSet;
 use crate::config::Role;
 use crate::process::bus::{self, BusError, RunName, Subscriber};
@@ -32,6 +34,13 @@ const LONGEST_STOP: Duration = Duration::from_secs(1);
 const SHORTEST_STOP: Duration = Duration::from_millis(50);
 /// Monitors attached at most at once.
 const MONITORS_AT_MOST: usize = 2;
+/// The share of faults that load the machine instead of a process or a monitor.
+const MACHINE_SHARE: f64 = 0.2;
+/// Shortest and longest burst of load.
+const SHORTEST_BURST: Duration = Duration::from_millis(50);
+const LONGEST_BURST: Duration = Duration::from_millis(300);
+/// The memory a burst of memory pressure writes, MiB (from, to).
+const PRESSURE_MIB: (u64, u64) = (256, 1024);
 
 /// `--chaos SEED [--chaos-every MIN-MAX]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,6 +82,16 @@ pub enum FaultKind {
     MonitorLeave {
         killed: bool,
     },
+    /// The machine: a thread spinning on each of its `threads` CPUs for `ms`.
+    CpuLoad {
+        ms: u64,
+        threads: u64,
+    },
+    /// The machine: `mib` MiB allocated and written, held for `ms`, then freed.
+    MemoryPressure {
+        ms: u64,
+        mib: u64,
+    },
 }
 
 /// A fault as injected.
@@ -82,12 +101,14 @@ pub struct Fault {
     pub at_s: f64,
     /// The plant's newest tick then.
     pub tick: u64,
-    /// "controller", "standby", "logger", "bridge" or "monitor".
+    /// "controller", "standby", "logger", "bridge", "monitor" or "machine".
     pub target: &'static str,
+    /// The target's process (the machine's load runs in the supervisor's).
     pub pid: u32,
     pub kind: FaultKind,
     /// The tick from which the target was back: SIGCONT, or its restart ready (None: never,
-    /// e.g. let go). A monitor's fault has none.
+    /// e.g. let go); for the machine's, the tick at which the burst ended. A monitor's fault has
+    /// none.
     pub back_at_tick: Option<u64>,
 }
 
@@ -98,14 +119,19 @@ pub struct ChaosSchedule {
     every_s: (f64, f64),
 }
 
-/// The next fault drawn: after `delay`, to `target` (an index into the targets offered, the
-/// last meaning a monitor), killing or stopping it for `stop`.
+/// The next fault drawn: after `delay`, to the machine (`machine`: CPU load when `cpu`, else
+/// memory pressure of `mib`, for `burst`) or to `target` (an index into the targets offered,
+/// the last meaning a monitor), killing or stopping it for `stop`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Draw {
     pub delay: Duration,
+    pub machine: bool,
     pub target: usize,
     pub kill: bool,
     pub stop: Duration,
+    pub cpu: bool,
+    pub burst: Duration,
+    pub mib: u64,
 }
 
 impl ChaosSchedule {
@@ -125,11 +151,16 @@ impl ChaosSchedule {
             min
         });
         let stop_range = SHORTEST_STOP.as_secs_f64()..=LONGEST_STOP.as_secs_f64();
+        let burst_range = SHORTEST_BURST.as_secs_f64()..=LONGEST_BURST.as_secs_f64();
         Draw {
             delay,
+            machine: self.rng.random_bool(MACHINE_SHARE),
             target: self.rng.random_range(0..targets.max(1)),
             kill: self.rng.random_bool(0.5),
             stop: Duration::from_secs_f64(self.rng.random_range(stop_range)),
+            cpu: self.rng.random_bool(0.5),
+            burst: Duration::from_secs_f64(self.rng.random_range(burst_range)),
+            mib: self.rng.random_range(PRESSURE_MIB.0..=PRESSURE_MIB.1),
         }
     }
 }
@@ -165,6 +196,8 @@ pub struct Chaos {
     monitors: Vec<Child>,
     leaving: Vec<Child>,
     monitor: Option<PathBuf>,
+    /// The burst of load under way (one at a time), with its fault.
+    burst: Option<(usize, Burst)>,
     /// The plant's poses: the tick of each fault.
     poses: Subscriber<samples::Pose>,
     tick: u64,
@@ -198,6 +231,7 @@ impl Chaos {
             monitors: Vec::new(),
             leaving: Vec::new(),
             monitor: sibling_binary("monitor").ok(),
+            burst: None,
             poses: Subscriber::open_polled(node, &bus::POSE)?,
             tick: 0,
         })
@@ -224,6 +258,7 @@ impl Chaos {
         self.thaw_due(now, tick);
         self.note_restarts(set, tick);
         self.reap_monitors();
+        self.end_burst(false, tick);
         if now < self.next_at || now + QUIET_END > self.run_end {
             return Ok(());
         }
@@ -238,10 +273,51 @@ impl Chaos {
         self.next_at = now + draw.delay;
         let at_s = now.duration_since(self.started).as_secs_f64();
         match targets.get(draw.target) {
+            _ if draw.machine && self.burst.is_none() => self.fault_machine(draw, at_s, tick),
             Some(&(role, pid)) => self.fault_process(role, pid, draw, at_s, tick),
             None => self.fault_monitor(draw, at_s, tick),
         }
         Ok(())
+    }
+
+    fn fault_machine(&mut self, draw: Draw, at_s: f64, tick: u64) {
+        let ms = draw.burst.as_millis() as u64;
+        let (burst, kind, what) = if draw.cpu {
+            let burst = Burst::cpu_load(draw.burst);
+            let threads = burst.threads() as u64;
+            let what = format!("CPU load on {threads} CPUs for {ms} ms");
+            (burst, FaultKind::CpuLoad { ms, threads }, what)
+        } else {
+            let mib = draw.mib;
+            let burst = Burst::memory_pressure(mib, draw.burst);
+            let what = format!("memory pressure, {mib} MiB for {ms} ms");
+            (burst, FaultKind::MemoryPressure { ms, mib }, what)
+        };
+        eprintln!("chaos: machine at tick {tick}: {what}");
+        self.burst = Some((self.faults.len(), burst));
+        self.faults.push(Fault {
+            at_s,
+            tick,
+            target: "machine",
+            pid: std::process::id(),
+            kind,
+            back_at_tick: None,
+        });
+    }
+
+    /// The burst under way, once over (or, `wait`, at once): joined, its end noted at `tick`.
+    fn end_burst(&mut self, wait: bool, tick: u64) {
+        if !self
+            .burst
+            .as_ref()
+            .is_some_and(|(_, b)| wait || b.is_over())
+        {
+            return;
+        }
+        if let Some((fault, burst)) = self.burst.take() {
+            burst.join();
+            self.faults[fault].back_at_tick = Some(tick);
+        }
     }
 
     fn fault_process(&mut self, role: Role, pid: u32, draw: Draw, at_s: f64, tick: u64) {
@@ -359,10 +435,12 @@ impl Chaos {
         }
     }
 
-    /// The soak's end: every stopped child continued, every monitor ended and reaped, the
+    /// The soak's end: every stopped child continued, the burst of load ended, every monitor
+    /// ended and reaped, the
     /// subscription to the run closed (before the run's files are released); the faults.
     pub fn finish(mut self) -> Vec<Fault> {
         self.thaw_due(Instant::now() + LONGEST_STOP * 2, self.tick);
+        self.end_burst(true, self.tick);
         let mut ending: Vec<Child> = self
             .monitors
             .drain(..)
@@ -409,6 +487,17 @@ mod tests {
             );
         }
         assert!(first.iter().any(|d| d.kill) && first.iter().any(|d| !d.kill));
+        for draw in &first {
+            assert!(
+                (SHORTEST_BURST..=LONGEST_BURST).contains(&draw.burst),
+                "{draw:?}"
+            );
+            assert!((PRESSURE_MIB.0..=PRESSURE_MIB.1).contains(&draw.mib));
+        }
+        // About one fault in five loads the machine, with CPU load or memory pressure.
+        let machine: Vec<&Draw> = first.iter().filter(|d| d.machine).collect();
+        assert!((4..=20).contains(&machine.len()), "{} of 50", machine.len());
+        assert!(machine.iter().any(|d| d.cpu) && machine.iter().any(|d| !d.cpu));
         assert!(
             (0..5).all(|t| first.iter().any(|d| d.target == t)),
             "every target drawn"

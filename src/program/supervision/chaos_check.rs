@@ -327,6 +327,8 @@ pub fn fault_counts(faults: &[Fault]) -> BTreeMap<&'static str, BTreeMap<&'stati
             FaultKind::Stop { .. } => "stop",
             FaultKind::MonitorAttach => "attach",
             FaultKind::MonitorLeave { .. } => "leave",
+            FaultKind::CpuLoad { .. } => "cpu_load",
+            FaultKind::MemoryPressure { .. } => "memory_pressure",
         };
         *counts
             .entry(fault.target)
