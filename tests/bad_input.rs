@@ -593,7 +593,8 @@ fn the_controller_rejects_and_counts_bad_samples_and_keeps_its_loop() {
     let run = RunName::new(&test.name).unwrap();
     let node = bus::node(&run, "test-harness").unwrap();
     let poses = Publisher::open(&node, &bus::POSE).unwrap();
-    let references = Publisher::open(&node, &bus::REFERENCE).unwrap();
+    // The topic the project's controller pairs its poses with.
+    let references = Publisher::open(&node, &bus::REFERENCE_AHEAD).unwrap();
     let states = Publisher::open(&node, &bus::RUN_STATE).unwrap();
     let statuses = Subscriber::open(&node, &bus::STATUS).unwrap();
     let state = |phase: RunPhase| samples::RunState {
