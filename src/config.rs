@@ -401,7 +401,33 @@ pub struct ControllerConfig {
     /// default (the paper has none); a real robot has them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limits: Option<CommandLimits>,
+    /// After a gap (ticks the controller did not answer), how the law comes back onto the
+    /// trajectory (not in the paper, whose loop has no gap; `crate::paper::re_entry`).
+    #[serde(default)]
+    pub re_entry: ReEntryConfig,
 }
+
+/// `[controller.re_entry]`: after a gap the law's feedback acts on the error beyond what is
+/// left of the lag the gap left, which falls linearly to 0 over `ramp_s` (0: off, the law
+/// takes the whole lag back at the rate of its poles, as before).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReEntryConfig {
+    pub ramp_s: f64,
+}
+
+impl Default for ReEntryConfig {
+    fn default() -> Self {
+        ReEntryConfig {
+            ramp_s: DEFAULT_RE_ENTRY_RAMP_S,
+        }
+    }
+}
+
+/// `controller.re_entry.ramp_s` by default.
+pub const DEFAULT_RE_ENTRY_RAMP_S: f64 = 2.0;
+/// The longest re-entry ramp.
+pub const MAX_RE_ENTRY_RAMP_S: f64 = 60.0;
 
 /// `[controller.limits]`: |v| ≤ `v` [m/s] and |w| ≤ `w` [rad/s] for every command sent.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

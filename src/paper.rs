@@ -7,7 +7,8 @@
 //! - [`mlp`], [`networks`]: the sigmoidal MLPs and their Jacobians (eqs 8-27)
 //! - [`ekf`]: the weight estimator (eqs 28-32); [`ukf`]: the square-root UKF beyond the paper;
 //!   [`estimator`]: the choice between them
-//! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers
+//! - [`control`]: the law (eqs 33-36), adaptive and nominal controllers; [`re_entry`]: its
+//!   feedback eased after a gap (beyond the paper, whose loop has none)
 //! - [`plant`]: the simulated robot with noise and model changes
 //! - [`streams`]: the seeded random streams; [`flags`]: the per-tick flag bits
 
@@ -18,6 +19,7 @@ pub mod flags;
 pub mod mlp;
 pub mod networks;
 pub mod plant;
+pub mod re_entry;
 pub mod reference;
 pub mod robot;
 pub mod streams;

@@ -158,3 +158,57 @@ fn an_undisturbed_run_is_the_same_with_either_step_and_limits_off() {
         assert_eq!((t.applied, t.e), (row.command, row.e), "tick {}", t.tick);
     }
 }
+
+/// Every stall of up to 1 s (frozen or killed, three moments, five seeds) of the shipped
+/// `paper.toml`, without limits: (bounded, the largest |v| and |w| after it over the run's
+/// envelope), with the re-entry ramp of `ramp_s`.
+fn without_limits(ramp_s: f64) -> Vec<(bool, f64)> {
+    let mut scenario = scenario("paper.toml", None);
+    scenario.controller.re_entry.ramp_s = ramp_s;
+    let mut outcomes = Vec::new();
+    for seed in SEEDS {
+        let undisturbed = stall::run(&scenario, seed, None, &mut checked);
+        assert!(
+            undisturbed
+                .iter()
+                .all(|t| t.flags & flags::RE_ENTERING == 0),
+            "no gap, no re-entry"
+        );
+        for stall in stalls().into_iter().filter(|s| s.ticks <= 100) {
+            let ticks = stall::run(&scenario, seed, Some(stall), &mut checked);
+            let report = stall::report(&scenario, &stall, &ticks, &undisturbed);
+            let over = (report.after_stall.0 / report.envelope.0)
+                .max(report.after_stall.1 / report.envelope.1);
+            outcomes.push((report.bounded, over));
+            if ramp_s > 0.0 && report.bounded {
+                // Flagged from the first answered tick for the length of the ramp, then not.
+                let end = (stall.from + stall.ticks) as usize;
+                let ramp = (ramp_s / scenario.timing.period_s).round() as usize;
+                let flagged = |t: &StallTick| t.flags & flags::RE_ENTERING != 0;
+                assert!(ticks[end..end + ramp].iter().all(flagged), "{stall:?}");
+                assert!(!ticks[end + ramp..].iter().any(flagged), "{stall:?}");
+            }
+        }
+    }
+    outcomes
+}
+
+#[test]
+fn re_entry_on_the_trajectory_keeps_every_stall_bounded_without_limits() {
+    // The shipped scenario has no limits. Without the re-entry ramp the law takes the whole lag
+    // back at the rate of its poles: kicks of hundreds to tens of thousands of m/s, and runs
+    // that diverge. With the default ramp (2 s) every run stays bounded, and nearly all stay
+    // within 1.5 times the run's own envelope (what is left are kicks of the first ticks after
+    // the gap, the estimator's, not the lag's).
+    let off = without_limits(0.0);
+    let on = without_limits(neuroadaptive::config::DEFAULT_RE_ENTRY_RAMP_S);
+    assert_eq!(on.len(), 60);
+    assert!(
+        off.iter().filter(|(bounded, _)| !bounded).count() >= 5,
+        "{off:?}"
+    );
+    assert!(on.iter().all(|(bounded, _)| *bounded), "{on:?}");
+    let near = on.iter().filter(|(_, over)| *over <= 1.5).count();
+    assert!(near >= 50, "{near} of 60 within 1.5x the envelope: {on:?}");
+    assert!(on.iter().all(|(_, over)| *over < 5.0), "{on:?}");
+}

@@ -14,7 +14,7 @@ use super::{
     MAX_TICKS, NetworkConfig, PlantConfig, RealtimeConfig, ReferenceConfig, Scenario,
     SupervisionConfig, THatGuard, Timing, UkfConfig, run_ticks,
 };
-use super::{MAX_AMPLITUDE_M, MAX_DEADLINE_SPIN_US, MAX_HORIZON_TICKS};
+use super::{MAX_AMPLITUDE_M, MAX_DEADLINE_SPIN_US, MAX_HORIZON_TICKS, MAX_RE_ENTRY_RAMP_S};
 
 impl Scenario {
     pub(super) fn validate(&self) -> Result<(), Invalid> {
@@ -129,7 +129,12 @@ impl ControllerConfig {
             positive("controller.limits.v", limits.v)?;
             positive("controller.limits.w", limits.w)?;
         }
-        Ok(())
+        in_range(
+            "controller.re_entry.ramp_s",
+            self.re_entry.ramp_s,
+            (Included(0.0), Included(MAX_RE_ENTRY_RAMP_S)),
+            &format!("must be 0 (off) to {MAX_RE_ENTRY_RAMP_S} s"),
+        )
     }
 }
 

@@ -10,6 +10,7 @@ use crate::paper::ekf::EkfFault;
 use crate::paper::estimator::{ModelInputs, WeightEstimator};
 use crate::paper::flags;
 use crate::paper::networks::{Activations, ErrorModelNetworks, ModelEstimate};
+use crate::paper::re_entry::ReEntry;
 use crate::paper::reference::ReferenceSample;
 use crate::paper::robot::{Command, Pose, error_model, tracking_error};
 use crate::paper::streams;
@@ -279,8 +280,15 @@ impl AdaptiveController {
     }
 
     /// Tick k: learn from e_k if it measures the last prediction (see [`Prediction`]), then
-    /// command u_k. `applied_before` is the command the plant applied over [k−1, k), if known.
-    fn step(&mut self, input: &TickInput, e: &Vector3<f64>) -> (Command, u32) {
+    /// command u_k, the law's feedback on `feedback` ([`ReEntry`]: e_k itself but after a gap;
+    /// the terms it cancels are estimated at e_k, and the estimator learns from e_k).
+    /// `applied_before` is the command the plant applied over [k−1, k), if known.
+    fn step(
+        &mut self,
+        input: &TickInput,
+        e: &Vector3<f64>,
+        feedback: &Vector3<f64>,
+    ) -> (Command, u32) {
         let (tick, v_r, w_r) = (input.tick, input.reference.v, input.reference.w);
         self.finish_tick();
         let mut tick_flags = 0;
@@ -316,8 +324,14 @@ impl AdaptiveController {
             .activate(z, e, v_r, w_r, &mut self.activations);
         let estimate = self.networks.estimate(z, &self.activations);
         let (terms, clamp_flags) = self.guarded_terms(&estimate);
-        let (command, limit_flags) =
-            control_law(e, v_r, self.period, &self.gains, &terms, &self.saturation);
+        let (command, limit_flags) = control_law(
+            feedback,
+            v_r,
+            self.period,
+            &self.gains,
+            &terms,
+            &self.saturation,
+        );
         let u = command.as_vector();
         self.prediction = Some(Prediction {
             tick,
@@ -464,6 +478,7 @@ pub struct Controller {
     last_command: Command,
     /// The last tick whose input was accepted (or the restored checkpoint's).
     last_tick: Option<u64>,
+    re_entry: ReEntry,
 }
 
 impl Controller {
@@ -482,6 +497,10 @@ impl Controller {
             law,
             last_command: Command::default(),
             last_tick: None,
+            re_entry: ReEntry::new(
+                scenario.controller.re_entry.ramp_s,
+                scenario.timing.period_s,
+            ),
         }
     }
 
@@ -532,11 +551,14 @@ impl Controller {
         let (command, tick_flags) = if !finite {
             (self.last_command, flags::INPUT_REJECTED)
         } else {
+            let gap = self.last_tick.is_some_and(|last| input.tick > last + 1);
             self.last_tick = Some(input.tick);
-            match &mut self.law {
-                Law::Adaptive(adaptive) => adaptive.step(input, &e),
-                Law::Nominal(nominal) => nominal.step(&e, reference.v, reference.w),
-            }
+            let (feedback, re_entering) = self.re_entry.feedback_error(input.tick, &e, gap);
+            let (command, law_flags) = match &mut self.law {
+                Law::Adaptive(adaptive) => adaptive.step(input, &e, &feedback),
+                Law::Nominal(nominal) => nominal.step(&feedback, reference.v, reference.w),
+            };
+            (command, law_flags | re_entering)
         };
         self.last_command = command;
         Decision {

@@ -47,9 +47,13 @@ pub const REFERENCE_NOT_RECEIVED: u32 = 1 << 14;
 /// controller does not answer it; the plant applies its rule for a missing command over
 /// [k, k+1) (hold, then brake), without counting a deadline miss (plant).
 pub const ODOMETRY_STALE: u32 = 1 << 15;
+/// The controller answered after a gap (ticks it did not answer) and its law's feedback acts
+/// on the error beyond what is left of the lag the gap left, which it takes back over
+/// `controller.re_entry.ramp_s` (controller; [`crate::paper::re_entry`]).
+pub const RE_ENTERING: u32 = 1 << 16;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 16] = [
+pub const ALL: [(u32, &str); 17] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -66,4 +70,5 @@ pub const ALL: [(u32, &str); 16] = [
     (STANDBY_COMMAND, "standby_command"),
     (REFERENCE_NOT_RECEIVED, "reference_not_received"),
     (ODOMETRY_STALE, "odometry_stale"),
+    (RE_ENTERING, "re_entering"),
 ];
