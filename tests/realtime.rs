@@ -210,6 +210,9 @@ fn a_reference_frozen_for_a_second_costs_no_tick() {
         .as_u64()
         .unwrap();
     assert!((400..=601).contains(&ahead), "{summary}");
+    // Thawed, it sent the monitors' topic every sample it owed, late: run.mcap has every tick's.
+    let logged = summary["samples_received"]["reference"].as_u64().unwrap();
+    assert!((400..=403).contains(&logged), "{summary}");
     test.assert_left_nothing();
 }
 

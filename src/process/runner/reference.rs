@@ -5,7 +5,8 @@
 //!   `reference.horizon_ticks` (H) ahead of the newest pose, each tick once and in order, so
 //!   that this process stalled for fewer than H ticks costs the loop nothing.
 //! - `neuroadaptive/reference`, for monitors and programs in the controller slot: [`LEAD`] ticks
-//!   ahead, as sample k was always published (before pose k).
+//!   ahead, as sample k was always published (before pose k); late by less than H, this
+//!   process then sends every sample it owes, so that the topic (and run.mcap) has every tick's.
 //!
 //! Real time: at the middle of each tick (half a period after the newest pose), without waking
 //! anyone: it never runs at the loop's critical instant, when the pose has gone out and the
@@ -36,13 +37,21 @@ struct Ahead {
     publisher: Publisher<samples::Reference>,
     /// Each sample wakes the readers (lockstep's ahead topic).
     wakes: bool,
+    /// How far behind the samples may fall and still all be sent: `lead` at the start (a
+    /// restarted process starts from the newest pose, not from tick 0), then the horizon (a
+    /// process late by less sends every sample it owes, so that the topic and run.mcap have
+    /// every tick's; lockstep, where nothing waits for this topic, is never further behind).
+    catch_up: u64,
+    horizon: u64,
 }
 
 impl Ahead {
     /// Publishes the samples through `newest_pose + lead` (through `lead` before any pose).
     fn publish(&mut self, newest_pose: Option<u64>) -> Result<(), Failure> {
         let through = newest_pose.map_or(self.lead, |tick| tick + self.lead);
-        for sample in self.node.through(through, self.lead, monotonic_ns()) {
+        let samples = self.node.through(through, self.catch_up, monotonic_ns());
+        self.catch_up = self.horizon;
+        for sample in samples {
             match self.wakes {
                 true => self.publisher.send(sample)?,
                 false => self.publisher.send_quietly(sample)?,
@@ -57,19 +66,21 @@ pub fn run(setup: &ProcessSetup, cadence: Cadence, stop: &AtomicBool) -> Result<
     let skeleton = Skeleton::open(setup, Role::Reference)?;
     let (node, period_ns) = (skeleton.node(), skeleton.period_ns());
     let lockstep = cadence == Cadence::Lockstep;
+    let horizon = setup.scenario.reference.horizon_ticks;
+    let topic = |lead: u64, topic, wakes| -> Result<Ahead, Failure> {
+        Ok(Ahead {
+            node: ReferenceNode::new(&setup.scenario),
+            lead,
+            publisher: Publisher::open(node, topic)?,
+            wakes,
+            catch_up: lead,
+            horizon,
+        })
+    };
+    let lead = if lockstep { 1 } else { LEAD };
     let mut topics = [
-        Ahead {
-            node: ReferenceNode::new(&setup.scenario),
-            lead: setup.scenario.reference.horizon_ticks,
-            publisher: Publisher::open(node, &bus::REFERENCE_AHEAD)?,
-            wakes: lockstep,
-        },
-        Ahead {
-            node: ReferenceNode::new(&setup.scenario),
-            lead: if lockstep { 1 } else { LEAD },
-            publisher: Publisher::open(node, &bus::REFERENCE)?,
-            wakes: false,
-        },
+        topic(horizon, &bus::REFERENCE_AHEAD, lockstep)?,
+        topic(lead, &bus::REFERENCE, false)?,
     ];
     let poses = if lockstep {
         Subscriber::open(node, &bus::POSE)?
