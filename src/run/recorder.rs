@@ -155,9 +155,14 @@ impl Recorder {
         })
     }
 
+    /// One more sample received under `topic` (summary.json's `samples_received`).
+    fn count(&mut self, topic: &'static str) {
+        *self.received.entry(topic).or_insert(0) += 1;
+    }
+
     /// Counts a sample under its topic (summary.json's `samples_received`) and logs it.
     fn log<S: Logged>(&mut self, sample: &S) -> io::Result<()> {
-        *self.received.entry(S::SCHEMA.topic).or_insert(0) += 1;
+        self.count(S::SCHEMA.topic);
         self.mcap.write(sample)
     }
 
@@ -197,7 +202,7 @@ impl Recorder {
     /// (which run.mcap logs), taken ahead of its tick so that its row has it even when the
     /// reference process was late; counted under its own topic.
     pub fn reference_ahead(&mut self, reference: samples::Reference) {
-        *self.received.entry(REFERENCE_AHEAD).or_insert(0) += 1;
+        self.count(REFERENCE_AHEAD);
         self.assembler.push_reference(reference);
     }
 
@@ -212,7 +217,7 @@ impl Recorder {
     /// A command of the standby's (`neuroadaptive/standby_command`): logged on its own channel,
     /// so that a switch can be looked at; the row has what the plant applied.
     pub fn standby_command(&mut self, command: samples::Command) -> io::Result<()> {
-        *self.received.entry(STANDBY_COMMAND).or_insert(0) += 1;
+        self.count(STANDBY_COMMAND);
         self.mcap.write_on(STANDBY_COMMAND_CHANNEL, &command)
     }
 
