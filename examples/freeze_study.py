@@ -15,7 +15,11 @@ per run whether it stayed bounded: it ran to its end without diverging (summary.
         [--moments 8,12.6,20] [--kill] [--load] [--bin target/release] [--out DIR]
 
 Prints one markdown row per (length, moment): bounded runs, worst |v| and |w| after the stall
-(worst envelope), median recovery ticks. Run folders go to DIR (default runs/freeze-study-PID).
+(worst envelope), median recovery ticks, and the worst jump at the switch back (|Δv|, |Δω|
+between the last tick the controller did not answer and the first it did: with a
+`[supervision.standby]`, from the standby's command to the controller's) against the law's
+largest tick-to-tick step over the run's undisturbed part (1 s to the first stall, which is
+before the model change). Run folders go to DIR (default runs/freeze-study-PID).
 """
 
 import argparse
@@ -110,13 +114,18 @@ def largest(rows, key):
     return max((abs(r[key]) for r in rows), default=0.0)
 
 
+def largest_step(rows, key):
+    return max((abs(b[key] - a[key]) for a, b in zip(rows, rows[1:])), default=0.0)
+
+
 def analyse(rows, period, min_silent):
     """The stalls caused here: silent stretches of at least `min_silent` ticks (under load a
     controller can also miss a tick or two on its own; those are not stalls of the study)."""
     second = round(1 / period)
     gaps = [(start, end) for start, end in stretches(rows) if end - start >= min_silent]
     envelope_rows = rows[second:gaps[0][0]] if gaps else rows[second:]
-    envelope = (largest(envelope_rows, "v"), largest(envelope_rows, "w"))
+    envelope = (largest(envelope_rows, "v"), largest(envelope_rows, "w"),
+                largest_step(envelope_rows, "v"), largest_step(envelope_rows, "w"))
     results = []
     for i, (start, end) in enumerate(gaps):
         until = gaps[i + 1][0] if i + 1 < len(gaps) else len(rows)
@@ -124,7 +133,9 @@ def analyse(rows, period, min_silent):
         before = rows[max(0, start - second):start]
         rms = math.sqrt(sum(r["e1"] ** 2 + r["e2"] ** 2 for r in before) / max(1, len(before)))
         back = next((j for j, r in enumerate(after) if math.hypot(r["e1"], r["e2"]) <= rms), None)
-        results.append({"silent": end - start, "v": largest(after, "v"), "w": largest(after, "w"), "back": back})
+        switch = rows[end - 1:end + 1]
+        results.append({"silent": end - start, "v": largest(after, "v"), "w": largest(after, "w"), "back": back,
+                        "jump_v": largest_step(switch, "v"), "jump_w": largest_step(switch, "w")})
     return envelope, results
 
 
@@ -148,22 +159,25 @@ def main():
                 for moment, stall in zip(args.moments, stalls):
                     table.setdefault((length, moment), []).append((bounded, envelope, stall))
                 print(f"seed {seed} length {length}: bounded {bounded}, envelope {envelope[0]:.2f}/{envelope[1]:.2f}, "
-                      f"stalls {[(s['silent'], round(s['v'], 2), round(s['w'], 2), s['back']) for s in stalls]}",
+                      f"largest step {envelope[2]:.3f}/{envelope[3]:.3f}, "
+                      f"stalls {[(s['silent'], round(s['v'], 2), round(s['w'], 2), s['back'], round(s['jump_v'], 3), round(s['jump_w'], 3)) for s in stalls]}",
                       file=sys.stderr)
     finally:
         for p in load:
             p.kill()
     what = "kill and restart" if args.kill else "freeze"
     print(f"{args.config}, {what}, {'both cores busy' if args.load else 'idle'}, seeds {args.seeds[0]}-{args.seeds[-1]}")
-    print("| stall | at | bounded | silent ticks (max) | max abs v after (envelope) | max abs w after (envelope) | ticks back within pre-stall RMS (median) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| stall | at | bounded | silent ticks (max) | max abs v after (envelope) | max abs w after (envelope) | ticks back within pre-stall RMS (median) | switch-back jump abs dv / dw, worst (law's largest step) |")
+    print("|---|---|---|---|---|---|---|---|")
     for (length, moment), cases in sorted(table.items()):
         backs = sorted(s["back"] for _, _, s in cases if s["back"] is not None)
         print(f"| {'kill' if args.kill else f'{length} s'} | {moment} s | {sum(b for b, _, _ in cases)}/{len(cases)} "
               f"| {max(s['silent'] for _, _, s in cases)} "
               f"| {max(s['v'] for _, _, s in cases):.2f} ({max(e[0] for _, e, _ in cases):.2f}) "
               f"| {max(s['w'] for _, _, s in cases):.2f} ({max(e[1] for _, e, _ in cases):.2f}) "
-              f"| {backs[len(backs) // 2] if backs else 'never'} |")
+              f"| {backs[len(backs) // 2] if backs else 'never'} "
+              f"| {max(s['jump_v'] for _, _, s in cases):.2f} / {max(s['jump_w'] for _, _, s in cases):.2f} "
+              f"({max(e[2] for _, e, _ in cases):.2f} / {max(e[3] for _, e, _ in cases):.2f}) |")
 
 
 if __name__ == "__main__":

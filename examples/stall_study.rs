@@ -5,9 +5,16 @@
 //! (largest after the first second, worst seed), and the median ticks until |(e1, e2)| is back
 //! within its pre-stall RMS.
 //!
-//! `cargo run --release --example stall_study -- configs/paper.toml [--trusting] [--limits V,W]`
+//! With `--standby`, a standby runs beside the controller and its commands are applied over the
+//! stall; each row also gives the worst jump at the switch back against the law's largest step
+//! from tick to tick before the stall (and before the model change).
+//!
+//! `cargo run --release --example stall_study -- configs/paper.toml [--trusting] [--limits V,W]
+//! [--standby] [--no-catch-up]`
 //! `--trusting` steps the controller as if every tick followed the last one with its command
 //! applied as sent (what the controller did before it checked: the comparison's "before").
+//! `--no-catch-up` sets `controller.catch_up.max_ticks = 0` (a thawed controller does not
+//! learn from the ticks it missed: the catch-up's "before").
 
 use std::path::PathBuf;
 
@@ -24,7 +31,11 @@ fn main() -> Result<(), String> {
     let path = PathBuf::from(args.next().unwrap_or_else(|| "configs/paper.toml".into()));
     let rest: Vec<String> = args.collect();
     let trusting = rest.iter().any(|a| a == "--trusting");
+    let standby = rest.iter().any(|a| a == "--standby");
     let mut scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
+    if rest.iter().any(|a| a == "--no-catch-up") {
+        scenario.controller.catch_up.max_ticks = 0;
+    }
     if let Some(limits) = rest
         .iter()
         .position(|a| a == "--limits")
@@ -48,17 +59,19 @@ fn main() -> Result<(), String> {
         .map(|seed| stall::run(&scenario, seed, None, &mut step))
         .collect();
     println!(
-        "{} ({}, limits {:?}), seeds {}-{}",
+        "{} ({}, limits {:?}, catch-up {} ticks, {}), seeds {}-{}",
         path.display(),
         if trusting { "trusting" } else { "checked" },
         scenario.controller.limits,
+        scenario.controller.catch_up.max_ticks,
+        if standby { "standby" } else { "no standby" },
         SEEDS.start,
         SEEDS.end - 1
     );
     println!(
-        "| recovery | stall | at | bounded | max abs v after (envelope) | max abs w after (envelope) | ticks back within pre-stall RMS (median) |"
+        "| recovery | stall | at | bounded | max abs v after (envelope) | max abs w after (envelope) | ticks back within pre-stall RMS (median) | switch-back jump abs dv / dw (law's largest step) |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for recovery in [Recovery::Thawed, Recovery::Restarted] {
         for length in LENGTHS_S {
             for (moment, at) in MOMENTS {
@@ -66,6 +79,7 @@ fn main() -> Result<(), String> {
                     from: (at / period).round() as u64,
                     ticks: (length / period).round() as u64,
                     recovery,
+                    standby,
                 };
                 let reports: Vec<_> = SEEDS
                     .zip(&undisturbed)
@@ -84,13 +98,17 @@ fn main() -> Result<(), String> {
                     .get(recoveries.len() / 2)
                     .map_or("never".to_string(), |t| t.to_string());
                 println!(
-                    "| {recovery:?} | {length} s | {moment} ({at} s) | {}/{} | {:.2} ({:.2}) | {:.2} ({:.2}) | {median} |",
+                    "| {recovery:?} | {length} s | {moment} ({at} s) | {}/{} | {:.2} ({:.2}) | {:.2} ({:.2}) | {median} | {:.2} / {:.2} ({:.2} / {:.2}) |",
                     reports.iter().filter(|r| r.bounded).count(),
                     reports.len(),
                     worst(|r| r.after_stall.0),
                     worst(|r| r.envelope.0),
                     worst(|r| r.after_stall.1),
                     worst(|r| r.envelope.1),
+                    worst(|r| r.switch_jump.0),
+                    worst(|r| r.switch_jump.1),
+                    worst(|r| r.law_step.0),
+                    worst(|r| r.law_step.1),
                 );
             }
         }

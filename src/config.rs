@@ -405,7 +405,38 @@ pub struct ControllerConfig {
     /// trajectory (not in the paper, whose loop has no gap; `crate::paper::re_entry`).
     #[serde(default)]
     pub re_entry: ReEntryConfig,
+    /// After a gap, how the estimator learns from the ticks it missed before the next one
+    /// (not in the paper either; `crate::paper::control::Controller::catch_up`).
+    #[serde(default)]
+    pub catch_up: CatchUpConfig,
 }
+
+/// `[controller.catch_up]`: a controller that answers again after a gap replays, once its
+/// command is out, the newest `max_ticks` ticks it missed (pose, reference and the command the
+/// plant applied), for as long as `budget` of a period after the pose allows (0 ticks: off).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CatchUpConfig {
+    pub max_ticks: u32,
+    /// The share of a period after the answered pose's stamp the replay may run until.
+    pub budget: f64,
+}
+
+impl Default for CatchUpConfig {
+    fn default() -> Self {
+        CatchUpConfig {
+            max_ticks: DEFAULT_CATCH_UP_TICKS,
+            budget: DEFAULT_CATCH_UP_BUDGET,
+        }
+    }
+}
+
+/// `controller.catch_up.max_ticks` by default: a 2 s stall at T = 10 ms.
+pub const DEFAULT_CATCH_UP_TICKS: u32 = 200;
+/// The most ticks a catch-up replays (what a controller's buffers hold of its missed ticks).
+pub const MAX_CATCH_UP_TICKS: u32 = 500;
+/// `controller.catch_up.budget` by default: half a period, the other half left to the next pose.
+pub const DEFAULT_CATCH_UP_BUDGET: f64 = 0.5;
 
 /// `[controller.re_entry]`: after a gap the law's feedback acts on the error beyond what is
 /// left of the lag the gap left, which falls linearly to 0 over `ramp_s` (0: off, the law

@@ -6,10 +6,12 @@
 //! - [`plant`]: the simulated robot: pose out, command in, held, braked, applied
 //! - [`reference`]: the figure-of-eight's samples, ahead of their ticks
 //! - [`controller`]: pose + reference paired by tick ([`pairing`]), the command decided (the
-//!   critical step), then the estimator's deferred work, the status and the checkpoints
+//!   critical step), then the estimator's deferred work, the status and the checkpoints;
+//!   after a gap, the missed ticks learnt from ([`catch_up`])
 //!
 //! The logger's node writes a run folder, so it lives with the run folder: `run::recorder`.
 
+pub mod catch_up;
 pub mod controller;
 pub mod pairing;
 pub mod plant;

@@ -3,7 +3,8 @@
 //! model change, right after it, late), frozen-and-thawed or killed-and-restarted from its
 //! checkpoint, five seeds, the EKF and the UKF. The estimator never learns from the stale pair,
 //! and with `[controller.limits]` every run stays bounded with every command inside the limits.
-//! The real binaries are frozen in `tests/realtime.rs`.
+//! With a standby serving over the freeze, a controller that catches up on the ticks it missed
+//! switches back within the law's own steps. The real binaries are frozen in `tests/realtime.rs`.
 
 use neuroadaptive::config::{CommandLimits, Scenario};
 use neuroadaptive::paper::control::{ControlOutput, Controller, TickInput};
@@ -43,6 +44,7 @@ fn stalls() -> Vec<Stall> {
                     from: (at / 0.01_f64).round() as u64,
                     ticks: (length / 0.01_f64).round() as u64,
                     recovery,
+                    standby: false,
                 });
             }
         }
@@ -129,6 +131,7 @@ fn without_the_checks_and_the_limits_a_stall_kicks_the_robot() {
         from: 300,
         ticks: 30,
         recovery: Recovery::Thawed,
+        standby: false,
     };
     let mut kicked = 0;
     for seed in SEEDS {
@@ -211,4 +214,70 @@ fn re_entry_on_the_trajectory_keeps_every_stall_bounded_without_limits() {
     let near = on.iter().filter(|(_, over)| *over <= 1.5).count();
     assert!(near >= 50, "{near} of 60 within 1.5x the envelope: {on:?}");
     assert!(on.iter().all(|(_, over)| *over < 5.0), "{on:?}");
+}
+
+/// Every freeze (0.3, 1 and 2 s, three moments, five seeds) of the shipped `paper.toml` with a
+/// standby serving over it, with the catch-up of `max_ticks`: per stall, whether the switch
+/// back stayed within the law's own largest step before it, and the jump.
+/// A switch back: within the law's steps, the stall, the jump, the law's largest step, the seed.
+type Case = (bool, Stall, (f64, f64), (f64, f64), u64);
+
+fn switch_backs(max_ticks: u32) -> Vec<Case> {
+    let mut scenario = scenario("paper.toml", None);
+    scenario.controller.catch_up.max_ticks = max_ticks;
+    let mut out = Vec::new();
+    for seed in SEEDS {
+        let undisturbed = stall::run(&scenario, seed, None, &mut checked);
+        for stall in stalls()
+            .into_iter()
+            .filter(|s| s.recovery == Recovery::Thawed)
+        {
+            let stall = Stall {
+                standby: true,
+                ..stall
+            };
+            let ticks = stall::run(&scenario, seed, Some(stall), &mut checked);
+            let report = stall::report(&scenario, &stall, &ticks, &undisturbed);
+            assert!(report.bounded, "{stall:?} seed {seed}");
+            let end = (stall.from + stall.ticks) as usize;
+            assert_ne!(ticks[end - 1].flags & flags::STANDBY_COMMAND, 0);
+            let within = report.switch_jump.0 <= report.law_step.0
+                && report.switch_jump.1 <= report.law_step.1;
+            out.push((within, stall, report.switch_jump, report.law_step, seed));
+        }
+    }
+    out
+}
+
+/// How far outside the law's own steps a switch back went (1 or less: within).
+fn over_law_step(jump: (f64, f64), law: (f64, f64)) -> f64 {
+    (jump.0 / law.0).max(jump.1 / law.1)
+}
+
+#[test]
+fn a_controller_that_catches_up_on_the_standbys_ticks_switches_back_within_the_laws_own_steps() {
+    // Without the catch-up the controller answers after the freeze from weights as old as it:
+    // after 1 and 2 s the switch from the standby's command to its own jumps by several times
+    // what the law ever steps from tick to tick (up to 7 m/s). Having learnt from the ticks the
+    // standby served, nearly every switch back stays within the law's steps, and none goes
+    // more than 10 % beyond them.
+    let before = switch_backs(0);
+    let after = switch_backs(neuroadaptive::config::DEFAULT_CATCH_UP_TICKS);
+    assert_eq!(after.len(), 45);
+    let far = |cases: &[Case]| {
+        cases
+            .iter()
+            .filter(|(_, _, jump, law, _)| over_law_step(*jump, *law) > 1.1)
+            .count()
+    };
+    eprintln!(
+        "switch backs within the law's steps: before {}, after {} of 45; beyond 1.1x: before {}, after {}",
+        before.iter().filter(|c| c.0).count(),
+        after.iter().filter(|c| c.0).count(),
+        far(&before),
+        far(&after)
+    );
+    assert!(far(&before) >= 5, "{before:?}");
+    assert_eq!(far(&after), 0, "{after:?}");
+    assert!(after.iter().filter(|c| c.0).count() >= 40, "{after:?}");
 }

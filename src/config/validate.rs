@@ -14,7 +14,10 @@ use super::{
     MAX_TICKS, NetworkConfig, PlantConfig, RealtimeConfig, ReferenceConfig, Scenario,
     SupervisionConfig, THatGuard, Timing, UkfConfig, run_ticks,
 };
-use super::{MAX_AMPLITUDE_M, MAX_DEADLINE_SPIN_US, MAX_HORIZON_TICKS, MAX_RE_ENTRY_RAMP_S};
+use super::{
+    MAX_AMPLITUDE_M, MAX_CATCH_UP_TICKS, MAX_DEADLINE_SPIN_US, MAX_HORIZON_TICKS,
+    MAX_RE_ENTRY_RAMP_S,
+};
 
 impl Scenario {
     pub(super) fn validate(&self) -> Result<(), Invalid> {
@@ -134,6 +137,18 @@ impl ControllerConfig {
             self.re_entry.ramp_s,
             (Included(0.0), Included(MAX_RE_ENTRY_RAMP_S)),
             &format!("must be 0 (off) to {MAX_RE_ENTRY_RAMP_S} s"),
+        )?;
+        check(
+            "controller.catch_up.max_ticks",
+            self.catch_up.max_ticks,
+            self.catch_up.max_ticks <= MAX_CATCH_UP_TICKS,
+            &format!("must be 0 (off) to {MAX_CATCH_UP_TICKS}"),
+        )?;
+        in_range(
+            "controller.catch_up.budget",
+            self.catch_up.budget,
+            (Excluded(0.0), Excluded(1.0)),
+            "must be a share of a period, above 0 and below 1",
         )
     }
 }

@@ -7,6 +7,7 @@ use nalgebra::Vector3;
 
 use crate::config::{EvaluationConfig, Scenario};
 use crate::node::Clock;
+use crate::node::catch_up::Backlog;
 use crate::node::pairing::TickPairer;
 use crate::paper::control::{ControlOutput, Controller, Decision, TickInput};
 use crate::paper::flags;
@@ -67,6 +68,8 @@ pub struct ControllerNode {
     checkpoint_every: u64,
     checkpoint: Vec<f64>,
     decided: Option<Decided>,
+    /// The recent poses and applied commands, for a catch-up after a gap.
+    backlog: Backlog,
 }
 
 impl ControllerNode {
@@ -86,7 +89,23 @@ impl ControllerNode {
             checkpoint_every: scenario.supervision.checkpoint_every_ticks,
             checkpoint: vec![0.0; checkpoint_len],
             decided: None,
+            backlog: Backlog::new(
+                scenario.controller.catch_up,
+                (scenario.timing.period_s * 1e9) as u64,
+            ),
         }
+    }
+
+    /// The node of a process whose poses come every `period_ns` of wall-clock time rather
+    /// than every T (the latency harness's `--period-ms`): a catch-up's budget is a share of it.
+    pub fn at_wall_period(mut self, period_ns: u64) -> Self {
+        self.backlog = self.backlog.at_period(period_ns);
+        self
+    }
+
+    /// What the node's catch-ups did over the run (None: it made none).
+    pub fn catch_up_report(&self) -> Option<String> {
+        self.backlog.report()
     }
 
     /// The node of a standby: it takes no checkpoints (the controller's are the run's) and its
@@ -131,7 +150,10 @@ impl ControllerNode {
 
     /// Offers a pose received at `now_ns`; a rejected one is counted.
     pub fn offer_pose(&mut self, pose: samples::Pose, now_ns: u64) {
-        self.rejected += u64::from(self.pairer.offer_pose(pose, now_ns).is_err());
+        match self.pairer.offer_pose(pose, now_ns) {
+            Ok(()) => self.backlog.record_pose(pose),
+            Err(_) => self.rejected += 1,
+        }
     }
 
     /// Offers a reference sample received at `now_ns`; a rejected one is counted.
@@ -141,6 +163,7 @@ impl ControllerNode {
 
     /// Offers what the plant applied over an interval (the newest is kept).
     pub fn offer_applied(&mut self, applied: samples::Applied) {
+        self.backlog.record_applied(applied);
         if self
             .latest_applied
             .is_none_or(|latest| applied.tick > latest.tick)
@@ -160,8 +183,20 @@ impl ControllerNode {
     /// The critical step: when a pose and its reference are paired, decides the tick's command
     /// and returns it, stamped when it was ready. Call [`Self::postprocess`] after sending it.
     pub fn process(&mut self, clock: &impl Clock) -> Option<samples::Command> {
+        let after = self.pairer.answered();
         let (pose, reference) = self.pairer.take_pair()?;
         let started_ns = clock.now_ns();
+        // After a gap, the ticks missed are learnt from first (within the budget).
+        let gap = after.is_some_and(|a| pose.tick > a + 1);
+        let caught_up = match gap && self.mode == Mode::Control {
+            true => self.backlog.catch_up(
+                &mut self.controller,
+                &self.pairer,
+                (after, pose.tick, pose.stamp_ns),
+                clock,
+            ),
+            false => 0,
+        };
         let decision = match self.mode {
             Mode::Echo => Decision {
                 e: Vector3::zeros(),
@@ -189,7 +224,8 @@ impl ControllerNode {
                 flags::DIVERGED
             } else {
                 0
-            };
+            }
+            | if caught_up > 0 { flags::CAUGHT_UP } else { 0 };
         let sent_ns = clock.now_ns();
         self.decided = Some(Decided {
             pose,
@@ -221,7 +257,11 @@ impl ControllerNode {
             Mode::Control => {
                 let started = clock.now_ns();
                 self.controller.finish_tick();
-                clock.now_ns().saturating_sub(started)
+                let deferred_ns = clock.now_ns().saturating_sub(started);
+                self.backlog.note_step_cost(
+                    decided.sent_ns.saturating_sub(decided.started_ns) + deferred_ns,
+                );
+                deferred_ns
             }
         };
         let tick = decided.pose.tick;
@@ -441,6 +481,93 @@ mod tests {
             fresh.tick, every,
             "a checkpoint of the wrong length is refused"
         );
+    }
+
+    /// `configs/paper-standby.toml`: the plant applies the standby's command when one is late.
+    fn standby_scenario() -> Scenario {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-standby.toml");
+        Scenario::load(&path).unwrap()
+    }
+
+    /// A node of `scenario` answering 150 ticks, frozen for 20 (its inputs pile up; the plant
+    /// applies a standby's command, the reference's own velocities, or without one holds then
+    /// brakes), then thawed `late_ns` after the pose of its tick; the first command after, its
+    /// status, and the next status.
+    fn thawed(
+        scenario: &Scenario,
+        late_ns: u64,
+    ) -> (
+        samples::Command,
+        samples::Status,
+        samples::Status,
+        ControllerNode,
+    ) {
+        let mut run = Loop::new(scenario);
+        let mut node = ControllerNode::new(scenario, 1, Mode::Control);
+        for _ in 0..150 {
+            run.tick(&mut node, None);
+        }
+        for _ in 0..20 {
+            let reference = run.reference.next(NOW);
+            node.offer_reference(reference, NOW);
+            let pose = run.plant.pose(NOW);
+            node.offer_pose(pose, NOW);
+            let standby = Arrival {
+                command: samples::Command {
+                    tick: pose.tick,
+                    stamp_ns: NOW,
+                    v: reference.v,
+                    w: reference.w,
+                    ..Default::default()
+                },
+                round_trip_ns: 1,
+            };
+            node.offer_applied(run.plant.apply(None, Some(&standby), NOW).sample);
+        }
+        node.offer_reference(run.reference.next(NOW), NOW);
+        node.offer_pose(run.plant.pose(NOW), NOW);
+        let first = node.process(&|| NOW + late_ns).expect("paired");
+        let status = node.postprocess(&|| NOW + late_ns).unwrap().status;
+        let arrival = Arrival {
+            command: first,
+            round_trip_ns: 1,
+        };
+        node.offer_applied(run.plant.apply(Some(&arrival), None, NOW).sample);
+        let (_, next) = run.tick(&mut node, None);
+        (first, status, next, node)
+    }
+
+    #[test]
+    fn a_thawed_node_learns_from_the_ticks_the_standby_served_before_it_answers() {
+        let mut scenario = standby_scenario();
+        let (first, status, next, node) = thawed(&scenario, 0);
+        assert_eq!(status.tick, 170);
+        assert_ne!(first.flags & status.flags & flags::CAUGHT_UP, 0);
+        assert_eq!(status.flags & flags::LEARNING_SKIPPED, 0);
+        assert!(node.catch_up_report().unwrap().contains("20 missed ticks"));
+        scenario.controller.catch_up.max_ticks = 0;
+        let (first_off, status_off, next_off, node_off) = thawed(&scenario, 0);
+        assert_eq!(status_off.flags & flags::CAUGHT_UP, 0);
+        assert_ne!(status_off.flags & flags::LEARNING_SKIPPED, 0);
+        assert!(node_off.catch_up_report().is_none());
+        // The command after the gap comes from the weights learnt from the missed ticks.
+        assert_ne!((first.v, first.w), (first_off.v, first_off.w));
+        assert_ne!(status.tracked_weights, status_off.tracked_weights);
+        assert_ne!(next.tracked_weights, next_off.tracked_weights);
+        // Without a standby the plant held, then braked: nothing to learn from.
+        let (_, held, _, node_held) = thawed(&crate::node::paper_scenario(), 0);
+        assert_eq!(held.flags & flags::CAUGHT_UP, 0);
+        assert!(node_held.catch_up_report().is_none());
+    }
+
+    #[test]
+    fn a_node_answering_past_its_catch_up_budget_replays_nothing() {
+        let scenario = standby_scenario();
+        let budget_ns = (scenario.controller.catch_up.budget * 1e7) as u64;
+        let (_, status, _, node) = thawed(&scenario, budget_ns + 1);
+        assert_eq!(status.flags & flags::CAUGHT_UP, 0);
+        assert!(node.catch_up_report().is_none());
     }
 
     #[test]

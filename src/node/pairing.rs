@@ -30,9 +30,11 @@ pub fn check_stamp(stamp_ns: u64, now_ns: u64) -> Result<(), Rejection> {
     }
 }
 
-/// References kept while waiting for their pose: the reference runs up to
-/// `reference.horizon_ticks` ahead, and a few more absorb a pose that is late.
-const REFERENCE_SLOTS: usize = crate::config::MAX_HORIZON_TICKS as usize + 8;
+/// References kept: the reference runs up to `reference.horizon_ticks` ahead, a few more absorb
+/// a pose that is late, and those of the ticks a stalled controller missed stay for its
+/// catch-up (`controller.catch_up.max_ticks` behind).
+const REFERENCE_SLOTS: usize =
+    (crate::config::MAX_HORIZON_TICKS + crate::config::MAX_CATCH_UP_TICKS as u64) as usize + 8;
 
 /// Pairs poses and references by tick.
 #[derive(Debug, Clone)]
@@ -122,6 +124,12 @@ impl TickPairer {
         self.pose = None;
         self.answered = Some(pose.tick);
         Some((pose, reference))
+    }
+
+    /// The reference sample of `tick` still held: one ahead of the poses, or one of a tick
+    /// that was passed over (its pose superseded by a newer one before it was answered).
+    pub fn held_reference(&self, tick: u64) -> Option<samples::Reference> {
+        self.references[(tick % REFERENCE_SLOTS as u64) as usize].filter(|r| r.tick == tick)
     }
 
     pub fn answered(&self) -> Option<u64> {

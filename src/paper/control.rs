@@ -15,6 +15,9 @@ use crate::paper::reference::ReferenceSample;
 use crate::paper::robot::{Command, Pose, error_model, tracking_error};
 use crate::paper::streams;
 
+mod catch_up;
+pub use catch_up::MissedTick;
+
 /// Smallest |v_r| the e2 gain divides by (the figure of eight never comes near it).
 const MIN_REFERENCE_SPEED: f64 = 1e-6;
 
@@ -289,40 +292,10 @@ impl AdaptiveController {
         e: &Vector3<f64>,
         feedback: &Vector3<f64>,
     ) -> (Command, u32) {
-        let (tick, v_r, w_r) = (input.tick, input.reference.v, input.reference.w);
-        self.finish_tick();
-        let mut tick_flags = 0;
-        // Ticks not stepped on since the last one: the weights' time update ran over them too.
-        if let Some(missed) = self
-            .last_tick
-            .and_then(|last| tick.checked_sub(last + 1))
-            .filter(|&missed| missed > 0)
-        {
-            self.estimator.skip_ticks(missed);
-        }
-        self.last_tick = Some(tick);
-        // EKF (or UKF) update with this tick's measurement e_k, eqs (29)-(32).
-        match self.prediction.take() {
-            Some(prediction) if prediction.is_measured_by(tick, input.applied_before) => {
-                tick_flags |= self.learn(&(e - prediction.e_next));
-            }
-            Some(prediction) => match input
-                .applied_before
-                .filter(|_| self.learns_from_applied && prediction.is_followed_by(tick))
-            {
-                Some(applied) => {
-                    let e_next = self.predict_again(applied);
-                    tick_flags |= self.learn(&(e - e_next));
-                }
-                None => tick_flags |= flags::LEARNING_SKIPPED,
-            },
-            None => {}
-        }
+        let (v_r, w_r) = (input.reference.v, input.reference.w);
+        let tick_flags = self.learn_at(input, e);
         // Estimates at x_k from the updated weights, then the certainty-equivalence law.
-        let z = self.estimator.weights();
-        self.networks
-            .activate(z, e, v_r, w_r, &mut self.activations);
-        let estimate = self.networks.estimate(z, &self.activations);
+        let estimate = self.estimate_at(e, v_r, w_r);
         let (terms, clamp_flags) = self.guarded_terms(&estimate);
         let (command, limit_flags) = control_law(
             feedback,
@@ -332,15 +305,83 @@ impl AdaptiveController {
             &terms,
             &self.saturation,
         );
+        self.expect(input, e, command, &estimate);
+        (command, tick_flags | clamp_flags | limit_flags)
+    }
+
+    /// Tick k once more, as [`Self::step`] but with the command the plant applied over
+    /// [k, k+1) in place of the law's (a tick the controller missed, learnt from afterwards):
+    /// the same update, the same estimates at x_k, the prediction of e_{k+1} for `applied`.
+    fn replay(&mut self, input: &TickInput, e: &Vector3<f64>, applied: Command) -> u32 {
+        let tick_flags = self.learn_at(input, e);
+        let estimate = self.estimate_at(e, input.reference.v, input.reference.w);
+        self.expect(input, e, applied, &estimate);
+        tick_flags
+    }
+
+    /// The update of tick k: the previous tick's deferred work if still pending, the time
+    /// update of the ticks not stepped on since, then the EKF (or UKF) update with e_k when it
+    /// measures the last prediction, eqs (29)-(32); the flags of what it did.
+    fn learn_at(&mut self, input: &TickInput, e: &Vector3<f64>) -> u32 {
+        let tick = input.tick;
+        self.finish_tick();
+        // Ticks not stepped on since the last one: the weights' time update ran over them too.
+        if let Some(missed) = self
+            .last_tick
+            .and_then(|last| tick.checked_sub(last + 1))
+            .filter(|&missed| missed > 0)
+        {
+            self.estimator.skip_ticks(missed);
+        }
+        self.last_tick = Some(tick);
+        match self.prediction.take() {
+            Some(prediction) if prediction.is_measured_by(tick, input.applied_before) => {
+                self.learn(&(e - prediction.e_next))
+            }
+            Some(prediction) => match input
+                .applied_before
+                .filter(|_| self.learns_from_applied && prediction.is_followed_by(tick))
+            {
+                Some(applied) => {
+                    let e_next = self.predict_again(applied);
+                    self.learn(&(e - e_next))
+                }
+                None => flags::LEARNING_SKIPPED,
+            },
+            None => 0,
+        }
+    }
+
+    /// The networks' estimates at x_k = (e_k, v_r, w_r) from the current weights (eq 34).
+    fn estimate_at(&mut self, e: &Vector3<f64>, v_r: f64, w_r: f64) -> ModelEstimate {
+        let z = self.estimator.weights();
+        self.networks
+            .activate(z, e, v_r, w_r, &mut self.activations);
+        self.networks.estimate(z, &self.activations)
+    }
+
+    /// The model's prediction of e_{k+1} for u_k = `command`, which the next update learns
+    /// from, and the inputs of that update (prepared by [`Self::finish_tick`]).
+    fn expect(
+        &mut self,
+        input: &TickInput,
+        e: &Vector3<f64>,
+        command: Command,
+        estimate: &ModelEstimate,
+    ) {
         let u = command.as_vector();
         self.prediction = Some(Prediction {
-            tick,
+            tick: input.tick,
             command,
             e_next: estimate.predict(e, &u),
         });
-        self.unprepared = Some(ModelInputs { e: *e, v_r, w_r, u });
+        self.unprepared = Some(ModelInputs {
+            e: *e,
+            v_r: input.reference.v,
+            w_r: input.reference.w,
+            u,
+        });
         self.last_inputs = self.unprepared;
-        (command, tick_flags | clamp_flags | limit_flags)
     }
 
     /// The EKF (or UKF) update with the innovation e_k − ê_k, eqs (29)-(32); the flags of a
@@ -479,6 +520,8 @@ pub struct Controller {
     /// The last tick whose input was accepted (or the restored checkpoint's).
     last_tick: Option<u64>,
     re_entry: ReEntry,
+    /// `controller.catch_up.max_ticks > 0`: [`Self::catch_up`] replays missed ticks.
+    catches_up: bool,
 }
 
 impl Controller {
@@ -501,6 +544,7 @@ impl Controller {
                 scenario.controller.re_entry.ramp_s,
                 scenario.timing.period_s,
             ),
+            catches_up: scenario.controller.catch_up.max_ticks > 0,
         }
     }
 

@@ -51,9 +51,13 @@ pub const ODOMETRY_STALE: u32 = 1 << 15;
 /// on the error beyond what is left of the lag the gap left, which it takes back over
 /// `controller.re_entry.ramp_s` (controller; [`crate::paper::re_entry`]).
 pub const RE_ENTERING: u32 = 1 << 16;
+/// The controller answered after a gap and then, its command sent, learnt from the ticks it
+/// had missed (their poses with the commands the plant applied), so that the next tick's
+/// weights are not as old as the gap (controller status; `controller.catch_up`).
+pub const CAUGHT_UP: u32 = 1 << 17;
 
 /// Every flag with its name, in bit order (for documentation and decoding).
-pub const ALL: [(u32, &str); 17] = [
+pub const ALL: [(u32, &str); 18] = [
     (MODEL_CHANGED, "model_changed"),
     (T_HAT_V_CLAMPED, "t_hat_v_clamped"),
     (T_HAT_W_CLAMPED, "t_hat_w_clamped"),
@@ -71,4 +75,5 @@ pub const ALL: [(u32, &str); 17] = [
     (REFERENCE_NOT_RECEIVED, "reference_not_received"),
     (ODOMETRY_STALE, "odometry_stale"),
     (RE_ENTERING, "re_entering"),
+    (CAUGHT_UP, "caught_up"),
 ];

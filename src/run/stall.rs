@@ -2,12 +2,14 @@
 //! the stall the controller answers nothing, the plant holds the last command and then brakes
 //! ([`CommandHold`], as the `plant` process does), the reference goes on. Then the controller
 //! wakes to the newest pose, told what the plant applied over the tick before it, or is replaced
-//! by a fresh one restored from its latest checkpoint (a kill and restart). Deterministic: what
+//! by a fresh one restored from its latest checkpoint (a kill and restart). A thawed controller
+//! first learns from the ticks it missed, as the process does (`controller.catch_up`; here with
+//! no time budget, every one of the newest `max_ticks`). Deterministic: what
 //! the tests and the stall study measure a fix against, in milliseconds instead of real seconds.
 
 use crate::config::Scenario;
 use crate::node::controller::diverged;
-use crate::paper::control::{ControlOutput, Controller, TickInput};
+use crate::paper::control::{ControlOutput, Controller, MissedTick, TickInput};
 use crate::paper::flags;
 use crate::paper::plant::{CommandHold, Plant};
 use crate::paper::reference::ReferenceGenerator;
@@ -20,6 +22,10 @@ pub struct Stall {
     pub ticks: u64,
     /// How it comes back.
     pub recovery: Recovery,
+    /// A standby runs beside the controller (the adaptive law of the same seed, learning from
+    /// every pair the plant applied, as `[supervision.standby]`): the plant applies its command
+    /// over the stall (`late_command = "standby"`) instead of holding and braking.
+    pub standby: bool,
 }
 
 /// How a stalled controller comes back.
@@ -60,10 +66,16 @@ pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -
     let mut plant = Plant::new(scenario, seed);
     let mut reference = ReferenceGenerator::new(&scenario.reference, period);
     let mut controller = Controller::new(scenario, seed);
+    let mut standby = stall
+        .filter(|s| s.standby)
+        .map(|_| Controller::new(scenario, seed).learning_from_applied());
     let mut hold = CommandHold::new(scenario.realtime.max_consecutive_misses);
     let checkpoint_every = scenario.supervision.checkpoint_every_ticks;
     let mut checkpoint = (vec![0.0; controller.checkpoint_len()], None);
     let mut applied_before = None;
+    // The last ticks as a thawed controller's buffers hold them, for its catch-up.
+    let kept = scenario.controller.catch_up.max_ticks as usize;
+    let mut recent = std::collections::VecDeque::with_capacity(kept + 1);
     let mut ticks = Vec::with_capacity(scenario.ticks() as usize);
     for tick in 0..scenario.ticks() {
         let pose = plant.pose();
@@ -81,18 +93,31 @@ pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -
                     .expect("a checkpoint of the same controller");
             }
         }
-        let out = (!silent).then(|| {
-            step(
-                &mut controller,
-                &TickInput {
-                    tick,
-                    pose,
-                    reference: sample,
-                    applied_before,
-                },
-            )
+        let input = TickInput {
+            tick,
+            pose,
+            reference: sample,
+            applied_before,
+        };
+        let thawed = stall.is_some_and(|s| {
+            s.recovery == Recovery::Thawed && tick == s.from + s.ticks && s.ticks > 0
         });
-        let (applied, plant_bits) = hold.resolve(out.map(|o| o.command));
+        if thawed {
+            controller.catch_up(recent.make_contiguous(), &mut || true);
+        }
+        let out = (!silent).then(|| step(&mut controller, &input));
+        let standby_out = standby.as_mut().map(|s| {
+            let out = s.step_at(&input);
+            s.finish_tick();
+            out
+        });
+        let (applied, plant_bits) = match (out, standby_out) {
+            (None, Some(substitute)) => (
+                hold.substitute(substitute.command),
+                flags::COMMAND_LATE | flags::STANDBY_COMMAND,
+            ),
+            _ => hold.resolve(out.map(|o| o.command)),
+        };
         let stop = diverged(&[e.x, e.y, e.z], &scenario.evaluation);
         ticks.push(StallTick {
             tick,
@@ -112,6 +137,16 @@ pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -
         }
         plant.step(applied);
         applied_before = Some(applied);
+        if kept > 0 {
+            if recent.len() == kept {
+                recent.pop_front();
+            }
+            recent.push_back(MissedTick {
+                input,
+                applied,
+                plant_flags: plant_bits,
+            });
+        }
     }
     ticks
 }
@@ -128,6 +163,22 @@ pub struct StallReport {
     /// Ticks from the end of the stall until |(e1, e2)| is back within its RMS over the second
     /// before the stall (None: never).
     pub recovery_ticks: Option<u64>,
+    /// |Δv| and |Δw| between the command applied over the stall's last tick and the first the
+    /// controller answered after it (the switch back from the standby, or from braking).
+    pub switch_jump: (f64, f64),
+    /// The law's largest |Δv| and |Δw| from tick to tick in the undisturbed run, after its first
+    /// second and outside the [`MODEL_CHANGE_TRANSIENT_S`] after each model change.
+    pub law_step: (f64, f64),
+}
+
+/// How long after a model change the law's steps are the change's, not its own.
+pub const MODEL_CHANGE_TRANSIENT_S: f64 = 2.0;
+
+fn largest_step<'a>(pairs: impl Iterator<Item = &'a [StallTick]>) -> (f64, f64) {
+    pairs.fold((0.0f64, 0.0f64), |(v, w), pair| {
+        let (a, b) = (pair[0].applied, pair[1].applied);
+        (v.max((b.v - a.v).abs()), w.max((b.w - a.w).abs()))
+    })
 }
 
 fn largest_command(ticks: &[StallTick]) -> (f64, f64) {
@@ -159,6 +210,19 @@ pub fn report(
         / before.len().max(1) as f64)
         .sqrt();
     let after = stalled.get(end..).unwrap_or(&[]);
+    let in_transient = |tick: u64| {
+        let t = tick as f64 * period;
+        scenario
+            .plant
+            .model_changes
+            .iter()
+            .any(|c| (c.at_s..c.at_s + MODEL_CHANGE_TRANSIENT_S).contains(&t))
+    };
+    let law_pairs = undisturbed
+        .get(second..)
+        .unwrap_or(&[])
+        .windows(2)
+        .filter(|pair| !in_transient(pair[1].tick));
     StallReport {
         bounded: stalled.len() == planned && stalled.iter().all(|t| t.flags & flags::DIVERGED == 0),
         after_stall: largest_command(after),
@@ -167,5 +231,12 @@ pub fn report(
             .iter()
             .position(|t| position_error(t) <= rms)
             .map(|i| i as u64),
+        switch_jump: largest_step(
+            stalled
+                .get(end.saturating_sub(1)..end + 1)
+                .unwrap_or(&[])
+                .windows(2),
+        ),
+        law_step: largest_step(law_pairs),
     }
 }

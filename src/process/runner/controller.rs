@@ -138,13 +138,14 @@ pub fn run(
     let ports = ControllerPorts::open(&skeleton, options.standby)?;
     let waitset = bus::waitset()?;
     let events = Events::attach(&waitset, &[&ports.poses, &ports.references, &ports.states])?;
-    let mut node = ControllerNode::new(&scenario, setup.seed, options.mode);
+    let wall_period_s = options.wall_period_s.unwrap_or(scenario.timing.period_s);
+    let period_ns = (wall_period_s * 1e9) as u64;
+    let mut node =
+        ControllerNode::new(&scenario, setup.seed, options.mode).at_wall_period(period_ns);
     if options.standby {
         node = node.as_standby();
     }
     let checkpoints = start(&skeleton, &mut node, options.resume)?;
-    let wall_period_s = options.wall_period_s.unwrap_or(scenario.timing.period_s);
-    let period_ns = (wall_period_s * 1e9) as u64;
     // `wait = "spin"`: the next pose is due a period after the last one; poll for it from the
     // window before that, on a timer, instead of waking on its event.
     let window = skeleton.poll_window();
@@ -159,6 +160,9 @@ pub fn run(
     };
     serving.serve(stop)?;
     serving.waiter.print_report();
+    if let Some(report) = serving.node.catch_up_report() {
+        eprintln!("{role}: {report}");
+    }
     Ok(())
 }
 
