@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Stalls of the real controller process, measured from the run folders.
 
-Each run is a real-time run of the process set (`supervisor`), 25 s, in which the controller is
-frozen (SIGSTOP ... SIGCONT) for LENGTH seconds at each of the moments (default 8 s, before the
-model change; 12.6 s, right after it; 20 s, late), or killed (SIGKILL, `--kill`: the supervisor
-restarts it from its latest checkpoint). `--load` keeps both cores busy (two `yes > /dev/null`).
+Each run is a real-time run of the process set (`supervisor`), 25 s, in which the controller
+(or `--process`: the standby, plant, reference, logger or bridge) is frozen (SIGSTOP ...
+SIGCONT) for LENGTH seconds at each of the moments (default 8 s, before the model change; 12.6
+s, right after it; 20 s, late), or killed (SIGKILL, `--kill`: the supervisor restarts it; the
+controller from its latest checkpoint). `--load` keeps both cores busy (two `yes > /dev/null`).
 Per stall it reads trace.csv: the silent ticks, the largest |v| and |w| applied after the stall
 (to the next stall or the end) against the run's own envelope (largest from 1 s to the first
 stall), the ticks until |(e1, e2)| is back within its RMS over the second before the stall; and
@@ -13,6 +14,11 @@ per run whether it stayed bounded: it ran to its end without diverging (summary.
 
     python3 examples/freeze_study.py [--config FILE] [--seeds 0-4] [--lengths 0.3,1,2]
         [--moments 8,12.6,20] [--kill] [--load] [--bin target/release] [--out DIR]
+        [--process controller|standby|plant|reference|logger|bridge] [--duration S]
+
+Per run it also prints what the run cost as its summary.json counts it: deadline misses, ticks
+without a row, rows without their reference, ticks the controller did not answer, and whose
+command the plant applied (controller, standby, held, braked).
 
 Prints one markdown row per (length, moment): bounded runs, worst |v| and |w| after the stall
 (worst envelope), median recovery ticks, and the worst jump at the switch back (|Δv|, |Δω|
@@ -46,6 +52,9 @@ def parse_args():
     p.add_argument("--load", action="store_true")
     p.add_argument("--bin", default="target/release")
     p.add_argument("--out", default=f"runs/freeze-study-{os.getpid()}")
+    p.add_argument("--process", default="controller",
+                   choices=["controller", "standby", "plant", "reference", "logger", "bridge"])
+    p.add_argument("--duration", type=float, default=25.0)
     args = p.parse_args()
     first, _, last = args.seeds.partition("-")
     args.seeds = list(range(int(first), int(last or first) + 1))
@@ -54,11 +63,16 @@ def parse_args():
     return args
 
 
-def controller_pid(run):
-    """The pid of the run's controller process, or None."""
-    out = subprocess.run(["pgrep", "-f", f"/controller .*--run {run}( |$)"], capture_output=True, text=True)
-    pids = [int(p) for p in out.stdout.split()]
-    return pids[0] if pids else None
+def process_pid(run, process):
+    """The pid of the run's `process` (controller, standby, plant, reference, logger, bridge),
+    or None."""
+    program = "controller" if process == "standby" else process
+    out = subprocess.run(["pgrep", "-af", f"/{program} .*--run {run}( |$)"], capture_output=True, text=True)
+    for line in out.stdout.splitlines():
+        pid, _, args = line.partition(" ")
+        if (process == "standby") == ("--standby" in args.split()):
+            return int(pid)
+    return None
 
 
 def wait_for(predicate, timeout):
@@ -73,14 +87,16 @@ def wait_for(predicate, timeout):
 
 def one_run(args, seed, length, folder, run):
     supervisor = subprocess.Popen(
-        [os.path.join(args.bin, "supervisor"), args.config, "--run", run, "--seed", str(seed), "--out", folder],
+        [os.path.join(args.bin, "supervisor"), args.config, "--run", run, "--seed", str(seed), "--out", folder,
+         "--duration", str(args.duration)] + (["--remote", f"tcp/127.0.0.1:{17000 + os.getpid() % 1000}"]
+                                              if args.process == "bridge" else []),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    wait_for(lambda: os.path.exists(os.path.join(folder, "trace.csv")) and controller_pid(run), 60)
+    wait_for(lambda: os.path.exists(os.path.join(folder, "trace.csv")) and process_pid(run, args.process), 60)
     # The plant starts last: tick 0 is when the trace gets its first row.
     started = time.monotonic()
     for moment in args.moments:
         time.sleep(max(0.0, started + moment - time.monotonic()))
-        pid = controller_pid(run)
+        pid = process_pid(run, args.process)
         if pid is None:
             continue
         if args.kill:
@@ -158,6 +174,13 @@ def main():
                 bounded = summary.get("run_state") == "finished"
                 for moment, stall in zip(args.moments, stalls):
                     table.setdefault((length, moment), []).append((bounded, envelope, stall))
+                sources = summary.get("command_sources", {})
+                print(f"seed {seed} length {length}: misses {summary.get('deadline_misses')}, "
+                      f"rows missing {summary.get('missing_ticks')}, "
+                      f"without reference {summary.get('reference_not_received_ticks')}, "
+                      f"controller silent {summary.get('flag_counts', {}).get('controller_silent')}, "
+                      f"caught up {summary.get('flag_counts', {}).get('caught_up')}, "
+                      f"sources {sources}, rows {len(rows)}", file=sys.stderr)
                 print(f"seed {seed} length {length}: bounded {bounded}, envelope {envelope[0]:.2f}/{envelope[1]:.2f}, "
                       f"largest step {envelope[2]:.3f}/{envelope[3]:.3f}, "
                       f"stalls {[(s['silent'], round(s['v'], 2), round(s['w'], 2), s['back'], round(s['jump_v'], 3), round(s['jump_w'], 3)) for s in stalls]}",

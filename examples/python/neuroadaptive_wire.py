@@ -97,7 +97,8 @@ class Status(_Payload):
         ("compute_ns", ctypes.c_uint64),
         ("deferred_ns", ctypes.c_uint64),
         ("rejected_inputs", ctypes.c_uint64),
-    ] + _FLAGS_AND_PAD + [
+        ("flags", ctypes.c_uint32),
+        ("caught_up_ticks", ctypes.c_uint32),
         ("t_hat_over_t", ctypes.c_double * 2),
     ]
 

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 
 use crate::config::{EvaluationConfig, Scenario};
 use crate::node::Clock;
-use crate::node::catch_up::Backlog;
+use crate::node::catch_up::{Backlog, CatchUp};
 use crate::node::pairing::TickPairer;
 use crate::paper::control::{ControlOutput, Controller, Decision, TickInput};
 use crate::paper::flags;
@@ -33,6 +33,8 @@ pub enum Mode {
 #[derive(Debug, Clone, Copy)]
 struct Decided {
     pose: samples::Pose,
+    /// Missed ticks learnt from before this one ([`Backlog::catch_up`]).
+    caught_up: usize,
     decision: Decision,
     flags: u32,
     started_ns: u64,
@@ -101,6 +103,12 @@ impl ControllerNode {
     pub fn at_wall_period(mut self, period_ns: u64) -> Self {
         self.backlog = self.backlog.at_period(period_ns);
         self
+    }
+
+    /// The next tick, if it follows a gap, learns from exactly `ticks` of the newest missed
+    /// ticks, whatever the time ([`Backlog::replay_exactly`]; `sim replay`).
+    pub fn catch_up_exactly(&mut self, ticks: u32) {
+        self.backlog.replay_exactly(u64::from(ticks));
     }
 
     /// What the node's catch-ups did over the run (None: it made none).
@@ -195,7 +203,15 @@ impl ControllerNode {
                 (after, pose.tick, pose.stamp_ns),
                 clock,
             ),
-            false => 0,
+            false => CatchUp::Replayed(0),
+        };
+        let caught_up = match caught_up {
+            CatchUp::Replayed(ticks) => ticks,
+            CatchUp::NoTime => {
+                // Left to the standby; the next tick catches up on this one too.
+                self.pairer.pass_over(reference, after);
+                return None;
+            }
         };
         let decision = match self.mode {
             Mode::Echo => Decision {
@@ -229,6 +245,7 @@ impl ControllerNode {
         let sent_ns = clock.now_ns();
         self.decided = Some(Decided {
             pose,
+            caught_up,
             decision,
             flags: tick_flags,
             started_ns,
@@ -281,7 +298,7 @@ impl ControllerNode {
             deferred_ns,
             rejected_inputs: self.rejected,
             flags: decided.flags,
-            _pad: 0,
+            caught_up_ticks: decided.caught_up as u32,
         };
         let checkpoint =
             if !self.checkpoint.is_empty() && tick.is_multiple_of(self.checkpoint_every) {
@@ -490,44 +507,60 @@ mod tests {
         Scenario::load(&path).unwrap()
     }
 
-    /// A node of `scenario` answering 150 ticks, frozen for 20 (its inputs pile up; the plant
-    /// applies a standby's command, the reference's own velocities, or without one holds then
-    /// brakes), then thawed `late_ns` after the pose of its tick; the first command after, its
-    /// status, and the next status.
+    /// Offers tick k's inputs to a node that does not answer it; the plant applies a standby's
+    /// command (the reference's own velocities), or without one holds then brakes.
+    fn missed_tick(run: &mut Loop, node: &mut ControllerNode) {
+        let reference = run.reference.next(NOW);
+        node.offer_reference(reference, NOW);
+        let pose = run.plant.pose(NOW);
+        node.offer_pose(pose, NOW);
+        let standby = Arrival {
+            command: samples::Command {
+                tick: pose.tick,
+                stamp_ns: NOW,
+                v: reference.v,
+                w: reference.w,
+                ..Default::default()
+            },
+            round_trip_ns: 1,
+        };
+        node.offer_applied(run.plant.apply(None, Some(&standby), NOW).sample);
+    }
+
+    /// A node of `scenario` that answered 150 ticks and then was frozen for 20 (its inputs pile
+    /// up), with the inputs of tick 170 offered; its step's cost as a process measures it.
+    fn frozen(scenario: &Scenario) -> (Loop, ControllerNode) {
+        let mut run = Loop::new(scenario);
+        let mut node = ControllerNode::new(scenario, 1, Mode::Control);
+        for _ in 0..150 {
+            run.tick(&mut node, None);
+        }
+        node.backlog.note_step_cost(50_000);
+        for _ in 0..20 {
+            missed_tick(&mut run, &mut node);
+        }
+        node.offer_reference(run.reference.next(NOW), NOW);
+        node.offer_pose(run.plant.pose(NOW), NOW);
+        (run, node)
+    }
+
+    /// [`frozen`], thawed `late_ns` after tick 170's pose: its command and status, and the
+    /// next tick's status.
     fn thawed(
         scenario: &Scenario,
         late_ns: u64,
+        exactly: Option<u32>,
     ) -> (
         samples::Command,
         samples::Status,
         samples::Status,
         ControllerNode,
     ) {
-        let mut run = Loop::new(scenario);
-        let mut node = ControllerNode::new(scenario, 1, Mode::Control);
-        for _ in 0..150 {
-            run.tick(&mut node, None);
+        let (mut run, mut node) = frozen(scenario);
+        if let Some(ticks) = exactly {
+            node.catch_up_exactly(ticks);
         }
-        for _ in 0..20 {
-            let reference = run.reference.next(NOW);
-            node.offer_reference(reference, NOW);
-            let pose = run.plant.pose(NOW);
-            node.offer_pose(pose, NOW);
-            let standby = Arrival {
-                command: samples::Command {
-                    tick: pose.tick,
-                    stamp_ns: NOW,
-                    v: reference.v,
-                    w: reference.w,
-                    ..Default::default()
-                },
-                round_trip_ns: 1,
-            };
-            node.offer_applied(run.plant.apply(None, Some(&standby), NOW).sample);
-        }
-        node.offer_reference(run.reference.next(NOW), NOW);
-        node.offer_pose(run.plant.pose(NOW), NOW);
-        let first = node.process(&|| NOW + late_ns).expect("paired");
+        let first = node.process(&|| NOW + late_ns).expect("answered");
         let status = node.postprocess(&|| NOW + late_ns).unwrap().status;
         let arrival = Arrival {
             command: first,
@@ -541,13 +574,14 @@ mod tests {
     #[test]
     fn a_thawed_node_learns_from_the_ticks_the_standby_served_before_it_answers() {
         let mut scenario = standby_scenario();
-        let (first, status, next, node) = thawed(&scenario, 0);
+        let (first, status, next, node) = thawed(&scenario, 0, None);
         assert_eq!(status.tick, 170);
         assert_ne!(first.flags & status.flags & flags::CAUGHT_UP, 0);
+        assert_eq!(status.caught_up_ticks, 20);
         assert_eq!(status.flags & flags::LEARNING_SKIPPED, 0);
         assert!(node.catch_up_report().unwrap().contains("20 missed ticks"));
         scenario.controller.catch_up.max_ticks = 0;
-        let (first_off, status_off, next_off, node_off) = thawed(&scenario, 0);
+        let (first_off, status_off, next_off, node_off) = thawed(&scenario, 0, None);
         assert_eq!(status_off.flags & flags::CAUGHT_UP, 0);
         assert_ne!(status_off.flags & flags::LEARNING_SKIPPED, 0);
         assert!(node_off.catch_up_report().is_none());
@@ -556,18 +590,57 @@ mod tests {
         assert_ne!(status.tracked_weights, status_off.tracked_weights);
         assert_ne!(next.tracked_weights, next_off.tracked_weights);
         // Without a standby the plant held, then braked: nothing to learn from.
-        let (_, held, _, node_held) = thawed(&crate::node::paper_scenario(), 0);
+        let (_, held, _, node_held) = thawed(&crate::node::paper_scenario(), 0, None);
         assert_eq!(held.flags & flags::CAUGHT_UP, 0);
         assert!(node_held.catch_up_report().is_none());
     }
 
     #[test]
-    fn a_node_answering_past_its_catch_up_budget_replays_nothing() {
+    fn a_catch_up_replays_what_fits_in_its_budget_or_exactly_what_it_is_told() {
         let scenario = standby_scenario();
         let budget_ns = (scenario.controller.catch_up.budget * 1e7) as u64;
-        let (_, status, _, node) = thawed(&scenario, budget_ns + 1);
-        assert_eq!(status.flags & flags::CAUGHT_UP, 0);
-        assert!(node.catch_up_report().is_none());
+        // 50 µs a tick: 100 fit in 5 ms, all 20; 1.1 ms left, 22 fit; 0.5 ms left, 10.
+        for (late_ns, replayed) in [
+            (0, 20),
+            (budget_ns - 1_100_000, 20),
+            (budget_ns - 500_000, 10),
+        ] {
+            let (_, status, _, _) = thawed(&scenario, late_ns, None);
+            assert_eq!(status.caught_up_ticks, replayed, "{late_ns}");
+        }
+        // Told how many (as `sim replay` is), whatever the time.
+        let (_, status, _, _) = thawed(&scenario, budget_ns + 1, Some(7));
+        assert_eq!(status.caught_up_ticks, 7);
+    }
+
+    #[test]
+    fn a_node_woken_past_its_budget_leaves_the_tick_to_the_standby_and_catches_up_on_the_next() {
+        let scenario = standby_scenario();
+        let budget_ns = (scenario.controller.catch_up.budget * 1e7) as u64;
+        let (mut run, mut node) = frozen(&scenario);
+        let late = || NOW + budget_ns + 1;
+        assert!(
+            node.process(&late).is_none(),
+            "tick 170 is left to the standby"
+        );
+        assert!(node.postprocess(&late).is_none());
+        missed_tick(&mut run, &mut node);
+        let (command, status) = run.tick(&mut node, None);
+        assert_eq!((command.tick, status.tick), (171, 171));
+        assert_eq!(status.caught_up_ticks, 21, "tick 170 learnt from too");
+        assert_ne!(status.flags & flags::CAUGHT_UP, 0);
+        // Only once in a gap: late again, the next tick is answered without catching up.
+        let (mut run, mut node) = frozen(&scenario);
+        assert!(node.process(&late).is_none());
+        missed_tick(&mut run, &mut node);
+        node.offer_reference(run.reference.next(NOW), NOW);
+        node.offer_pose(run.plant.pose(NOW), NOW);
+        let answered = node.process(&late).expect("answered the second time");
+        assert_eq!(answered.tick, 171);
+        assert_eq!(answered.flags & flags::CAUGHT_UP, 0);
+        // Without a standby there is nothing to learn from: answered at once, however late.
+        let (_, mut held) = frozen(&crate::node::paper_scenario());
+        assert_eq!(held.process(&late).expect("answered").tick, 170);
     }
 
     #[test]

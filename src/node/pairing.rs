@@ -126,6 +126,13 @@ impl TickPairer {
         Some((pose, reference))
     }
 
+    /// Undoes [`Self::take_pair`] for a tick not answered after all: its reference is held
+    /// again and the last tick answered is `answered` again.
+    pub fn pass_over(&mut self, reference: samples::Reference, answered: Option<u64>) {
+        self.references[(reference.tick % REFERENCE_SLOTS as u64) as usize] = Some(reference);
+        self.answered = answered;
+    }
+
     /// The reference sample of `tick` still held: one ahead of the poses, or one of a tick
     /// that was passed over (its pose superseded by a newer one before it was answered).
     pub fn held_reference(&self, tick: u64) -> Option<samples::Reference> {

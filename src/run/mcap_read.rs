@@ -101,6 +101,10 @@ fn read_file(file: &Path, into: &mut LoggedSamples) -> Result<(), LogReadError> 
     Ok(())
 }
 
+/// Integer fields named after a log could have been written without them (they were padding,
+/// 0, before): a message without one reads it as 0.
+const NAMED_LATER: &[&str] = &["caught_up_ticks"];
+
 /// The sample a log message holds: each field of `S`'s table read from the message fields its
 /// role wrote (the inverse of the log's message).
 pub fn decode<S: Logged>(message: &serde_json::Value) -> Result<S, String> {
@@ -108,10 +112,11 @@ pub fn decode<S: Logged>(message: &serde_json::Value) -> Result<S, String> {
     let bytes = bytemuck::bytes_of_mut(&mut sample);
     for field in S::SCHEMA.fields {
         let at = &mut bytes[field.offset..field.offset + field.ty.size()];
-        let integer = || {
-            message[field.name]
-                .as_u64()
-                .ok_or_else(|| format!("field `{}` is not an integer", field.name))
+        let integer = || match message.get(field.name) {
+            None if NAMED_LATER.contains(&field.name) => Ok(0),
+            value => value
+                .and_then(|v| v.as_u64())
+                .ok_or_else(|| format!("field `{}` is not an integer", field.name)),
         };
         let number = |name: &str| match &message[name] {
             serde_json::Value::Null if message.get(name).is_some() => Ok(f64::NAN),
@@ -184,5 +189,31 @@ mod tests {
         let command: Command = decode(&nan).unwrap();
         assert!(command.v.is_nan());
         assert_eq!(command.w, 0.25);
+        // A status logged before `caught_up_ticks` was named reads it as 0; not so another.
+        let mut status = serde_json::Map::new();
+        for field in <Status as crate::wire::schema::WireSample>::SCHEMA.fields {
+            match field.role {
+                FieldRole::Numbers(names) => names.iter().for_each(|name| {
+                    status.insert(name.to_string(), 0.5.into());
+                }),
+                FieldRole::Number => {
+                    status.insert(field.name.into(), 0.5.into());
+                }
+                FieldRole::Padding => {}
+                _ => {
+                    status.insert(field.name.into(), 3.into());
+                }
+            }
+        }
+        let mut status = serde_json::Value::Object(status);
+        assert_eq!(decode::<Status>(&status).unwrap().caught_up_ticks, 3);
+        status.as_object_mut().unwrap().remove("caught_up_ticks");
+        assert_eq!(decode::<Status>(&status).unwrap().caught_up_ticks, 0);
+        status.as_object_mut().unwrap().remove("compute_ns");
+        assert!(
+            decode::<Status>(&status)
+                .unwrap_err()
+                .contains("`compute_ns`")
+        );
     }
 }

@@ -10,9 +10,11 @@
 //! command applied before it when the controller learned from that) cannot be computed, and
 //! the controller's state after it is unknown: that instance's ticks from there on are named as
 //! not checked, and the replay goes on from the next restart's checkpoint, if there is one.
+//! A tick the controller answered after catching up (its status's `caught_up_ticks`) is given
+//! the log's inputs of the ticks it missed first, and learns from as many as the run's did.
 //!
 //! Compared: the command's v, w and flags; the status's e, v, w, mean diag(P), weight extremes,
-//! tracked weights, T̂/T and flags. Not compared: stamps and durations (the run's clock), and
+//! tracked weights, T̂/T, flags and `caught_up_ticks`. Not compared: stamps and durations (the run's clock), and
 //! `rejected_inputs` (inputs the run's controller refused never reach the replay).
 
 use std::collections::BTreeMap;
@@ -196,7 +198,9 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
     };
     // The instance (1, 2, ...) that met a tick it could not compute.
     let mut broken_instance = None;
+    let mut last_answered: Option<u64> = None;
     for (&tick, logged) in &statuses {
+        let after = last_answered.replace(tick);
         // The first tick of a restarted controller: a fresh node, from its checkpoint.
         if restarts
             .peek()
@@ -241,6 +245,22 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
         let (pose, reference) = (poses[&tick], references[&tick]);
         // The run's own stamps as the time of receipt: every input is as fresh as it was.
         let now = pose.stamp_ns.max(reference.stamp_ns);
+        // A tick that caught up: what the controller held of the ticks it missed, and as many
+        // learnt from as it did (none, whatever the clock, on every other tick).
+        if logged.caught_up_ticks > 0 {
+            for missed in after.map_or(0, |a| a + 1)..tick {
+                if let Some(reference) = references.get(&missed) {
+                    node.offer_reference(*reference, now);
+                }
+                if let Some(pose) = poses.get(&missed) {
+                    node.offer_pose(*pose, now);
+                }
+                if let Some(sample) = applied.get(&missed) {
+                    node.offer_applied(*sample);
+                }
+            }
+        }
+        node.catch_up_exactly(logged.caught_up_ticks);
         if let Some(before) = before {
             node.offer_applied(*before);
         }
@@ -326,6 +346,11 @@ fn status_difference(logged: &Status, replayed: &Status) -> Option<Difference> {
             ("t_hat_over_t[0]", l.t_hat_over_t[0], r.t_hat_over_t[0]),
             ("t_hat_over_t[1]", l.t_hat_over_t[1], r.t_hat_over_t[1]),
             ("flags", l.flags.into(), r.flags.into()),
+            (
+                "caught_up_ticks",
+                l.caught_up_ticks.into(),
+                r.caught_up_ticks.into(),
+            ),
         ],
     )
 }

@@ -103,7 +103,7 @@ pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -
             s.recovery == Recovery::Thawed && tick == s.from + s.ticks && s.ticks > 0
         });
         if thawed {
-            controller.catch_up(recent.make_contiguous(), &mut || true);
+            controller.catch_up(recent.make_contiguous());
         }
         let out = (!silent).then(|| step(&mut controller, &input));
         let standby_out = standby.as_mut().map(|s| {

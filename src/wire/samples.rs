@@ -93,7 +93,9 @@ wire_samples! {
         /// Inputs rejected so far (non-finite, out of order, repeated).
         pub rejected_inputs: u64 as Count "",
         pub flags: u32 as Count "",
-        pub _pad: u32 as Padding "",
+        /// Ticks missed before this one that the controller learnt from before it answered
+        /// (`controller.catch_up`; 0 on every tick that follows no gap). Was padding (0).
+        pub caught_up_ticks: u32 as Count "",
         /// [T̂_v/T, T̂_w/T] after this tick's update, before the clamp (NaN: nominal
         /// controller). Added in v2, at the end: the v1 fields keep their offsets.
         pub t_hat_over_t: [f64; 2] as Numbers(&["t_hat_v_over_t", "t_hat_w_over_t"]) "",
@@ -318,6 +320,19 @@ mod tests {
     }
 
     #[test]
+    fn every_layout_fits_a_service_attribute() {
+        for schema in SCHEMAS {
+            let layout = schema.layout();
+            assert!(
+                layout.len() <= iceoryx2::constants::MAX_ATTRIBUTE_VALUE_LENGTH,
+                "{}: {layout}",
+                schema.topic
+            );
+            assert!(layout.starts_with("tick u64") || layout.starts_with("stamp_ns u64"));
+        }
+    }
+
+    #[test]
     fn the_schema_names_what_iceoryx2_matches_services_by() {
         // SAFETY: only reads the name the derive was given.
         let iceoryx2_name = unsafe { <Status as ZeroCopySend>::type_name() };
@@ -417,11 +432,13 @@ mod tests {
             Pose::SCHEMA.layout(),
             "tick u64; stamp_ns u64 (CLOCK_MONOTONIC ns at sending); x f64 [m]; y f64 [m]; theta f64 [rad]; command_latency_ns u64 (previous tick's round trip); deadline_misses u64 (so far); flags u32; _pad u32"
         );
+        // The status's with its units would not fit the attribute's 256 bytes: without them.
         assert!(
             Status::SCHEMA
                 .layout()
-                .contains("; _pad u32; t_hat_over_t [f64; 2]")
+                .ends_with("; flags u32; caught_up_ticks u32; t_hat_over_t [f64; 2]")
         );
+        assert!(!Status::SCHEMA.layout().contains("(m, m, rad)"));
     }
 
     #[test]

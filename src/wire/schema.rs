@@ -142,9 +142,19 @@ impl Schema {
     /// The fields in memory order with types and units, as the services' `layout` attribute
     /// gives them: `tick u64; stamp_ns u64 (...); x f64 [m]; ...`.
     pub fn layout(&self) -> String {
-        self.fields
+        let full = self
+            .fields
             .iter()
             .map(Field::layout)
+            .collect::<Vec<_>>()
+            .join("; ");
+        if full.len() <= iceoryx2::constants::MAX_ATTRIBUTE_VALUE_LENGTH {
+            return full;
+        }
+        // Too long for a service attribute: the fields and types alone.
+        self.fields
+            .iter()
+            .map(|field| format!("{} {}", field.name, field.ty))
             .collect::<Vec<_>>()
             .join("; ")
     }

@@ -36,26 +36,32 @@ pub struct MissedTick {
 }
 
 impl MissedTick {
-    /// Over its interval a command decided for the tick was applied (not the last one held,
-    /// not braking): the loop was closed, the tick can be learnt from.
-    fn closed_loop(&self) -> bool {
+    /// The tick can be learnt from: over its interval a command decided for it was applied
+    /// (not the last one held, not braking: the loop was closed), and its pose, reference and
+    /// applied command are finite.
+    pub fn learnable(&self) -> bool {
+        let e = tracking_error(&self.input.pose, &self.input.reference.pose);
         self.plant_flags & (flags::COMMAND_HELD | flags::BRAKING) == 0
+            && e.iter().all(|v| v.is_finite())
+            && [
+                self.input.reference.v,
+                self.input.reference.w,
+                self.applied.v,
+                self.applied.w,
+            ]
+            .iter()
+            .all(|v| v.is_finite())
     }
 }
 
 impl Controller {
     /// Before the first tick after a gap: replays `missed` (ticks of the gap, oldest first;
-    /// any not after the last tick stepped on are passed over), each while `keep_going()` says
-    /// there is time. Returns how many were replayed (0: the law has no estimator, or
-    /// `controller.catch_up.max_ticks` is 0). A missed tick held or braked over, or with a
-    /// non-finite pose or reference, is passed over: the next one follows a gap, as in a step.
-    /// The next [`Self::decide`] still sees the gap (the re-entry ramp starts there) and learns
-    /// from the last tick replayed.
-    pub fn catch_up(
-        &mut self,
-        missed: &[MissedTick],
-        keep_going: &mut dyn FnMut() -> bool,
-    ) -> usize {
+    /// any not after the last tick stepped on are passed over). Returns how many were replayed
+    /// (0: the law has no estimator, or `controller.catch_up.max_ticks` is 0). A missed tick
+    /// that cannot be learnt from ([`MissedTick::learnable`]) is passed over: the next one
+    /// follows a gap, as in a step. The next [`Self::decide`] still sees the gap (the re-entry
+    /// ramp starts there) and learns from the last tick replayed.
+    pub fn catch_up(&mut self, missed: &[MissedTick]) -> usize {
         let Law::Adaptive(adaptive) = &mut self.law else {
             return 0;
         };
@@ -70,19 +76,10 @@ impl Controller {
             {
                 continue;
             }
-            if !tick.closed_loop() {
+            if !tick.learnable() {
                 continue;
-            }
-            if !keep_going() {
-                break;
             }
             let e = tracking_error(&tick.input.pose, &tick.input.reference.pose);
-            if !(e.iter().all(|v| v.is_finite())
-                && tick.input.reference.v.is_finite()
-                && tick.input.reference.w.is_finite())
-            {
-                continue;
-            }
             adaptive.replay(&tick.input, &e, tick.applied);
             replayed += 1;
         }
@@ -168,7 +165,7 @@ mod tests {
             let (missed, next) = twin_run(&mut twin, &mut plant, &mut reference, 30);
             // The stalled controller learns from the 30 ticks it missed: the weights and P (or
             // S) of the controller that stepped on every one, bit for bit.
-            assert_eq!(stalled.catch_up(&missed, &mut || true), 30, "{file}");
+            assert_eq!(stalled.catch_up(&missed), 30, "{file}");
             stalled.finish_tick();
             assert_eq!(state(&stalled), state(&twin), "{file}");
             // Tick 180 follows a gap for the law (its re-entry starts), not for the estimator:
@@ -187,29 +184,6 @@ mod tests {
     }
 
     #[test]
-    fn a_catch_up_cut_short_keeps_what_it_learnt() {
-        let scenario = scenario("paper.toml");
-        let (warm, mut plant, mut reference) = closed_loop(&scenario, 150);
-        let mut twin = warm.clone();
-        let (missed, _) = twin_run(&mut twin, &mut plant, &mut reference, 30);
-        // Time for 10 ticks: those 10 replayed, as if only they had been given.
-        let mut cut = warm.clone();
-        let mut left = 10;
-        let replayed = cut.catch_up(&missed, &mut || {
-            left -= 1;
-            left >= 0
-        });
-        assert_eq!(replayed, 10);
-        let mut partial = warm.clone();
-        assert_eq!(partial.catch_up(&missed[..10], &mut || true), 10);
-        assert_eq!(state(&cut), state(&partial));
-        // No time at all: nothing replayed, nothing changed.
-        let mut none = warm.clone();
-        assert_eq!(none.catch_up(&missed, &mut || false), 0);
-        assert_eq!(state(&none), state(&warm));
-    }
-
-    #[test]
     fn ticks_already_stepped_on_non_finite_ones_the_nominal_law_or_switched_off_replay_nothing() {
         let mut scenario = scenario("paper.toml");
         let (warm, mut plant, mut reference) = closed_loop(&scenario, 150);
@@ -219,26 +193,20 @@ mod tests {
         let mut stepped = warm.clone();
         stepped.step_at(&missed[0].input);
         stepped.finish_tick();
-        assert_eq!(stepped.catch_up(&missed, &mut || true), 4);
+        assert_eq!(stepped.catch_up(&missed), 4);
         // A non-finite pose among them is passed over, and so are ticks held or braked over.
         let mut bad = missed.clone();
         bad[2].input.pose.x = f64::NAN;
-        assert_eq!(warm.clone().catch_up(&bad, &mut || true), 4);
+        assert_eq!(warm.clone().catch_up(&bad), 4);
         let mut open = missed.clone();
         open[0].plant_flags = flags::COMMAND_LATE | flags::COMMAND_HELD;
         open[1].plant_flags = flags::COMMAND_LATE | flags::COMMAND_HELD | flags::BRAKING;
-        assert_eq!(warm.clone().catch_up(&open, &mut || true), 3);
+        assert_eq!(warm.clone().catch_up(&open), 3);
         // `max_ticks = 0`, and the nominal law.
         scenario.controller.catch_up.max_ticks = 0;
-        assert_eq!(
-            Controller::new(&scenario, 1).catch_up(&missed, &mut || true),
-            0
-        );
+        assert_eq!(Controller::new(&scenario, 1).catch_up(&missed), 0);
         scenario.controller.catch_up.max_ticks = 200;
         scenario.controller.kind = crate::config::ControllerKind::Nominal;
-        assert_eq!(
-            Controller::new(&scenario, 1).catch_up(&missed, &mut || true),
-            0
-        );
+        assert_eq!(Controller::new(&scenario, 1).catch_up(&missed), 0);
     }
 }

@@ -295,7 +295,7 @@ impl Relay<'_> {
                 deferred_ns: 0,
                 rejected_inputs: self.rejected + self.desk.refused_total(),
                 flags: tick_flags,
-                _pad: 0,
+                caught_up_ticks: 0,
             })?;
         }
         Ok(())
