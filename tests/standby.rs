@@ -130,7 +130,10 @@ fn a_frozen_controller_is_replaced_by_the_standby_and_taken_back() {
     // answered (`[controller.catch_up]`): its first row is flagged, and `sim replay` repeats
     // that catch-up bit for bit.
     let caught_up = u64::from(neuroadaptive::paper::flags::CAUGHT_UP);
-    let first_back = rows.iter().find(|r| r.0 == back).expect("the switch back's row");
+    let first_back = rows
+        .iter()
+        .find(|r| r.0 == back)
+        .expect("the switch back's row");
     assert_ne!(first_back.1 & caught_up, 0, "{first_back:?}");
     assert_eq!(summary["flag_counts"]["caught_up"], 1, "{summary}");
     let replayed = neuroadaptive::run::replay::replay(&test.out()).expect("replayable");

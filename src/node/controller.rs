@@ -72,6 +72,8 @@ pub struct ControllerNode {
     decided: Option<Decided>,
     /// The recent poses and applied commands, for a catch-up after a gap.
     backlog: Backlog,
+    /// This node has answered a tick (a restored one had not yet).
+    answered_here: bool,
 }
 
 impl ControllerNode {
@@ -95,6 +97,7 @@ impl ControllerNode {
                 scenario.controller.catch_up,
                 (scenario.timing.period_s * 1e9) as u64,
             ),
+            answered_here: false,
         }
     }
 
@@ -194,8 +197,10 @@ impl ControllerNode {
         let after = self.pairer.answered();
         let (pose, reference) = self.pairer.take_pair()?;
         let started_ns = clock.now_ns();
-        // After a gap, the ticks missed are learnt from first (within the budget).
-        let gap = after.is_some_and(|a| pose.tick > a + 1);
+        // After a gap, the ticks missed are learnt from first (within the budget); not by a
+        // node restored from a checkpoint before it answered a tick of its own (it has no
+        // buffers of what it missed).
+        let gap = self.answered_here && after.is_some_and(|a| pose.tick > a + 1);
         let caught_up = match gap && self.mode == Mode::Control {
             true => self.backlog.catch_up(
                 &mut self.controller,
@@ -243,6 +248,7 @@ impl ControllerNode {
             }
             | if caught_up > 0 { flags::CAUGHT_UP } else { 0 };
         let sent_ns = clock.now_ns();
+        self.answered_here = true;
         self.decided = Some(Decided {
             pose,
             caught_up,
@@ -641,6 +647,39 @@ mod tests {
         // Without a standby there is nothing to learn from: answered at once, however late.
         let (_, mut held) = frozen(&crate::node::paper_scenario());
         assert_eq!(held.process(&late).expect("answered").tick, 170);
+    }
+
+    #[test]
+    fn a_node_restored_from_a_checkpoint_does_not_catch_up_before_its_first_answer() {
+        let scenario = standby_scenario();
+        let every = scenario.supervision.checkpoint_every_ticks;
+        let (mut run, mut original) = (
+            Loop::new(&scenario),
+            ControllerNode::new(&scenario, 1, Mode::Control),
+        );
+        for _ in 0..every {
+            run.tick(&mut original, None);
+        }
+        original.offer_reference(run.reference.next(NOW), NOW);
+        original.offer_pose(run.plant.pose(NOW), NOW);
+        let command = original.process(&|| NOW).unwrap();
+        let (header, state) = original.postprocess(&|| NOW).unwrap().checkpoint.unwrap();
+        let state = state.to_vec();
+        let arrival = Arrival {
+            command,
+            round_trip_ns: 1,
+        };
+        // The restarted node gets the standby's ticks after the checkpoint, then a pose.
+        let mut restored = ControllerNode::new(&scenario, 1, Mode::Control);
+        restored.restore(&header, &state).unwrap();
+        restored.offer_applied(run.plant.apply(Some(&arrival), None, NOW).sample);
+        for _ in 0..5 {
+            missed_tick(&mut run, &mut restored);
+        }
+        let (_, status) = run.tick(&mut restored, None);
+        assert_eq!(status.tick, every + 6);
+        assert_eq!(status.caught_up_ticks, 0);
+        assert_eq!(status.flags & flags::CAUGHT_UP, 0);
     }
 
     #[test]

@@ -248,6 +248,11 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
         // A tick that caught up: what the controller held of the ticks it missed, and as many
         // learnt from as it did (none, whatever the clock, on every other tick).
         if logged.caught_up_ticks > 0 {
+            // What the plant applied over the last tick answered: the first missed tick's
+            // command before it.
+            if let Some(sample) = after.and_then(|a| applied.get(&a)) {
+                node.offer_applied(*sample);
+            }
             for missed in after.map_or(0, |a| a + 1)..tick {
                 if let Some(reference) = references.get(&missed) {
                     node.offer_reference(*reference, now);
@@ -358,8 +363,73 @@ fn status_difference(logged: &Status, replayed: &Status) -> Option<Difference> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::node::plant::{Arrival, PlantNode};
+    use crate::node::reference::ReferenceNode;
     use crate::run::recorder::{Recorder, finished_at};
     use crate::run::sim;
+
+    #[test]
+    fn a_tick_that_caught_up_on_every_missed_tick_is_replayed_bit_for_bit() {
+        // A controller silent for ticks 100-129 while a standby's commands were applied, then
+        // caught up on all 30 (the clock stands still: no budget runs out) before tick 130.
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-standby.toml");
+        let mut scenario = Scenario::load(&path).unwrap();
+        scenario.timing.duration_s = 2.0;
+        let seed = scenario.seed;
+        let folder = tempfile::tempdir().unwrap();
+        let dir = folder.path();
+        let mut recorder = Recorder::create(dir, &scenario, seed, true, false).unwrap();
+        let mut plant = PlantNode::new(&scenario, seed, scenario.ticks());
+        let mut references = ReferenceNode::new(&scenario);
+        let mut node = ControllerNode::new(&scenario, seed, Mode::Control);
+        let now = 1_000_000;
+        let mut caught_up = 0;
+        for tick in 0..scenario.ticks() {
+            let reference = references.next(now);
+            let pose = plant.pose(now);
+            recorder.pose(pose).unwrap();
+            recorder.reference(reference).unwrap();
+            node.offer_reference(reference, now);
+            node.offer_pose(pose, now);
+            let answered = !(100..130).contains(&tick);
+            let command = answered.then(|| node.process(&|| now).expect("paired"));
+            let standby = Arrival {
+                command: Command {
+                    tick,
+                    stamp_ns: now,
+                    v: reference.v,
+                    w: reference.w,
+                    ..Default::default()
+                },
+                round_trip_ns: 1,
+            };
+            let arrival = command.map(|command| Arrival {
+                command,
+                round_trip_ns: 1,
+            });
+            if let Some(command) = command {
+                let status = node.postprocess(&|| now).unwrap().status;
+                caught_up += status.caught_up_ticks;
+                recorder.command(command).unwrap();
+                recorder.status(status).unwrap();
+            }
+            let applied = plant.apply(arrival.as_ref(), Some(&standby), now).sample;
+            recorder.applied(applied).unwrap();
+            node.offer_applied(applied);
+        }
+        assert_eq!(
+            caught_up, 30,
+            "every missed tick, the first of the gap included"
+        );
+        recorder
+            .run_state(finished_at(scenario.ticks() - 1))
+            .unwrap();
+        recorder.finish(false).unwrap();
+
+        let found = replay(dir).unwrap();
+        assert_eq!(found.first_difference, None, "{found:?}");
+        assert_eq!((found.answered, found.replayed), (170, 170));
+    }
 
     #[test]
     fn an_answered_tick_whose_input_the_log_lacks_is_named_and_the_rest_still_checked() {
