@@ -42,6 +42,11 @@ impl Stall {
     fn covers(&self, tick: u64) -> bool {
         (self.from..self.from + self.ticks).contains(&tick)
     }
+
+    /// `tick` is the first after a stall of at least one tick that came back by `recovery`.
+    fn ends_at(&self, tick: u64, recovery: Recovery) -> bool {
+        self.recovery == recovery && tick == self.from + self.ticks && self.ticks > 0
+    }
 }
 
 /// One tick as the plant saw it.
@@ -82,9 +87,7 @@ pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -
         let sample = reference.next_sample();
         let e = tracking_error(&pose, &sample.pose);
         let silent = stall.is_some_and(|s| s.covers(tick));
-        let resumes = stall.is_some_and(|s| {
-            s.recovery == Recovery::Restarted && tick == s.from + s.ticks && s.ticks > 0
-        });
+        let resumes = stall.is_some_and(|s| s.ends_at(tick, Recovery::Restarted));
         if resumes {
             controller = Controller::new(scenario, seed);
             if let (state, Some((at, command))) = &checkpoint {
@@ -99,9 +102,7 @@ pub fn run(scenario: &Scenario, seed: u64, stall: Option<Stall>, step: StepFn) -
             reference: sample,
             applied_before,
         };
-        let thawed = stall.is_some_and(|s| {
-            s.recovery == Recovery::Thawed && tick == s.from + s.ticks && s.ticks > 0
-        });
+        let thawed = stall.is_some_and(|s| s.ends_at(tick, Recovery::Thawed));
         if thawed {
             controller.catch_up(recent.make_contiguous());
         }

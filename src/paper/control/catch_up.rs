@@ -40,9 +40,13 @@ impl MissedTick {
     /// (not the last one held, not braking: the loop was closed), and its pose, reference and
     /// applied command are finite.
     pub fn learnable(&self) -> bool {
+        self.learnable_error().is_some()
+    }
+
+    /// Its tracking error e_k (eq 2), when the tick can be learnt from ([`Self::learnable`]).
+    fn learnable_error(&self) -> Option<nalgebra::Vector3<f64>> {
         let e = tracking_error(&self.input.pose, &self.input.reference.pose);
-        self.plant_flags & (flags::COMMAND_HELD | flags::BRAKING) == 0
-            && e.iter().all(|v| v.is_finite())
+        let finite = e.iter().all(|v| v.is_finite())
             && [
                 self.input.reference.v,
                 self.input.reference.w,
@@ -50,7 +54,9 @@ impl MissedTick {
                 self.applied.w,
             ]
             .iter()
-            .all(|v| v.is_finite())
+            .all(|v| v.is_finite());
+        let closed_loop = self.plant_flags & (flags::COMMAND_HELD | flags::BRAKING) == 0;
+        (finite && closed_loop).then_some(e)
     }
 }
 
@@ -76,10 +82,9 @@ impl Controller {
             {
                 continue;
             }
-            if !tick.learnable() {
+            let Some(e) = tick.learnable_error() else {
                 continue;
-            }
-            let e = tracking_error(&tick.input.pose, &tick.input.reference.pose);
+            };
             adaptive.replay(&tick.input, &e, tick.applied);
             replayed += 1;
         }
